@@ -1,0 +1,271 @@
+"""Command-line edge: parses arguments, calls the library, prints the result.
+
+No model logic lives here. Input errors print one line on stderr and exit
+with status 2.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import warnings
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+
+from . import __version__
+from .errors import HeadingctlError
+from .identify import identify as identify_setup
+from .models import (
+    dynamic_state_space,
+    heading_tf,
+    kinematic_heading_tf,
+    motor_tf_full,
+    motor_tf_reduced,
+    yaw_rate_tf,
+)
+from .paper import paper_setup
+from .paramfile import load_setup, template
+from .params import Setup
+from .units import DEG
+
+app = typer.Typer(
+    help="headingctl: from workshop measurements to a verified heading-angle controller.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+VehicleOpt = Annotated[
+    Path | None,
+    typer.Option("--vehicle", help="Parameter file (TOML); the paper's vehicle if omitted.",
+                 show_default=False),
+]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print machine-readable JSON (SI units).")]
+
+
+def _fail(message: str) -> None:
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(2)
+
+
+@contextmanager
+def _user_errors() -> Iterator[None]:
+    """Turn input errors into one line and exit 2; show warnings as one line each."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            yield
+        except HeadingctlError as e:
+            _fail(str(e))
+        finally:
+            for w in caught:
+                typer.echo(f"warning: {w.message}", err=True)
+
+
+def _load(vehicle: Path | None) -> Setup:
+    return paper_setup() if vehicle is None else load_setup(vehicle)
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, complex | np.complexfloating):
+        return [float(x.real), float(x.imag)]
+    if isinstance(x, np.floating | np.integer):
+        return x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def _print_json(obj: Any) -> None:
+    typer.echo(json.dumps(_jsonable(obj), indent=2))
+
+
+def _table(title: str, rows: list[tuple[str, str, str]]) -> str:
+    w0 = max(len(r[0]) for r in rows)
+    w1 = max(len(r[1]) for r in rows)
+    lines = [title, "-" * len(title)]
+    lines += [f"  {a:<{w0}}  {b:>{w1}}  {c}".rstrip() for a, b, c in rows]
+    return "\n".join(lines)
+
+
+def _g(x: float | None, fmt: str = ".4g") -> str:
+    return "n/a" if x is None else format(x, fmt)
+
+
+def _poly(p: np.ndarray) -> str:
+    n = len(p) - 1
+    terms = []
+    for k, c in enumerate(p):
+        power = n - k
+        s = "" if power == 0 else ("s" if power == 1 else f"s^{power}")
+        if c == 0:
+            continue
+        coef = f"{c:.6g}"
+        terms.append(coef if not s else (s if coef == "1" else f"{coef} {s}"))
+    return " + ".join(terms).replace("+ -", "- ") or "0"
+
+
+def _tf(tf: Any) -> str:
+    return f"({_poly(tf.num)}) / ({_poly(tf.den)})"
+
+
+def _roots(r: np.ndarray) -> str:
+    if r.size == 0:
+        return "none"
+    out = []
+    for z in r:
+        out.append(f"{z.real:.6g}" if abs(z.imag) < 1e-12 else f"{z.real:.6g}{z.imag:+.6g}j")
+    return ", ".join(out)
+
+
+@app.callback(invoke_without_command=True)
+def _main(
+    version: Annotated[bool, typer.Option("--version", help="Print the version and exit.")] = False,
+) -> None:
+    if version:
+        typer.echo(f"headingctl {__version__}")
+        raise typer.Exit()
+
+
+@app.command()
+def identify(
+    vehicle: VehicleOpt = None,
+    json_out: JsonOpt = False,
+    template_out: Annotated[
+        bool, typer.Option("--template", help="Print a commented parameter-file template.")
+    ] = False,
+) -> None:
+    """Identification and derived figures: mass, CG, yaw inertia, tire stiffness, actuator."""
+    if template_out:
+        typer.echo(template(), nl=False)
+        return
+    with _user_errors():
+        setup = _load(vehicle)
+        ident = identify_setup(setup)
+    if json_out:
+        _print_json(ident.as_dict())
+        return
+    i = ident
+    how = "identified from corner masses (eqs. 21-24)" if i.identified_from_corner_masses \
+        else "as given"
+    typer.echo(f"vehicle: {setup.source}\n")
+    rows = [
+        ("mass", f"{i.mass:.1f}", "kg"),
+        ("front axle mass", f"{i.front_axle_mass:.1f}", "kg"),
+        ("rear axle mass", f"{i.rear_axle_mass:.1f}", "kg"),
+        ("lf (CG to front axle)", f"{i.lf:.4f}", "m"),
+        ("lr (CG to rear axle)", f"{i.lr:.4f}", "m"),
+        ("wheelbase", f"{i.wheelbase:.4f}", "m"),
+        ("yaw inertia Iz", f"{i.yaw_inertia:.1f}", "kg m^2"),
+    ]
+    typer.echo(_table(f"Body ({how})", rows) + "\n")
+    rows = [
+        ("method used", i.stiffness_method, ""),
+        ("cornering stiffness, front axle", f"{i.cornering_stiffness_front_axle:.0f}", "N/rad"),
+        ("cornering stiffness, rear axle", f"{i.cornering_stiffness_rear_axle:.0f}", "N/rad"),
+        ("Hewson contact patch length", _g(i.hewson_contact_patch_length), "m"),
+        ("Hewson stiffness, per tire", _g(i.hewson_stiffness_per_tire, ".0f"), "N/rad"),
+        (f"Hewson stiffness, per axle ({i.tires_per_axle} tires)",
+         _g(i.hewson_stiffness_per_axle, ".0f"), "N/rad  (the paper's 132600 is per axle)"),
+        ("vertical-load stiffness, front axle", _g(i.vertical_load_stiffness_front_axle, ".0f"),
+         "N/rad"),
+        ("vertical-load stiffness, rear axle", _g(i.vertical_load_stiffness_rear_axle, ".0f"),
+         "N/rad"),
+    ]
+    typer.echo(_table("Tires", rows) + "\n")
+
+    def grad(k: float | None) -> str:
+        return "n/a" if k is None else f"{k:.4g} rad/(m/s^2) = {k * 9.80665 / DEG:.3f} deg/g"
+
+    rows = [
+        ("understeer gradient (used)", grad(i.understeer_gradient), f"({i.steer_character})"),
+        ("understeer gradient, Hewson", grad(i.understeer_gradient_hewson), ""),
+        ("understeer gradient, vertical load", grad(i.understeer_gradient_vertical_load), ""),
+        ("critical speed", _g(i.critical_speed), "m/s" if i.critical_speed else "(no oversteer)"),
+        ("characteristic speed", _g(i.characteristic_speed),
+         "m/s" if i.characteristic_speed else "(no understeer)"),
+    ]
+    typer.echo(_table("Handling", rows) + "\n")
+    rows = [
+        ("total gear ratio", f"{i.gear_ratio:.2f}", "motor rad per wheel rad"),
+        ("electrical time constant L/R", f"{i.electrical_time_constant * 1e3:.4f}", "ms"),
+        ("mechanical time constant", f"{i.mechanical_time_constant * 1e3:.4f}", "ms"),
+        ("motor speed per volt", f"{i.motor_gain:.4g}", "rad/s/V"),
+        (f"no-load speed at {i.voltage_limit:g} V", f"{i.no_load_speed * 60 / (2 * math.pi):.0f}",
+         "rpm"),
+        ("max front-wheel steering rate", f"{i.max_steering_rate / DEG:.3f}", "deg/s"),
+        ("steering limit", f"{i.steering_limit / DEG:.1f}", "deg"),
+    ]
+    typer.echo(_table("Steering actuator", rows))
+
+
+@app.command()
+def model(
+    speed: Annotated[float, typer.Option("--speed", help="Longitudinal speed, m/s.")],
+    vehicle: VehicleOpt = None,
+    json_out: JsonOpt = False,
+) -> None:
+    """State space and transfer functions of the plant and actuator at one speed."""
+    with _user_errors():
+        setup = _load(vehicle)
+        p = setup.bicycle()
+        ss = dynamic_state_space(p, speed)
+        g_r = yaw_rate_tf(p, speed)
+        g_th = heading_tf(p, speed)
+        g_kin = kinematic_heading_tf(p.wheelbase, speed)
+        a = setup.actuator
+        full, reduced = motor_tf_full(a), motor_tf_reduced(a)
+    if json_out:
+        _print_json({
+            "speed": speed,
+            "state_space": ss.as_dict(),
+            "yaw_rate_tf": g_r.as_dict(),
+            "heading_tf": g_th.as_dict(),
+            "kinematic_heading_tf": g_kin.as_dict(),
+            "poles": ss.poles,
+            "zeros": g_r.zeros,
+            "actuator": {
+                "full_tf": full.as_dict(),
+                "reduced_tf": reduced.as_dict(),
+                "electrical_time_constant": a.electrical_time_constant,
+                "mechanical_time_constant": a.mechanical_time_constant,
+                "max_steering_rate": a.max_steering_rate,
+            },
+        })
+        return
+    A, B = ss.A, ss.B
+    typer.echo(f"vehicle: {setup.source}; speed {speed:g} m/s\n")
+    typer.echo("Dynamic bicycle model, states (v_y [m/s], r [rad/s]), input delta [rad]"
+               " (eq. 14, corrected)")
+    for k in range(2):
+        typer.echo(f"  [{A[k, 0]:12.6g} {A[k, 1]:12.6g}]   [{B[k, 0]:12.6g}]")
+    typer.echo(f"\n  yaw rate / delta  G_r(s)     = {_tf(g_r)}   (eq. 15)")
+    typer.echo(f"  heading / delta   G_theta(s) = {_tf(g_th)}   (eq. 16)")
+    typer.echo(f"  poles (eigenvalues of A): {_roots(ss.poles)}; heading adds a pole at 0")
+    typer.echo(f"  zero: {_roots(g_r.zeros)}")
+    typer.echo(f"  kinematic heading / delta = {_tf(g_kin)}   (eq. 26, V/l)\n")
+    typer.echo("Steering actuator, motor angle / voltage [rad/V]")
+    typer.echo(f"  full (with L)     = {_tf(full)}   (eq. 19, corrected)")
+    typer.echo(f"  reduced (L -> 0)  = {_tf(reduced)}   (eq. 20)")
+    typer.echo(f"  front wheel: divide by the gear ratio {a.gear_ratio:.2f}")
+    typer.echo(f"  electrical time constant {a.electrical_time_constant * 1e3:.4f} ms, "
+               f"mechanical {a.mechanical_time_constant * 1e3:.4f} ms, "
+               f"max steering rate {a.max_steering_rate / DEG:.3f} deg/s")
+
+
+def main(argv: list[str] | None = None) -> Any:
+    """Console entry point."""
+    run: Callable[..., Any] = app
+    return run(args=argv if argv is not None else sys.argv[1:], prog_name="headingctl")

@@ -1,0 +1,43 @@
+"""Shared fixtures and hypothesis strategies over physical ranges."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+from hypothesis import HealthCheck, settings
+from hypothesis import strategies as st
+
+from headingctl.paper import paper_setup
+from headingctl.params import BicycleParams
+
+settings.register_profile("ci", max_examples=60, deadline=None,
+                          suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+settings.register_profile("dev", max_examples=60, deadline=None,
+                          suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+settings.load_profile("ci" if os.environ.get("CI") else "dev")
+
+
+@pytest.fixture
+def paper():
+    """The built-in paper set-up."""
+    return paper_setup()
+
+
+@st.composite
+def bicycle_params(draw, *, oversteer: bool | None = None) -> BicycleParams:
+    """Passenger-car to small-truck figures: 300-3000 kg, 1.5-4 m wheelbase, 20-400 kN/rad/axle."""
+    m = draw(st.floats(300.0, 3000.0))
+    l = draw(st.floats(1.5, 4.0))
+    frac = draw(st.floats(0.3, 0.7))  # lf / l
+    lf, lr = frac * l, (1 - frac) * l
+    radius_of_gyration = draw(st.floats(0.35, 0.55)) * l
+    iz = m * radius_of_gyration**2
+    cf = draw(st.floats(2e4, 4e5))
+    cr = draw(st.floats(2e4, 4e5))
+    if oversteer is True and cf * lf <= cr * lr:
+        cf, cr = cr * lr / lf * 1.2, cr
+    if oversteer is False and cf * lf >= cr * lr:
+        cr = cf * lf / lr * 1.2
+    return BicycleParams(mass=m, yaw_inertia=iz, lf=lf, lr=lr,
+                         cornering_stiffness_front_axle=cf, cornering_stiffness_rear_axle=cr)
