@@ -43,8 +43,9 @@ app = typer.Typer(
 
 VehicleOpt = Annotated[
     Path | None,
+    # readable=False: the library reports an unreadable file itself, on one line
     typer.Option("--vehicle", help="Parameter file (TOML); the paper's vehicle if omitted.",
-                 show_default=False),
+                 show_default=False, readable=False),
 ]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print machine-readable JSON (SI units).")]
 

@@ -9,7 +9,6 @@ value and what is allowed (or the line and column of a TOML syntax error).
 from __future__ import annotations
 
 import difflib
-import math
 import tomllib
 from dataclasses import fields
 from pathlib import Path
@@ -18,6 +17,7 @@ from typing import Any
 from .errors import ParameterError, ParameterFileError
 from .params import (
     AGREEMENT_RTOL,
+    RATIO_SPEC,
     STIFFNESS_METHODS,
     Actuator,
     CornerMasses,
@@ -26,6 +26,7 @@ from .params import (
     Tires,
     Vehicle,
     check_number,
+    describe_range,
 )
 
 __all__ = ["TEMPLATE", "load_setup", "parse_setup", "template"]
@@ -75,13 +76,16 @@ class _Reader:
     def check_keys(self, section: str, table: dict[str, Any], valid: set[str]) -> None:
         for key in table:
             if key not in valid:
-                close = difflib.get_close_matches(key, sorted(valid), n=1, cutoff=0.5)
+                close = difflib.get_close_matches(key, sorted(valid), n=1, cutoff=0.6)
                 hint = f"; did you mean '{close[0]}'?" if close else ""
-                where = f"[{section}]" if section else "top level"
-                raise self.fail(f"{where} {key}",
-                                f"unknown key{hint} (valid: {', '.join(sorted(valid))})")
+                if section:
+                    raise self.fail(f"[{section}] {key}",
+                                    f"unknown key{hint} (valid: {', '.join(sorted(valid))})")
+                raise self.fail(f"[{key}]", f"unknown section{hint} "
+                                f"(valid: {', '.join(f'[{v}]' for v in sorted(valid))})")
 
-    def table(self, doc: dict[str, Any], section: str, *, required: bool) -> dict[str, Any] | None:
+    def table(self, doc: dict[str, Any], section: str, *, required: bool,
+              why: str = "") -> dict[str, Any] | None:
         node: Any = doc
         for part in section.split("."):
             node = node.get(part) if isinstance(node, dict) else None
@@ -89,7 +93,7 @@ class _Reader:
                 break
         if node is None:
             if required:
-                raise self.fail(f"[{section}]", "missing section")
+                raise self.fail(f"[{section}]", f"missing section{why}")
             return None
         if not isinstance(node, dict):
             raise self.fail(f"[{section}]", f"must be a table, got {node!r}")
@@ -97,11 +101,11 @@ class _Reader:
         return node
 
     def number(self, section: str, table: dict[str, Any], key: str,
-               spec: tuple[type, str], *, required: bool = True) -> float | None:
+               spec: tuple[type, str], *, required: bool = True, why: str = "") -> float | None:
         if key not in table:
             if required:
                 meta = _meta(*spec)
-                raise self.fail(f"[{section}] {key}", f"missing key ({meta['unit']})")
+                raise self.fail(f"[{section}] {key}", f"missing key ({meta['unit']}){why}")
             return None
         raw = table[key]
         meta = _meta(*spec)
@@ -117,10 +121,15 @@ class _Reader:
 
 
 def _show(raw: Any) -> str:
+    """A value as it would be written in TOML."""
     if isinstance(raw, bool):
         return "true" if raw else "false"
     if isinstance(raw, str):
         return f'"{raw}"'
+    if isinstance(raw, list):
+        return "[" + ", ".join(_show(v) for v in raw) + "]"
+    if isinstance(raw, dict):
+        return "{...}"
     return repr(raw)
 
 
@@ -200,14 +209,18 @@ def _parse_tires(r: _Reader, doc: dict[str, Any]) -> Tires:
             raise r.fail(f"[tires] {key}",
                          f'is used only with stiffness = "given" (here "{method}"); '
                          "drop it or change stiffness")
-    front = r.number(sec, t, "front_axle", _TIRE_KEYS["front_axle"], required=given)
-    rear = r.number(sec, t, "rear_axle", _TIRE_KEYS["rear_axle"], required=given)
-    ht = r.table(doc, "tires.hewson", required=method == "hewson")
+    why = ', needed with stiffness = "{}"'
+    front = r.number(sec, t, "front_axle", _TIRE_KEYS["front_axle"], required=given,
+                     why=why.format(method))
+    rear = r.number(sec, t, "rear_axle", _TIRE_KEYS["rear_axle"], required=given,
+                    why=why.format(method))
+    ht = r.table(doc, "tires.hewson", required=method == "hewson", why=why.format(method))
     hewson = None
     if ht is not None:
         vals = {k: r.number("tires.hewson", ht, k, spec) for k, spec in _HEWSON_KEYS.items()}
         hewson = HewsonTire(**vals)  # type: ignore[arg-type]
-    vt = r.table(doc, "tires.vertical_load", required=method == "vertical-load")
+    vt = r.table(doc, "tires.vertical_load", required=method == "vertical-load",
+                 why=why.format(method))
     coeff = None
     if vt is not None:
         coeff = r.number("tires.vertical_load", vt, "cornering_coefficient_per_deg",
@@ -225,12 +238,15 @@ def _parse_actuator(r: _Reader, doc: dict[str, Any]) -> Actuator:
     if gears is None:
         raise r.fail("[actuator] gear_ratios", "missing key (list of reduction stages, e.g. "
                      "[156.0, 1.47, 15.5])")
-    ok = isinstance(gears, list) and gears and all(
-        isinstance(g, int | float) and not isinstance(g, bool) and math.isfinite(g) and g > 0
-        for g in gears)
-    if not ok:
-        raise r.fail(f"[actuator] gear_ratios = {gears!r}",
-                     "must be a non-empty list of finite numbers > 0")
+    if not isinstance(gears, list) or not gears:
+        raise r.fail(f"[actuator] gear_ratios = {_show(gears)}",
+                     f"must be a non-empty list of numbers, each {describe_range(RATIO_SPEC)}")
+    for k, g in enumerate(gears):
+        try:
+            check_number(f"gear_ratios[{k}]", g, RATIO_SPEC, display=g)
+        except ParameterError as e:
+            raise r.fail(f"[actuator] gear_ratios[{k}] = {_show(g)}",
+                         f"must be {e.allowed}") from None
     return Actuator(gear_ratios=tuple(float(g) for g in gears), **vals)  # type: ignore[arg-type]
 
 
@@ -250,8 +266,12 @@ def load_setup(path: str | Path) -> Setup:
         raise ParameterFileError(str(p), "", "no such file") from None
     except IsADirectoryError:
         raise ParameterFileError(str(p), "", "is a directory, not a parameter file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise ParameterFileError(str(p), "", f"cannot be read ({e})") from None
+    except UnicodeDecodeError as e:
+        line = p.read_bytes()[: e.start].count(b"\n") + 1
+        raise ParameterFileError(str(p), f"line {line}",
+                                 "is not UTF-8 text (TOML files must be UTF-8)") from None
+    except OSError as e:
+        raise ParameterFileError(str(p), "", f"cannot be read ({e.strerror})") from None
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

@@ -417,7 +417,7 @@ class Actuator:
             raise ParameterError("Actuator.gear_ratios", self.gear_ratios,
                                  "a non-empty tuple of numbers > 0")
         for k, g in enumerate(self.gear_ratios):
-            check_number(f"Actuator.gear_ratios[{k}]", g, {**_RATIO_SPEC})
+            check_number(f"Actuator.gear_ratios[{k}]", g, {**RATIO_SPEC})
 
     @property
     def gear_ratio(self) -> float:
@@ -463,7 +463,7 @@ class Actuator:
         return self.no_load_speed / self.gear_ratio
 
 
-_RATIO_SPEC = {"unit": "-", "gt": 0, "ge": None, "lt": None, "le": 1e6, "scale": 1.0}
+RATIO_SPEC = {"unit": "-", "gt": 0, "ge": None, "lt": None, "le": 1e6, "scale": 1.0}
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -1,0 +1,546 @@
+"""Bad input is refused with one clear line, by the library and by the CLI.
+
+Every bad parameter file here is the paper's example file
+(``examples/paper-vehicle.toml``) with exactly one thing changed. For each,
+the library must raise :class:`~headingctl.errors.ParameterFileError` naming
+the file, the key, the value and what is allowed, and
+``headingctl identify --vehicle FILE`` must exit 2 with exactly one
+``error: `` line on stderr and no traceback.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import math
+import os
+import re
+import stat
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from headingctl.cli import app
+from headingctl.errors import CriticalSpeedWarning, ParameterError, ParameterFileError
+from headingctl.models import critical_speed, dynamic_state_space
+from headingctl.paper import CORNER_MASSES, paper_setup
+from headingctl.paramfile import load_setup
+from headingctl.params import Setup
+from headingctl.units import DEG
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+PAPER_TEXT = (EXAMPLES / "paper-vehicle.toml").read_text(encoding="utf-8")
+CORNER_TEXT = (EXAMPLES / "paper-vehicle-corner-masses.toml").read_text(encoding="utf-8")
+
+# Recent Click keeps stderr apart by default; older Click needs mix_stderr=False.
+_RUNNER_KWARGS = (
+    {"mix_stderr": False}
+    if "mix_stderr" in inspect.signature(CliRunner.__init__).parameters
+    else {}
+)
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def edited(old: str, new: str, *, base: str = PAPER_TEXT) -> str:
+    """``base`` with the one occurrence of ``old`` replaced by ``new``."""
+    assert base.count(old) == 1, f"{old!r} occurs {base.count(old)} times in the base file"
+    return base.replace(old, new)
+
+
+def with_value(key: str, value: str, *, base: str = PAPER_TEXT) -> str:
+    """``base`` with the (uncommented) line ``key = ...`` set to ``key = value``."""
+    pattern = re.compile(rf'^{re.escape(key)} = (\[[^\]]*\]|"[^"]*"|\S+)', re.MULTILINE)
+    assert len(pattern.findall(base)) == 1, f"no unique line for {key!r}"
+    return pattern.sub(lambda _: f"{key} = {value}", base)
+
+
+def without_lines(*keys: str, base: str = PAPER_TEXT) -> str:
+    """``base`` without the (uncommented) lines that set ``keys``."""
+    out = base
+    for key in keys:
+        out, n = re.subn(rf"^{re.escape(key)} = [^\n]*\n", "", out, flags=re.MULTILINE)
+        assert n == 1, f"no unique line for {key!r}"
+    return out
+
+
+def without_section(name: str, *, base: str = PAPER_TEXT) -> str:
+    """``base`` without the table ``[name]`` (its header and its lines)."""
+    pattern = re.compile(rf"^\[{re.escape(name)}\][^\n]*\n(?:(?!\[)[^\n]*\n)*", re.MULTILINE)
+    out, n = pattern.subn("", base)
+    assert n == 1, f"no section [{name}]"
+    return out
+
+
+def uncommented(*keys: str, base: str = PAPER_TEXT) -> str:
+    """``base`` with the commented-out lines ``# key ...`` made active."""
+    out = base
+    for key in keys:
+        out, n = re.subn(rf"^# ({re.escape(key)})(?=[ =])", r"\1", out, flags=re.MULTILINE)
+        assert n == 1, f"no unique commented line for {key!r}"
+    return out
+
+
+def write(tmp_path: Path, text: str, name: str = "vehicle.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def invoke(args: list[str]):
+    return CliRunner(**_RUNNER_KWARGS).invoke(app, args)
+
+
+def assert_cli_error(args: list[str], *fragments: str) -> str:
+    """The CLI exits 2 with exactly one ``error: `` line on stderr; returns that line."""
+    result = invoke(args)
+    everything = result.output + result.stdout + result.stderr
+    assert "Traceback" not in everything
+    assert result.exit_code == 2, everything
+    assert isinstance(result.exception, SystemExit), repr(result.exception)
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1, lines
+    assert lines[0].startswith("error: "), lines
+    assert result.stdout == ""
+    for fragment in fragments:
+        assert fragment in lines[0]
+    return lines[0]
+
+
+def assert_cli_ok(args: list[str]) -> list[str]:
+    """The CLI exits 0 without errors or a traceback; returns the stderr lines."""
+    result = invoke(args)
+    everything = result.output + result.stdout + result.stderr
+    assert "Traceback" not in everything
+    assert result.exit_code == 0, everything
+    assert result.exception is None
+    lines = result.stderr.splitlines()
+    assert not [line for line in lines if line.startswith("error: ")]
+    return lines
+
+
+def assert_rejected(path: Path, *fragments: str) -> str:
+    """Library and CLI both refuse ``path``; the message names the file and ``fragments``."""
+    with pytest.raises(ParameterFileError) as info:
+        load_setup(path)
+    message = str(info.value)
+    assert info.value.path == str(path)
+    assert message.startswith(f"{path}: "), message
+    assert "\n" not in message
+    for fragment in fragments:
+        assert fragment in message, f"{fragment!r} not in {message!r}"
+    line = assert_cli_error(["identify", "--vehicle", str(path)])
+    assert line == f"error: {message}"
+    return message
+
+
+def assert_accepted(path: Path) -> Setup:
+    """Library loads ``path`` and ``headingctl identify`` runs on it cleanly."""
+    setup = load_setup(path)
+    assert setup.source == str(path)
+    assert assert_cli_ok(["identify", "--vehicle", str(path)]) == []
+    return setup
+
+
+# ------------------------------------------------------------- the example files load
+
+
+def test_paper_example_file_equals_builtin_paper_setup() -> None:
+    loaded = load_setup(EXAMPLES / "paper-vehicle.toml")
+    builtin = paper_setup()
+    assert loaded.source == str(EXAMPLES / "paper-vehicle.toml")
+    assert dataclasses.replace(loaded, source=builtin.source) == builtin
+
+
+def test_corner_mass_example_file_loads_with_corner_masses() -> None:
+    loaded = load_setup(EXAMPLES / "paper-vehicle-corner-masses.toml")
+    assert loaded.corner_masses == CORNER_MASSES
+    assert loaded.vehicle.mass == pytest.approx(924.0)
+    assert loaded.vehicle.wheelbase == pytest.approx(1.93)
+
+
+@pytest.mark.parametrize("method", ["vertical-load", "given"])
+def test_other_stiffness_methods_are_valid_baselines(tmp_path: Path, method: str) -> None:
+    text = with_value("stiffness", f'"{method}"')
+    if method == "given":
+        text = uncommented("front_axle", "rear_axle", base=text)
+    setup = assert_accepted(write(tmp_path, text))
+    assert setup.tires.method == method
+
+
+# ------------------------------------------- 1. non-positive, NaN and infinite values
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "shown", "allowed"),
+    [
+        ("mass", "-1", "[vehicle] mass = -1", "a finite number > 0 kg"),
+        ("lf", "0", "[vehicle] lf = 0", "a finite number > 0 m"),
+        ("lr", "-0.62", "[vehicle] lr = -0.62", "a finite number > 0 m"),
+        ("yaw_inertia", "-inf", "[vehicle] yaw_inertia = -inf", "a finite number > 0 kg m^2"),
+        ("belt_thickness", "0.0", "[tires.hewson] belt_thickness = 0.0",
+         "a finite number in (0, 0.1) m"),
+        ("belt_compression_modulus", "nan", "[tires.hewson] belt_compression_modulus = nan",
+         "a finite number > 0 N/m^2"),
+        ("wheel_radius", "inf", "[tires.hewson] wheel_radius = inf",
+         "a finite number in (0, 2) m"),
+        ("cornering_coefficient_per_deg", "-0.3",
+         "[tires.vertical_load] cornering_coefficient_per_deg = -0.3",
+         "a finite number in (0, 5] 1/deg"),
+        ("resistance", "nan", "[actuator] resistance = nan", "a finite number > 0 ohm"),
+        ("inductance", "inf", "[actuator] inductance = inf", "a finite number > 0 H"),
+        ("torque_constant", "0", "[actuator] torque_constant = 0", "a finite number > 0 N m/A"),
+        ("viscous_friction", "-1e-6", "[actuator] viscous_friction = -1e-06",
+         "a finite number >= 0 N m s/rad"),
+        ("voltage_limit", "0", "[actuator] voltage_limit = 0", "a finite number in (0, 1000] V"),
+    ],
+)
+def test_non_positive_nan_or_infinite_value_is_refused(
+    tmp_path: Path, key: str, value: str, shown: str, allowed: str
+) -> None:
+    path = write(tmp_path, with_value(key, value))
+    assert_rejected(path, shown, f"must be {allowed}")
+
+
+def test_non_positive_corner_mass_is_refused(tmp_path: Path) -> None:
+    path = write(tmp_path, with_value("front_left", "0", base=CORNER_TEXT))
+    assert_rejected(path, "[vehicle.corner_masses] front_left = 0",
+                    "must be a finite number > 0 kg")
+
+
+def test_zero_viscous_friction_is_allowed(tmp_path: Path) -> None:
+    setup = assert_accepted(write(tmp_path, with_value("viscous_friction", "0")))
+    assert setup.actuator.viscous_friction == 0.0
+
+
+# ----------------------------------------------- 2. strings or booleans for numbers
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "shown", "allowed"),
+    [
+        ("mass", '"heavy"', '[vehicle] mass = "heavy"', "must be a finite number > 0 kg"),
+        ("yaw_inertia", '"748"', '[vehicle] yaw_inertia = "748"',
+         "must be a finite number > 0 kg m^2"),
+        ("resistance", "true", "[actuator] resistance = true", "must be a finite number > 0 ohm"),
+        ("sidewall_deflection", "false", "[tires.hewson] sidewall_deflection = false",
+         "must be a finite number in (0, 1)"),
+        ("gear_ratios", '[156, "x"]', '[actuator] gear_ratios[1] = "x"',
+         "must be a finite number in (0, 1e+06]"),
+        ("gear_ratios", "[]", "[actuator] gear_ratios = []",
+         "must be a non-empty list of numbers, each a finite number in (0, 1e+06]"),
+    ],
+)
+def test_string_or_boolean_where_a_number_belongs_is_refused(
+    tmp_path: Path, key: str, value: str, shown: str, allowed: str
+) -> None:
+    path = write(tmp_path, with_value(key, value))
+    assert_rejected(path, shown, allowed)
+
+
+def test_gear_ratio_above_limit_is_refused_naming_the_file(tmp_path: Path) -> None:
+    path = write(tmp_path, with_value("gear_ratios", "[156.0, 1.47, 1e7]"))
+    assert_rejected(path, "[actuator] gear_ratios[2] = 10000000.0", "1e+06")
+
+
+# ------------------------------------------------------ 3. unknown keys and sections
+
+
+@pytest.mark.parametrize(
+    ("text", "where", "hint"),
+    [
+        (edited("mass = 924.0", "mas = 924"), "[vehicle] mas: unknown key",
+         "did you mean 'mass'?"),
+        (edited("[vehicle]\n", "[vehicel]\n"), "[vehicel]: unknown section",
+         "did you mean 'vehicle'?"),
+        (edited("belt_width = 0.205", "belt_widht = 0.205"),
+         "[tires.hewson] belt_widht: unknown key", "did you mean 'belt_width'?"),
+        (edited("resistance = 0.317", "resistence = 0.317"),
+         "[actuator] resistence: unknown key", "did you mean 'resistance'?"),
+        (edited("tires_per_axle = 2", "tyres_per_axle = 2"),
+         "[tires] tyres_per_axle: unknown key", "did you mean 'tires_per_axle'?"),
+    ],
+    ids=["vehicle-mas", "section-vehicel", "hewson-belt_widht", "actuator-resistence",
+         "tires-tyres_per_axle"],
+)
+def test_unknown_key_is_refused_with_closest_valid_key(
+    tmp_path: Path, text: str, where: str, hint: str
+) -> None:
+    message = assert_rejected(write(tmp_path, text), where, hint)
+    assert "(valid: " in message
+
+
+def test_unknown_key_without_close_match_lists_valid_keys(tmp_path: Path) -> None:
+    path = write(tmp_path, edited("[vehicle]\n", '[vehicle]\ndriver = "Ann"\n'))
+    message = assert_rejected(
+        path, "[vehicle] driver: unknown key",
+        "(valid: corner_masses, lf, lr, mass, wheelbase, yaw_inertia)",
+    )
+    assert "did you mean" not in message
+
+
+# --------------------------------------------------------- 4. wheelbase against lf + lr
+
+
+@pytest.mark.parametrize("wheelbase", ["2.5", "1.94", "1.5"])
+def test_wheelbase_disagreeing_with_lf_plus_lr_is_refused(tmp_path: Path, wheelbase: str) -> None:
+    path = write(tmp_path, edited("# wheelbase = 1.93", f"wheelbase = {wheelbase}"))
+    assert_rejected(
+        path, f"[vehicle] wheelbase = {float(wheelbase):g}",
+        "disagrees with lf + lr = 1.93 m by more than 0.5%",
+    )
+
+
+@pytest.mark.parametrize("wheelbase", ["1.93", "1.925", "1.935"])
+def test_wheelbase_within_half_a_percent_of_lf_plus_lr_is_accepted(
+    tmp_path: Path, wheelbase: str
+) -> None:
+    path = write(tmp_path, edited("# wheelbase = 1.93", f"wheelbase = {wheelbase}"))
+    setup = assert_accepted(path)
+    assert setup.vehicle.wheelbase == pytest.approx(1.93)
+
+
+# ------------------------------------------------------ 5. corner masses against mass
+
+
+def test_mass_disagreeing_with_corner_masses_is_refused(tmp_path: Path) -> None:
+    path = write(tmp_path, with_value("mass", "1000.0", base=CORNER_TEXT))
+    assert_rejected(
+        path, "[vehicle] mass = 1000",
+        "disagrees with the corner masses, which sum to 924 kg (allowed difference 0.5%)",
+    )
+
+
+def test_mass_within_half_a_percent_of_corner_masses_is_accepted(tmp_path: Path) -> None:
+    setup = assert_accepted(write(tmp_path, with_value("mass", "926.0", base=CORNER_TEXT)))
+    assert setup.vehicle.mass == pytest.approx(924.0)
+
+
+# ------------------------------------------------------- 6. both or neither alternative
+
+
+def test_lf_lr_together_with_corner_masses_is_refused(tmp_path: Path) -> None:
+    text = uncommented("[vehicle.corner_masses]", "front_left", "front_right", "rear_left",
+                       "rear_right")
+    assert_rejected(
+        write(tmp_path, text), "[vehicle]: give either lf and lr",
+        "or [vehicle.corner_masses] (with wheelbase), not both",
+    )
+
+
+def test_neither_lf_lr_nor_corner_masses_is_refused(tmp_path: Path) -> None:
+    assert_rejected(
+        write(tmp_path, without_lines("lf", "lr")), "[vehicle]: give either lf and lr",
+        "or [vehicle.corner_masses] (with wheelbase); neither is there",
+    )
+
+
+def test_given_stiffness_without_axle_stiffnesses_is_refused(tmp_path: Path) -> None:
+    assert_rejected(
+        write(tmp_path, with_value("stiffness", '"given"')),
+        '[tires] front_axle: missing key (N/rad), needed with stiffness = "given"',
+    )
+
+
+def test_given_stiffness_with_front_axle_only_is_refused(tmp_path: Path) -> None:
+    text = uncommented("front_axle", base=with_value("stiffness", '"given"'))
+    assert_rejected(write(tmp_path, text),
+                    '[tires] rear_axle: missing key (N/rad), needed with stiffness = "given"')
+
+
+def test_front_axle_with_hewson_stiffness_is_refused(tmp_path: Path) -> None:
+    assert_rejected(
+        write(tmp_path, uncommented("front_axle")),
+        '[tires] front_axle: is used only with stiffness = "given" (here "hewson")',
+    )
+
+
+def test_hewson_stiffness_without_hewson_section_is_refused(tmp_path: Path) -> None:
+    assert_rejected(write(tmp_path, without_section("tires.hewson")),
+                    '[tires.hewson]: missing section, needed with stiffness = "hewson"')
+
+
+def test_vertical_load_stiffness_without_its_section_is_refused(tmp_path: Path) -> None:
+    base = with_value("stiffness", '"vertical-load"')
+    assert_rejected(write(tmp_path, without_section("tires.vertical_load", base=base)),
+                    "[tires.vertical_load]: missing section, "
+                    'needed with stiffness = "vertical-load"')
+
+
+@pytest.mark.parametrize(
+    ("text", "shown"),
+    [
+        (with_value("stiffness", '"magic"'), '[tires] stiffness = "magic"'),
+        (with_value("stiffness", '"Hewson"'), '[tires] stiffness = "Hewson"'),
+        (with_value("stiffness", "1"), "[tires] stiffness = 1"),
+        (without_lines("stiffness"), "[tires] stiffness = missing"),
+    ],
+    ids=["magic", "capitalised", "number", "missing"],
+)
+def test_unknown_stiffness_method_is_refused(tmp_path: Path, text: str, shown: str) -> None:
+    assert_rejected(write(tmp_path, text), shown,
+                    'must be one of "hewson", "vertical-load", "given"')
+
+
+# ----------------------------------------------- 7. Hewson inputs outside its domain
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "allowed"),
+    [
+        ("sidewall_deflection", "1.2", "a finite number in (0, 1)"),
+        ("sidewall_deflection", "1.0", "a finite number in (0, 1)"),
+        ("sidewall_deflection", "0", "a finite number in (0, 1)"),
+        ("aspect_ratio", "0", "a finite number in (0, 1.5]"),
+        ("aspect_ratio", "2.0", "a finite number in (0, 1.5]"),
+        ("belt_width", "-0.205", "a finite number in (0, 1) m"),
+    ],
+)
+def test_hewson_input_outside_formula_domain_is_refused(
+    tmp_path: Path, key: str, value: str, allowed: str
+) -> None:
+    path = write(tmp_path, with_value(key, value))
+    assert_rejected(path, f"[tires.hewson] {key} = {value}", f"must be {allowed}")
+
+
+# ---------------------------------------------------- 8. steering limit in (0°, 90°)
+
+
+@pytest.mark.parametrize("limit", ["0", "90", "90.0", "120", "-5"])
+def test_steering_limit_outside_zero_to_ninety_degrees_is_refused(
+    tmp_path: Path, limit: str
+) -> None:
+    path = write(tmp_path, with_value("steering_limit_deg", limit))
+    assert_rejected(path, f"[actuator] steering_limit_deg = {limit}",
+                    "must be a finite number in (0, 90) deg")
+
+
+@pytest.mark.parametrize("limit", [89.9, 0.1])
+def test_steering_limit_just_inside_range_is_accepted(tmp_path: Path, limit: float) -> None:
+    setup = assert_accepted(write(tmp_path, with_value("steering_limit_deg", str(limit))))
+    assert setup.actuator.steering_limit == pytest.approx(limit * DEG)
+
+
+# ---------------------------------------------------- 9. speed <= 0, dynamic model
+
+
+@pytest.mark.parametrize("speed", ["0", "-3", "nan", "inf"])
+def test_model_command_refuses_non_positive_or_non_finite_speed(speed: str) -> None:
+    line = assert_cli_error(["model", "--speed", speed], "speed = ")
+    assert "must be a finite number > 0 m/s" in line
+
+
+@pytest.mark.parametrize("speed", [0.0, -3.0, math.nan, math.inf])
+def test_dynamic_model_refuses_non_positive_or_non_finite_speed(speed: float) -> None:
+    with pytest.raises(ParameterError, match=r"speed = .*must be a finite number > 0 m/s") as info:
+        dynamic_state_space(paper_setup().bicycle(), speed)
+    assert info.value.field == "speed"
+
+
+# ---------------------------------------------------- 10. files that cannot be read
+
+
+def test_missing_file_is_refused(tmp_path: Path) -> None:
+    assert_rejected(tmp_path / "no-such-vehicle.toml", "no such file")
+
+
+def test_directory_given_as_file_is_refused(tmp_path: Path) -> None:
+    assert_rejected(tmp_path, "is a directory, not a parameter file")
+
+
+@pytest.fixture
+def unreadable_file(tmp_path: Path):
+    """A copy of the paper's file with mode 000; skipped where that stays readable."""
+    path = write(tmp_path, PAPER_TEXT)
+    path.chmod(0)
+    try:
+        if os.access(path, os.R_OK):
+            pytest.skip("file stays readable after chmod 000 (running as root?)")
+        yield path
+    finally:
+        path.chmod(stat.S_IRUSR | stat.S_IWUSR)
+
+
+def test_unreadable_file_is_refused_by_the_library(unreadable_file: Path) -> None:
+    with pytest.raises(ParameterFileError) as info:
+        load_setup(unreadable_file)
+    message = str(info.value)
+    assert message.startswith(f"{unreadable_file}: cannot be read (")
+    assert "Permission denied" in message
+
+
+def test_unreadable_file_is_refused_by_the_cli_with_one_line(unreadable_file: Path) -> None:
+    assert_cli_error(["identify", "--vehicle", str(unreadable_file)],
+                     f"error: {unreadable_file}: cannot be read (")
+
+
+def test_file_that_is_not_utf8_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "latin1.toml"
+    text = edited("# front-wheel angle limit", "# front-wheel angle limit, 35°")
+    path.write_bytes(text.encode("latin-1"))
+    line = text[: text.index("35°")].count("\n") + 1
+    assert_rejected(path, f"line {line}", "is not UTF-8 text")
+
+
+# ------------------------------------------------------------- 11. malformed TOML
+
+
+@pytest.mark.parametrize(
+    "broken_line",
+    ["lf = ", "lf 1.31", "lf = 1.31 m", "lf = = 1.31"],
+)
+def test_malformed_toml_on_fifth_line_reports_line_and_column(
+    tmp_path: Path, broken_line: str
+) -> None:
+    assert PAPER_TEXT.splitlines()[4].startswith("lf = 1.31 ")
+    path = write(tmp_path, edited("lf = 1.31                 # m, CG to front axle", broken_line))
+    message = assert_rejected(path, "malformed TOML: ", "(at line 5, column ")
+    assert re.search(r"\(at line 5, column \d+\)$", message)
+
+
+def test_malformed_toml_reports_the_line_of_an_unterminated_string(tmp_path: Path) -> None:
+    text = edited('stiffness = "hewson" ', 'stiffness = "hewson ')
+    line = 1 + text.splitlines().index(
+        next(x for x in text.splitlines() if x.startswith('stiffness = "hewson ')))
+    assert_rejected(write(tmp_path, text), "malformed TOML: ", f"(at line {line}, column ")
+
+
+def test_duplicate_key_is_refused_with_its_line(tmp_path: Path) -> None:
+    text = edited("mass = 924.0 ", "mass = 924.0\nmass = 900.0 ")
+    assert_rejected(write(tmp_path, text), "malformed TOML: ", "(at line 8, column ")
+
+
+# ---------------------------------------------------- 12. at or above critical speed
+
+
+def test_paper_vehicle_critical_speed_is_about_27_83() -> None:
+    vc = critical_speed(paper_setup().bicycle())
+    assert vc == pytest.approx(27.83, abs=0.01)
+
+
+@pytest.mark.parametrize("speed", [30.0, "critical"])
+def test_speed_at_or_above_critical_speed_warns(speed: float | str) -> None:
+    p = paper_setup().bicycle()
+    v = critical_speed(p) if speed == "critical" else speed
+    assert isinstance(v, float)
+    with pytest.warns(CriticalSpeedWarning, match=r"at or above the critical speed 27\.83 m/s"):
+        dynamic_state_space(p, v)
+
+
+def test_speed_below_critical_speed_does_not_warn() -> None:
+    # pytest turns every warning into an error (filterwarnings = error).
+    dynamic_state_space(paper_setup().bicycle(), 27.0)
+
+
+def test_model_command_above_critical_speed_prints_one_warning_and_succeeds() -> None:
+    lines = assert_cli_ok(["model", "--speed", "30"])
+    warnings_ = [line for line in lines if line.startswith("warning: ")]
+    assert len(warnings_) == 1, lines
+    assert "critical speed" in warnings_[0]
+    assert "27.83 m/s" in warnings_[0]
+
+
+def test_model_command_below_critical_speed_prints_no_warning() -> None:
+    assert assert_cli_ok(["model", "--speed", "20"]) == []
