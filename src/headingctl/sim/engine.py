@@ -1,0 +1,313 @@
+"""Single-scenario simulation of the closed heading loop.
+
+:func:`simulate` takes a :class:`Scenario` (set-up, speed, plant and actuator
+kinds, controller, reference, horizon, time semantics) and returns one
+:class:`SimulationResult`. The stepping is exact for the piecewise-linear
+loop (see :mod:`headingctl.sim.kernels`): no explicit small-step integrator
+is involved, which is what the stiff motor (τ_e ≈ 0.26 ms) calls for.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.linalg import expm
+
+from ..control.loop import Controller, LoopModel, assemble
+from ..errors import HeadingctlError, ParameterError
+from ..params import Setup
+from ..units import DEG
+from . import kernels
+from .reference import Reference
+
+__all__ = ["MAX_STEPS", "Scenario", "SimulationResult", "simulate", "zoh"]
+
+#: Largest number of output steps one run may take.
+MAX_STEPS = 10_000_000
+#: Ladder depth: switching instants are resolved to step / 2^LADDER_DEPTH.
+LADDER_DEPTH = 30
+#: Mode switches resolved inside one step before the rest of it is taken whole.
+MAX_SWITCHES_PER_STEP = 16
+
+
+def _default_reference() -> Reference:
+    return Reference.step(20.0 * DEG)
+
+
+def _finite_positive(name: str, value: Any, unit: str) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) \
+            or value <= 0:
+        raise ParameterError(name, value, f"a finite number > 0 {unit}")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Scenario:
+    """Everything that defines one closed-loop run.
+
+    Attributes
+    ----------
+    setup : Setup
+    speed : float [m/s]
+    controller : Controller
+        e.g. :class:`~headingctl.control.CascadedP`.
+    plant : {"dynamic", "kinematic"}
+    actuator : {"motor", "ideal"}
+    reference : Reference
+        Default: a 20° heading step.
+    duration : float [s]
+    step : float [s]
+        Output resolution (and the engine's step). With a digital
+        controller it is shortened, if needed, to divide the sample period.
+    sample_rate : float [Hz], optional
+        ``None``: continuous controller (the paper's Simulink model);
+        otherwise a digital controller with zero-order hold at this rate.
+    """
+
+    setup: Setup
+    speed: float
+    controller: Controller
+    plant: str = "dynamic"
+    actuator: str = "motor"
+    reference: Reference = field(default_factory=_default_reference)
+    duration: float = 5.0
+    step: float = 1e-3
+    sample_rate: float | None = None
+
+    def __post_init__(self) -> None:
+        _finite_positive("duration", self.duration, "s")
+        _finite_positive("step", self.step, "s")
+        if self.sample_rate is not None:
+            _finite_positive("sample_rate", self.sample_rate, "Hz")
+        if self.plant == "dynamic":
+            _finite_positive("speed", self.speed, "m/s for the dynamic model")
+        elif isinstance(self.speed, bool) or not isinstance(self.speed, int | float) \
+                or not math.isfinite(self.speed) or self.speed < 0:
+            raise ParameterError("speed", self.speed, "a finite number >= 0 m/s")
+        n = self.grid()[1]
+        if n > MAX_STEPS:
+            raise ParameterError("duration / step", n,
+                                 f"at most {MAX_STEPS:.0e} steps (raise the step or shorten the run)")
+
+    def grid(self) -> tuple[float, int, int]:
+        """(h, number of steps, steps per controller sample) of the output grid."""
+        h, nsub = self.step, 1
+        if self.sample_rate is not None:
+            ts = 1.0 / self.sample_rate
+            nsub = max(1, math.ceil(ts / self.step - 1e-9))
+            h = ts / nsub
+        ratio = self.duration / h
+        n = round(ratio) if abs(ratio - round(ratio)) < 1e-9 * max(ratio, 1.0) else math.ceil(ratio)
+        return h, int(n), nsub
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SimulationResult:
+    """Signals of one run on the output grid, SI units.
+
+    Attributes
+    ----------
+    time : ndarray [s]
+    reference, heading : ndarray [rad]
+    yaw_rate : ndarray [rad/s]
+    lateral_velocity : ndarray [m/s]
+    steering_command : ndarray [rad]
+        The outer loop's (limited) output δ_c.
+    steering_angle : ndarray [rad]
+        Front-wheel angle δ.
+    steering_rate : ndarray [rad/s]
+        dδ/dt where δ is continuous; see ``steering_jumps``.
+    lateral_acceleration : ndarray [m/s^2]
+        a_y = v̇_y + V r.
+    motor_voltage, motor_current, motor_angle : ndarray or None [V, A, rad]
+        ``None`` with the ideal actuator.
+    steering_limited : ndarray of bool
+        The steering command was at ±δ_max.
+    voltage_limited : ndarray of bool or None
+        The voltage was at ±V_max (motor only).
+    steering_jumps : bool
+        The steering angle jumps (ideal actuator: at a step, or at every
+        sample of a digital controller), so its peak rate is unbounded.
+    semantics : {"continuous", "digital"}
+    step : float [s]
+    sample_period : float or None [s]
+    switches : int
+        Mode switches (limits engaging or releasing) resolved by the engine.
+    scenario : Scenario
+    """
+
+    time: np.ndarray
+    reference: np.ndarray
+    heading: np.ndarray
+    yaw_rate: np.ndarray
+    lateral_velocity: np.ndarray
+    steering_command: np.ndarray
+    steering_angle: np.ndarray
+    steering_rate: np.ndarray
+    lateral_acceleration: np.ndarray
+    motor_voltage: np.ndarray | None
+    motor_current: np.ndarray | None
+    motor_angle: np.ndarray | None
+    steering_limited: np.ndarray
+    voltage_limited: np.ndarray | None
+    steering_jumps: bool
+    semantics: str
+    step: float
+    sample_period: float | None
+    switches: int
+    scenario: Scenario
+
+    def __post_init__(self) -> None:
+        for name in ("time", "reference", "heading", "yaw_rate", "lateral_velocity",
+                     "steering_command", "steering_angle", "steering_rate",
+                     "lateral_acceleration", "motor_voltage", "motor_current", "motor_angle",
+                     "steering_limited", "voltage_limited"):
+            a = getattr(self, name)
+            if a is not None:
+                a.setflags(write=False)
+
+    #: Signal names and units written by :meth:`to_csv`.
+    CSV_COLUMNS: tuple[tuple[str, str], ...] = (
+        ("time", "s"), ("reference", "rad"), ("heading", "rad"), ("yaw_rate", "rad/s"),
+        ("lateral_velocity", "m/s"), ("steering_command", "rad"), ("steering_angle", "rad"),
+        ("steering_rate", "rad/s"), ("lateral_acceleration", "m/s^2"), ("motor_voltage", "V"),
+        ("motor_current", "A"), ("motor_angle", "rad"), ("steering_limited", "bool"),
+        ("voltage_limited", "bool"),
+    )
+
+    def to_csv(self, path: str | Path, *, overwrite: bool = False) -> Path:
+        """Write every signal as CSV (SI units; the unit is in each column name).
+
+        Refuses to replace an existing file unless ``overwrite``.
+        """
+        p = Path(path)
+        if p.exists() and not overwrite:
+            raise HeadingctlError(f"{p}: exists; not overwritten (choose another name or "
+                                  "allow overwriting)")
+        cols = [(f"{name}_{unit.replace('/', '_per_').replace('^2', '2')}", getattr(self, name))
+                for name, unit in self.CSV_COLUMNS if getattr(self, name) is not None]
+        with p.open("w", newline="", encoding="utf-8") as fh:
+            w = csv.writer(fh)
+            w.writerow([c[0] for c in cols])
+            data = np.column_stack([np.asarray(c[1], dtype=float) for c in cols])
+            w.writerows(data.tolist())
+        return p
+
+
+def zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation: Φ = e^{A h}, Γ = ∫₀ʰ e^{A s} ds B.
+
+    Both come from one matrix exponential of the augmented matrix
+    [[A, B], [0, 0]] h, whose top blocks are [Φ, Γ] (Van Loan).
+    """
+    n, m = B.shape
+    big = np.zeros((n + m, n + m))
+    big[:n, :n], big[:n, n:] = A, B
+    E = expm(big * h)
+    return E[:n, :n], E[:n, n:]
+
+
+def _mode_matrices(loop: LoopModel) -> np.ndarray:
+    K = loop.W.shape[0]
+    mats = []
+    for code in range(3**K):
+        signs = tuple((code // 3**k) % 3 - 1 for k in range(K))
+        mats.append(loop.mode_matrix(signs))
+    return np.array(mats)
+
+
+def _digit(codes: np.ndarray, k: int) -> np.ndarray:
+    return (codes // 3**k) % 3
+
+
+def simulate(scenario: Scenario) -> SimulationResult:
+    """Simulate one closed-loop scenario.
+
+    Examples
+    --------
+    >>> from headingctl.paper import paper_setup
+    >>> from headingctl.control import CascadedP, inner_gain_critical
+    >>> s = paper_setup()
+    >>> c = CascadedP(kp=0.8, inner_gain=inner_gain_critical(s.actuator))
+    >>> r = simulate(Scenario(setup=s, speed=4.0, controller=c))
+    >>> r.time[-1]
+    5.0
+    """
+    s = scenario
+    loop = assemble(s.setup, speed=s.speed, controller=s.controller, plant=s.plant,
+                    actuator=s.actuator)
+    lay = loop.layout
+    h, nsteps, nsub = s.grid()
+    t = np.arange(nsteps + 1) * h
+    r_grid = s.reference.sample(t)
+    n, K = loop.A.shape[0], loop.W.shape[0]
+    z0 = np.zeros(n)
+    z0[lay.index("one")] = 1.0
+    Z = np.empty((nsteps + 1, n))
+    Q = np.empty((nsteps + 1, K))
+    codes = np.empty(nsteps + 1, dtype=np.int64)
+    i_ref, i_rate = lay.index("reference"), lay.index("reference_rate")
+    W, Cq, lim = (np.ascontiguousarray(x) for x in (loop.W, loop.Cq, loop.limits))
+    if s.sample_rate is None:
+        switches = kernels.run_continuous(_mode_matrices(loop), W, Cq, lim, z0, r_grid, h,
+                                          LADDER_DEPTH, i_ref, i_rate, MAX_SWITCHES_PER_STEP,
+                                          Z, Q, codes)
+    else:
+        Phi, Gam = zoh(loop.A, loop.Bq, h)
+        switches = kernels.run_digital(np.ascontiguousarray(Phi), np.ascontiguousarray(Gam),
+                                       W, Cq, lim, z0, r_grid, h, nsub, i_ref, i_rate,
+                                       Z, Q, codes)
+    return _result(s, loop, t, Z, Q, codes, h, nsub, int(switches))
+
+
+def _result(s: Scenario, loop: LoopModel, t: np.ndarray, Z: np.ndarray, Q: np.ndarray,
+            codes: np.ndarray, h: float, nsub: int, switches: int) -> SimulationResult:
+    lay = loop.layout
+    ix = lay.index
+    K = loop.W.shape[0]
+    digital = s.sample_rate is not None
+    Zdot = Z @ loop.A.T + Q @ loop.Bq.T  # ż = A z + B_q q holds in both semantics
+    motor = lay.actuator == "motor"
+    if motor:
+        delta = Z[:, ix("motor_angle")] / lay.gear_ratio
+        delta_rate = Z[:, ix("motor_speed")] / lay.gear_ratio
+        jumps = False
+    else:
+        delta = Q[:, K - 1].copy()
+        if digital:
+            delta_rate = np.zeros_like(delta)  # held between samples, jumps at them
+            jumps = True
+        else:
+            # q̇_k = (W_k ż + Σ_j C_kj q̇_j) while channel k is linear, 0 while limited
+            qdot = np.zeros_like(Q)
+            for k in range(K):
+                lin = _digit(codes, k) == 1
+                qdot[:, k] = (Zdot @ loop.W[k] + qdot[:, :k] @ loop.Cq[k, :k]) * lin
+            delta_rate = qdot[:, K - 1]
+            jumps = bool(delta[0] != 0.0)
+    V = lay.speed
+    if lay.plant == "dynamic":
+        vy, yaw = Z[:, ix("lateral_velocity")], Z[:, ix("yaw_rate")]
+        ay = Zdot[:, ix("lateral_velocity")] + V * yaw
+    else:
+        vy = np.zeros_like(delta)
+        yaw = V / lay.wheelbase * delta  # paper eq. (26)
+        ay = V * yaw
+    return SimulationResult(
+        time=t, reference=Z[:, ix("reference")].copy(), heading=Z[:, ix("heading")].copy(),
+        yaw_rate=np.array(yaw), lateral_velocity=np.array(vy),
+        steering_command=Q[:, 0].copy(), steering_angle=np.array(delta),
+        steering_rate=np.array(delta_rate), lateral_acceleration=np.array(ay),
+        motor_voltage=Q[:, K - 1].copy() if motor else None,
+        motor_current=Z[:, ix("motor_current")].copy() if motor else None,
+        motor_angle=Z[:, ix("motor_angle")].copy() if motor else None,
+        steering_limited=_digit(codes, 0) != 1,
+        voltage_limited=(_digit(codes, K - 1) != 1) if motor else None,
+        steering_jumps=jumps, semantics="digital" if digital else "continuous", step=h,
+        sample_period=h * nsub if digital else None, switches=switches, scenario=s,
+    )
+
