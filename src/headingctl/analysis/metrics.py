@@ -246,6 +246,9 @@ def step_metrics(result: SimulationResult, *, band: float = 0.02,
             reason=why, convention=convention, band=band)
     yf = target if convention == "target" else float(y[-1])
     c = step_characteristics(t, y, final_value=yf, initial_value=y0, band=band)
+    reason = c.reason
+    if not c.settled and _oscillating(e, target - y0, band):
+        reason = "sustained oscillation (limit cycle): " + reason
     motor = result.motor_voltage is not None
     assert result.motor_voltage is not None or not motor
     return StepMetrics(
@@ -262,5 +265,12 @@ def step_metrics(result: SimulationResult, *, band: float = 0.02,
         peak_current=float(np.max(np.abs(result.motor_current))) if motor else None,
         peak_lateral_acceleration=float(np.max(np.abs(result.lateral_acceleration))),
         iae=float(np.trapezoid(np.abs(e), t)),
-        stable=True, settled=c.settled, reason=c.reason, convention=convention, band=band,
+        stable=True, settled=c.settled, reason=reason, convention=convention, band=band,
     )
+
+
+def _oscillating(e: np.ndarray, step: float, band: float) -> bool:
+    """The error keeps changing sign with an amplitude above the band over the last third."""
+    tail = e[2 * e.size // 3 :]
+    crossings = np.count_nonzero(np.diff(np.sign(tail)) != 0)
+    return crossings >= 4 and np.max(np.abs(tail)) > band * abs(step)

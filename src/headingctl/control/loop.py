@@ -26,7 +26,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..models.actuator import motor_state_space
-from ..models.bicycle import dynamic_matrices
+from ..models.bicycle import dynamic_matrices, warn_if_critical
 from ..params import Setup
 
 __all__ = ["Channel", "Controller", "Layout", "LoopModel", "assemble"]
@@ -213,6 +213,7 @@ def assemble(
     b_delta = np.zeros(n)
     if plant == "dynamic":
         Ap, Bp = dynamic_matrices(p, speed)
+        warn_if_critical(p, speed, stacklevel=3)
         vy, r = ix("lateral_velocity"), ix("yaw_rate")
         A[np.ix_([vy, r], [vy, r])] = Ap
         b_delta[[vy, r]] = Bp[:, 0]

@@ -25,6 +25,7 @@ __all__ = [
     "kinematic_heading_tf",
     "kinematic_yaw_rate_tf",
     "understeer_gradient",
+    "warn_if_critical",
     "yaw_rate_tf",
 ]
 
@@ -125,6 +126,17 @@ def dynamic_matrices(p: BicycleParams, speed: float) -> tuple[np.ndarray, np.nda
     return A, B
 
 
+def warn_if_critical(p: BicycleParams, speed: float, *, stacklevel: int = 2) -> None:
+    """Warn (:class:`~headingctl.errors.CriticalSpeedWarning`) at or above the critical speed."""
+    vc = critical_speed(p)
+    if vc is not None and speed >= vc:
+        warnings.warn(
+            f"speed {speed:g} m/s is at or above the critical speed {vc:.2f} m/s: "
+            "the oversteering vehicle is unstable in open loop",
+            CriticalSpeedWarning, stacklevel=stacklevel,
+        )
+
+
 def dynamic_state_space(p: BicycleParams, speed: float) -> StateSpace:
     """The dynamic bicycle model with yaw rate as output (paper eq. (14), corrected).
 
@@ -132,13 +144,7 @@ def dynamic_state_space(p: BicycleParams, speed: float) -> StateSpace:
     the critical speed.
     """
     A, B = dynamic_matrices(p, speed)
-    vc = critical_speed(p)
-    if vc is not None and speed >= vc:
-        warnings.warn(
-            f"speed {speed:g} m/s is at or above the critical speed {vc:.2f} m/s: "
-            "the oversteering vehicle is unstable in open loop",
-            CriticalSpeedWarning, stacklevel=2,
-        )
+    warn_if_critical(p, speed, stacklevel=3)
     return StateSpace(
         A=A, B=B, C=[[0.0, 1.0]], D=[[0.0]],
         states=("lateral_velocity", "yaw_rate"), inputs=("steering_angle",),

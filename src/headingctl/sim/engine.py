@@ -90,8 +90,8 @@ class Scenario:
             raise ParameterError("speed", self.speed, "a finite number >= 0 m/s")
         n = self.grid()[1]
         if n > MAX_STEPS:
-            raise ParameterError("duration / step", n,
-                                 f"at most {MAX_STEPS:.0e} steps (raise the step or shorten the run)")
+            raise ParameterError("duration / step", n, f"at most {MAX_STEPS:.0e} steps "
+                                 "(raise the step or shorten the run)")
 
     def grid(self) -> tuple[float, int, int]:
         """(h, number of steps, steps per controller sample) of the output grid."""

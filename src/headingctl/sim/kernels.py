@@ -39,7 +39,10 @@ _TAYLOR_RADIUS = 1.0 / 32.0
 
 @nb.njit(cache=True, nogil=True)
 def mode_code(z, W, Cq, lim, q):  # pragma: no cover - compiled
-    """Evaluate the channels at z into q; return the mode code Σ s_k 3^k (s: 0 low, 1 linear, 2 high)."""
+    """Evaluate the channels at z into q; return the mode code Σ s_k 3^k.
+
+    s_k = 0: at the lower limit, 1: linear, 2: at the upper limit.
+    """
     K, n = W.shape
     code = 0
     p3 = 1
