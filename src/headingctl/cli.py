@@ -12,6 +12,7 @@ import sys
 import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -19,6 +20,8 @@ import numpy as np
 import typer
 
 from . import __version__
+from .analysis.metrics import StepMetrics, step_metrics
+from .control import CascadedP, inner_gain_critical
 from .errors import HeadingctlError
 from .identify import identify as identify_setup
 from .models import (
@@ -32,6 +35,7 @@ from .models import (
 from .paper import paper_setup
 from .paramfile import load_setup, template
 from .params import Setup
+from .sim import Reference, Scenario, SimulationResult, simulate
 from .units import DEG
 
 app = typer.Typer(
@@ -264,6 +268,162 @@ def model(
     typer.echo(f"  electrical time constant {a.electrical_time_constant * 1e3:.4f} ms, "
                f"mechanical {a.mechanical_time_constant * 1e3:.4f} ms, "
                f"max steering rate {a.max_steering_rate / DEG:.3f} deg/s")
+
+
+class PlantChoice(StrEnum):
+    dynamic = "dynamic"
+    kinematic = "kinematic"
+
+
+class ActuatorChoice(StrEnum):
+    motor = "motor"
+    ideal = "ideal"
+
+
+class ReferenceChoice(StrEnum):
+    step = "step"
+    ramp = "ramp"
+
+
+class SettlingChoice(StrEnum):
+    target = "target"
+    matlab = "matlab"
+
+
+def _metric_rows(m: StepMetrics, max_rate: float | None) -> list[tuple[str, str, str]]:
+    def f(x: float | None, scale: float = 1.0, fmt: str = ".4g") -> str:
+        return "n/a" if x is None else format(x / scale, fmt)
+
+    rate_note = "deg/s" + (f" (actuator limit {max_rate / DEG:.4g})" if max_rate else "")
+    return [
+        ("rise time (10-90 %)", f(m.rise_time), "s"),
+        (f"settling time ({m.band * 100:g} % band, {m.convention})", f(m.settling_time), "s"),
+        ("overshoot", f(m.overshoot_percent, fmt=".3g"), "%"),
+        ("steady-state error", f(m.steady_state_error, DEG), "deg"),
+        ("peak steering angle", f(m.peak_steering_angle, DEG), "deg"),
+        ("peak steering rate", "jump" if m.peak_steering_rate is None and m.stable
+         else f(m.peak_steering_rate, DEG), rate_note),
+        ("peak |voltage|", f(m.peak_voltage), "V"),
+        ("time at the voltage limit", f(m.voltage_saturated_fraction, 0.01, ".3g"), "% of the run"),
+        ("time at the steering limit", f(m.steering_saturated_fraction, 0.01, ".3g"),
+         "% of the run"),
+        ("peak current", f(m.peak_current), "A"),
+        ("peak lateral acceleration", f(m.peak_lateral_acceleration), "m/s^2"),
+        ("IAE", f(m.iae, DEG), "deg s"),
+        ("stable / settled", f"{'yes' if m.stable else 'NO'} / {'yes' if m.settled else 'NO'}",
+         m.reason),
+    ]
+
+
+def _refuse_existing(path: Path | None, overwrite: bool) -> None:
+    if path is not None and path.exists() and not overwrite:
+        _fail(f"{path}: exists; not overwritten (choose another name or pass --overwrite)")
+
+
+@app.command("simulate")
+def simulate_cmd(
+    speed: Annotated[float, typer.Option("--speed", help="Longitudinal speed, m/s.")],
+    kp: Annotated[float, typer.Option("--kp", help="Outer (heading) gain Kp, rad/rad.")],
+    plant: Annotated[PlantChoice, typer.Option(help="Vehicle model.")] = PlantChoice.dynamic,
+    actuator: Annotated[ActuatorChoice, typer.Option(
+        help="motor: DC motor with inductance; ideal: the wheel follows the command at once."
+    )] = ActuatorChoice.motor,
+    inner_gain: Annotated[float | None, typer.Option(
+        "--inner-gain", help="Inner gain Ka, V per rad of motor angle "
+        "(default: critical damping of the inner loop).", show_default=False)] = None,
+    yaw_rate_gain: Annotated[float, typer.Option(
+        "--yaw-rate-gain", help="Yaw-rate feedback Kr, rad per rad/s (0: the paper's P).")] = 0.0,
+    target_deg: Annotated[float, typer.Option("--target-deg", help="Heading step, deg.")] = 20.0,
+    reference: Annotated[ReferenceChoice, typer.Option(
+        help="step, or ramp to the target over --ramp-time.")] = ReferenceChoice.step,
+    ramp_time: Annotated[float, typer.Option("--ramp-time", help="Ramp duration, s.")] = 1.0,
+    reference_csv: Annotated[Path | None, typer.Option(
+        "--reference-csv", help="Reference series, CSV with columns time_s,heading_deg.",
+        readable=False, show_default=False)] = None,
+    duration: Annotated[float, typer.Option(help="Simulated time, s.")] = 5.0,
+    step: Annotated[float, typer.Option(help="Output resolution, s.")] = 1e-3,
+    sample_rate: Annotated[float | None, typer.Option(
+        "--sample-rate", help="Digital controller rate, Hz (zero-order hold) "
+        "(default: continuous controller).", show_default=False)] = None,
+    settling: Annotated[SettlingChoice, typer.Option(
+        help="Settling convention: band around the target, or around the final value "
+        "(MATLAB stepinfo).")] = SettlingChoice.target,
+    compare: Annotated[bool, typer.Option(
+        "--compare", help="Run dynamic/kinematic x motor/ideal and overlay them.")] = False,
+    vehicle: VehicleOpt = None,
+    json_out: JsonOpt = False,
+    csv_out: Annotated[Path | None, typer.Option(
+        "--csv", help="Write the signals (SI) to this CSV file.", show_default=False)] = None,
+    plot: Annotated[Path | None, typer.Option(
+        "--plot", help="Write a figure (PNG, SVG or PDF by suffix).", show_default=False)] = None,
+    overwrite: Annotated[bool, typer.Option(
+        "--overwrite", help="Allow --csv/--plot to replace existing files.")] = False,
+) -> None:
+    """Simulate the double-loop heading controller and report step metrics."""
+    _refuse_existing(csv_out, overwrite)
+    _refuse_existing(plot, overwrite)
+    with _user_errors():
+        setup = _load(vehicle)
+        if reference_csv is not None:
+            ref = Reference.from_csv(reference_csv)
+        elif reference is ReferenceChoice.ramp:
+            ref = Reference.ramp(target_deg * DEG, ramp_time)
+        else:
+            ref = Reference.step(target_deg * DEG)
+        ka = inner_gain_critical(setup.actuator) if inner_gain is None else inner_gain
+        ctrl = CascadedP(kp=kp, inner_gain=ka, yaw_rate_gain=yaw_rate_gain)
+        combos = ([(p, a) for a in ("ideal", "motor") for p in ("dynamic", "kinematic")]
+                  if compare else [(plant.value, actuator.value)])
+        scenarios = [Scenario(setup=setup, speed=speed, controller=ctrl, plant=p, actuator=a,
+                              reference=ref, duration=duration, step=step,
+                              sample_rate=sample_rate) for p, a in combos]
+        results = [simulate(sc) for sc in scenarios]
+        metrics = [step_metrics(r, convention=settling.value) for r in results]
+        if csv_out is not None:
+            _write_csv(results, csv_out)
+        if plot is not None:
+            from .plots import plot_responses, save_figure
+
+            title = f"{target_deg:g}° heading step, {speed:g} m/s, Kp = {kp:g}"
+            save_figure(plot_responses(results, title=title), plot, overwrite=True)
+    inputs = {
+        "vehicle": setup.source, "speed": speed, "controller": ctrl.describe(),
+        "inner_gain_rule": "critical damping (full motor model)" if inner_gain is None
+        else "given",
+        "reference": {"kind": ref.kind, "final_value": ref.final_value, "source": ref.source},
+        "duration": duration, "step": results[0].step,
+        "sample_rate": sample_rate, "settling_convention": settling.value,
+        "version": __version__,
+    }
+    if json_out:
+        runs = [{"plant": r.scenario.plant, "actuator": r.scenario.actuator, **m.as_dict()}
+                for r, m in zip(results, metrics, strict=True)]
+        _print_json({"inputs": inputs, "runs": runs} if compare else {**runs[0], "inputs": inputs})
+        return
+    ctl = (f"Kp = {kp:g}" + (f", Kr = {yaw_rate_gain:g} s" if yaw_rate_gain else "")
+           + f", Ka = {ka:.4g} V/rad"
+           + (" (default: critical damping of the inner loop)" if inner_gain is None else ""))
+    sem = ("continuous controller" if sample_rate is None
+           else f"digital controller at {sample_rate:g} Hz (zero-order hold)")
+    typer.echo(f"vehicle: {setup.source}; {speed:g} m/s; {sem}\ncontroller: {ctl}\n"
+               f"reference: {ref.kind} to {ref.final_value / DEG:g} deg; {duration:g} s at "
+               f"{results[0].step * 1e3:.4g} ms\n")
+    for r, m in zip(results, metrics, strict=True):
+        lim = setup.actuator.max_steering_rate if r.scenario.actuator == "motor" else None
+        typer.echo(_table(f"{r.scenario.plant} plant, {r.scenario.actuator} actuator",
+                          _metric_rows(m, lim)) + "\n")
+    for path in (csv_out, plot):
+        if path is not None:
+            typer.echo(f"wrote {path}")
+
+
+def _write_csv(results: list[SimulationResult], path: Path) -> None:
+    if len(results) == 1:
+        results[0].to_csv(path, overwrite=True)
+        return
+    for r in results:
+        p = path.with_name(f"{path.stem}-{r.scenario.plant}-{r.scenario.actuator}{path.suffix}")
+        r.to_csv(p, overwrite=True)
 
 
 def main(argv: list[str] | None = None) -> Any:

@@ -234,8 +234,8 @@ def simulate(scenario: Scenario) -> SimulationResult:
     >>> s = paper_setup()
     >>> c = CascadedP(kp=0.8, inner_gain=inner_gain_critical(s.actuator))
     >>> r = simulate(Scenario(setup=s, speed=4.0, controller=c))
-    >>> r.time[-1]
-    5.0
+    >>> float(r.time[-1]), round(float(r.steering_rate.max() / s.actuator.max_steering_rate), 9)
+    (5.0, 1.0)
     """
     s = scenario
     loop = assemble(s.setup, speed=s.speed, controller=s.controller, plant=s.plant,
