@@ -417,6 +417,41 @@ def simulate_cmd(
             typer.echo(f"wrote {path}")
 
 
+@app.command()
+def reproduce(
+    out: Annotated[Path, typer.Option("--out", help="Folder for the report and data.")] = Path(
+        "reproduction"),
+    vehicle: VehicleOpt = None,
+    overwrite: Annotated[bool, typer.Option(
+        "--overwrite", help="Replace files of the same names not written by headingctl.")] = False,
+) -> None:
+    """Reproduce the paper end to end: report.html, figures, results.json and traces."""
+    from tqdm import tqdm
+
+    from .report.html import write_reproduction
+    from .report.reproduce import reproduce as run_reproduction
+
+    stages = ["identification", "models", "simulations", "gain scan", "claims", "figures",
+              "report"]
+    with _user_errors():
+        setup = _load(vehicle)
+        with tqdm(total=len(stages), file=sys.stderr, desc="reproduce", unit="stage",
+                  bar_format="{desc}: {n}/{total} {bar} {postfix}") as bar:
+            def step(name: str) -> None:
+                if bar.n < bar.total and name in stages and stages.index(name) > 0:
+                    bar.update(1)
+                bar.set_postfix_str(name)
+
+            rep = run_reproduction(setup, progress=step)
+            written = write_reproduction(rep, out, overwrite=overwrite, progress=step)
+            bar.update(bar.total - bar.n)
+    counts = {v: sum(c.verdict == v for c in rep.claims) for v in ("agrees", "differs",
+                                                                   "cannot check")}
+    typer.echo(f"{len(rep.claims)} claims: {counts['agrees']} agree, {counts['differs']} differ, "
+               f"{counts['cannot check']} cannot be checked")
+    typer.echo(f"wrote {len(written)} files to {out}/; open {out / 'report.html'}")
+
+
 def _write_csv(results: list[SimulationResult], path: Path) -> None:
     if len(results) == 1:
         results[0].to_csv(path, overwrite=True)

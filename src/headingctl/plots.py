@@ -14,7 +14,7 @@ from .errors import HeadingctlError
 from .sim.engine import SimulationResult
 from .units import DEG
 
-__all__ = ["plot_responses", "pyplot", "save_figure"]
+__all__ = ["figure_png", "plot_responses", "pyplot", "save_figure"]
 
 
 def pyplot() -> Any:
@@ -34,8 +34,16 @@ def _label(r: SimulationResult) -> str:
     return f"{s.plant}, {'with' if s.actuator == 'motor' else 'without'} actuator"
 
 
+_PANELS = {
+    "heading": ("heading [deg]", lambda r: r.heading / DEG),
+    "steering": ("steering angle [deg]", lambda r: r.steering_angle / DEG),
+    "voltage": ("motor voltage [V]", lambda r: r.motor_voltage),
+}
+
+
 def plot_responses(results: Sequence[SimulationResult], *, title: str = "",
-                   labels: Sequence[str] | None = None) -> Any:
+                   labels: Sequence[str] | None = None,
+                   panels: Sequence[str] = ("heading", "steering", "voltage")) -> Any:
     """Heading and steering angle against time (degrees), and motor voltage where present.
 
     Parameters
@@ -44,6 +52,8 @@ def plot_responses(results: Sequence[SimulationResult], *, title: str = "",
     title : str
     labels : sequence of str, optional
         One per result; default "<plant>, with/without actuator".
+    panels : sequence of {"heading", "steering", "voltage"}
+        Which panels, top to bottom; "voltage" is dropped when no run has a motor.
 
     Returns
     -------
@@ -51,30 +61,38 @@ def plot_responses(results: Sequence[SimulationResult], *, title: str = "",
     """
     plt = pyplot()
     motor = any(r.motor_voltage is not None for r in results)
-    nrows = 3 if motor else 2
-    fig, axes = plt.subplots(nrows, 1, figsize=(8, 2.6 * nrows), sharex=True,
-                             constrained_layout=True)
+    panels = [p for p in panels if p != "voltage" or motor]
+    fig, axes = plt.subplots(len(panels), 1, figsize=(8, 2.6 * len(panels) + 0.4),
+                             sharex=True, constrained_layout=True, squeeze=False)
+    axes = axes[:, 0]
     labels = list(labels) if labels is not None else [_label(r) for r in results]
     styles = ["-", "--", "-.", ":"]
-    ref = results[0]
-    axes[0].plot(ref.time, ref.reference / DEG, color="0.6", lw=1, label="reference")
-    for k, (r, lab) in enumerate(zip(results, labels, strict=True)):
-        style = {"ls": styles[k % len(styles)], "color": f"C{k}", "label": lab}
-        axes[0].plot(r.time, r.heading / DEG, **style)
-        axes[1].plot(r.time, r.steering_angle / DEG, **style)
-        if motor and r.motor_voltage is not None:
-            axes[2].plot(r.time, r.motor_voltage, **style)
-    axes[0].set_ylabel("heading [deg]")
-    axes[1].set_ylabel("steering angle [deg]")
-    if motor:
-        axes[2].set_ylabel("motor voltage [V]")
-    axes[-1].set_xlabel("time [s]")
-    for ax in axes:
+    for ax, panel in zip(axes, panels, strict=True):
+        ylabel, signal = _PANELS[panel]
+        if panel == "heading":
+            ax.plot(results[0].time, results[0].reference / DEG, color="0.6", lw=1,
+                    label="reference")
+        for k, (r, lab) in enumerate(zip(results, labels, strict=True)):
+            y = signal(r)
+            if y is not None:
+                ax.plot(r.time, y, ls=styles[k % len(styles)], color=f"C{k}", label=lab)
+        ax.set_ylabel(ylabel)
         ax.grid(True, alpha=0.3)
-    axes[0].legend(fontsize=8, loc="lower right")
+    axes[-1].set_xlabel("time [s]")
+    axes[0].legend(fontsize=8, loc="best")
     if title:
         axes[0].set_title(title)
     return fig
+
+
+def figure_png(fig: Any) -> bytes:
+    """The figure as PNG bytes (and closed)."""
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    pyplot().close(fig)
+    return buf.getvalue()
 
 
 def save_figure(fig: Any, path: str | Path, *, overwrite: bool = False) -> Path:

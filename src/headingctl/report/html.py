@@ -1,0 +1,466 @@
+"""Write a :class:`~headingctl.report.reproduce.Reproduction` to a folder.
+
+Files: ``report.html`` (self-contained: figures embedded as data URIs, no
+scripts, no network), ``fig6.png`` … ``fig11.png``, ``results.json`` and
+``traces/*.csv``. A manifest (``.headingctl-reproduction``) lists what was
+written, so a later run replaces its own files and nothing else.
+"""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+import html
+import json
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import HeadingctlError
+from ..models.lti import TransferFunction
+from ..paper import PAPER_SPEEDS
+from ..units import DEG, G_CM2, MH, MNM, RPM
+from .reproduce import PAPER, PaperRun, Reproduction, summary
+
+__all__ = ["MANIFEST", "results_document", "write_reproduction"]
+
+MANIFEST = ".headingctl-reproduction"
+
+#: The paper's figure numbers: (heading figure, steering figure) per speed.
+FIGURES = {4.0: (6, 7), 10.0: (8, 9), 20.0: (10, 11)}
+
+
+def _jsonable(x: Any) -> Any:
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return {f.name: _jsonable(getattr(x, f.name)) for f in dataclasses.fields(x)}
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, complex | np.complexfloating):
+        return [float(x.real), float(x.imag)]
+    if isinstance(x, np.floating | np.integer | np.bool_):
+        return x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def _tf(tf: TransferFunction) -> dict[str, Any]:
+    return {"num": tf.num, "den": tf.den, "poles": tf.poles, "zeros": tf.zeros}
+
+
+def _trace_name(r: PaperRun) -> str:
+    return f"traces/{r.speed:g}mps-{r.plant}-{r.actuator}.csv"
+
+
+def results_document(rep: Reproduction) -> dict[str, Any]:
+    """Every number of the report under stable keys (SI units)."""
+    return _jsonable({
+        "generator": "headingctl reproduce",
+        "versions": rep.versions,
+        "inputs": {"source": rep.setup.source, "setup": rep.setup,
+                   "paper_speeds_and_gains": [{"speed": v, "kp": k} for v, k in PAPER_SPEEDS],
+                   "inner_gain": rep.inner_gain,
+                   "inner_gain_rule": "critical damping of the inner loop, full motor model"},
+        "identification": rep.identification.as_dict(),
+        "corner_identification": None if rep.corner_identification is None
+        else rep.corner_identification.as_dict(),
+        "models": [{"speed": m.speed, "A": m.A, "B": m.B, "yaw_rate_tf": _tf(m.yaw_rate_tf),
+                    "heading_tf": _tf(m.heading_tf), "kinematic_heading_tf": _tf(m.kinematic_tf),
+                    "poles": m.poles, "zeros": m.zeros} for m in rep.models],
+        "eq25_with_paper_stiffness_at_4mps": _tf(rep.eq25_reference.heading_tf),
+        "actuator": {"full_tf": _tf(rep.actuator_full), "reduced_tf": _tf(rep.actuator_reduced),
+                     "inner_gain": rep.inner_gain, "inner_gain_stability_limit":
+                     rep.inner_gain_limit},
+        "closed_loop_poles_4mps_kp08_without_actuator": rep.closed_loop_poles_4,
+        "simulations": [{"speed": r.speed, "kp": r.kp, "plant": r.plant, "actuator": r.actuator,
+                         "metrics": r.metrics.as_dict(),
+                         "settling_time_5pct": r.metrics_5pct.settling_time,
+                         "trace": _trace_name(r)} for r in rep.runs],
+        "gain_scan": list(rep.gain_scan),
+        "claims": [{"id": c.id, "section": c.section, "claim": c.claim,
+                    "paper_value": c.paper_value, "computed_value": c.computed_value,
+                    "verdict": c.verdict, "note": c.note, "unit": c.unit,
+                    "location": c.location, "tolerance": c.tolerance} for c in rep.claims],
+        "claims_summary": summary(rep),
+    })
+
+
+# ------------------------------------------------------------------ HTML pieces
+
+def _e(x: object) -> str:
+    return html.escape(str(x))
+
+
+def _fmt(x: Any, digits: int = 4) -> str:
+    if x is None:
+        return "—"
+    if isinstance(x, str):
+        return _e(x)
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, float | int | np.floating):
+        if not math.isfinite(x):
+            return "—"
+        return f"{x:.{digits}g}"
+    return _e(x)
+
+
+def _table(head: Sequence[str], rows: Sequence[Sequence[Any]], cls: str = "") -> str:
+    h = "".join(f"<th>{_e(c)}</th>" for c in head)
+    body = "".join("<tr>" + "".join(f"<td>{c if isinstance(c, _Raw) else _fmt(c)}</td>"
+                                    for c in row) + "</tr>" for row in rows)
+    return f'<table class="{cls}"><thead><tr>{h}</tr></thead><tbody>{body}</tbody></table>'
+
+
+class _Raw(str):
+    """Already-escaped HTML."""
+
+
+def _poly(p: np.ndarray) -> str:
+    n = len(p) - 1
+    terms = []
+    for k, c in enumerate(p):
+        power = n - k
+        if c == 0:
+            continue
+        s = "" if power == 0 else ("s" if power == 1 else f"s<sup>{power}</sup>")
+        coef = f"{c:.6g}"
+        terms.append(coef if not s else (s if coef == "1" else f"{coef}&nbsp;{s}"))
+    return " + ".join(terms).replace("+ -", "− ") or "0"
+
+
+def _tf_html(tf: TransferFunction) -> _Raw:
+    return _Raw(f'<span class="tf"><span class="num">{_poly(tf.num)}</span>'
+                f'<span class="den">{_poly(tf.den)}</span></span>')
+
+
+def _roots(r: np.ndarray) -> str:
+    return ", ".join(f"{z.real:.5g}" if abs(z.imag) < 1e-9 else f"{z.real:.5g} ± {abs(z.imag):.5g}j"
+                     for z in r if z.imag >= -1e-9) or "none"
+
+
+CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;max-width:1100px;
+margin:2em auto;padding:0 1em;color:#1b1b1b;line-height:1.45}
+h1{font-size:1.6em;margin-bottom:.2em}h2{border-bottom:2px solid #ddd;padding-bottom:.2em;
+margin-top:2em}h3{margin-top:1.4em}
+table{border-collapse:collapse;margin:.6em 0 1.2em;font-size:.9em}
+th,td{border:1px solid #ccc;padding:.25em .55em;text-align:left;vertical-align:top}
+th{background:#f2f2f2}td{font-variant-numeric:tabular-nums}
+.agrees{background:#e6f4e6}.differs{background:#fde8e6}.cannot{background:#f2f2f2}
+.tf{display:inline-flex;flex-direction:column;text-align:center;vertical-align:middle}
+.tf .num{border-bottom:1px solid #333;padding:0 .3em}.tf .den{padding:0 .3em}
+.summary span{display:inline-block;padding:.2em .7em;margin-right:.5em;border-radius:3px}
+figure{margin:1em 0}figure img{max-width:100%;border:1px solid #ddd}
+figcaption{font-size:.9em;color:#444}.small{font-size:.85em;color:#555}
+code{background:#f5f5f5;padding:0 .2em}
+"""
+
+
+def _params_section(rep: Reproduction) -> str:
+    s, a, t = rep.setup, rep.setup.actuator, rep.setup.tires
+    v = s.vehicle
+    t1 = [
+        ("Terminal resistance R", f"{a.resistance:g} Ω", f"{a.resistance:g} Ω"),
+        ("Terminal inductance L", f"{a.inductance / MH:g} mH", f"{a.inductance:g} H"),
+        ("Torque constant K_t", f"{a.torque_constant / MNM:g} mN m/A",
+         f"{a.torque_constant:g} N m/A"),
+        ("Back-emf constant K_b", f"{a.back_emf_constant:g} V/rad/s",
+         f"{a.back_emf_constant:g} V s/rad"),
+        ("Speed constant 1/K_b", f"{1 / a.back_emf_constant / RPM:.1f} rpm/V",
+         f"{1 / a.back_emf_constant:.4g} rad/s/V"),
+        ("Rotor inertia J", f"{a.rotor_inertia / G_CM2:g} g cm²", f"{a.rotor_inertia:g} kg m²"),
+        ("Viscous friction b (inferred from eq. 20)", "—", f"{a.viscous_friction:g} N m s/rad"),
+        ("Gear train", " × ".join(f"{g:g}" for g in a.gear_ratios), f"{a.gear_ratio:.2f}"),
+        ("Voltage limit", f"±{a.voltage_limit:g} V", f"±{a.voltage_limit:g} V"),
+        ("Steering limit", f"±{a.steering_limit / DEG:g}°", f"±{a.steering_limit:.4f} rad"),
+    ]
+    t2 = [("Mass m", f"{v.mass:g} kg"), ("lf", f"{v.lf:g} m"), ("lr", f"{v.lr:g} m"),
+          ("Wheelbase l", f"{v.wheelbase:g} m"), ("Yaw inertia I_z", f"{v.yaw_inertia:g} kg m²")]
+    cm = rep.setup.corner_masses
+    out = [f"<h2>1. Parameters as used</h2><p>Source: <b>{_e(s.source)}</b>. SI units inside the "
+           "program; the paper's units where it prints them.</p>",
+           "<h3>Table 1 — steering actuator</h3>",
+           _table(["parameter", "paper's units", "SI"], t1),
+           "<h3>Table 2 — vehicle</h3>", _table(["parameter", "value"], t2)]
+    if cm is not None:
+        out.append(_table(["corner", "mass [kg]"], [(k.replace("_", " "), getattr(cm, k))
+                          for k in ("front_left", "front_right", "rear_left", "rear_right")]))
+    if t.hewson is not None:
+        h = t.hewson
+        out += ["<h3>Table 3 — tire (Hewson)</h3>", _table(["parameter", "value"], [
+            ("aspect ratio a", h.aspect_ratio), ("belt thickness b", f"{h.belt_thickness:g} m"),
+            ("belt compression modulus E", f"{h.belt_compression_modulus:g} N/m²"),
+            ("wheel radius r_w", f"{h.wheel_radius:g} m"), ("belt width w", f"{h.belt_width:g} m"),
+            ("sidewall deflection s", h.sidewall_deflection),
+            ("tires per axle", t.tires_per_axle)])]
+    return "".join(out)
+
+
+def _ident_section(rep: Reproduction) -> str:
+    ci = rep.corner_identification
+    if ci is None:
+        return ("<h2>2. Identification</h2><p>The input gives lf, lr, mass and yaw inertia "
+                "directly; there are no corner masses to identify from.</p>")
+    rows = [("m = Σ corners (21)", ci.mass, PAPER["mass"][0], "kg"),
+            ("m_f, m_r (22)", f"{ci.front_axle_mass:g}, {ci.rear_axle_mass:g}", "—", "kg"),
+            ("lf = l (1 − m_f/m) (23)", ci.lf, PAPER["lf"][0], "m"),
+            ("lr = l (1 − m_r/m) (23)", ci.lr, PAPER["lr"][0], "m"),
+            ("I_z = m_f lf² + m_r lr² (24)", ci.yaw_inertia, PAPER["yaw_inertia"][0], "kg m²")]
+    return (f"<h2>2. Identification from corner masses (section III.B)</h2><p>Corner masses of "
+            f"{_e(rep.corner_source)}.</p>"
+            + _table(["quantity (eq.)", "computed", "paper (Table 2)", "unit"], rows))
+
+
+def _tire_section(rep: Reproduction) -> str:
+    i = rep.identification
+
+    def kus(k: float | None) -> str:
+        return "—" if k is None else f"{k:.4g} rad/(m/s²) = {k * 9.80665 / DEG:.3f}°/g"
+
+    rows = [("Hewson, per tire (28)-(29)", i.hewson_stiffness_per_tire, "—"),
+            (f"Hewson, per axle ({i.tires_per_axle} tires)", i.hewson_stiffness_per_axle,
+             PAPER["hewson"][0]),
+            ("vertical load, front axle", i.vertical_load_stiffness_front_axle,
+             PAPER["vl_front"][0]),
+            ("vertical load, rear axle", i.vertical_load_stiffness_rear_axle, PAPER["vl_rear"][0])]
+    return ("<h2>3. Tire cornering stiffness (section VI, Table 4)</h2>"
+            + _table(["estimate", "computed [N/rad]", "paper [N/rad]"], rows)
+            + _table(["method", "understeer gradient", "paper"], [
+                ("vertical load", kus(i.understeer_gradient_vertical_load), "K_us = 0 (NS)"),
+                ("Hewson", kus(i.understeer_gradient_hewson), "K_us < 0 (OS)")])
+            + f"<p>Models use <b>{_e(i.stiffness_method)}</b>: C_f = "
+              f"{i.cornering_stiffness_front_axle:.0f}, C_r = {i.cornering_stiffness_rear_axle:.0f}"
+              f" N/rad per axle; {_e(i.steer_character)}"
+            + (f", critical speed {i.critical_speed:.2f} m/s" if i.critical_speed else "")
+            + ".</p>")
+
+
+def _model_section(rep: Reproduction) -> str:
+    rows = []
+    for m in rep.models:
+        A = m.A
+        rows.append((f"{m.speed:g}", _Raw(
+            f"[[{A[0, 0]:.5g}, {A[0, 1]:.5g}], [{A[1, 0]:.5g}, {A[1, 1]:.5g}]]; "
+            f"B = [{m.B[0, 0]:.5g}, {m.B[1, 0]:.5g}]"), _tf_html(m.yaw_rate_tf),
+            _tf_html(m.heading_tf), _roots(m.poles), _roots(m.zeros)))
+    e = rep.eq25_reference.heading_tf
+    return ("<h2>4. Models and transfer functions (eqs. 14–20, 25)</h2>"
+            "<p>Dynamic bicycle model, states (v_y, r), input δ. Eq. (14) is misprinted in the "
+            "paper (no time derivative on the left; the second row's denominators and A[1,1]); "
+            "the matrices below follow eqs. (12)–(13): A[1,1] = −(C_f lf² + C_r lr²)/(I_z v_x)."
+            "</p>"
+            + _table(["V [m/s]", "A, B (14)", "G_δ^r (15)", "G_δ^θ (16)", "poles", "zero"], rows)
+            + "<p>Eq. (25) rebuilt from Table 2 with the printed C = 132600 N/rad at 4 m/s: "
+            + _tf_html(e) + "; the printed coefficients (232.227 s + 9819.75) / "
+              "(s (s² + 131.87 s + 3667.68)) are those at 5 m/s (see the claims).</p>"
+            + "<h3>Steering actuator (eqs. 17–20)</h3>"
+            + _table(["model", "θ_m / V [rad/V]", "poles"], [
+                ("full, with L (19, corrected)", _tf_html(rep.actuator_full),
+                 _roots(rep.actuator_full.poles)),
+                ("reduced, L → 0 (20)", _tf_html(rep.actuator_reduced),
+                 _roots(rep.actuator_reduced.poles))])
+            + "<p>Eq. (19)'s denominator is printed (Ls+R)(Js+b)K_t + K_b; eq. (20) follows "
+              "from (Ls+R)(Js+b) + K_t K_b, which is used here. Electrical time constant "
+              f"{rep.setup.actuator.electrical_time_constant * 1e3:.4f} ms, mechanical "
+              f"{rep.setup.actuator.mechanical_time_constant * 1e3:.4f} ms; largest steering rate "
+              f"{rep.setup.actuator.max_steering_rate / DEG:.3f}°/s at "
+              f"{rep.setup.actuator.voltage_limit:g} V.</p>")
+
+
+def _design_section(rep: Reproduction) -> str:
+    g = next(m for m in rep.models if m.speed == 4.0).heading_tf
+    scan = [(f"{r.speed:g}", r.paper_kp, r.best_kp, r.settling_time, r.overshoot_percent)
+            for r in rep.gain_scan]
+    return ("<h2>5. Characteristic equation and gain design (section IV)</h2>"
+            f"<p>At 4 m/s, 1 + K_p G_δ^θ(s) = 0 gives s³ + {g.den[1]:.5g} s² + "
+            f"({g.den[2]:.6g} + {g.num[0]:.6g} K_p) s + {g.num[1]:.6g} K_p = 0. At the paper's "
+            f"K_p = 0.8 its roots are {_roots(rep.closed_loop_poles_4)}: all real, so the loop "
+            "without actuator is overdamped. The inner loop uses K_a = "
+            f"{rep.inner_gain:.4g} V/rad (critical damping on the full motor model; unstable "
+            f"above {rep.inner_gain_limit:.4g} V/rad).</p>"
+            "<p>Gain scan (dynamic model with the actuator): the fastest-settling K_p with "
+            "overshoot at most 2 %, on 60 gains from 0.02 to 3.</p>"
+            + _table(["V [m/s]", "paper's K_p", "best K_p", "settling [s]", "overshoot [%]"],
+                     scan))
+
+
+def _kinematic_section(rep: Reproduction) -> str:
+    l = rep.setup.vehicle.wheelbase
+    rows = [(f"{m.speed:g}", _tf_html(m.kinematic_tf), f"{m.speed / l:.4g}")
+            for m in rep.models if m.speed in FIGURES]
+    return ("<h2>6. Kinematic model (section V, eq. 26)</h2><p>r = (V/l) δ, so θ/δ = V/(l s).</p>"
+            + _table(["V [m/s]", "θ/δ", "V/l [1/s]"], rows))
+
+
+def _metrics_rows(runs: Sequence[PaperRun]) -> list[tuple[Any, ...]]:
+    rows = []
+    for r in runs:
+        m = r.metrics
+        rows.append((f"{r.plant}, {'with' if r.actuator == 'motor' else 'without'} actuator",
+                     m.rise_time, m.settling_time, r.metrics_5pct.settling_time,
+                     m.overshoot_percent,
+                     None if m.peak_steering_angle is None else m.peak_steering_angle / DEG,
+                     "jump" if m.peak_steering_rate is None else m.peak_steering_rate / DEG,
+                     m.peak_voltage,
+                     None if m.voltage_saturated_fraction is None
+                     else 100 * m.voltage_saturated_fraction,
+                     None if m.iae is None else m.iae / DEG,
+                     "yes" if m.settled else f"no: {m.reason}"))
+    return rows
+
+
+METRIC_HEAD = ["run", "rise [s]", "settling 2 % [s]", "settling 5 % [s]", "overshoot [%]",
+               "peak δ [°]", "peak δ̇ [°/s]", "peak |V| [V]", "V at limit [%]", "IAE [° s]",
+               "settled"]
+
+
+def _sim_section(rep: Reproduction, pngs: dict[str, bytes]) -> str:
+    out = ["<h2>7. Simulations (section VII): 20° heading step</h2>"
+           "<p>Continuous controller, as the paper's Simulink model; the motor model includes "
+           "the inductance; ±20 V and ±35° limits.</p>"]
+    for speed, kp in PAPER_SPEEDS:
+        runs = [r for r in rep.runs if r.speed == speed]
+        fh, fs = FIGURES[speed]
+        for num, what in ((fh, "heading angle"), (fs, "steering angle and motor voltage")):
+            b64 = base64.b64encode(pngs[f"fig{num}.png"]).decode()
+            out.append(f'<figure><img alt="Fig. {num}" src="data:image/png;base64,{b64}">'
+                       f"<figcaption>Fig. {num} equivalent: {what}, {speed:g} m/s, "
+                       f"K_p = {kp:g}, dynamic vs kinematic, with vs without actuator."
+                       "</figcaption></figure>")
+        out.append(_table(METRIC_HEAD, _metrics_rows(runs)))
+    return "".join(out)
+
+
+def _claims_section(rep: Reproduction) -> str:
+    s = summary(rep)
+    rows = []
+    for c in rep.claims:
+        cls = "cannot" if c.verdict == "cannot check" else c.verdict
+        pv = c.paper_value if isinstance(c.paper_value, str) else _fmt(c.paper_value, 6)
+        cv = c.computed_value if isinstance(c.computed_value, str) else _fmt(c.computed_value, 6)
+        rows.append(_Raw(
+            f'<tr class="{cls}"><td>{_e(c.id)}</td><td>{_e(c.section)}</td>'
+            f"<td>{_e(c.claim)}<br><span class='small'>{_e(c.location)}</span></td>"
+            f"<td>{_e(pv)}</td><td>{_e(cv)}</td><td>{_e(c.unit)}</td>"
+            f"<td><b>{_e(c.verdict)}</b><br><span class='small'>{_e(c.tolerance)}</span></td>"
+            f"<td>{_e(c.note)}</td></tr>"))
+    head = "".join(f"<th>{h}</th>" for h in ("id", "section", "claim", "paper", "computed",
+                                              "unit", "verdict", "note"))
+    return ("<h2 id='claims'>8. Claims</h2><p class='summary'>"
+            f"<span class='agrees'>{s['agrees']} agree</span>"
+            f"<span class='differs'>{s['differs']} differ</span>"
+            f"<span class='cannot'>{s['cannot check']} cannot be checked</span></p>"
+            "<p>Each paper value is quoted with its location; each computed value comes from "
+            "the program. Figure readings agree within 5 % (or 0.1°).</p>"
+            f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>")
+
+
+def _findings(rep: Reproduction) -> str:
+    """The claims that differ, one line each, at the top of the report."""
+    items = []
+    for c in rep.claims:
+        if c.verdict != "differs":
+            continue
+        pv = c.paper_value if isinstance(c.paper_value, str) else _fmt(c.paper_value, 6)
+        cv = c.computed_value if isinstance(c.computed_value, str) else _fmt(c.computed_value, 5)
+        unit = "" if c.unit == "-" else f" {c.unit}"
+        items.append(f"<li><b>{_e(c.claim)}</b> ({_e(c.location)}): paper {_e(pv)}, computed "
+                     f"{_e(cv)}{_e(unit)}. {_e(c.note)}</li>")
+    if not items:
+        return "<h2>Where the paper and the program differ</h2><p>Nowhere.</p>"
+    return ("<h2>Where the paper and the program differ</h2><ul class='small'>"
+            + "".join(items) + "</ul>")
+
+
+def render_html(rep: Reproduction, pngs: dict[str, bytes]) -> str:
+    """The whole report as one self-contained HTML page."""
+    s = summary(rep)
+    versions = ", ".join(f"{k} {v}" for k, v in rep.versions.items())
+    body = [
+        "<h1>Reproduction: double-loop heading controller (Behera et al., 2019)</h1>",
+        f"<p class='small'>headingctl {_e(rep.versions['headingctl'])}; vehicle: "
+        f"{_e(rep.setup.source)}. {len(rep.claims)} numeric claims: {s['agrees']} agree, "
+        f"{s['differs']} differ, {s['cannot check']} cannot be checked — "
+        "<a href='#claims'>claims table</a>.</p>",
+        _findings(rep),
+        _params_section(rep), _ident_section(rep), _tire_section(rep), _model_section(rep),
+        _design_section(rep), _kinematic_section(rep), _sim_section(rep, pngs),
+        _claims_section(rep),
+        f"<h2>Inputs and versions</h2><p class='small'>{_e(versions)}. All numbers are in "
+        "<code>results.json</code>; the simulated signals in <code>traces/</code>.</p>",
+    ]
+    return ("<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
+            "<meta name='viewport' content='width=device-width, initial-scale=1'>"
+            "<title>headingctl reproduction</title>"
+            f"<style>{CSS}</style></head><body>{''.join(body)}</body></html>")
+
+
+def render_figures(rep: Reproduction) -> dict[str, bytes]:
+    """PNG bytes of the Fig. 6-11 equivalents."""
+    from ..plots import figure_png, plot_responses
+
+    order = [("ideal", "dynamic"), ("ideal", "kinematic"), ("motor", "dynamic"),
+             ("motor", "kinematic")]
+    out = {}
+    for speed, kp in PAPER_SPEEDS:
+        runs = [rep.run(speed, p, a).result for a, p in order]
+        fh, fs = FIGURES[speed]
+        title = f"20° step, {speed:g} m/s, Kp = {kp:g}"
+        out[f"fig{fh}.png"] = figure_png(plot_responses(runs, title=f"Fig. {fh}: {title}",
+                                                        panels=("heading",)))
+        out[f"fig{fs}.png"] = figure_png(plot_responses(runs, title=f"Fig. {fs}: {title}",
+                                                        panels=("steering", "voltage")))
+    return out
+
+
+def _check_folder(out: Path, names: Sequence[str], overwrite: bool) -> None:
+    if out.exists() and not out.is_dir():
+        raise HeadingctlError(f"{out}: exists and is not a folder")
+    if not out.exists() or overwrite or (out / MANIFEST).exists():
+        return
+    clash = [n for n in names if (out / n).exists()]
+    if clash:
+        raise HeadingctlError(f"{out}: already holds {', '.join(clash[:3])}"
+                              f"{' …' if len(clash) > 3 else ''} not written by headingctl "
+                              "reproduce; choose another --out or pass --overwrite")
+
+
+def write_reproduction(rep: Reproduction, out: str | Path, *, overwrite: bool = False,
+                       progress: Callable[[str], None] | None = None) -> list[Path]:
+    """Write report.html, figures, results.json and traces into ``out``.
+
+    A folder that already holds files of the same names not written by
+    headingctl is left alone unless ``overwrite``.
+    """
+    say = progress or (lambda _m: None)
+    out = Path(out)
+    names = (["report.html", "results.json"] + [f"fig{n}.png" for n in range(6, 12)]
+             + [_trace_name(r) for r in rep.runs])
+    _check_folder(out, names, overwrite)
+    say("figures")
+    pngs = render_figures(rep)
+    say("report")
+    page = render_html(rep, pngs)
+    doc = results_document(rep)
+    (out / "traces").mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, data in pngs.items():
+        (out / name).write_bytes(data)
+        written.append(out / name)
+    for r in rep.runs:
+        written.append(r.result.to_csv(out / _trace_name(r), overwrite=True))
+    (out / "results.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n",
+                                      encoding="utf-8")
+    (out / "report.html").write_text(page, encoding="utf-8")
+    written += [out / "results.json", out / "report.html"]
+    (out / MANIFEST).write_text("\n".join(str(p.relative_to(out)) for p in written) + "\n",
+                                encoding="utf-8")
+    return written
