@@ -426,15 +426,16 @@ def test_steering_limit_just_inside_range_is_accepted(tmp_path: Path, limit: flo
 # ---------------------------------------------------- 9. speed <= 0, dynamic model
 
 
-@pytest.mark.parametrize("speed", ["0", "-3", "nan", "inf"])
+@pytest.mark.parametrize("speed", ["0", "-3", "nan", "inf", "1e300"])
 def test_model_command_refuses_non_positive_or_non_finite_speed(speed: str) -> None:
     line = assert_cli_error(["model", "--speed", speed], "speed = ")
-    assert "must be a finite number > 0 m/s" in line
+    assert "must be a finite number in (0, 1000] m/s" in line
 
 
-@pytest.mark.parametrize("speed", [0.0, -3.0, math.nan, math.inf])
+@pytest.mark.parametrize("speed", [0.0, -3.0, math.nan, math.inf, 1e300])
 def test_dynamic_model_refuses_non_positive_or_non_finite_speed(speed: float) -> None:
-    with pytest.raises(ParameterError, match=r"speed = .*must be a finite number > 0 m/s") as info:
+    with pytest.raises(ParameterError, match=r"speed = .*must be a finite number in \(0, 1000\]"
+                       ) as info:
         dynamic_state_space(paper_setup().bicycle(), speed)
     assert info.value.field == "speed"
 

@@ -117,3 +117,40 @@ def test_missing_reference_csv_is_one_line(tmp_path):
     res = run("simulate", "--speed", "4", "--kp", "0.8", "--reference-csv",
               str(tmp_path / "nope.csv"))
     assert res.exit_code == 2 and "no such file" in res.stderr
+
+
+def test_usage_errors_are_one_line_through_the_entry_point():
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-c", "import sys; from headingctl.cli import main; "
+                           "sys.exit(main(['simulate', '--speed', '4', '--kpp', '0.8']))"],
+                          capture_output=True, text=True, check=False)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "No such option: --kpp" in lines[0]
+
+
+def test_compare_csv_refuses_to_overwrite_any_run_file(tmp_path):
+    base = tmp_path / "f.csv"
+    (tmp_path / "f-dynamic-motor.csv").write_text("mine")
+    res = run("simulate", "--speed", "4", "--kp", "0.8", "--compare", "--csv", str(base),
+              "--duration", "1")
+    assert res.exit_code == 2 and "f-dynamic-motor.csv: exists" in res.stderr
+    assert (tmp_path / "f-dynamic-motor.csv").read_text() == "mine"
+    assert not (tmp_path / "f-dynamic-ideal.csv").exists()
+
+
+@pytest.mark.parametrize(("name", "fragment"), [("nope/x.png", "does not exist"),
+                                                ("x.txt", "unsupported file type")])
+def test_bad_plot_paths_are_refused_before_any_work(tmp_path, name, fragment):
+    res = run("simulate", "--speed", "4", "--kp", "0.8", "--plot", str(tmp_path / name))
+    assert res.exit_code == 2 and fragment in res.stderr
+
+
+def test_unstable_inner_gain_is_warned_and_flagged():
+    res = run("simulate", "--speed", "4", "--kp", "0.8", "--inner-gain", "200", "--json")
+    assert res.exit_code == 0
+    assert "stability limit" in res.stderr
+    out = json.loads(res.stdout)
+    assert not out["settled"] and "actuator limit cycle" in out["reason"]

@@ -62,8 +62,8 @@ def test_hewson_contact_patch_is_a_chord_of_the_loaded_tire():
 
 
 @given(k=st.floats(0.2, 5.0))
-def test_hewson_stiffness_is_linear_in_modulus_and_belt_thickness(k):
-    # Eq. (28): C ∝ E b with the geometry (and so L) fixed.
+def test_hewson_stiffness_is_proportional_to_modulus_times_belt_thickness(k):
+    # Eq. (28): C ∝ E b with the geometry (and so L) fixed; scaling both by k scales C by k².
     t = paper_hewson_tire()
     scaled = HewsonTire(
         aspect_ratio=t.aspect_ratio, belt_thickness=t.belt_thickness * k,
@@ -74,16 +74,14 @@ def test_hewson_stiffness_is_linear_in_modulus_and_belt_thickness(k):
 
 
 def test_table4_vertical_load_stiffness_and_neutral_steer(paper):
-    # Table 4: C_fN = 50000, C_rN = 106100 N/rad, K_us = 0 (NS). The paper rounds to 3-4
-    # digits and its axle loads come from the rounded lf/lr (or the corner masses):
-    # both agree within 0.6 %.
+    # Table 4: C_fN = 50000, C_rN = 106100 N/rad, K_us = 0 (NS). From the corner-mass axle
+    # loads (295 and 629 kg): the rear value agrees to its 4 printed digits plus the 0.03 %
+    # between g = 9.81 (the paper's, apparently) and 9.80665; the front one is printed to 2.
+    i = identify(paper_corner_mass_setup())
+    assert i.vertical_load_stiffness_rear_axle == pytest.approx(106100.0, rel=5e-4 + 3.5e-4)
+    assert i.vertical_load_stiffness_front_axle == pytest.approx(50000.0, rel=1e-2)
     for setup in (paper, paper_corner_mass_setup()):
-        i = identify(setup)
-        assert i.vertical_load_stiffness_front_axle == pytest.approx(50000.0, rel=6e-3)
-        assert i.vertical_load_stiffness_rear_axle == pytest.approx(106100.0, rel=6e-3)
-        scale = setup.vehicle.mass / setup.vehicle.wheelbase * (
-            setup.vehicle.lr / i.vertical_load_stiffness_front_axle)
-        assert abs(i.understeer_gradient_vertical_load) <= 1e-12 * scale
+        assert identify(setup).understeer_gradient_vertical_load == 0.0  # neutral steer
 
 
 def test_table4_hewson_oversteers_with_critical_speed(paper):

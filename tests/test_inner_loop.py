@@ -45,3 +45,22 @@ def test_no_run_turns_the_wheel_faster_than_the_motor_allows(kp, speed, kr, plan
     assert np.max(np.abs(r.steering_rate)) <= paper.actuator.max_steering_rate * (1 + 1e-9)
     assert np.max(np.abs(r.motor_voltage)) <= paper.actuator.voltage_limit
     assert np.all(np.abs(r.steering_command) <= paper.actuator.steering_limit)
+
+
+@given(R=st.floats(0.05, 5.0), L=st.floats(1e-5, 1e-2), kt=st.floats(0.005, 0.5),
+       J=st.floats(1e-6, 1e-3), b=st.floats(0.0, 1e-3))
+def test_default_inner_gain_rule_gives_real_poles_or_a_clear_error(R, L, kt, J, b):
+    from dataclasses import replace
+
+    from headingctl.errors import ParameterError
+
+    a = replace(PAPER.actuator, resistance=R, inductance=L, torque_constant=kt,
+                back_emf_constant=kt, rotor_inertia=J, viscous_friction=b)
+    try:
+        ka = inner_gain_critical(a)
+    except ParameterError as e:
+        assert "inner gain" in str(e)
+        return
+    roots = np.roots(inner_characteristic_polynomial(a, 0.999 * ka))
+    assert np.all(np.abs(roots.imag) <= 1e-6 * np.abs(roots).max())
+    assert np.all(roots.real < 0)

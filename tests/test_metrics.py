@@ -127,3 +127,26 @@ def test_negative_steps_are_measured_in_their_direction(paper):
                                           reference=Reference.step(-20 * DEG))))
     assert down.overshoot_percent == pytest.approx(up.overshoot_percent, rel=1e-9)
     assert down.settling_time == pytest.approx(up.settling_time, rel=1e-9)
+
+
+def test_slow_digital_controller_is_flagged_as_chattering(paper):
+    m = step_metrics(simulate(scenario(paper, sample_rate=5.0)))
+    assert not m.settled and "actuator limit cycle" in m.reason
+
+
+def test_series_reference_with_a_late_change_is_judged_on_its_own_terms(paper):
+    from headingctl.sim import Reference
+
+    ref = Reference(kind="series", times=[0.0, 4.0, 4.001], values=[10 * DEG, 10 * DEG,
+                                                                      20 * DEG])
+    m = step_metrics(simulate(scenario(paper, reference=ref, duration=10.0)))
+    assert m.stable and m.settled
+
+
+def test_reference_that_returns_to_zero_is_not_called_divergent(paper):
+    from headingctl.sim import Reference
+
+    ref = Reference(kind="series", times=[0.0, 3.0, 3.001], values=[10 * DEG, 10 * DEG, 0.0])
+    m = step_metrics(simulate(scenario(paper, reference=ref, duration=8.0)))
+    assert m.stable and m.settled
+    assert m.rise_time is None and m.overshoot_percent is None  # no net step

@@ -70,7 +70,10 @@ def test_eq25_holds_at_5_m_per_s_with_the_papers_stiffness(paper):
     tf = heading_tf(p, 5.0)
     assert tf.num == pytest.approx([232.227, 9819.75], abs=1e-2)  # printed truncated
     assert tf.den[1] == pytest.approx(131.87, abs=5e-3)
-    assert tf.den[2] == pytest.approx(3667.68, abs=0.5)  # paper rounds ω_n² (3668.1)
+    # ω_n² evaluates to 3668.11 with these inputs: the paper's 3667.68 is 0.012 % low, more
+    # than its rounding; the other three coefficients agree to the printed digits.
+    assert tf.den[2] == pytest.approx(3668.11, abs=5e-3)
+    assert tf.den[2] == pytest.approx(3667.68, rel=2e-4)
     assert tf.den[3] == 0.0
     assert heading_tf(p, 4.0).num[1] == pytest.approx(12274.7, abs=0.1)
 

@@ -21,7 +21,7 @@ import typer
 
 from . import __version__
 from .analysis.metrics import StepMetrics, step_metrics
-from .control import CascadedP, inner_gain_critical
+from .control import CascadedP, inner_gain_critical, warn_inner_loop
 from .errors import HeadingctlError
 from .identify import identify as identify_setup
 from .models import (
@@ -36,7 +36,7 @@ from .paper import paper_setup
 from .paramfile import load_setup, template
 from .params import Setup
 from .sim import Reference, Scenario, SimulationResult, simulate
-from .units import DEG
+from .units import DEG, GRAVITY
 
 app = typer.Typer(
     help="headingctl: from workshop measurements to a verified heading-angle controller.",
@@ -192,7 +192,7 @@ def identify(
     typer.echo(_table("Tires", rows) + "\n")
 
     def grad(k: float | None) -> str:
-        return "n/a" if k is None else f"{k:.4g} rad/(m/s^2) = {k * 9.80665 / DEG:.3f} deg/g"
+        return "n/a" if k is None else f"{k:.4g} rad/(m/s^2) = {k * GRAVITY / DEG:.3f} deg/g"
 
     rows = [
         ("understeer gradient (used)", grad(i.understeer_gradient), f"({i.steer_character})"),
@@ -315,9 +315,24 @@ def _metric_rows(m: StepMetrics, max_rate: float | None) -> list[tuple[str, str,
     ]
 
 
-def _refuse_existing(path: Path | None, overwrite: bool) -> None:
-    if path is not None and path.exists() and not overwrite:
+def _check_output(path: Path | None, overwrite: bool, suffixes: tuple[str, ...] = ()) -> None:
+    """Refuse, before any work, an output file that cannot or may not be written."""
+    if path is None:
+        return
+    if suffixes and path.suffix.lower() not in suffixes:
+        _fail(f"{path}: unsupported file type {path.suffix or '(none)'!r}; use one of "
+              + ", ".join(suffixes))
+    if not path.parent.is_dir():
+        _fail(f"{path}: folder {path.parent} does not exist")
+    if path.exists() and not overwrite:
         _fail(f"{path}: exists; not overwritten (choose another name or pass --overwrite)")
+
+
+def _csv_paths(path: Path, combos: list[tuple[str, str]]) -> list[Path]:
+    """One CSV per run: the name as given for one run, NAME-<plant>-<actuator>.csv for several."""
+    if len(combos) == 1:
+        return [path]
+    return [path.with_name(f"{path.stem}-{p}-{a}{path.suffix}") for p, a in combos]
 
 
 @app.command("simulate")
@@ -360,8 +375,12 @@ def simulate_cmd(
         "--overwrite", help="Allow --csv/--plot to replace existing files.")] = False,
 ) -> None:
     """Simulate the double-loop heading controller and report step metrics."""
-    _refuse_existing(csv_out, overwrite)
-    _refuse_existing(plot, overwrite)
+    combos = ([(p, a) for a in ("ideal", "motor") for p in ("dynamic", "kinematic")]
+              if compare else [(plant.value, actuator.value)])
+    csv_paths = _csv_paths(csv_out, combos) if csv_out is not None else []
+    for p in csv_paths:
+        _check_output(p, overwrite)
+    _check_output(plot, overwrite, (".png", ".svg", ".pdf"))
     with _user_errors():
         setup = _load(vehicle)
         if reference_csv is not None:
@@ -372,15 +391,15 @@ def simulate_cmd(
             ref = Reference.step(target_deg * DEG)
         ka = inner_gain_critical(setup.actuator) if inner_gain is None else inner_gain
         ctrl = CascadedP(kp=kp, inner_gain=ka, yaw_rate_gain=yaw_rate_gain)
-        combos = ([(p, a) for a in ("ideal", "motor") for p in ("dynamic", "kinematic")]
-                  if compare else [(plant.value, actuator.value)])
+        if any(a == "motor" for _, a in combos):
+            warn_inner_loop(setup.actuator, ka, step=step)
         scenarios = [Scenario(setup=setup, speed=speed, controller=ctrl, plant=p, actuator=a,
                               reference=ref, duration=duration, step=step,
                               sample_rate=sample_rate) for p, a in combos]
         results = [simulate(sc) for sc in scenarios]
         metrics = [step_metrics(r, convention=settling.value) for r in results]
-        if csv_out is not None:
-            _write_csv(results, csv_out)
+        for r, p in zip(results, csv_paths, strict=False):
+            r.to_csv(p, overwrite=True)
         if plot is not None:
             from .plots import plot_responses, save_figure
 
@@ -412,7 +431,7 @@ def simulate_cmd(
         lim = setup.actuator.max_steering_rate if r.scenario.actuator == "motor" else None
         typer.echo(_table(f"{r.scenario.plant} plant, {r.scenario.actuator} actuator",
                           _metric_rows(m, lim)) + "\n")
-    for path in (csv_out, plot):
+    for path in [*csv_paths, plot]:
         if path is not None:
             typer.echo(f"wrote {path}")
 
@@ -452,16 +471,27 @@ def reproduce(
     typer.echo(f"wrote {len(written)} files to {out}/; open {out / 'report.html'}")
 
 
-def _write_csv(results: list[SimulationResult], path: Path) -> None:
-    if len(results) == 1:
-        results[0].to_csv(path, overwrite=True)
-        return
-    for r in results:
-        p = path.with_name(f"{path.stem}-{r.scenario.plant}-{r.scenario.actuator}{path.suffix}")
-        r.to_csv(p, overwrite=True)
 
 
-def main(argv: list[str] | None = None) -> Any:
-    """Console entry point."""
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point: usage errors, too, are one line on stderr with status 2."""
+    try:  # typer >= 0.20 carries its own copy of click
+        from typer._click import exceptions as cx
+    except ImportError:  # pragma: no cover - older typer on the system click
+        import click.exceptions as cx  # type: ignore[no-redef]
+
+    args = argv if argv is not None else sys.argv[1:]
     run: Callable[..., Any] = app
-    return run(args=argv if argv is not None else sys.argv[1:], prog_name="headingctl")
+    try:
+        code = run(args=args, prog_name="headingctl", standalone_mode=False)
+    except cx.NoArgsIsHelpError as e:
+        typer.echo(e.ctx.get_help() if e.ctx is not None else "", err=True)
+        return 2
+    except cx.UsageError as e:
+        cmd = e.ctx.command_path if e.ctx is not None else "headingctl"
+        typer.echo(f"error: {e.format_message()} (see '{cmd} --help')", err=True)
+        return 2
+    except cx.Abort:
+        typer.echo("aborted", err=True)
+        return 1
+    return code if isinstance(code, int) else 0

@@ -80,7 +80,8 @@ def _paper_tires() -> Tires:
         method="hewson",
         tires_per_axle=2,
         hewson=paper_hewson_tire(),
-        cornering_coefficient=0.3 / DEG,  # Table 4 "from vertical load": 0.3 per degree
+        # not printed: 0.3 per degree reproduces Table 4's "from vertical load" column
+        cornering_coefficient=0.3 / DEG,
     )
 
 

@@ -86,8 +86,6 @@ def check_number(name: str, value: Any, meta: dict[str, Any], *, display: Any = 
     ``display`` is the value as the user wrote it (defaults to ``value`` in
     the range's unit).
     """
-    if value is None and meta.get("optional"):
-        return
     scale = meta["scale"]
     allowed = describe_range(meta)
     if isinstance(value, bool) or not isinstance(value, int | float):
@@ -444,6 +442,13 @@ class Actuator:
         )
 
     @property
+    def is_overdamped(self) -> bool:
+        """Whether the speed response to voltage has two real poles (see :attr:`max_steering_rate`)."""
+        R, L, kt, kb, J, b = (self.resistance, self.inductance, self.torque_constant,
+                              self.back_emf_constant, self.rotor_inertia, self.viscous_friction)
+        return (L * b + R * J) ** 2 >= 4 * L * J * (R * b + kt * kb)
+
+    @property
     def no_load_speed(self) -> float:
         """Steady motor speed at the voltage limit, rad/s."""
         return self.motor_gain * self.voltage_limit
@@ -454,11 +459,13 @@ class Actuator:
 
         Notes
         -----
-        The speed response of eq. (19) to voltage has two real poles (the
-        motor is overdamped), so its impulse response is non-negative and
+        When the speed response of eq. (19) has two real poles (an overdamped
+        motor: (L b + R J)² ≥ 4 L J (R b + K_t K_b), true of the paper's motor
+        and of most small DC motors) its impulse response is non-negative, so
         ``|ω| ≤ motor_gain · V_max`` for any voltage history bounded by
-        ``V_max`` starting from rest. The bound is therefore a true maximum,
-        not only the steady value.
+        ``V_max`` starting from rest: the bound is a true maximum. For an
+        underdamped motor it is the steady value only; see
+        :attr:`is_overdamped`.
         """
         return self.no_load_speed / self.gear_ratio
 

@@ -22,5 +22,5 @@ MNM = 1e-3
 RPM = 2.0 * math.pi / 60.0
 #: A speed constant of one rpm/V in rad/s per volt.
 RPM_PER_V = RPM
-#: Standard gravity, m/s^2 (the paper's Table 4 agrees with it to 0.1 %).
+#: Standard gravity, m/s^2. The paper's Table 4 appears to use 9.81 (0.03 % more).
 GRAVITY = 9.80665

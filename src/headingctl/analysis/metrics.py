@@ -46,7 +46,8 @@ class StepCharacteristics:
     ----------
     rise_time, settling_time : float or None [s]
         ``None`` when the level is never reached / the signal never settles.
-    overshoot_percent : float [%]
+    overshoot_percent : float or None [%]
+        ``None`` when the reference ends where it started.
     peak, peak_time : float
         Largest excursion in the step's direction and when it occurs.
     final_value : float
@@ -58,7 +59,7 @@ class StepCharacteristics:
 
     rise_time: float | None
     settling_time: float | None
-    overshoot_percent: float
+    overshoot_percent: float | None
     peak: float
     peak_time: float
     final_value: float
@@ -86,6 +87,7 @@ def step_characteristics(
     initial_value: float = 0.0,
     band: float = 0.02,
     rise_limits: tuple[float, float] = (0.1, 0.9),
+    scale: float | None = None,
 ) -> StepCharacteristics:
     """Rise time, settling time and overshoot of ``y(t)`` for a step to ``final_value``.
 
@@ -99,6 +101,10 @@ def step_characteristics(
         Settling band as a fraction of the step (0.02: 2 %).
     rise_limits : (float, float)
         Fractions of the step between which the rise time is measured.
+    scale : float, optional
+        Size against which the band and overshoot are measured; default
+        |y_f − y₀|. A reference that ends where it started (y_f = y₀) needs
+        one (its largest excursion, say); its rise time and overshoot are None.
 
     Examples
     --------
@@ -110,26 +116,32 @@ def step_characteristics(
     if not 0 < band < 1:
         raise ParameterError("band", band, "a fraction in (0, 1)")
     step = final_value - initial_value
-    if step == 0 or not math.isfinite(step):
-        raise ParameterError("step size", step, "finite and non-zero")
-    sign = 1.0 if step > 0 else -1.0
-    x = sign * (np.asarray(y, dtype=float) - initial_value) / abs(step)  # 0 → 1 normalised
-    lo, hi = rise_limits
-    t_lo, t_hi = _first_crossing(t, x, lo), _first_crossing(t, x, hi)
-    rise = None if t_lo is None or t_hi is None else t_hi - t_lo
-    k_peak = int(np.argmax(x))
-    overshoot = max(0.0, float(x[k_peak]) - 1.0) * 100.0
-    outside = np.flatnonzero(np.abs(x - 1.0) > band)
+    size = abs(step) if scale is None else scale
+    if not (math.isfinite(step) and math.isfinite(size)) or size <= 0:
+        raise ParameterError("step size", size, "finite and non-zero")
+    is_step = abs(step) > 1e-9 * size
+    sign = 1.0 if step >= 0 else -1.0
+    y = np.asarray(y, dtype=float)
+    x = sign * (y - initial_value) / size  # a step: 0 → |step|/size (1 by default)
+    xf = sign * step / size
+    rise: float | None = None
+    if is_step:
+        lo, hi = rise_limits
+        t_lo, t_hi = _first_crossing(t, x, lo * xf), _first_crossing(t, x, hi * xf)
+        rise = None if t_lo is None or t_hi is None else t_hi - t_lo
+    k_peak = int(np.argmax(x)) if is_step else int(np.argmax(np.abs(x - xf)))
+    overshoot = max(0.0, float(x[k_peak] - xf)) * 100.0 if is_step else None
+    outside = np.flatnonzero(np.abs(x - xf) > band)
     if outside.size == 0:
         settling: float | None = float(t[0])
         settled, reason = True, ""
     elif outside[-1] == x.size - 1:
         settling, settled = None, False
         reason = (f"not settled within the {t[-1] - t[0]:g} s horizon: final error "
-                  f"{abs(x[-1] - 1.0) * 100:.3g} % of the step (band {band * 100:g} %)")
+                  f"{abs(x[-1] - xf) * 100:.3g} % of the step (band {band * 100:g} %)")
     else:
         k = int(outside[-1])
-        e0, e1 = abs(x[k] - 1.0) - band, abs(x[k + 1] - 1.0) - band  # e0 > 0 ≥ e1
+        e0, e1 = abs(x[k] - xf) - band, abs(x[k + 1] - xf) - band  # e0 > 0 ≥ e1
         settling = float(t[k] + e0 / (e0 - e1) * (t[k + 1] - t[k]))
         settled, reason = True, ""
     return StepCharacteristics(
@@ -193,22 +205,43 @@ class StepMetrics:
         return asdict(self)
 
 
-def _stability(t: np.ndarray, e: np.ndarray, step: float, signals: list[np.ndarray]
-               ) -> tuple[bool, str]:
+#: Growth of the largest heading error from the middle to the last third of a run
+#: (reference constant meanwhile) that counts as instability rather than a limit cycle.
+GROWTH_FACTOR = 1.5
+
+
+def _stability(ref: np.ndarray, e: np.ndarray, scale: float, band: float,
+               signals: list[np.ndarray]) -> tuple[bool, str]:
     """Judge divergence from the signals alone."""
     for s in signals:
         if not np.all(np.isfinite(s)):
             return False, "diverged: a signal became non-finite"
-    if np.max(np.abs(e)) > DIVERGENCE_FACTOR * abs(step):
-        return False, f"diverged: the heading error exceeded {DIVERGENCE_FACTOR:g} × the step"
+    if np.max(np.abs(e)) > DIVERGENCE_FACTOR * scale:
+        return False, (f"diverged: the heading error exceeded {DIVERGENCE_FACTOR:g} × the "
+                       "reference's size")
     n = e.size
-    if n >= 30:
+    if n >= 30 and np.ptp(ref[n // 3 :]) == 0:
         mid = np.max(np.abs(e[n // 3 : 2 * n // 3]))
         last = np.max(np.abs(e[2 * n // 3 :]))
-        if last > mid and last > 0.02 * abs(step):
+        if last > GROWTH_FACTOR * mid and last > band * scale:
             return False, ("unstable: the heading error grows over the last third of the run "
-                           f"({mid / abs(step):.3g} → {last / abs(step):.3g} of the step)")
+                           f"({mid / scale:.3g} → {last / scale:.3g} of the step)")
     return True, ""
+
+
+def _actuator_limit_cycle(result: SimulationResult) -> str:
+    """A reason if the motor voltage keeps switching between its limits at the end of the run."""
+    if result.motor_voltage is None or result.voltage_limited is None:
+        return ""
+    n = result.time.size
+    tail = slice(2 * n // 3, None)
+    limited = result.voltage_limited[tail]
+    v = result.motor_voltage[tail]
+    flips = np.count_nonzero(np.diff(np.sign(v[limited])) != 0) if limited.any() else 0
+    if limited.mean() > 0.5 and flips >= 4:
+        return ("actuator limit cycle: the motor voltage keeps switching between its limits "
+                f"(at a limit {limited.mean():.0%} of the last third of the run)")
+    return ""
 
 
 def step_metrics(result: SimulationResult, *, band: float = 0.02,
@@ -233,9 +266,10 @@ def step_metrics(result: SimulationResult, *, band: float = 0.02,
     t, y, ref = result.time, result.heading, result.reference
     y0 = float(y[0])
     target = float(ref[-1])
+    scale = float(np.max(np.abs(ref - y0)))  # > 0: a reference is never all zero
     e = ref - y
     signals = [y, result.steering_angle, result.steering_rate]
-    stable, why = _stability(t, e, target - y0, signals)
+    stable, why = _stability(ref, e, scale, band, signals)
     if not stable:
         return StepMetrics(
             rise_time=None, settling_time=None, overshoot_percent=None,
@@ -245,17 +279,22 @@ def step_metrics(result: SimulationResult, *, band: float = 0.02,
             peak_lateral_acceleration=None, iae=None, stable=False, settled=False,
             reason=why, convention=convention, band=band)
     yf = target if convention == "target" else float(y[-1])
-    c = step_characteristics(t, y, final_value=yf, initial_value=y0, band=band)
+    c = step_characteristics(t, y, final_value=yf, initial_value=y0, band=band,
+                             scale=scale if convention == "target" else None)
     reason = c.reason
-    if not c.settled and _oscillating(e, target - y0, band):
+    settled = c.settled
+    if not settled and _oscillating(e, scale, band):
         reason = "sustained oscillation (limit cycle): " + reason
+    chatter = _actuator_limit_cycle(result)
+    if chatter:
+        settled, reason = False, chatter + ("; " + reason if reason else "")
     motor = result.motor_voltage is not None
     assert result.motor_voltage is not None or not motor
     return StepMetrics(
         rise_time=c.rise_time,
-        settling_time=c.settling_time,
+        settling_time=c.settling_time if settled else None,
         overshoot_percent=c.overshoot_percent,
-        steady_state_error=float(e[-1]) if c.settled else None,
+        steady_state_error=float(e[-1]) if settled else None,
         peak_steering_angle=float(np.max(np.abs(result.steering_angle))),
         peak_steering_rate=None if result.steering_jumps
         else float(np.max(np.abs(result.steering_rate))),
@@ -265,7 +304,7 @@ def step_metrics(result: SimulationResult, *, band: float = 0.02,
         peak_current=float(np.max(np.abs(result.motor_current))) if motor else None,
         peak_lateral_acceleration=float(np.max(np.abs(result.lateral_acceleration))),
         iae=float(np.trapezoid(np.abs(e), t)),
-        stable=True, settled=c.settled, reason=reason, convention=convention, band=band,
+        stable=True, settled=settled, reason=reason, convention=convention, band=band,
     )
 
 

@@ -6,19 +6,25 @@ The plant and engine code never look inside a controller; a new structure
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
 
 from ..errors import ParameterError
-from .loop import Channel, Layout
+from .loop import Channel, Layout, check_array
 
 __all__ = ["CascadedP"]
 
 
-def _positive(name: str, value: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) \
-            or value <= 0:
-        raise ParameterError(name, value, "a finite number > 0")
+def _gain(name: str, value: Any, *, allow_zero: bool = False) -> None:
+    if isinstance(value, bool):
+        raise ParameterError(name, value, "a number")
+    check_array(name, value, 0.0, allow_zero, np.inf, "")
+
+
+def _per_scenario(x: Any, S: int) -> np.ndarray:
+    return np.broadcast_to(np.asarray(x, dtype=float), (S,))
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -31,6 +37,8 @@ class CascadedP:
        V = sat(K_a (N δ_c − θ_m), ±V_max).
     With the ideal actuator the front wheel takes δ_c directly.
 
+    Gains are scalars, or arrays of shape (S,) to run S scenarios at once.
+
     Attributes
     ----------
     kp : float [rad/rad]
@@ -42,31 +50,36 @@ class CascadedP:
         K_r ≥ 0, yaw-rate feedback (0: the paper's controller).
     """
 
-    kp: float
-    inner_gain: float
-    yaw_rate_gain: float = 0.0
+    kp: Any
+    inner_gain: Any
+    yaw_rate_gain: Any = 0.0
 
     def __post_init__(self) -> None:
-        _positive("kp", self.kp)
-        _positive("inner_gain", self.inner_gain)
-        kr = self.yaw_rate_gain
-        if isinstance(kr, bool) or not isinstance(kr, int | float) or not math.isfinite(kr) \
-                or kr < 0:
-            raise ParameterError("yaw_rate_gain", kr, "a finite number >= 0 s")
+        _gain("kp", self.kp)
+        _gain("inner_gain", self.inner_gain)
+        _gain("yaw_rate_gain", self.yaw_rate_gain, allow_zero=True)
 
     def channels(self, layout: Layout) -> list[Channel]:
         """The steering-command channel, then (motor only) the voltage channel."""
-        w = self.kp * (layout.unit("reference") - layout.unit("heading"))  # step 1
-        if self.yaw_rate_gain:
-            w = w - self.yaw_rate_gain * layout.yaw_rate_row()
+        S = layout.size
+        kp = _per_scenario(self.kp, S)[:, None]
+        w = kp * (layout.unit("reference") - layout.unit("heading"))  # step 1
+        kr = _per_scenario(self.yaw_rate_gain, S)
+        if np.any(kr):
+            w = w - kr[:, None] * layout.yaw_rate_row()
         outer = Channel("steering_command", w, (), layout.steering_limit)
         if layout.actuator == "ideal":
             return [outer]
-        ka = self.inner_gain  # step 2
-        inner = Channel("motor_voltage", -ka * layout.unit("motor_angle"),
+        ka = _per_scenario(self.inner_gain, S)  # step 2
+        inner = Channel("motor_voltage", -ka[:, None] * layout.unit("motor_angle"),
                         (ka * layout.gear_ratio,), layout.voltage_limit)
         return [outer, inner]
 
-    def describe(self) -> dict[str, float | str]:
-        return {"structure": "p" if not self.yaw_rate_gain else "p-yawrate", "kp": self.kp,
-                "inner_gain": self.inner_gain, "yaw_rate_gain": self.yaw_rate_gain}
+    def describe(self) -> dict[str, Any]:
+        def plain(x: Any) -> Any:
+            a = np.asarray(x)
+            return float(a) if a.ndim == 0 else a.tolist()
+
+        structure = "p-yawrate" if np.any(np.asarray(self.yaw_rate_gain)) else "p"
+        return {"structure": structure, "kp": plain(self.kp),
+                "inner_gain": plain(self.inner_gain), "yaw_rate_gain": plain(self.yaw_rate_gain)}

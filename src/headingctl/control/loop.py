@@ -11,7 +11,11 @@ piecewise-linear reference is exact. The saturated channels q_k are the
 controller's outputs in cascade order (outer loop first); each is linear in z
 while no limit switches, so within a *mode* (which limits are active, and at
 which sign) the loop is linear: ż = M_mode z. That is what lets the engine
-step it exactly (see :mod:`headingctl.sim.engine`).
+step it exactly (see :mod:`headingctl.sim.kernels`).
+
+Assembly works on S scenarios of one *loop family* at once (same plant kind,
+actuator kind and controller structure; any parameters): every array carries
+a leading scenario axis. A single scenario is the case S = 1.
 
 The plant code knows nothing of the controller: a controller is any object
 with a ``channels(layout)`` method (see :mod:`headingctl.control.controllers`).
@@ -19,47 +23,177 @@ with a ``channels(layout)`` method (see :mod:`headingctl.control.controllers`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Literal, Protocol
+from dataclasses import dataclass, fields
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
 from ..errors import ParameterError
-from ..models.actuator import motor_state_space
-from ..models.bicycle import dynamic_matrices, warn_if_critical
-from ..params import Setup
+from ..models.actuator import motor_ab
+from ..models.bicycle import dynamic_ab, warn_if_critical
+from ..params import Actuator, BicycleParams, Setup
+from ..units import DEG
 
-__all__ = ["Channel", "Controller", "Layout", "LoopModel", "assemble"]
+__all__ = ["Channel", "Controller", "Layout", "LoopModel", "LoopParams", "assemble"]
 
 PlantKind = Literal["dynamic", "kinematic"]
 ActuatorKind = Literal["motor", "ideal"]
 
+# field -> (lower bound, lower bound inclusive, upper bound, unit)
+_RANGES: dict[str, tuple[float, bool, float, str]] = {
+    "speed": (0.0, True, np.inf, "m/s"),
+    "mass": (0.0, False, np.inf, "kg"),
+    "yaw_inertia": (0.0, False, np.inf, "kg m^2"),
+    "lf": (0.0, False, np.inf, "m"),
+    "lr": (0.0, False, np.inf, "m"),
+    "cornering_stiffness_front_axle": (0.0, False, np.inf, "N/rad"),
+    "cornering_stiffness_rear_axle": (0.0, False, np.inf, "N/rad"),
+    "resistance": (0.0, False, np.inf, "ohm"),
+    "inductance": (0.0, False, np.inf, "H"),
+    "torque_constant": (0.0, False, np.inf, "N m/A"),
+    "back_emf_constant": (0.0, False, np.inf, "V s/rad"),
+    "rotor_inertia": (0.0, False, np.inf, "kg m^2"),
+    "viscous_friction": (0.0, True, np.inf, "N m s/rad"),
+    "gear_ratio": (0.0, False, np.inf, "-"),
+    "voltage_limit": (0.0, False, np.inf, "V"),
+    "steering_limit": (0.0, False, 90.0 * DEG, "rad"),
+}
+
+
+def check_array(name: str, x: Any, lo: float, lo_inclusive: bool, hi: float, unit: str
+                ) -> np.ndarray:
+    """A float array, or :class:`ParameterError` naming the first bad entry."""
+    try:
+        a = np.asarray(x, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(name, x, f"numbers ({unit})") from None
+    ok = np.isfinite(a) & ((a >= lo) if lo_inclusive else (a > lo)) & (a < hi)
+    if not np.all(ok):
+        k = int(np.flatnonzero(~ok.ravel())[0])
+        where = f"{name}[{k}]" if a.ndim else name
+        rng = f"{'>=' if lo_inclusive else '>'} {lo:g}" + (f" and < {hi:g}" if np.isfinite(hi)
+                                                          else "")
+        raise ParameterError(where, float(a.ravel()[k]), f"a finite number {rng} {unit}")
+    return a
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LoopParams:
+    """Physical parameters of S scenarios, each field an array of shape (S,), SI units.
+
+    Attributes
+    ----------
+    speed : [m/s]
+    mass : [kg]
+    yaw_inertia : [kg m^2]
+    lf, lr : [m]
+    cornering_stiffness_front_axle, cornering_stiffness_rear_axle : [N/rad per axle]
+    resistance [ohm], inductance [H], torque_constant [N m/A], back_emf_constant [V s/rad],
+    rotor_inertia [kg m^2], viscous_friction [N m s/rad], gear_ratio [-],
+    voltage_limit [V], steering_limit [rad]
+        The steering actuator (the last two apply to the ideal actuator too).
+    """
+
+    speed: np.ndarray
+    mass: np.ndarray
+    yaw_inertia: np.ndarray
+    lf: np.ndarray
+    lr: np.ndarray
+    cornering_stiffness_front_axle: np.ndarray
+    cornering_stiffness_rear_axle: np.ndarray
+    resistance: np.ndarray
+    inductance: np.ndarray
+    torque_constant: np.ndarray
+    back_emf_constant: np.ndarray
+    rotor_inertia: np.ndarray
+    viscous_friction: np.ndarray
+    gear_ratio: np.ndarray
+    voltage_limit: np.ndarray
+    steering_limit: np.ndarray
+
+    def __post_init__(self) -> None:
+        arrays = {f.name: check_array(f.name, getattr(self, f.name), *_RANGES[f.name])
+                  for f in fields(self)}
+        try:
+            shaped = np.broadcast_arrays(*arrays.values())
+        except ValueError:
+            raise ParameterError("LoopParams", {k: v.shape for k, v in arrays.items()},
+                                 "arrays of one length (or scalars)") from None
+        for name, a in zip(arrays, shaped, strict=True):
+            a = np.array(np.atleast_1d(a), dtype=float)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+        if self.speed.ndim != 1:
+            raise ParameterError("LoopParams", self.speed.shape, "one-dimensional arrays")
+
+    def __len__(self) -> int:
+        return int(self.speed.shape[0])
+
+    @classmethod
+    def build(cls, bicycle: BicycleParams, actuator: Actuator, speed: Any,
+              **overrides: Any) -> LoopParams:
+        """Parameters from one vehicle and actuator, with any field overridden by an array."""
+        base = {
+            "speed": speed, "mass": bicycle.mass, "yaw_inertia": bicycle.yaw_inertia,
+            "lf": bicycle.lf, "lr": bicycle.lr,
+            "cornering_stiffness_front_axle": bicycle.cornering_stiffness_front_axle,
+            "cornering_stiffness_rear_axle": bicycle.cornering_stiffness_rear_axle,
+            "resistance": actuator.resistance, "inductance": actuator.inductance,
+            "torque_constant": actuator.torque_constant,
+            "back_emf_constant": actuator.back_emf_constant,
+            "rotor_inertia": actuator.rotor_inertia,
+            "viscous_friction": actuator.viscous_friction, "gear_ratio": actuator.gear_ratio,
+            "voltage_limit": actuator.voltage_limit, "steering_limit": actuator.steering_limit,
+        }
+        unknown = set(overrides) - set(base)
+        if unknown:
+            raise ParameterError("LoopParams", sorted(unknown), f"fields among {sorted(base)}")
+        return cls(**{**base, **overrides})
+
+    @classmethod
+    def from_setup(cls, setup: Setup, speed: Any, **overrides: Any) -> LoopParams:
+        """Parameters of ``setup`` at ``speed`` (scalar or array), with optional overrides."""
+        return cls.build(setup.bicycle(), setup.actuator, speed, **overrides)
+
+    @property
+    def wheelbase(self) -> np.ndarray:
+        """l = lf + lr, m."""
+        return self.lf + self.lr
+
+    def take(self, index: Any) -> LoopParams:
+        """The scenarios at ``index`` (an int, slice or index array)."""
+        return LoopParams(**{f.name: np.atleast_1d(getattr(self, f.name)[index])
+                             for f in fields(self)})
+
 
 @dataclass(frozen=True, slots=True)
 class Layout:
-    """Where each named quantity sits in the augmented state.
+    """Where each named quantity sits in the augmented state, and the family's numbers.
 
     Attributes
     ----------
     states : tuple of str
         Names of z's entries, in order.
     plant, actuator : str
-        The plant (``"dynamic"`` / ``"kinematic"``) and actuator
-        (``"motor"`` / ``"ideal"``) kinds.
-    speed, wheelbase, gear_ratio : float
-        V [m/s], l [m], N [-] (N = 1 for the ideal actuator).
-    steering_limit, voltage_limit : float
-        δ_max [rad], V_max [V].
+        The plant (``"dynamic"`` / ``"kinematic"``) and actuator (``"motor"`` /
+        ``"ideal"``) kinds.
+    speed, wheelbase, gear_ratio, steering_limit, voltage_limit : ndarray, shape (S,)
+        V [m/s], l [m], N [-] (1 for the ideal actuator), δ_max [rad], V_max [V].
     """
 
     states: tuple[str, ...]
     plant: str
     actuator: str
-    speed: float
-    wheelbase: float
-    gear_ratio: float
-    steering_limit: float
-    voltage_limit: float
+    speed: np.ndarray
+    wheelbase: np.ndarray
+    gear_ratio: np.ndarray
+    steering_limit: np.ndarray
+    voltage_limit: np.ndarray
+
+    @property
+    def size(self) -> int:
+        """Number of scenarios S."""
+        return int(self.speed.shape[0])
 
     def index(self, name: str) -> int:
         """Position of a state in z."""
@@ -69,22 +203,22 @@ class Layout:
         return name in self.states
 
     def unit(self, name: str) -> np.ndarray:
-        """Row vector selecting one state."""
+        """Row vector (n,) selecting one state."""
         e = np.zeros(len(self.states))
         e[self.index(name)] = 1.0
         return e
 
     def yaw_rate_row(self) -> np.ndarray:
-        """Row w with yaw rate = w·z, for plants where it is a state (dynamic model).
+        """Rows w (S, n) with yaw rate = w·z.
 
-        For the kinematic model yaw rate is (V/l) δ, which depends on the
-        steering angle; controllers that feed back yaw rate use
-        :meth:`steering_to_yaw_rate` for that case.
+        For the kinematic model yaw rate is (V/l) δ, a function of the motor
+        angle; with the ideal actuator it is not a state at all.
         """
         if self.has("yaw_rate"):
-            return self.unit("yaw_rate")
+            return np.broadcast_to(self.unit("yaw_rate"), (self.size, len(self.states)))
         if self.actuator == "motor":
-            return self.unit("motor_angle") * (self.speed / self.wheelbase / self.gear_ratio)
+            return np.outer(self.speed / self.wheelbase / self.gear_ratio,
+                            self.unit("motor_angle"))
         raise ParameterError("controller", "yaw-rate feedback",
                              "used with the dynamic model or with the motor actuator "
                              "(kinematic + ideal makes yaw rate an algebraic function of "
@@ -93,54 +227,55 @@ class Layout:
 
 @dataclass(frozen=True, slots=True)
 class Channel:
-    """One saturated controller output q = sat(w·z + c·q_prev, ±limit).
+    """One saturated controller output q = sat(w·z + c·q_prev, ±limit), for S scenarios.
 
     Attributes
     ----------
     name : str
         e.g. ``"steering_command"`` or ``"motor_voltage"``.
-    weights : ndarray, shape (n,)
+    weights : ndarray, shape (S, n)
         w, on the augmented state.
-    coupling : tuple of float
-        c, one entry per earlier channel.
-    limit : float
+    coupling : tuple of ndarray
+        c, one array (S,) per earlier channel.
+    limit : ndarray, shape (S,)
         λ > 0, in the channel's unit.
     """
 
     name: str
     weights: np.ndarray
-    coupling: tuple[float, ...]
-    limit: float
+    coupling: tuple[np.ndarray, ...]
+    limit: np.ndarray
 
 
 class Controller(Protocol):
     """A controller produces its saturated channels for a given loop layout.
 
     The last channel drives the actuator: the steering angle for the ideal
-    actuator [rad], the motor voltage for the motor [V].
+    actuator [rad], the motor voltage for the motor [V]. Gains may be scalars
+    or arrays of shape (S,).
     """
 
     def channels(self, layout: Layout) -> list[Channel]: ...
 
-    def describe(self) -> dict[str, float | str]: ...
+    def describe(self) -> dict[str, Any]: ...
 
 
 @dataclass(frozen=True, slots=True)
 class LoopModel:
-    """A closed loop in piecewise-affine form, ready for the engine.
+    """S closed loops of one family in piecewise-affine form, ready for the engine.
 
     Attributes
     ----------
     layout : Layout
-    A : ndarray, shape (n, n)
+    A : ndarray, shape (S, n, n)
         Open-loop augmented dynamics (the plant driven by the actuator states,
         the reference ramp ṙ = ρ).
-    Bq : ndarray, shape (n, K)
+    Bq : ndarray, shape (S, n, K)
         How the channel outputs drive the state.
-    W : ndarray, shape (K, n)
-    Cq : ndarray, shape (K, K)
+    W : ndarray, shape (S, K, n)
+    Cq : ndarray, shape (S, K, K)
         Strictly lower-triangular coupling between channels.
-    limits : ndarray, shape (K,)
+    limits : ndarray, shape (S, K)
     channel_names : tuple of str
     """
 
@@ -152,38 +287,49 @@ class LoopModel:
     limits: np.ndarray
     channel_names: tuple[str, ...]
 
-    def mode_matrix(self, signs: tuple[int, ...]) -> np.ndarray:
-        """M with ż = M z in the mode where channel k is saturated at sign signs[k] (0: linear)."""
-        n, K = self.A.shape[0], self.W.shape[0]
+    def mode_matrices(self) -> np.ndarray:
+        """M (S, 3^K, n, n) with ż = M[:, code] z in each mode.
+
+        The mode code is Σ_k s_k 3^k with s_k = 0 (at −λ_k), 1 (linear), 2 (at +λ_k).
+        """
+        S, n, _ = self.A.shape
+        K = self.W.shape[1]
         one = self.layout.index("one")
-        Q = np.zeros((K, n))
-        for k in range(K):
-            if signs[k]:
-                Q[k, one] = signs[k] * self.limits[k]
-            else:
-                Q[k] = self.W[k] + self.Cq[k, :k] @ Q[:k]
-        return self.A + self.Bq @ Q
+        out = np.empty((S, 3**K, n, n))
+        for code in range(3**K):
+            Q = np.zeros((S, K, n))
+            for k in range(K):
+                sign = (code // 3**k) % 3 - 1
+                if sign:
+                    Q[:, k, one] = sign * self.limits[:, k]
+                else:
+                    Q[:, k] = self.W[:, k] + np.einsum("sj,sjn->sn", self.Cq[:, k, :k], Q[:, :k])
+            out[:, code] = self.A + self.Bq @ Q
+        return out
 
 
 def assemble(
-    setup: Setup,
+    params: LoopParams,
     *,
-    speed: float,
     controller: Controller,
     plant: PlantKind = "dynamic",
     actuator: ActuatorKind = "motor",
+    warn: bool = True,
 ) -> LoopModel:
-    """Build the closed loop of plant, actuator and controller.
+    """Build the closed loops of plant, actuator and controller for S scenarios.
 
     Parameters
     ----------
-    setup : Setup
-    speed : float [m/s]
-        Longitudinal speed; > 0 for the dynamic model, ≥ 0 for the kinematic.
+    params : LoopParams
+        Use ``LoopParams.from_setup(setup, speed)`` for one scenario.
     controller : Controller
     plant : {"dynamic", "kinematic"}
+        The dynamic model needs speed > 0.
     actuator : {"motor", "ideal"}
         ``"ideal"``: the front wheel follows the (limited) command at once.
+    warn : bool
+        Warn (:class:`~headingctl.errors.CriticalSpeedWarning`) for scenarios
+        at or above the critical speed.
 
     Returns
     -------
@@ -193,54 +339,75 @@ def assemble(
         raise ParameterError("plant", plant, 'one of "dynamic", "kinematic"')
     if actuator not in ("motor", "ideal"):
         raise ParameterError("actuator", actuator, 'one of "motor", "ideal"')
-    if plant == "kinematic" and not (np.isfinite(speed) and speed >= 0):
-        raise ParameterError("speed", speed, "a finite number >= 0 m/s")
-    p, act = setup.bicycle(), setup.actuator
-
+    p = params
+    S = len(p)
     states: list[str] = (["lateral_velocity", "yaw_rate", "heading"] if plant == "dynamic"
                          else ["heading"])
     if actuator == "motor":
         states += ["motor_current", "motor_speed", "motor_angle"]
     states += ["one", "reference", "reference_rate"]
-    N = act.gear_ratio if actuator == "motor" else 1.0
-    layout = Layout(states=tuple(states), plant=plant, actuator=actuator, speed=float(speed),
-                    wheelbase=p.wheelbase, gear_ratio=N, steering_limit=act.steering_limit,
-                    voltage_limit=act.voltage_limit)
+    N = p.gear_ratio if actuator == "motor" else np.ones(S)
+    layout = Layout(states=tuple(states), plant=plant, actuator=actuator, speed=p.speed,
+                    wheelbase=p.wheelbase, gear_ratio=N, steering_limit=p.steering_limit,
+                    voltage_limit=p.voltage_limit)
     n = len(states)
     ix = layout.index
-    A = np.zeros((n, n))
-    # b_delta: how the front-wheel angle drives the plant states
-    b_delta = np.zeros(n)
+    A = np.zeros((S, n, n))
+    b_delta = np.zeros((S, n))  # how the front-wheel angle drives the plant states
     if plant == "dynamic":
-        Ap, Bp = dynamic_matrices(p, speed)
-        warn_if_critical(p, speed, stacklevel=3)
+        check_array("speed", p.speed, 0.0, False, np.inf, "m/s for the dynamic model")
+        Ap, Bp = dynamic_ab(p.mass, p.yaw_inertia, p.lf, p.lr,
+                            p.cornering_stiffness_front_axle, p.cornering_stiffness_rear_axle,
+                            p.speed)
         vy, r = ix("lateral_velocity"), ix("yaw_rate")
-        A[np.ix_([vy, r], [vy, r])] = Ap
-        b_delta[[vy, r]] = Bp[:, 0]
-        A[ix("heading"), r] = 1.0  # θ̇ = r
+        A[:, vy:r + 1, vy:r + 1] = Ap
+        b_delta[:, [vy, r]] = Bp
+        A[:, ix("heading"), r] = 1.0  # θ̇ = r
+        if warn:
+            _warn_critical(p)
     else:
-        b_delta[ix("heading")] = speed / p.wheelbase  # paper eq. (26)
-    A[ix("reference"), ix("reference_rate")] = 1.0  # ṙ = ρ
+        b_delta[:, ix("heading")] = p.speed / p.wheelbase  # paper eq. (26)
+    A[:, ix("reference"), ix("reference_rate")] = 1.0  # ṙ = ρ
 
     chans = controller.channels(layout)
     if not chans:
         raise ValueError("a controller needs at least one channel")
     K = len(chans)
-    Bq = np.zeros((n, K))
+    Bq = np.zeros((S, n, K))
     if actuator == "motor":
-        ms = motor_state_space(act)
-        m_ix = [ix("motor_current"), ix("motor_speed"), ix("motor_angle")]
-        A[np.ix_(m_ix, m_ix)] = ms.A
-        Bq[m_ix, K - 1] = ms.B[:, 0]  # the last channel is the motor voltage
-        A[:, ix("motor_angle")] += b_delta / N  # δ = θ_m / N drives the vehicle
+        Am, Bm = motor_ab(p.resistance, p.inductance, p.torque_constant, p.back_emf_constant,
+                          p.rotor_inertia, p.viscous_friction)
+        i0 = ix("motor_current")
+        A[:, i0:i0 + 3, i0:i0 + 3] = Am
+        Bq[:, i0:i0 + 3, K - 1] = Bm  # the last channel is the motor voltage
+        A[:, :, ix("motor_angle")] += b_delta / N[:, None]  # δ = θ_m / N drives the vehicle
     else:
-        Bq[:, K - 1] = b_delta  # the last channel is the front-wheel angle itself
-    W = np.array([c.weights for c in chans], dtype=float)
-    Cq = np.zeros((K, K))
+        Bq[:, :, K - 1] = b_delta  # the last channel is the front-wheel angle itself
+    W = np.stack([np.broadcast_to(c.weights, (S, n)) for c in chans], axis=1)
+    Cq = np.zeros((S, K, K))
     for k, c in enumerate(chans):
         if len(c.coupling) != k:
             raise ValueError(f"channel {c.name} must couple to exactly {k} earlier channels")
-        Cq[k, :k] = c.coupling
-    limits = np.array([c.limit for c in chans], dtype=float)
-    return LoopModel(layout=layout, A=A, Bq=Bq, W=W, Cq=Cq, limits=limits,
+        for j, cj in enumerate(c.coupling):
+            Cq[:, k, j] = cj
+    limits = np.stack([np.broadcast_to(c.limit, (S,)) for c in chans], axis=1)
+    return LoopModel(layout=layout, A=A, Bq=Bq, W=np.ascontiguousarray(W), Cq=Cq,
+                     limits=np.ascontiguousarray(limits),
                      channel_names=tuple(c.name for c in chans))
+
+
+def _warn_critical(p: LoopParams) -> None:
+    """One warning for the first scenario at or above its critical speed."""
+    num = p.cornering_stiffness_front_axle * p.lf - p.cornering_stiffness_rear_axle * p.lr
+    with np.errstate(divide="ignore", invalid="ignore"):
+        vc2 = np.where(num > 0, p.cornering_stiffness_front_axle * p.cornering_stiffness_rear_axle
+                       * p.wheelbase**2 / (p.mass * num), np.inf)
+    bad = np.flatnonzero(p.speed**2 >= vc2)
+    if bad.size:
+        k = int(bad[0])
+        warn_if_critical(BicycleParams(
+            mass=float(p.mass[k]), yaw_inertia=float(p.yaw_inertia[k]), lf=float(p.lf[k]),
+            lr=float(p.lr[k]),
+            cornering_stiffness_front_axle=float(p.cornering_stiffness_front_axle[k]),
+            cornering_stiffness_rear_axle=float(p.cornering_stiffness_rear_axle[k])),
+            float(p.speed[k]), stacklevel=4)

@@ -12,7 +12,7 @@ import numpy as np
 from ..params import Actuator
 from .lti import StateSpace, TransferFunction
 
-__all__ = ["motor_state_space", "motor_tf_full", "motor_tf_reduced", "wheel_tf_full",
+__all__ = ["motor_ab", "motor_state_space", "motor_tf_full", "motor_tf_reduced", "wheel_tf_full",
            "wheel_tf_reduced"]
 
 
@@ -22,14 +22,31 @@ def motor_state_space(a: Actuator) -> StateSpace:
     ẋ = [[−R/L, −K_b/L, 0], [K_t/J, −b/J, 0], [0, 1, 0]] x + [[1/L], [0], [0]] V.
     Outputs: motor angle and front-wheel angle θ_m/N.
     """
-    R, L, kt, kb, J, b = (a.resistance, a.inductance, a.torque_constant, a.back_emf_constant,
-                          a.rotor_inertia, a.viscous_friction)
-    A = np.array([[-R / L, -kb / L, 0.0], [kt / J, -b / J, 0.0], [0.0, 1.0, 0.0]])
-    B = np.array([[1.0 / L], [0.0], [0.0]])
+    A, B = motor_ab(a.resistance, a.inductance, a.torque_constant, a.back_emf_constant,
+                    a.rotor_inertia, a.viscous_friction)
     C = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0 / a.gear_ratio]])
-    return StateSpace(A=A, B=B, C=C, D=np.zeros((2, 1)),
+    return StateSpace(A=A, B=B[:, None], C=C, D=np.zeros((2, 1)),
                       states=("motor_current", "motor_speed", "motor_angle"),
                       inputs=("motor_voltage",), outputs=("motor_angle", "steering_angle"))
+
+
+def motor_ab(R, L, kt, kb, J, b):  # type: ignore[no-untyped-def]
+    """Array kernel of :func:`motor_state_space`: A (..., 3, 3) and B (..., 3), states (i, ω, θ).
+
+    Arguments broadcast: R [ohm], L [H], K_t [N m/A], K_b [V s/rad], J [kg m²],
+    b [N m s/rad]; paper eqs. (17)-(18).
+    """
+    R, L, kt, kb, J, b = np.broadcast_arrays(*(np.asarray(x, dtype=float)
+                                               for x in (R, L, kt, kb, J, b)))
+    A = np.zeros((*R.shape, 3, 3))
+    A[..., 0, 0] = -R / L  # L di/dt = V − R i − K_b ω   (18)
+    A[..., 0, 1] = -kb / L
+    A[..., 1, 0] = kt / J  # J ω̇ = K_t i − b ω          (17)
+    A[..., 1, 1] = -b / J
+    A[..., 2, 1] = 1.0
+    B = np.zeros((*R.shape, 3))
+    B[..., 0] = 1.0 / L
+    return A, B
 
 
 def motor_tf_full(a: Actuator) -> TransferFunction:

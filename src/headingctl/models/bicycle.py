@@ -18,6 +18,7 @@ from .lti import StateSpace, TransferFunction
 __all__ = [
     "characteristic_speed",
     "critical_speed",
+    "dynamic_ab",
     "dynamic_matrices",
     "dynamic_state_space",
     "heading_tf",
@@ -30,10 +31,15 @@ __all__ = [
 ]
 
 
+#: Largest speed the models accept, m/s (well beyond any ground vehicle; keeps 1/V finite).
+MAX_SPEED = 1000.0
+
+
 def _check_speed(speed: float) -> None:
     if isinstance(speed, bool) or not isinstance(speed, int | float) or not math.isfinite(speed) \
-            or speed <= 0:
-        raise ParameterError("speed", speed, "a finite number > 0 m/s for the dynamic model")
+            or not 0 < speed <= MAX_SPEED:
+        raise ParameterError("speed", speed,
+                             f"a finite number in (0, {MAX_SPEED:g}] m/s for the dynamic model")
 
 
 def understeer_gradient(p: BicycleParams) -> float:
@@ -43,6 +49,8 @@ def understeer_gradient(p: BicycleParams) -> float:
     it is Wong's K_us = W_f/C_f − W_r/C_r (rad per g), with W the static
     axle loads.
     """
+    if is_neutral_steer(p):
+        return 0.0  # the two terms differ by rounding only
     m, lf, lr = p.mass, p.lf, p.lr
     cf, cr = p.cornering_stiffness_front_axle, p.cornering_stiffness_rear_axle
     return m / (lf + lr) * (lr / cf - lf / cr)
@@ -115,14 +123,25 @@ def dynamic_matrices(p: BicycleParams, speed: float) -> tuple[np.ndarray, np.nda
     whose transfer function is eq. (15).
     """
     _check_speed(speed)
-    m, iz, lf, lr = p.mass, p.yaw_inertia, p.lf, p.lr
-    cf, cr = p.cornering_stiffness_front_axle, p.cornering_stiffness_rear_axle
-    vx = float(speed)
-    A = np.array([
-        [-(cf + cr) / (m * vx), -vx - (cf * lf - cr * lr) / (m * vx)],
-        [-(cf * lf - cr * lr) / (iz * vx), -(cf * lf**2 + cr * lr**2) / (iz * vx)],
-    ])  # paper eq. (14), corrected
-    B = np.array([[cf / m], [cf * lf / iz]])
+    A, B = dynamic_ab(p.mass, p.yaw_inertia, p.lf, p.lr, p.cornering_stiffness_front_axle,
+                      p.cornering_stiffness_rear_axle, float(speed))
+    return A, B[:, None]
+
+
+def dynamic_ab(m, iz, lf, lr, cf, cr, vx):  # type: ignore[no-untyped-def]
+    """Array kernel of :func:`dynamic_matrices`: arguments broadcast, results (..., 2, 2), (..., 2).
+
+    Parameters are m [kg], I_z [kg m²], lf, lr [m], C_f, C_r [N/rad per axle], v_x [m/s]
+    (scalars or arrays of one shape); the formulas are those of paper eqs. (12)-(13).
+    """
+    m, iz, lf, lr, cf, cr, vx = np.broadcast_arrays(*(np.asarray(x, dtype=float)
+                                                      for x in (m, iz, lf, lr, cf, cr, vx)))
+    A = np.empty((*m.shape, 2, 2))
+    A[..., 0, 0] = -(cf + cr) / (m * vx)
+    A[..., 0, 1] = -vx - (cf * lf - cr * lr) / (m * vx)
+    A[..., 1, 0] = -(cf * lf - cr * lr) / (iz * vx)
+    A[..., 1, 1] = -(cf * lf**2 + cr * lr**2) / (iz * vx)  # paper eq. (14), corrected
+    B = np.stack([cf / m, cf * lf / iz], axis=-1)
     return A, B
 
 

@@ -22,7 +22,7 @@ import numpy as np
 from ..errors import HeadingctlError
 from ..models.lti import TransferFunction
 from ..paper import PAPER_SPEEDS
-from ..units import DEG, G_CM2, MH, MNM, RPM
+from ..units import DEG, G_CM2, GRAVITY, MH, MNM, RPM
 from .reproduce import PAPER, PaperRun, Reproduction, summary
 
 __all__ = ["MANIFEST", "results_document", "write_reproduction"]
@@ -223,7 +223,7 @@ def _tire_section(rep: Reproduction) -> str:
     i = rep.identification
 
     def kus(k: float | None) -> str:
-        return "—" if k is None else f"{k:.4g} rad/(m/s²) = {k * 9.80665 / DEG:.3f}°/g"
+        return "—" if k is None else f"{k:.4g} rad/(m/s²) = {k * GRAVITY / DEG:.3f}°/g"
 
     rows = [("Hewson, per tire (28)-(29)", i.hewson_stiffness_per_tire, "—"),
             (f"Hewson, per axle ({i.tires_per_axle} tires)", i.hewson_stiffness_per_axle,

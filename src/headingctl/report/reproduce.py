@@ -31,7 +31,7 @@ from ..models.lti import TransferFunction
 from ..paper import CORNER_MASSES, PAPER_SPEEDS, WHEELBASE
 from ..params import Setup, Tires, Vehicle
 from ..sim import Scenario, SimulationResult, simulate
-from ..units import DEG, MNM, RPM
+from ..units import DEG, GRAVITY, MNM, RPM
 from .claims import Claim, judge, tolerance_text
 
 __all__ = ["PAPER", "PaperRun", "Reproduction", "reproduce"]
@@ -358,7 +358,7 @@ def _claims(rep: Reproduction) -> list[Claim]:
             assert val is not None
             _num(c, f"table4-{key}", "VI", f"Vertical-load cornering stiffness, {which} axle",
                  key, val, "N/rad", rtol=5e-3,
-                 note="Cornering coefficient × static axle load × g (g = 9.80665 m/s²); the "
+                 note=f"Cornering coefficient × static axle load × g (g = {GRAVITY} m/s²); the "
                       "paper rounds and its axle loads come from the rounded lf, lr.")
         kvl = i.understeer_gradient_vertical_load
         c.append(Claim(id="table4-kus-vertical-load", section="VI", location="Table 4",
@@ -373,7 +373,7 @@ def _claims(rep: Reproduction) -> list[Claim]:
                        claim="Hewson stiffness (equal front and rear) oversteers (K_us < 0)",
                        paper_value="K_us < 0 (OS)", computed_value=kh, unit="rad/(m/s²)",
                        verdict="agrees" if kh < 0 else "differs",
-                       note=f"K = {kh * 9.80665 / DEG:.2f}°/g"
+                       note=f"K = {kh * GRAVITY / DEG:.2f}°/g"
                             + ("" if i.critical_speed is None else
                                f"; critical speed {i.critical_speed:.1f} m/s, where eq. (15)'s "
                                "ω_n² crosses zero") + ".", tolerance="sign"))

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg import expm
 
-from ..control.loop import Controller, LoopModel, assemble
+from ..control.loop import Controller, LoopModel, LoopParams, assemble
 from ..errors import HeadingctlError, ParameterError
 from ..params import Setup
 from ..units import DEG
@@ -83,6 +83,9 @@ class Scenario:
         _finite_positive("step", self.step, "s")
         if self.sample_rate is not None:
             _finite_positive("sample_rate", self.sample_rate, "Hz")
+        if self.step * 10 > self.duration:
+            raise ParameterError("step", self.step, f"at most duration / 10 = "
+                                 f"{self.duration / 10:g} s (at least 10 steps)")
         if self.plant == "dynamic":
             _finite_positive("speed", self.speed, "m/s for the dynamic model")
         elif isinstance(self.speed, bool) or not isinstance(self.speed, int | float) \
@@ -211,15 +214,6 @@ def zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]
     return E[:n, :n], E[:n, n:]
 
 
-def _mode_matrices(loop: LoopModel) -> np.ndarray:
-    K = loop.W.shape[0]
-    mats = []
-    for code in range(3**K):
-        signs = tuple((code // 3**k) % 3 - 1 for k in range(K))
-        mats.append(loop.mode_matrix(signs))
-    return np.array(mats)
-
-
 def _digit(codes: np.ndarray, k: int) -> np.ndarray:
     return (codes // 3**k) % 3
 
@@ -238,26 +232,26 @@ def simulate(scenario: Scenario) -> SimulationResult:
     (5.0, 1.0)
     """
     s = scenario
-    loop = assemble(s.setup, speed=s.speed, controller=s.controller, plant=s.plant,
-                    actuator=s.actuator)
+    loop = assemble(LoopParams.from_setup(s.setup, s.speed), controller=s.controller,
+                    plant=s.plant, actuator=s.actuator)
     lay = loop.layout
     h, nsteps, nsub = s.grid()
     t = np.arange(nsteps + 1) * h
     r_grid = s.reference.sample(t)
-    n, K = loop.A.shape[0], loop.W.shape[0]
+    n, K = loop.A.shape[1], loop.W.shape[1]
     z0 = np.zeros(n)
     z0[lay.index("one")] = 1.0
     Z = np.empty((nsteps + 1, n))
     Q = np.empty((nsteps + 1, K))
     codes = np.empty(nsteps + 1, dtype=np.int64)
     i_ref, i_rate = lay.index("reference"), lay.index("reference_rate")
-    W, Cq, lim = (np.ascontiguousarray(x) for x in (loop.W, loop.Cq, loop.limits))
+    W, Cq, lim = (np.ascontiguousarray(x[0]) for x in (loop.W, loop.Cq, loop.limits))
     if s.sample_rate is None:
-        switches = kernels.run_continuous(_mode_matrices(loop), W, Cq, lim, z0, r_grid, h,
+        switches = kernels.run_continuous(loop.mode_matrices()[0], W, Cq, lim, z0, r_grid, h,
                                           LADDER_DEPTH, i_ref, i_rate, MAX_SWITCHES_PER_STEP,
                                           Z, Q, codes)
     else:
-        Phi, Gam = zoh(loop.A, loop.Bq, h)
+        Phi, Gam = zoh(loop.A[0], loop.Bq[0], h)
         switches = kernels.run_digital(np.ascontiguousarray(Phi), np.ascontiguousarray(Gam),
                                        W, Cq, lim, z0, r_grid, h, nsub, i_ref, i_rate,
                                        Z, Q, codes)
@@ -268,13 +262,15 @@ def _result(s: Scenario, loop: LoopModel, t: np.ndarray, Z: np.ndarray, Q: np.nd
             codes: np.ndarray, h: float, nsub: int, switches: int) -> SimulationResult:
     lay = loop.layout
     ix = lay.index
-    K = loop.W.shape[0]
+    K = loop.W.shape[1]
+    A, Bq, W, Cq = loop.A[0], loop.Bq[0], loop.W[0], loop.Cq[0]
     digital = s.sample_rate is not None
-    Zdot = Z @ loop.A.T + Q @ loop.Bq.T  # ż = A z + B_q q holds in both semantics
+    Zdot = Z @ A.T + Q @ Bq.T  # ż = A z + B_q q holds in both semantics
     motor = lay.actuator == "motor"
     if motor:
-        delta = Z[:, ix("motor_angle")] / lay.gear_ratio
-        delta_rate = Z[:, ix("motor_speed")] / lay.gear_ratio
+        N = float(lay.gear_ratio[0])
+        delta = Z[:, ix("motor_angle")] / N
+        delta_rate = Z[:, ix("motor_speed")] / N
         jumps = False
     else:
         delta = Q[:, K - 1].copy()
@@ -286,16 +282,16 @@ def _result(s: Scenario, loop: LoopModel, t: np.ndarray, Z: np.ndarray, Q: np.nd
             qdot = np.zeros_like(Q)
             for k in range(K):
                 lin = _digit(codes, k) == 1
-                qdot[:, k] = (Zdot @ loop.W[k] + qdot[:, :k] @ loop.Cq[k, :k]) * lin
+                qdot[:, k] = (Zdot @ W[k] + qdot[:, :k] @ Cq[k, :k]) * lin
             delta_rate = qdot[:, K - 1]
             jumps = bool(delta[0] != 0.0)
-    V = lay.speed
+    V = float(lay.speed[0])
     if lay.plant == "dynamic":
         vy, yaw = Z[:, ix("lateral_velocity")], Z[:, ix("yaw_rate")]
         ay = Zdot[:, ix("lateral_velocity")] + V * yaw
     else:
         vy = np.zeros_like(delta)
-        yaw = V / lay.wheelbase * delta  # paper eq. (26)
+        yaw = V / float(lay.wheelbase[0]) * delta  # paper eq. (26)
         ay = V * yaw
     return SimulationResult(
         time=t, reference=Z[:, ix("reference")].copy(), heading=Z[:, ix("heading")].copy(),

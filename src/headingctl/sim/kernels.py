@@ -22,7 +22,7 @@ Digital controller (:func:`run_digital`)
     exact for the sampled-data system.
 
 The ladder is built by scaling and squaring with a Taylor series: for
-levels where ‖M h 2^-j‖₁ ≤ 2^-5 a 9-term series of precomputed powers is
+levels where ‖M h 2^-j‖₁ ≤ 2^-5 a 10-term series (powers 0-9) of precomputed powers is
 exact to rounding; the coarser levels are squares of the finer ones.
 """
 
