@@ -35,7 +35,7 @@ from .models import (
 from .paper import paper_setup
 from .paramfile import load_setup, template
 from .params import Setup
-from .sim import Reference, Scenario, SimulationResult, simulate
+from .sim import Reference, Scenario, simulate
 from .units import DEG, GRAVITY
 
 app = typer.Typer(

@@ -443,7 +443,7 @@ class Actuator:
 
     @property
     def is_overdamped(self) -> bool:
-        """Whether the speed response to voltage has two real poles (see :attr:`max_steering_rate`)."""
+        """Whether the speed response to voltage has two real poles (see max_steering_rate)."""
         R, L, kt, kb, J, b = (self.resistance, self.inductance, self.torque_constant,
                               self.back_emf_constant, self.rotor_inertia, self.viscous_friction)
         return (L * b + R * J) ** 2 >= 4 * L * J * (R * b + kt * kb)
