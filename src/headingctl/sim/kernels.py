@@ -106,6 +106,44 @@ def _matvec(A, x, y):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True)
+def _advance(z, code, Mall, lad, ready, W, Cq, lim, h, J, max_events, y, qt):  # pragma: no cover
+    """Carry z (in mode ``code``) across one step of h in place; return (mode, switches).
+
+    The step is taken in binary pieces of the ladder: whole while the mode
+    holds, bisected where it changes (see the module docstring).
+    """
+    rem = np.int64(1) << J
+    events = 0
+    while rem > 0:
+        if not ready[code]:
+            ladder(Mall[code], h, J, lad[code])
+            ready[code] = True
+        b = 0
+        while (np.int64(1) << (b + 1)) <= rem:
+            b += 1
+        j = J - b
+        _matvec(lad[code, j], z, y)
+        c2 = mode_code(y, W, Cq, lim, qt)
+        if c2 == code or events >= max_events:
+            z[:] = y
+            rem -= np.int64(1) << b
+            code = c2
+            continue
+        # the mode changes inside this piece: bisect for the switching instant
+        for jj in range(j + 1, J + 1):
+            _matvec(lad[code, jj], z, y)
+            if mode_code(y, W, Cq, lim, qt) == code:
+                z[:] = y
+                rem -= np.int64(1) << (J - jj)
+        _matvec(lad[code, J], z, y)  # the last unit, across the switch
+        z[:] = y
+        rem -= 1
+        code = mode_code(z, W, Cq, lim, qt)
+        events += 1
+    return code, events
+
+
+@nb.njit(cache=True, nogil=True)
 def run_continuous(Mall, W, Cq, lim, z0, r_grid, h, J, i_ref, i_rate, max_events,
                    Z, Q, codes):  # pragma: no cover - compiled
     """Advance the continuous-controller loop over len(r_grid) - 1 steps of h.
@@ -133,7 +171,6 @@ def run_continuous(Mall, W, Cq, lim, z0, r_grid, h, J, i_ref, i_rate, max_events
     y = np.empty(n)
     q = np.empty(K)
     qt = np.empty(K)
-    full = np.int64(1) << J
     total_events = 0
     for k in range(nsteps + 1):
         z[i_ref] = r_grid[k]
@@ -145,34 +182,7 @@ def run_continuous(Mall, W, Cq, lim, z0, r_grid, h, J, i_ref, i_rate, max_events
         codes[k] = code
         if k == nsteps:
             break
-        rem = full
-        events = 0
-        while rem > 0:
-            if not ready[code]:
-                ladder(Mall[code], h, J, lad[code])
-                ready[code] = True
-            b = 0
-            while (np.int64(1) << (b + 1)) <= rem:
-                b += 1
-            j = J - b
-            _matvec(lad[code, j], z, y)
-            c2 = mode_code(y, W, Cq, lim, qt)
-            if c2 == code or events >= max_events:
-                z[:] = y
-                rem -= np.int64(1) << b
-                code = c2
-                continue
-            # the mode changes inside this piece: bisect for the switching instant
-            for jj in range(j + 1, J + 1):
-                _matvec(lad[code, jj], z, y)
-                if mode_code(y, W, Cq, lim, qt) == code:
-                    z[:] = y
-                    rem -= np.int64(1) << (J - jj)
-            _matvec(lad[code, J], z, y)  # the last unit, across the switch
-            z[:] = y
-            rem -= 1
-            code = mode_code(z, W, Cq, lim, qt)
-            events += 1
+        code, events = _advance(z, code, Mall, lad, ready, W, Cq, lim, h, J, max_events, y, qt)
         total_events += events
     return total_events
 

@@ -1,0 +1,310 @@
+"""Batch engine: many scenarios of one loop family, in chunks, on all cores.
+
+:func:`simulate_batch` runs S scenarios that share the loop structure (plant
+kind, actuator kind, controller structure, time semantics, reference and
+horizon) and differ in any parameter — speed, gains, vehicle, tires, actuator.
+Each scenario is stepped exactly as :func:`~headingctl.sim.simulate` steps it,
+and its step metrics are accumulated on the fly, so memory stays bounded:
+scenarios go through in chunks, and traces are kept only when asked for,
+decimated.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.linalg import expm
+
+from ..analysis.metrics import DIVERGENCE_FACTOR, GROWTH_FACTOR
+from ..control.controllers import CascadedP
+from ..control.loop import LoopParams, assemble
+from ..errors import CriticalSpeedWarning, ParameterError
+from . import batch_kernels as bk
+from .engine import LADDER_DEPTH, MAX_STEPS, MAX_SWITCHES_PER_STEP
+from .reference import Reference
+
+__all__ = ["METRIC_NAMES", "BatchResult", "simulate_batch"]
+
+#: Metric columns of a batch, in order (the keys of :class:`~headingctl.analysis.StepMetrics`
+#: that a batch computes; the settling convention is always "target").
+METRIC_NAMES = ("rise_time", "settling_time", "overshoot_percent", "steady_state_error",
+                "peak_steering_angle", "peak_steering_rate", "peak_voltage",
+                "voltage_saturated_fraction", "steering_saturated_fraction", "peak_current",
+                "peak_lateral_acceleration", "iae", "stable", "settled", "reason", "switches")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class BatchResult:
+    """Metrics (and optionally decimated traces) of S scenarios.
+
+    Attributes
+    ----------
+    metrics : dict of str to ndarray
+        One array of shape (S,) per name in :data:`METRIC_NAMES`; NaN where a
+        figure does not apply or the run is unstable / unsettled (see
+        ``stable``, ``settled`` and ``reason``).
+    trace_time : ndarray or None [s]
+    traces : ndarray or None, shape (S, T, 3)
+        Heading [rad], steering angle [rad] and motor voltage [V] (NaN with
+        the ideal actuator) every ``trace_every`` steps.
+    params : LoopParams
+    """
+
+    metrics: dict[str, np.ndarray]
+    trace_time: np.ndarray | None
+    traces: np.ndarray | None
+    params: LoopParams
+
+    def __len__(self) -> int:
+        return len(self.params)
+
+
+def _grid(duration: float, step: float, sample_rate: float | None) -> tuple[float, int, int]:
+    h, nsub = step, 1
+    if sample_rate is not None:
+        ts = 1.0 / sample_rate
+        nsub = max(1, math.ceil(ts / step - 1e-9))
+        h = ts / nsub
+    ratio = duration / h
+    n = round(ratio) if abs(ratio - round(ratio)) < 1e-9 * max(ratio, 1.0) else math.ceil(ratio)
+    return h, int(n), nsub
+
+
+def _outputs(loop: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Linear output rows: steering angle, steering rate, lateral acceleration, current."""
+    lay = loop.layout
+    S, n, _ = loop.A.shape
+    K = loop.W.shape[1]
+    c = np.zeros((S, 4, n))
+    d = np.zeros((S, 4, K))
+    ix = lay.index
+    if lay.actuator == "motor":
+        c[:, 0, ix("motor_angle")] = 1.0 / lay.gear_ratio
+        c[:, 1, ix("motor_speed")] = 1.0 / lay.gear_ratio
+        c[:, 3, ix("motor_current")] = 1.0
+    else:
+        d[:, 0, K - 1] = 1.0
+    if lay.plant == "dynamic":
+        vy, r = ix("lateral_velocity"), ix("yaw_rate")
+        c[:, 2] = loop.A[:, vy]  # a_y = v̇_y + V r, with v̇_y = A[vy]·z + B_q[vy]·q
+        d[:, 2] = loop.Bq[:, vy]
+        c[:, 2, r] += lay.speed
+    else:
+        k = lay.speed**2 / lay.wheelbase  # a_y = V r = V² δ / l
+        c[:, 2] = k[:, None] * c[:, 0]
+        d[:, 2] = k[:, None] * d[:, 0]
+    return c, d
+
+
+def _finalize(acc: np.ndarray, *, h: float, nsteps: int, scale: float, band: float,
+              is_step: bool, xf: float, ref_flat: bool, motor: bool, jumps: bool
+              ) -> dict[str, np.ndarray]:
+    """Accumulators → the metrics of :func:`~headingctl.analysis.metrics.step_metrics`."""
+    A = {name: acc[:, k] for name, k in bk.ACC.items()}
+    S = acc.shape[0]
+    npts = nsteps + 1
+    nan = np.full(S, np.nan)
+    unstable = A["nonfinite"] > 0
+    diverged = ~unstable & (A["max_e"] > DIVERGENCE_FACTOR * scale)
+    growing = np.zeros(S, bool)
+    if npts >= 30 and ref_flat:
+        growing = (A["last_max"] > GROWTH_FACTOR * A["mid_max"]) & (A["last_max"] > band * scale)
+    growing &= ~unstable & ~diverged
+    stable = ~(unstable | diverged | growing)
+    last_out = A["last_out"].astype(np.int64)
+    never_out = last_out < 0
+    out_at_end = last_out == nsteps
+    e0 = np.abs(A["x_out"] - xf) - band
+    e1 = np.abs(A["x_next"] - xf) - band
+    with np.errstate(divide="ignore", invalid="ignore"):
+        settling = np.where(never_out, 0.0, last_out * h + e0 / (e0 - e1) * h)
+    settled = ~out_at_end
+    oscillating = ~settled & (A["crossings"] >= 4) & (A["last_max"] > band * scale)
+    chatter = np.zeros(S, bool)
+    if motor:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            chatter = (A["tail_lim"] / A["tail_n"] > 0.5) & (A["flips"] >= 4)
+    settled &= ~chatter
+    rise = np.where((A["rise_lo"] >= 0) & (A["rise_hi"] >= 0), A["rise_hi"] - A["rise_lo"],
+                    np.nan) if is_step else nan.copy()
+    overshoot = np.maximum(0.0, A["peak_x"] - xf) * 100.0 if is_step else nan.copy()
+    reason = np.full(S, "", dtype=object)
+    final_pct = np.abs(A["e_final"]) / scale * 100
+    for k in np.flatnonzero(~settled | ~stable):
+        if unstable[k]:
+            reason[k] = "diverged: a signal became non-finite"
+        elif diverged[k]:
+            reason[k] = (f"diverged: the heading error exceeded {DIVERGENCE_FACTOR:g} × the "
+                         "reference's size")
+        elif growing[k]:
+            reason[k] = ("unstable: the heading error grows over the last third of the run "
+                         f"({A['mid_max'][k] / scale:.3g} → {A['last_max'][k] / scale:.3g} of "
+                         "the step)")
+        else:
+            text = ""
+            if out_at_end[k]:
+                text = (f"not settled within the {nsteps * h:g} s horizon: final error "
+                        f"{final_pct[k]:.3g} % of the step (band {band * 100:g} %)")
+                if oscillating[k]:
+                    text = "sustained oscillation (limit cycle): " + text
+            if chatter[k]:
+                frac = A["tail_lim"][k] / A["tail_n"][k]
+                text = ("actuator limit cycle: the motor voltage keeps switching between its "
+                        f"limits (at a limit {frac:.0%} of the last third of the run)"
+                        + ("; " + text if text else ""))
+            reason[k] = text
+    ok = stable
+    good = ok & settled
+
+    def when(mask: np.ndarray, x: np.ndarray) -> np.ndarray:
+        return np.where(mask, x, np.nan)
+
+    return {
+        "rise_time": when(ok, rise),
+        "settling_time": when(good, settling),
+        "overshoot_percent": when(ok, overshoot),
+        "steady_state_error": when(good, A["e_final"]),
+        "peak_steering_angle": when(ok, A["peak_delta"]),
+        "peak_steering_rate": nan.copy() if jumps else when(ok, A["peak_rate"]),
+        "peak_voltage": when(ok, A["peak_v"]) if motor else nan.copy(),
+        "voltage_saturated_fraction": when(ok, A["n_vlim"] / npts) if motor else nan.copy(),
+        "steering_saturated_fraction": when(ok, A["n_slim"] / npts),
+        "peak_current": when(ok, A["peak_i"]) if motor else nan.copy(),
+        "peak_lateral_acceleration": when(ok, A["peak_ay"]),
+        "iae": when(ok, A["iae"]),
+        "stable": stable,
+        "settled": good,
+        "reason": reason,
+        "switches": A["switches"].astype(np.int64),
+    }
+
+
+def simulate_batch(
+    params: LoopParams,
+    *,
+    kp: Any,
+    inner_gain: Any,
+    yaw_rate_gain: Any = 0.0,
+    plant: str = "dynamic",
+    actuator: str = "motor",
+    reference: Reference | None = None,
+    duration: float = 5.0,
+    step: float = 1e-3,
+    sample_rate: float | None = None,
+    band: float = 0.02,
+    chunk_size: int = 2048,
+    trace_every: int = 0,
+    progress: Callable[[int], None] | None = None,
+) -> BatchResult:
+    """Simulate S scenarios of the double-loop controller and return their step metrics.
+
+    Parameters
+    ----------
+    params : LoopParams
+        S scenarios' physical parameters (see :meth:`LoopParams.from_setup`).
+    kp, inner_gain, yaw_rate_gain : float or ndarray (S,)
+        Controller gains (see :class:`~headingctl.control.CascadedP`).
+    plant, actuator : str
+        The loop family.
+    reference : Reference, optional
+        Shared by all scenarios; default a 20° step.
+    duration, step : float [s]
+    sample_rate : float [Hz], optional
+        Digital controller with zero-order hold; ``None``: continuous.
+    band : float
+        Settling band as a fraction of the step.
+    chunk_size : int
+        Scenarios assembled and run together; bounds memory.
+    trace_every : int
+        Keep heading, steering angle and voltage every this many steps (0: none).
+    progress : callable, optional
+        Called with the number of scenarios finished after each chunk.
+
+    Returns
+    -------
+    BatchResult
+    """
+    from ..units import DEG
+
+    ref = reference if reference is not None else Reference.step(20.0 * DEG)
+    for name, v in (("duration", duration), ("step", step)):
+        if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+            raise ParameterError(name, v, "a finite number > 0 s")
+    if sample_rate is not None and not (math.isfinite(sample_rate) and sample_rate > 0):
+        raise ParameterError("sample_rate", sample_rate, "a finite number > 0 Hz")
+    if not isinstance(chunk_size, int) or chunk_size < 1:
+        raise ParameterError("chunk_size", chunk_size, "a whole number >= 1")
+    h, nsteps, nsub = _grid(duration, step, sample_rate)
+    if nsteps > MAX_STEPS:
+        raise ParameterError("duration / step", nsteps, f"at most {MAX_STEPS:.0e} steps")
+    S = len(params)
+    gains = {k: np.broadcast_to(np.asarray(v, float), (S,)) for k, v in
+             (("kp", kp), ("inner_gain", inner_gain), ("yaw_rate_gain", yaw_rate_gain))}
+    CascadedP(**gains)  # validate all gains once
+    t = np.arange(nsteps + 1) * h
+    r_grid = ref.sample(t)
+    scale = float(np.max(np.abs(r_grid)))
+    step_size = float(r_grid[-1])
+    is_step = abs(step_size) > 1e-9 * scale
+    sign = 1.0 if step_size >= 0 else -1.0
+    xf = sign * step_size / scale
+    npts = nsteps + 1
+    ref_flat = bool(np.ptp(r_grid[npts // 3:]) == 0)
+    digital = sample_rate is not None
+    motor = actuator == "motor"
+    ideal = not motor
+    jumps = ideal and (digital or r_grid[0] != 0.0)
+    ntr = (nsteps // trace_every + 1) if trace_every > 0 else 0
+    traces = np.full((S, ntr, 3), np.nan) if ntr else None
+    out: dict[str, list[np.ndarray]] = {k: [] for k in METRIC_NAMES}
+    done = 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CriticalSpeedWarning)  # unstable runs are flagged
+        for lo_ in range(0, S, chunk_size):
+            idx = slice(lo_, min(S, lo_ + chunk_size))
+            chunk = params.take(idx)
+            g = {k: v[idx] for k, v in gains.items()}
+            loop = assemble(chunk, controller=CascadedP(**g), plant=plant, actuator=actuator,
+                            warn=False)
+            s_n = len(chunk)
+            n, K = loop.A.shape[1], loop.W.shape[1]
+            lay = loop.layout
+            if digital:
+                big = np.zeros((s_n, n + K, n + K))
+                big[:, :n, :n], big[:, :n, n:] = loop.A, loop.Bq
+                E = expm(big * h)
+                Phi = np.ascontiguousarray(E[:, :n, :n])
+                Gam = np.ascontiguousarray(E[:, :n, n:])
+                Mall = np.zeros((s_n, 1, 1, 1))
+            else:
+                Mall = np.ascontiguousarray(loop.mode_matrices())
+                Phi = Gam = np.zeros((s_n, 1, 1))
+            WA = np.ascontiguousarray(loop.W @ loop.A)
+            WB = np.ascontiguousarray(loop.W @ loop.Bq)
+            oc, od = _outputs(loop)
+            z0 = np.zeros(n)
+            z0[lay.index("one")] = 1.0
+            acc = np.empty((s_n, bk.NACC))
+            tr = np.empty((s_n, ntr, 3)) if ntr else np.empty((s_n, 0, 3))
+            bk.batch_run(Mall, Phi, Gam, loop.W, loop.Cq, loop.limits, WA, WB, oc, od, z0,
+                         r_grid, h, LADDER_DEPTH, nsub, digital, lay.index("reference"),
+                         lay.index("reference_rate"), lay.index("heading"),
+                         MAX_SWITCHES_PER_STEP, sign, scale, xf, band, 0.1, 0.9, is_step, ideal,
+                         motor, ref_flat, trace_every, tr, acc)
+            m = _finalize(acc, h=h, nsteps=nsteps, scale=scale, band=band, is_step=is_step,
+                          xf=xf, ref_flat=ref_flat, motor=motor, jumps=jumps)
+            for k in METRIC_NAMES:
+                out[k].append(m[k])
+            if traces is not None:
+                traces[idx] = tr
+            done += s_n
+            if progress is not None:
+                progress(done)
+    metrics = {k: np.concatenate(v) for k, v in out.items()}
+    return BatchResult(metrics=metrics, trace_time=t[::trace_every] if ntr else None,
+                       traces=traces, params=params)

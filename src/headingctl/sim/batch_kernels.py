@@ -1,0 +1,205 @@
+"""Compiled batch kernel: S scenarios of one loop family, in parallel, metrics on the fly.
+
+Each scenario is stepped exactly as :func:`headingctl.sim.kernels.run_continuous`
+(or ``run_digital``) steps it — the same ``_advance`` and ``mode_code`` — while
+the step metrics of :func:`headingctl.analysis.metrics.step_metrics` are
+accumulated as the run goes, so nothing of size (S × steps) is stored unless
+decimated traces are asked for. :func:`finalize` turns the accumulators into
+the metrics.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from .kernels import _advance, mode_code
+
+__all__ = ["ACC", "NACC", "batch_run"]
+
+#: Accumulator slots, one row per scenario.
+ACC = {name: k for k, name in enumerate((
+    "rise_lo", "rise_hi", "peak_x", "last_out", "x_out", "x_next", "iae", "max_e", "mid_max",
+    "last_max", "crossings", "peak_delta", "peak_rate", "peak_v", "peak_i", "peak_ay",
+    "n_vlim", "n_slim", "tail_lim", "flips", "e_final", "nonfinite", "switches", "tail_n",
+))}
+NACC = len(ACC)
+_RISE_LO, _RISE_HI, _PEAK_X, _LAST_OUT, _X_OUT, _X_NEXT, _IAE, _MAX_E, _MID_MAX, _LAST_MAX, \
+    _CROSS, _PEAK_D, _PEAK_DR, _PEAK_V, _PEAK_I, _PEAK_AY, _N_VLIM, _N_SLIM, _TAIL_LIM, _FLIPS, \
+    _E_FINAL, _NONFINITE, _SWITCHES, _TAIL_N = range(NACC)
+
+
+@nb.njit(cache=True, nogil=True)
+def _dot(c, z, d, q):  # pragma: no cover - compiled
+    s = 0.0
+    for i in range(z.shape[0]):
+        s += c[i] * z[i]
+    for i in range(q.shape[0]):
+        s += d[i] * q[i]
+    return s
+
+
+@nb.njit(cache=True, nogil=True)
+def _sign(x):  # pragma: no cover - compiled
+    return 1.0 if x > 0 else (-1.0 if x < 0 else 0.0)
+
+
+@nb.njit(cache=True, nogil=True)
+def _one(s, Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, nsub, digital,
+         i_ref, i_rate, i_head, max_events, sign, size, xf, band, lo, hi, is_step, ideal,
+         motor, ref_flat, trace_every, traces, acc):  # pragma: no cover - compiled
+    n = z0.shape[0]
+    K = W.shape[1]
+    nm = Mall.shape[1]
+    nsteps = r_grid.shape[0] - 1
+    npts = nsteps + 1
+    k1 = npts // 3
+    k2 = 2 * npts // 3
+    z = z0.copy()
+    y = np.empty(n)
+    q = np.zeros(K)
+    qt = np.empty(K)
+    qd = np.zeros(K)
+    if digital:
+        lad = np.empty((1, 1, 1, 1))
+    else:
+        lad = np.empty((nm, J + 1, n, n))
+    ready = np.zeros(nm, dtype=np.bool_)
+    a = acc[s]
+    a[:] = 0.0
+    a[_RISE_LO] = -1.0
+    a[_RISE_HI] = -1.0
+    a[_PEAK_X] = -np.inf
+    a[_LAST_OUT] = -1.0
+    x_prev = 0.0
+    e_prev = 0.0
+    abs_e_prev = 0.0
+    last_vsign = 0.0
+    code = 0
+    iae = 0.0
+    ntr = 0
+    Ms, Ws, Cqs, lims = Mall[s], W[s], Cq[s], lim[s]
+    for k in range(npts):
+        z[i_ref] = r_grid[k]
+        if k < nsteps:
+            z[i_rate] = (r_grid[k + 1] - r_grid[k]) / h
+        if not digital:
+            code = mode_code(z, Ws, Cqs, lims, q)
+        elif k % nsub == 0:
+            code = mode_code(z, Ws, Cqs, lims, q)
+        # ---- signals at t_k
+        theta = z[i_head]
+        e = z[i_ref] - theta
+        delta = _dot(out_c[s, 0], z, out_d[s, 0], q)
+        ay = _dot(out_c[s, 2], z, out_d[s, 2], q)
+        if motor:
+            rate = _dot(out_c[s, 1], z, out_d[s, 1], q)
+            volt = q[K - 1]
+            cur = _dot(out_c[s, 3], z, out_d[s, 3], q)
+        else:
+            volt = 0.0
+            cur = 0.0
+            rate = 0.0
+            if not digital:
+                c = code
+                for kk in range(K):
+                    lin = (c % 3) == 1
+                    c //= 3
+                    v = _dot(WA[s, kk], z, WB[s, kk], q)
+                    for j in range(kk):
+                        v += Cqs[kk, j] * qd[j]
+                    qd[kk] = v if lin else 0.0
+                rate = qd[K - 1]
+        if not (np.isfinite(theta) and np.isfinite(delta) and np.isfinite(rate)):
+            a[_NONFINITE] = 1.0
+        # ---- step characteristics (target convention)
+        x = sign * theta / size
+        if is_step:
+            if a[_RISE_LO] < 0 and x >= lo * xf:
+                a[_RISE_LO] = 0.0 if k == 0 else (k - 1) * h + (lo * xf - x_prev) / (x - x_prev) * h
+            if a[_RISE_HI] < 0 and x >= hi * xf:
+                a[_RISE_HI] = 0.0 if k == 0 else (k - 1) * h + (hi * xf - x_prev) / (x - x_prev) * h
+            if x > a[_PEAK_X]:
+                a[_PEAK_X] = x
+        if a[_LAST_OUT] == k - 1 and k > 0:
+            a[_X_NEXT] = x
+        if abs(x - xf) > band:
+            a[_LAST_OUT] = k
+            a[_X_OUT] = x
+        ae = abs(e)
+        if k > 0:
+            iae += 0.5 * (ae + abs_e_prev) * h
+        if ae > a[_MAX_E]:
+            a[_MAX_E] = ae
+        if k1 <= k < k2 and ae > a[_MID_MAX]:
+            a[_MID_MAX] = ae
+        vlim = False
+        if k >= k2:
+            if ae > a[_LAST_MAX]:
+                a[_LAST_MAX] = ae
+            if k > k2 and _sign(e) != _sign(e_prev):
+                a[_CROSS] += 1.0
+        # ---- actuator and vehicle peaks
+        if abs(delta) > a[_PEAK_D]:
+            a[_PEAK_D] = abs(delta)
+        if abs(rate) > a[_PEAK_DR]:
+            a[_PEAK_DR] = abs(rate)
+        if abs(ay) > a[_PEAK_AY]:
+            a[_PEAK_AY] = abs(ay)
+        if (code % 3) != 1:
+            a[_N_SLIM] += 1.0
+        if motor:
+            if abs(volt) > a[_PEAK_V]:
+                a[_PEAK_V] = abs(volt)
+            if abs(cur) > a[_PEAK_I]:
+                a[_PEAK_I] = abs(cur)
+            vlim = ((code // 3 ** (K - 1)) % 3) != 1
+            if vlim:
+                a[_N_VLIM] += 1.0
+            if k >= k2:
+                a[_TAIL_N] += 1.0
+                if vlim:
+                    a[_TAIL_LIM] += 1.0
+                    vs = _sign(volt)
+                    if a[_TAIL_LIM] > 1.0 and vs != last_vsign:
+                        a[_FLIPS] += 1.0
+                    last_vsign = vs
+        if trace_every > 0 and k % trace_every == 0 and ntr < traces.shape[1]:
+            traces[s, ntr, 0] = theta
+            traces[s, ntr, 1] = delta
+            traces[s, ntr, 2] = volt if motor else np.nan
+            ntr += 1
+        x_prev = x
+        e_prev = e
+        abs_e_prev = ae
+        if k == nsteps:
+            a[_E_FINAL] = e
+            break
+        # ---- advance one step
+        if digital:
+            for r in range(n):
+                acc_r = 0.0
+                for c2 in range(n):
+                    acc_r += Phi[s, r, c2] * z[c2]
+                for c2 in range(K):
+                    acc_r += Gam[s, r, c2] * q[c2]
+                y[r] = acc_r
+            z[:] = y
+        else:
+            code, ev = _advance(z, code, Ms, lad, ready, Ws, Cqs, lims, h, J, max_events, y, qt)
+            a[_SWITCHES] += ev
+    a[_IAE] = iae
+    if not is_step:
+        a[_PEAK_X] = 0.0
+
+
+@nb.njit(parallel=True, cache=True)
+def batch_run(Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, nsub,
+              digital, i_ref, i_rate, i_head, max_events, sign, size, xf, band, lo, hi, is_step,
+              ideal, motor, ref_flat, trace_every, traces, acc):  # pragma: no cover - compiled
+    """Run every scenario of a chunk; fill ``acc`` (S, NACC) and, if asked, ``traces``."""
+    S = W.shape[0]
+    for s in nb.prange(S):
+        _one(s, Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, nsub,
+             digital, i_ref, i_rate, i_head, max_events, sign, size, xf, band, lo, hi, is_step,
+             ideal, motor, ref_flat, trace_every, traces, acc)

@@ -1,0 +1,83 @@
+"""Batch engine: each scenario equals the single-scenario engine (a tested invariant)."""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from headingctl.analysis import step_metrics
+from headingctl.control import CascadedP, inner_gain_critical
+from headingctl.control.loop import LoopParams
+from headingctl.paper import paper_setup
+from headingctl.params import Tires
+from headingctl.sim import Scenario, simulate
+from headingctl.sim.batch import METRIC_NAMES, simulate_batch
+
+PAPER = paper_setup()
+KA = inner_gain_critical(PAPER.actuator)
+
+
+def _cases(n, seed):
+    rng = np.random.default_rng(seed)
+    c0 = PAPER.bicycle().cornering_stiffness_front_axle
+    return (rng.uniform(2.0, 25.0, n), np.exp(rng.uniform(np.log(0.03), np.log(2.0), n)),
+            c0 * rng.uniform(0.7, 1.3, n), c0 * rng.uniform(0.7, 1.3, n),
+            rng.uniform(0.0, 0.1, n))
+
+
+@pytest.mark.parametrize("plant", ["dynamic", "kinematic"])
+@pytest.mark.parametrize("actuator", ["motor", "ideal"])
+@pytest.mark.parametrize("sample_rate", [None, 100.0])
+def test_batch_equals_a_loop_of_single_runs(plant, actuator, sample_rate):
+    speed, kp, cf, cr, kr = _cases(12, seed=1)
+    if plant == "kinematic" and actuator == "ideal":
+        kr = np.zeros_like(kr)  # yaw rate is not a state there
+    params = LoopParams.from_setup(PAPER, speed, cornering_stiffness_front_axle=cf,
+                                   cornering_stiffness_rear_axle=cr)
+    b = simulate_batch(params, kp=kp, inner_gain=KA, yaw_rate_gain=kr, plant=plant,
+                       actuator=actuator, sample_rate=sample_rate, duration=3.0, trace_every=1,
+                       chunk_size=5)  # several chunks, one partial
+    for i in range(len(speed)):
+        setup = replace(PAPER, tires=Tires(method="given", front_axle=float(cf[i]),
+                                           rear_axle=float(cr[i])))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            r = simulate(Scenario(setup=setup, speed=float(speed[i]), plant=plant,
+                                  actuator=actuator, sample_rate=sample_rate, duration=3.0,
+                                  controller=CascadedP(kp=float(kp[i]), inner_gain=KA,
+                                                       yaw_rate_gain=float(kr[i]))))
+        np.testing.assert_allclose(b.traces[i, :, 0], r.heading, rtol=0, atol=1e-9)
+        m = step_metrics(r).as_dict()
+        for k in METRIC_NAMES:
+            if k in ("reason", "switches"):
+                continue
+            single, batch = m[k], b.metrics[k][i]
+            if isinstance(single, bool):
+                assert bool(batch) == single, (i, k)
+            elif single is None:
+                assert np.isnan(batch), (i, k, batch)
+            else:
+                assert batch == pytest.approx(single, rel=1e-9, abs=1e-12), (i, k)
+        assert b.metrics["reason"][i] == m["reason"]
+
+
+def test_batch_is_deterministic_and_chunking_does_not_matter():
+    speed, kp, cf, cr, _ = _cases(30, seed=2)
+    params = LoopParams.from_setup(PAPER, speed, cornering_stiffness_front_axle=cf)
+    a = simulate_batch(params, kp=kp, inner_gain=KA, duration=2.0, chunk_size=7)
+    b = simulate_batch(params, kp=kp, inner_gain=KA, duration=2.0, chunk_size=30)
+    for k in METRIC_NAMES:
+        np.testing.assert_array_equal(a.metrics[k], b.metrics[k])
+
+
+def test_batch_refuses_bad_parameters_naming_the_scenario():
+    from headingctl.errors import ParameterError
+
+    with pytest.raises(ParameterError, match=r"speed\[2\]"):
+        LoopParams.from_setup(PAPER, np.array([4.0, 5.0, -1.0]))
+    with pytest.raises(ParameterError, match="kp"):
+        simulate_batch(LoopParams.from_setup(PAPER, np.array([4.0, 5.0])),
+                       kp=np.array([0.5, 0.0]), inner_gain=KA)
