@@ -65,7 +65,7 @@ def test_batch_equals_a_loop_of_single_runs(plant, actuator, sample_rate):
 
 
 def test_batch_is_deterministic_and_chunking_does_not_matter():
-    speed, kp, cf, cr, _ = _cases(30, seed=2)
+    speed, kp, cf, _cr, _ = _cases(30, seed=2)
     params = LoopParams.from_setup(PAPER, speed, cornering_stiffness_front_axle=cf)
     a = simulate_batch(params, kp=kp, inner_gain=KA, duration=2.0, chunk_size=7)
     b = simulate_batch(params, kp=kp, inner_gain=KA, duration=2.0, chunk_size=30)

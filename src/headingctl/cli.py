@@ -473,6 +473,72 @@ def reproduce(
 
 
 
+@app.command()
+def sweep(
+    config: Annotated[Path, typer.Option("--config", help="Sweep config (TOML); see "
+                                         "examples/sweep.toml.", readable=False)],
+    out: Annotated[Path, typer.Option("--out", help="Result table (Parquet).")],
+    workers: Annotated[int | None, typer.Option(
+        "--workers", help="Run on a local Dask cluster with N worker processes.",
+        show_default=False)] = None,
+    scheduler: Annotated[str | None, typer.Option(
+        "--scheduler", help="Run on an existing Dask cluster (tcp://HOST:PORT).",
+        show_default=False)] = None,
+    resume: Annotated[bool, typer.Option(
+        "--resume", help="Complete an interrupted run: compute only the missing chunks.")] = False,
+    overwrite: Annotated[bool, typer.Option(
+        "--overwrite", help="Replace an existing result table.")] = False,
+    plot: Annotated[Path | None, typer.Option(
+        "--plot", help="Also draw settling-time and overshoot maps (PNG, SVG or PDF).",
+        show_default=False)] = None,
+    axes: Annotated[str | None, typer.Option(
+        "--axes", help="Two swept inputs for the maps, e.g. speed,kp (default: the first two "
+        "grid axes).", show_default=False)] = None,
+) -> None:
+    """Sweep the loop over a grid and/or Monte Carlo draws; one row of metrics per scenario."""
+    from tqdm import tqdm
+
+    from .sweep import load_config, run_sweep
+
+    if workers is not None and workers < 1:
+        _fail(f"--workers = {workers}: must be a whole number >= 1")
+    if workers is not None and scheduler is not None:
+        _fail("give either --workers or --scheduler, not both")
+    _check_output(plot, overwrite, (".png", ".svg", ".pdf"))
+    with _user_errors():
+        cfg = load_config(config)
+        names = _plot_axes(cfg, axes) if plot is not None else None
+        with tqdm(total=1, file=sys.stderr, desc="sweep", unit="scenario") as bar:
+            def progress(done: int, total: int) -> None:
+                bar.total = total
+                bar.n = done
+                bar.refresh()
+
+            path = run_sweep(cfg, out, workers=workers, scheduler=scheduler, resume=resume,
+                             overwrite=overwrite, progress=progress)
+        if plot is not None:
+            from .plots import save_figure, sweep_maps
+
+            assert names is not None
+            save_figure(sweep_maps(path, *names), plot, overwrite=True)
+    typer.echo(f"wrote {path}" + (f" and {plot}" if plot is not None else ""))
+
+
+def _plot_axes(cfg: Any, axes: str | None) -> tuple[str, str]:
+    from .errors import HeadingctlError
+
+    grid = list(cfg.grid)
+    names = tuple(a.strip() for a in axes.split(",")) if axes else tuple(grid[:2])
+    if len(names) != 2:
+        raise HeadingctlError(f"--axes {axes!r}: give two swept inputs, e.g. speed,kp"
+                              if axes else "the maps need two grid axes in the config")
+    for a in names:
+        if a not in grid:
+            raise HeadingctlError(f"--axes: {a!r} is not a grid axis of {cfg.source} "
+                                  f"(grid axes: {', '.join(grid) or 'none'})")
+    return names[0], names[1]
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console entry point: usage errors, too, are one line on stderr with status 2."""
     try:  # typer >= 0.20 carries its own copy of click

@@ -10,11 +10,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .errors import HeadingctlError
 from .sim.engine import SimulationResult
 from .units import DEG
 
-__all__ = ["figure_png", "plot_responses", "pyplot", "save_figure"]
+__all__ = ["figure_png", "plot_responses", "pyplot", "save_figure", "sweep_maps"]
 
 
 def pyplot() -> Any:
@@ -93,6 +95,56 @@ def figure_png(fig: Any) -> bytes:
     fig.savefig(buf, format="png", dpi=110)
     pyplot().close(fig)
     return buf.getvalue()
+
+
+def sweep_maps(table_path: str | Path, x: str, y: str) -> Any:
+    """Settling-time and overshoot maps of a sweep over two of its grid axes.
+
+    Where the table holds several scenarios per (x, y) cell (other axes,
+    Monte Carlo draws), each cell shows the worst of them; cells with any
+    unstable or unsettled scenario are hatched and labelled.
+
+    Parameters
+    ----------
+    table_path : path
+        A table written by ``headingctl sweep``.
+    x, y : str
+        Grid axes (column names; ``*_scale`` axes map to their field).
+    """
+    import pyarrow.parquet as pq
+
+    plt = pyplot()
+    t = pq.read_table(table_path).to_pydict()
+    col = {k: np.asarray(v) for k, v in t.items()}
+
+    def axis(name: str) -> np.ndarray:
+        return col[name] if name in col else col[name.removesuffix("_scale")]
+
+    xs, ys = axis(x), axis(y)
+    ux, uy = np.unique(xs), np.unique(ys)
+    ix, iy = np.searchsorted(ux, xs), np.searchsorted(uy, ys)
+    bad = ~(col["stable"].astype(bool) & col["settled"].astype(bool))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.6), constrained_layout=True)
+    for ax, key, label in ((axes[0], "settling_time", "worst settling time [s]"),
+                           (axes[1], "overshoot_percent", "worst overshoot [%]")):
+        grid = np.full((uy.size, ux.size), -np.inf)
+        anybad = np.zeros((uy.size, ux.size), bool)
+        v = np.where(bad, np.nan, col[key].astype(float))
+        np.fmax.at(grid, (iy, ix), np.nan_to_num(v, nan=-np.inf))
+        np.logical_or.at(anybad, (iy, ix), bad)
+        grid[~np.isfinite(grid)] = np.nan
+        m = ax.pcolormesh(ux, uy, np.ma.masked_invalid(grid), shading="nearest", cmap="viridis")
+        fig.colorbar(m, ax=ax, label=label)
+        yy, xx = np.nonzero(anybad)
+        ax.scatter(ux[xx], uy[yy], marker="x", color="red", s=18,
+                   label="unstable or unsettled")
+        ax.set_xlabel(x)
+        ax.set_ylabel(y)
+        if y == "kp" or (np.all(uy > 0) and uy.max() / uy.min() > 20):
+            ax.set_yscale("log")
+        if np.any(anybad):
+            ax.legend(loc="upper right", fontsize=8)
+    return fig
 
 
 def save_figure(fig: Any, path: str | Path, *, overwrite: bool = False) -> Path:

@@ -60,10 +60,7 @@ def _one(s, Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, 
     q = np.zeros(K)
     qt = np.empty(K)
     qd = np.zeros(K)
-    if digital:
-        lad = np.empty((1, 1, 1, 1))
-    else:
-        lad = np.empty((nm, J + 1, n, n))
+    lad = np.empty((1, 1, 1, 1)) if digital else np.empty((nm, J + 1, n, n))
     ready = np.zeros(nm, dtype=np.bool_)
     a = acc[s]
     a[:] = 0.0
@@ -83,9 +80,7 @@ def _one(s, Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, 
         z[i_ref] = r_grid[k]
         if k < nsteps:
             z[i_rate] = (r_grid[k + 1] - r_grid[k]) / h
-        if not digital:
-            code = mode_code(z, Ws, Cqs, lims, q)
-        elif k % nsub == 0:
+        if not digital or k % nsub == 0:
             code = mode_code(z, Ws, Cqs, lims, q)
         # ---- signals at t_k
         theta = z[i_head]
