@@ -81,3 +81,25 @@ def test_batch_refuses_bad_parameters_naming_the_scenario():
     with pytest.raises(ParameterError, match="kp"):
         simulate_batch(LoopParams.from_setup(PAPER, np.array([4.0, 5.0])),
                        kp=np.array([0.5, 0.0]), inner_gain=KA)
+
+
+def test_generated_fast_path_equals_the_general_kernel():
+    # Step reference, motor, continuous: the generated kernel runs; it must agree with the
+    # general one (and so with single runs) to rounding, unstable and unsettled runs included.
+    speed, kp, cf, cr, kr = _cases(37, seed=3)  # not a multiple of the lane count
+    speed[:3] = [35.0, 20.0, 4.0]
+    kp[:3] = [0.01, 2.0, 20.0]  # diverging above the critical speed; unstable; limit cycle
+    kr[:3] = 0.0
+    cf[:3] = cr[:3] = PAPER.bicycle().cornering_stiffness_front_axle  # the oversteering vehicle
+    params = LoopParams.from_setup(PAPER, speed, cornering_stiffness_front_axle=cf,
+                                   cornering_stiffness_rear_axle=cr)
+    kw = {"kp": kp, "inner_gain": KA, "yaw_rate_gain": kr, "duration": 6.0, "chunk_size": 16}
+    fast = simulate_batch(params, **kw)
+    slow = simulate_batch(params, use_fast_path=False, **kw)
+    assert not fast.metrics["stable"][:2].any()
+    for k in METRIC_NAMES:
+        a, b = fast.metrics[k], slow.metrics[k]
+        if a.dtype.kind == "f":
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12, err_msg=k)
+        else:
+            np.testing.assert_array_equal(a, b, err_msg=k)

@@ -108,14 +108,14 @@ def test_a_worker_killed_mid_sweep_loses_no_row_and_duplicates_none(config, tmp_
 def test_resume_computes_only_the_missing_chunks(config, tmp_path, monkeypatch):
     out = tmp_path / "r.parquet"
 
-    class Stop(Exception):
+    class StopError(Exception):
         pass
 
     def interrupt(done, total):
         if done >= 12:
-            raise Stop
+            raise StopError
 
-    with pytest.raises(Stop):
+    with pytest.raises(StopError):
         run_sweep(config, out, progress=interrupt)
     parts = sorted((tmp_path / "r.parquet.parts").glob("chunk-*.parquet"))
     assert len(parts) == 2 and not out.exists()

@@ -101,6 +101,48 @@ def _outputs(loop: Any) -> tuple[np.ndarray, np.ndarray]:
     return c, d
 
 
+_ACC_HOLD: list[np.ndarray] = []
+
+
+def acc_out(n: int) -> np.ndarray:
+    a = np.empty((n, bk.NACC))
+    _ACC_HOLD.append(a)
+    return a
+
+
+def _run_fast(loop: Any, *, r0: float, h: float, npts: int, sign: float, scale: float,
+              xf: float, band: float, is_step: bool, acc: np.ndarray) -> None:
+    """Run a chunk on the generated kernel, on the reduced system u = (states, 1)."""
+    from .fastpath import kernel_for
+
+    lay = loop.layout
+    keep = [i for i, nm in enumerate(lay.states) if nm not in ("one", "reference",
+                                                                  "reference_rate")]
+    one, ref = lay.index("one"), lay.index("reference")
+    nx = len(keep)
+    M = loop.mode_matrices()
+    S, nm = M.shape[:2]
+    Mr = np.zeros((S, nm, nx + 1, nx + 1))
+    Mr[:, :, :nx, :nx] = M[:, :, keep][:, :, :, keep]
+    Mr[:, :, :nx, nx] = M[:, :, keep, one] + r0 * M[:, :, keep, ref]
+    Wr = np.zeros((S, loop.W.shape[1], nx + 1))
+    Wr[:, :, :nx] = loop.W[:, :, keep]
+    Wr[:, :, nx] = loop.W[:, :, one] + r0 * loop.W[:, :, ref]
+    oc, od = _outputs(loop)
+    ocr = np.zeros((S, 4, nx + 1))
+    ocr[:, :, :nx] = oc[:, :, keep]
+    ocr[:, :, nx] = oc[:, :, one] + r0 * oc[:, :, ref]
+    idx = {name: keep.index(lay.index(name)) for name in
+           ("heading", "motor_angle", "motor_speed", "motor_current")}
+    mod = kernel_for(nx, loop.W.shape[1], idx)
+    pars = np.array([npts, h, LADDER_DEPTH, MAX_SWITCHES_PER_STEP, r0, sign, scale, xf, band,
+                     0.1, 0.9, 1.0 if is_step else 0.0])
+    mod.run(np.ascontiguousarray(Mr), np.ascontiguousarray(Wr),
+            np.ascontiguousarray(loop.Cq), np.ascontiguousarray(loop.limits),
+            np.ascontiguousarray(ocr), np.ascontiguousarray(od),
+            np.ascontiguousarray(1.0 / lay.gear_ratio), pars, acc)
+
+
 def _finalize(acc: np.ndarray, *, h: float, nsteps: int, scale: float, band: float,
               is_step: bool, xf: float, ref_flat: bool, motor: bool, jumps: bool
               ) -> dict[str, np.ndarray]:
@@ -200,6 +242,7 @@ def simulate_batch(
     chunk_size: int = 2048,
     trace_every: int = 0,
     progress: Callable[[int], None] | None = None,
+    use_fast_path: bool = True,
 ) -> BatchResult:
     """Simulate S scenarios of the double-loop controller and return their step metrics.
 
@@ -224,6 +267,9 @@ def simulate_batch(
         Keep heading, steering angle and voltage every this many steps (0: none).
     progress : callable, optional
         Called with the number of scenarios finished after each chunk.
+    use_fast_path : bool
+        Use the generated kernel where it applies (see :mod:`headingctl.sim.fastpath`);
+        the results are the same to rounding.
 
     Returns
     -------
@@ -260,6 +306,9 @@ def simulate_batch(
     ideal = not motor
     jumps = ideal and (digital or r_grid[0] != 0.0)
     ntr = (nsteps // trace_every + 1) if trace_every > 0 else 0
+    # the generated fast path: continuous controller, motor, constant reference, no traces
+    fast = (not digital and motor and ntr == 0 and bool(np.all(r_grid == r_grid[0]))
+            and use_fast_path)
     traces = np.full((S, ntr, 3), np.nan) if ntr else None
     out: dict[str, list[np.ndarray]] = {k: [] for k in METRIC_NAMES}
     done = 0
@@ -284,6 +333,18 @@ def simulate_batch(
             else:
                 Mall = np.ascontiguousarray(loop.mode_matrices())
                 Phi = Gam = np.zeros((s_n, 1, 1))
+            if fast:
+                _run_fast(loop, r0=float(r_grid[0]), h=h, npts=nsteps + 1, sign=sign,
+                          scale=scale, xf=xf, band=band, is_step=is_step, acc=acc_out(s_n))
+                m = _finalize(_ACC_HOLD.pop(), h=h, nsteps=nsteps, scale=scale, band=band,
+                              is_step=is_step, xf=xf, ref_flat=ref_flat, motor=motor,
+                              jumps=jumps)
+                for k in METRIC_NAMES:
+                    out[k].append(m[k])
+                done += s_n
+                if progress is not None:
+                    progress(done)
+                continue
             WA = np.ascontiguousarray(loop.W @ loop.A)
             WB = np.ascontiguousarray(loop.W @ loop.Bq)
             oc, od = _outputs(loop)

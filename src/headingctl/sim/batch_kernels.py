@@ -15,7 +15,7 @@ import numpy as np
 
 from .kernels import _advance, mode_code
 
-__all__ = ["ACC", "NACC", "batch_run"]
+__all__ = ["ACC", "NACC", "batch_run", "init_acc", "update_metrics"]
 
 #: Accumulator slots, one row per scenario.
 ACC = {name: k for k, name in enumerate((
@@ -44,6 +44,86 @@ def _sign(x):  # pragma: no cover - compiled
     return 1.0 if x > 0 else (-1.0 if x < 0 else 0.0)
 
 
+@nb.njit(cache=True, nogil=True, inline="always")
+def update_metrics(a, k, npts, ref, theta, delta, rate, ay, volt, cur, code, K, motor, h, sign,
+                   size, xf, band, lo, hi, is_step, x_prev, e_prev, abs_e_prev, last_vsign,
+                   iae):  # pragma: no cover - compiled
+    """Fold the signals at step k into the accumulator row ``a``; return the carried values.
+
+    The same definitions as :func:`headingctl.analysis.metrics.step_metrics`
+    (target convention), computed as the run goes.
+    """
+    k1 = npts // 3
+    k2 = 2 * npts // 3
+    e = ref - theta
+    x = sign * theta / size
+    if is_step:
+        if a[_RISE_LO] < 0 and x >= lo * xf:
+            a[_RISE_LO] = 0.0 if k == 0 else (k - 1) * h + (lo * xf - x_prev) / (x - x_prev) * h
+        if a[_RISE_HI] < 0 and x >= hi * xf:
+            a[_RISE_HI] = 0.0 if k == 0 else (k - 1) * h + (hi * xf - x_prev) / (x - x_prev) * h
+        if x > a[_PEAK_X]:
+            a[_PEAK_X] = x
+    if a[_LAST_OUT] == k - 1 and k > 0:
+        a[_X_NEXT] = x
+    if abs(x - xf) > band:
+        a[_LAST_OUT] = k
+        a[_X_OUT] = x
+    ae = abs(e)
+    if k > 0:
+        iae += 0.5 * (ae + abs_e_prev) * h
+    if ae > a[_MAX_E]:
+        a[_MAX_E] = ae
+    if k1 <= k < k2 and ae > a[_MID_MAX]:
+        a[_MID_MAX] = ae
+    if k >= k2:
+        if ae > a[_LAST_MAX]:
+            a[_LAST_MAX] = ae
+        if k > k2 and _sign(e) != _sign(e_prev):
+            a[_CROSS] += 1.0
+    if not (np.isfinite(theta) and np.isfinite(delta) and np.isfinite(rate)):
+        a[_NONFINITE] = 1.0
+    if abs(delta) > a[_PEAK_D]:
+        a[_PEAK_D] = abs(delta)
+    if abs(rate) > a[_PEAK_DR]:
+        a[_PEAK_DR] = abs(rate)
+    if abs(ay) > a[_PEAK_AY]:
+        a[_PEAK_AY] = abs(ay)
+    if (code % 3) != 1:
+        a[_N_SLIM] += 1.0
+    if motor:
+        if abs(volt) > a[_PEAK_V]:
+            a[_PEAK_V] = abs(volt)
+        if abs(cur) > a[_PEAK_I]:
+            a[_PEAK_I] = abs(cur)
+        vlim = ((code // 3 ** (K - 1)) % 3) != 1
+        if vlim:
+            a[_N_VLIM] += 1.0
+        if k >= k2:
+            a[_TAIL_N] += 1.0
+            if vlim:
+                a[_TAIL_LIM] += 1.0
+                vs = _sign(volt)
+                if a[_TAIL_LIM] > 1.0 and vs != last_vsign:
+                    a[_FLIPS] += 1.0
+                last_vsign = vs
+    if k == npts - 1:
+        a[_E_FINAL] = e
+    return x, e, ae, last_vsign, iae
+
+
+def init_acc(a):  # pragma: no cover - compiled
+    """Reset one accumulator row."""
+    a[:] = 0.0
+    a[_RISE_LO] = -1.0
+    a[_RISE_HI] = -1.0
+    a[_PEAK_X] = -np.inf
+    a[_LAST_OUT] = -1.0
+
+
+init_acc = nb.njit(cache=True, nogil=True)(init_acc)
+
+
 @nb.njit(cache=True, nogil=True)
 def _one(s, Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, nsub, digital,
          i_ref, i_rate, i_head, max_events, sign, size, xf, band, lo, hi, is_step, ideal,
@@ -53,8 +133,6 @@ def _one(s, Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, 
     nm = Mall.shape[1]
     nsteps = r_grid.shape[0] - 1
     npts = nsteps + 1
-    k1 = npts // 3
-    k2 = 2 * npts // 3
     z = z0.copy()
     y = np.empty(n)
     q = np.zeros(K)
@@ -63,11 +141,7 @@ def _one(s, Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, 
     lad = np.empty((1, 1, 1, 1)) if digital else np.empty((nm, J + 1, n, n))
     ready = np.zeros(nm, dtype=np.bool_)
     a = acc[s]
-    a[:] = 0.0
-    a[_RISE_LO] = -1.0
-    a[_RISE_HI] = -1.0
-    a[_PEAK_X] = -np.inf
-    a[_LAST_OUT] = -1.0
+    init_acc(a)
     x_prev = 0.0
     e_prev = 0.0
     abs_e_prev = 0.0
@@ -84,7 +158,6 @@ def _one(s, Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, 
             code = mode_code(z, Ws, Cqs, lims, q)
         # ---- signals at t_k
         theta = z[i_head]
-        e = z[i_ref] - theta
         delta = _dot(out_c[s, 0], z, out_d[s, 0], q)
         ay = _dot(out_c[s, 2], z, out_d[s, 2], q)
         if motor:
@@ -105,70 +178,15 @@ def _one(s, Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, 
                         v += Cqs[kk, j] * qd[j]
                     qd[kk] = v if lin else 0.0
                 rate = qd[K - 1]
-        if not (np.isfinite(theta) and np.isfinite(delta) and np.isfinite(rate)):
-            a[_NONFINITE] = 1.0
-        # ---- step characteristics (target convention)
-        x = sign * theta / size
-        if is_step:
-            if a[_RISE_LO] < 0 and x >= lo * xf:
-                a[_RISE_LO] = 0.0 if k == 0 else (k - 1) * h + (lo * xf - x_prev) / (x - x_prev) * h
-            if a[_RISE_HI] < 0 and x >= hi * xf:
-                a[_RISE_HI] = 0.0 if k == 0 else (k - 1) * h + (hi * xf - x_prev) / (x - x_prev) * h
-            if x > a[_PEAK_X]:
-                a[_PEAK_X] = x
-        if a[_LAST_OUT] == k - 1 and k > 0:
-            a[_X_NEXT] = x
-        if abs(x - xf) > band:
-            a[_LAST_OUT] = k
-            a[_X_OUT] = x
-        ae = abs(e)
-        if k > 0:
-            iae += 0.5 * (ae + abs_e_prev) * h
-        if ae > a[_MAX_E]:
-            a[_MAX_E] = ae
-        if k1 <= k < k2 and ae > a[_MID_MAX]:
-            a[_MID_MAX] = ae
-        vlim = False
-        if k >= k2:
-            if ae > a[_LAST_MAX]:
-                a[_LAST_MAX] = ae
-            if k > k2 and _sign(e) != _sign(e_prev):
-                a[_CROSS] += 1.0
-        # ---- actuator and vehicle peaks
-        if abs(delta) > a[_PEAK_D]:
-            a[_PEAK_D] = abs(delta)
-        if abs(rate) > a[_PEAK_DR]:
-            a[_PEAK_DR] = abs(rate)
-        if abs(ay) > a[_PEAK_AY]:
-            a[_PEAK_AY] = abs(ay)
-        if (code % 3) != 1:
-            a[_N_SLIM] += 1.0
-        if motor:
-            if abs(volt) > a[_PEAK_V]:
-                a[_PEAK_V] = abs(volt)
-            if abs(cur) > a[_PEAK_I]:
-                a[_PEAK_I] = abs(cur)
-            vlim = ((code // 3 ** (K - 1)) % 3) != 1
-            if vlim:
-                a[_N_VLIM] += 1.0
-            if k >= k2:
-                a[_TAIL_N] += 1.0
-                if vlim:
-                    a[_TAIL_LIM] += 1.0
-                    vs = _sign(volt)
-                    if a[_TAIL_LIM] > 1.0 and vs != last_vsign:
-                        a[_FLIPS] += 1.0
-                    last_vsign = vs
+        x_prev, e_prev, abs_e_prev, last_vsign, iae = update_metrics(
+            a, k, npts, z[i_ref], theta, delta, rate, ay, volt, cur, code, K, motor, h, sign,
+            size, xf, band, lo, hi, is_step, x_prev, e_prev, abs_e_prev, last_vsign, iae)
         if trace_every > 0 and k % trace_every == 0 and ntr < traces.shape[1]:
             traces[s, ntr, 0] = theta
             traces[s, ntr, 1] = delta
             traces[s, ntr, 2] = volt if motor else np.nan
             ntr += 1
-        x_prev = x
-        e_prev = e
-        abs_e_prev = ae
         if k == nsteps:
-            a[_E_FINAL] = e
             break
         # ---- advance one step
         if digital:

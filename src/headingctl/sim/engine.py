@@ -29,8 +29,8 @@ __all__ = ["MAX_STEPS", "Scenario", "SimulationResult", "simulate", "zoh"]
 
 #: Largest number of output steps one run may take.
 MAX_STEPS = 10_000_000
-#: Ladder depth: switching instants are resolved to step / 2^LADDER_DEPTH.
-LADDER_DEPTH = 30
+#: Ladder depth: switching instants are resolved to step / 2^LADDER_DEPTH (1e-9 s at 1 ms).
+LADDER_DEPTH = 20
 #: Mode switches resolved inside one step before the rest of it is taken whole.
 MAX_SWITCHES_PER_STEP = 16
 

@@ -10,10 +10,10 @@ Continuous controller (:func:`run_continuous`)
     with exp(M h); if the mode at its end differs, the switching instant is
     bisected with the ladder (one matrix-vector product per level), the state
     is carried to within h 2^-J of the switch, and the rest of the step is
-    taken in the new mode, again in binary pieces. With J = 30 and h = 1 ms
-    the switching time is resolved to 1e-12 s. Since the saturation is
+    taken in the new mode, again in binary pieces. With J = 20 and h = 1 ms
+    the switching time is resolved to 1e-9 s. Since the saturation is
     continuous, the vector field is continuous across a switch and that
-    residual costs an error of order |Δż| h 2^-J.
+    residual costs an error of order |ΔM ż| (h 2^-J)², below 1e-14 here.
 
 Digital controller (:func:`run_digital`)
     The controller output is computed from the state at each sample and held
@@ -22,8 +22,9 @@ Digital controller (:func:`run_digital`)
     exact for the sampled-data system.
 
 The ladder is built by scaling and squaring with a Taylor series: for
-levels where ‖M h 2^-j‖₁ ≤ 2^-5 a 10-term series (powers 0-9) of precomputed powers is
-exact to rounding; the coarser levels are squares of the finer ones.
+levels where ‖M h 2^-j‖₁ ≤ 2^-5 an 8-term series (powers 0-7) of precomputed
+powers is exact to rounding (remainder below (1/32)^8/8! = 2e-17); the coarser
+levels are squares of the finer ones.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ import numpy as np
 
 __all__ = ["ladder", "mode_code", "run_continuous", "run_digital"]
 
-_TAYLOR_TERMS = 9
+_TAYLOR_TERMS = 7
 _TAYLOR_RADIUS = 1.0 / 32.0
 
 
