@@ -88,8 +88,9 @@ def test_a_worker_killed_mid_sweep_loses_no_row_and_duplicates_none(config, tmp_
 
     local = _sorted(run_sweep(config, tmp_path / "local.parquet"))
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster, Client(cluster) as client:
-        pids = list(client.run(os.getpid).values())
+                      dashboard_address=None) as cluster:
+        with Client(cluster) as client:
+            pids = list(client.run(os.getpid).values())
         killed = []
 
         def progress(done, total):

@@ -457,8 +457,8 @@ def _run_dask(family: dict[str, Any], todo: list[tuple[int, dict[str, np.ndarray
         futures = {client.submit(compute_chunk, family, cols, 1, pure=False,
                                  key=f"headingctl-chunk-{tag}-{k}"): k
                    for k, cols in todo}
-        for fut in as_completed(futures):
-            finish(futures[fut], fut.result())
+        for fut, result in as_completed(futures, with_results=True):
+            finish(futures[fut], result)
     finally:
         client.close()
         if cluster is not None:
