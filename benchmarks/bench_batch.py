@@ -25,6 +25,7 @@ import warnings
 
 import control
 import numpy as np
+from reference_ode import loop_rhs
 from scipy.integrate import solve_ivp
 
 from headingctl.control import CascadedP, inner_gain_critical
@@ -42,26 +43,6 @@ def grid(n_total: int):
     f = np.linspace(0.7, 1.3, 10)
     V, K, F, R = (a.ravel() for a in np.meshgrid(speeds, kps, f, f, indexing="ij"))
     return V[:n_total], K[:n_total], F[:n_total], R[:n_total]
-
-
-def rhs(p, a, V, kp, ka):
-    m, iz, lf, lr = p.mass, p.yaw_inertia, p.lf, p.lr
-    cf, cr = p.cornering_stiffness_front_axle, p.cornering_stiffness_rear_axle
-    N = a.gear_ratio
-
-    def f(t, x, ref=TARGET):
-        vy, r, th, i, w, thm = x
-        d = thm / N
-        dc = min(max(kp * (ref - th), -a.steering_limit), a.steering_limit)
-        u = min(max(ka * (N * dc - thm), -a.voltage_limit), a.voltage_limit)
-        return np.array([
-            (-(cf + cr) / V * vy - (m * V + (cf * lf - cr * lr) / V) * r + cf * d) / m,
-            (-(cf * lf - cr * lr) / V * vy - (cf * lf**2 + cr * lr**2) / V * r
-             + cf * lf * d) / iz,
-            r, (u - a.resistance * i - a.back_emf_constant * w) / a.inductance,
-            (a.torque_constant * i - a.viscous_friction * w) / a.rotor_inertia, w])
-
-    return f
 
 
 def peak_gflops(n: int = 3000, repeat: int = 3) -> float:
@@ -101,8 +82,9 @@ def main() -> None:
 
         b = replace(base, cornering_stiffness_front_axle=float(p.cornering_stiffness_front_axle[0]),
                     cornering_stiffness_rear_axle=float(p.cornering_stiffness_rear_axle[0]))
-        f = rhs(b, setup.actuator, float(V[i]), float(K[i]), ka)
-        ref = solve_ivp(f, (0, DURATION), np.zeros(6), method="Radau",
+        f = loop_rhs(b, setup.actuator, float(V[i]), float(K[i]), ka)
+        ref = solve_ivp(lambda tt, x, f=f: f(tt, x, TARGET), (0, DURATION), np.zeros(6),
+                        method="Radau",
                         rtol=1e-10, atol=1e-12, t_eval=t).y[2]
         ours = simulate_batch(p, kp=K[i:i + 1], inner_gain=ka, trace_every=1)
         err_ours.append(np.max(np.abs(ours.traces[0, :, 0] - ref)))

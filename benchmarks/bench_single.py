@@ -23,6 +23,7 @@ import time
 
 import control
 import numpy as np
+from reference_ode import loop_rhs
 from scipy.integrate import solve_ivp
 
 from headingctl.control import CascadedP, inner_gain_critical
@@ -31,30 +32,6 @@ from headingctl.sim import Scenario, simulate
 from headingctl.units import DEG
 
 SPEED, KP, TARGET, DURATION, STEP = 4.0, 0.8, 20 * DEG, 5.0, 1e-3
-
-
-def loop_rhs(setup, ka):
-    p, a = setup.bicycle(), setup.actuator
-    m, iz, lf, lr = p.mass, p.yaw_inertia, p.lf, p.lr
-    cf, cr = p.cornering_stiffness_front_axle, p.cornering_stiffness_rear_axle
-    N, V = a.gear_ratio, SPEED
-
-    def f(t, x, ref):
-        vy, r, th, i, w, thm = x
-        d = thm / N
-        dc = min(max(KP * (ref - th), -a.steering_limit), a.steering_limit)
-        u = min(max(ka * (N * dc - thm), -a.voltage_limit), a.voltage_limit)
-        return np.array([
-            (-(cf + cr) / V * vy - (m * V + (cf * lf - cr * lr) / V) * r + cf * d) / m,
-            (-(cf * lf - cr * lr) / V * vy - (cf * lf**2 + cr * lr**2) / V * r
-             + cf * lf * d) / iz,
-            r,
-            (u - a.resistance * i - a.back_emf_constant * w) / a.inductance,
-            (a.torque_constant * i - a.viscous_friction * w) / a.rotor_inertia,
-            w,
-        ])
-
-    return f
 
 
 def timed(fn, repeat):
@@ -77,7 +54,7 @@ def main() -> None:
     simulate(sc)  # compile (cached on disk after the first run)
     ours, t_ours = timed(lambda: simulate(sc), max(args.repeat, 20))
     t = ours.time
-    f = loop_rhs(setup, ka)
+    f = loop_rhs(setup.bicycle(), setup.actuator, SPEED, KP, ka)
     ref = solve_ivp(lambda tt, x: f(tt, x, TARGET), (0, DURATION), np.zeros(6), method="Radau",
                     rtol=1e-10, atol=1e-12, t_eval=t).y[2]
 

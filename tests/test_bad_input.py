@@ -448,7 +448,7 @@ def test_missing_file_is_refused(tmp_path: Path) -> None:
 
 
 def test_directory_given_as_file_is_refused(tmp_path: Path) -> None:
-    assert_rejected(tmp_path, "is a directory, not a parameter file")
+    assert_rejected(tmp_path, "is a directory, not a TOML file")
 
 
 @pytest.fixture

@@ -24,6 +24,7 @@ from .analysis.metrics import StepMetrics, step_metrics
 from .control import CascadedP, inner_gain_critical, warn_inner_loop
 from .errors import HeadingctlError
 from .identify import identify as identify_setup
+from .jsonio import jsonable
 from .models import (
     dynamic_state_space,
     heading_tf,
@@ -77,24 +78,8 @@ def _load(vehicle: Path | None) -> Setup:
     return paper_setup() if vehicle is None else load_setup(vehicle)
 
 
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, complex | np.complexfloating):
-        return [float(x.real), float(x.imag)]
-    if isinstance(x, np.floating | np.integer):
-        return x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
 def _print_json(obj: Any) -> None:
-    typer.echo(json.dumps(_jsonable(obj), indent=2))
+    typer.echo(json.dumps(jsonable(obj), indent=2))
 
 
 def _table(title: str, rows: list[tuple[str, str, str]]) -> str:

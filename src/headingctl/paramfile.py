@@ -29,7 +29,7 @@ from .params import (
     describe_range,
 )
 
-__all__ = ["TEMPLATE", "load_setup", "parse_setup", "template"]
+__all__ = ["TEMPLATE", "load_setup", "parse_setup", "read_toml", "template"]
 
 
 def _meta(cls: type, name: str) -> dict[str, Any]:
@@ -250,6 +250,32 @@ def _parse_actuator(r: _Reader, doc: dict[str, Any]) -> Actuator:
     return Actuator(gear_ratios=tuple(float(g) for g in gears), **vals)  # type: ignore[arg-type]
 
 
+def read_toml(path: str | Path) -> tuple[dict[str, Any], str]:
+    """Parse a TOML file; errors name the file (and the line and column for bad syntax).
+
+    Returns
+    -------
+    (document, text)
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ParameterFileError(str(p), "", "no such file") from None
+    except IsADirectoryError:
+        raise ParameterFileError(str(p), "", "is a directory, not a TOML file") from None
+    except UnicodeDecodeError as e:
+        line = p.read_bytes()[: e.start].count(b"\n") + 1
+        raise ParameterFileError(str(p), f"line {line}",
+                                 "is not UTF-8 text (TOML files must be UTF-8)") from None
+    except OSError as e:
+        raise ParameterFileError(str(p), "", f"cannot be read ({e.strerror})") from None
+    try:
+        return tomllib.loads(text), text
+    except tomllib.TOMLDecodeError as e:
+        raise ParameterFileError(str(p), "", f"malformed TOML: {e}") from None
+
+
 def load_setup(path: str | Path) -> Setup:
     """Read and validate a parameter file.
 
@@ -259,24 +285,8 @@ def load_setup(path: str | Path) -> Setup:
         For a missing or unreadable file, malformed TOML (with line and
         column) or any invalid value (with key, value and allowed range).
     """
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ParameterFileError(str(p), "", "no such file") from None
-    except IsADirectoryError:
-        raise ParameterFileError(str(p), "", "is a directory, not a parameter file") from None
-    except UnicodeDecodeError as e:
-        line = p.read_bytes()[: e.start].count(b"\n") + 1
-        raise ParameterFileError(str(p), f"line {line}",
-                                 "is not UTF-8 text (TOML files must be UTF-8)") from None
-    except OSError as e:
-        raise ParameterFileError(str(p), "", f"cannot be read ({e.strerror})") from None
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ParameterFileError(str(p), "", f"malformed TOML: {e}") from None
-    return parse_setup(doc, source=str(p))
+    doc, _text = read_toml(path)
+    return parse_setup(doc, source=str(Path(path)))
 
 
 TEMPLATE = """\

@@ -15,7 +15,6 @@ import hashlib
 import json
 import math
 import os
-import tomllib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -28,7 +27,7 @@ from .control import inner_gain_critical
 from .control.loop import LoopParams
 from .errors import HeadingctlError, ParameterFileError
 from .paper import paper_setup
-from .paramfile import load_setup
+from .paramfile import load_setup, read_toml
 from .params import Setup
 from .sim.batch import simulate_batch
 from .sim.reference import Reference
@@ -131,14 +130,7 @@ def _check_name(path: str, section: str, key: str) -> None:
 def load_config(path: str | Path) -> SweepConfig:
     """Read and validate a sweep config (errors name the file and key)."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as e:
-        raise ParameterFileError(str(p), "", f"cannot be read ({e.strerror})") from None
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ParameterFileError(str(p), "", f"malformed TOML: {e}") from None
+    doc, text = read_toml(p)
     src = str(p)
     unknown = set(doc) - {"loop", "grid", "monte_carlo"}
     if unknown:

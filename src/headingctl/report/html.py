@@ -9,7 +9,6 @@ written, so a later run replaces its own files and nothing else.
 from __future__ import annotations
 
 import base64
-import dataclasses
 import html
 import json
 import math
@@ -20,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import HeadingctlError
+from ..jsonio import jsonable
 from ..models.lti import TransferFunction
 from ..paper import PAPER_SPEEDS
 from ..units import DEG, G_CM2, GRAVITY, MH, MNM, RPM
@@ -33,24 +33,6 @@ MANIFEST = ".headingctl-reproduction"
 FIGURES = {4.0: (6, 7), 10.0: (8, 9), 20.0: (10, 11)}
 
 
-def _jsonable(x: Any) -> Any:
-    if dataclasses.is_dataclass(x) and not isinstance(x, type):
-        return {f.name: _jsonable(getattr(x, f.name)) for f in dataclasses.fields(x)}
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, complex | np.complexfloating):
-        return [float(x.real), float(x.imag)]
-    if isinstance(x, np.floating | np.integer | np.bool_):
-        return x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
 def _tf(tf: TransferFunction) -> dict[str, Any]:
     return {"num": tf.num, "den": tf.den, "poles": tf.poles, "zeros": tf.zeros}
 
@@ -61,7 +43,7 @@ def _trace_name(r: PaperRun) -> str:
 
 def results_document(rep: Reproduction) -> dict[str, Any]:
     """Every number of the report under stable keys (SI units)."""
-    return _jsonable({
+    return jsonable({
         "generator": "headingctl reproduce",
         "versions": rep.versions,
         "inputs": {"source": rep.setup.source, "setup": rep.setup,

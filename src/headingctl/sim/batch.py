@@ -24,7 +24,7 @@ from ..analysis.metrics import DIVERGENCE_FACTOR, GROWTH_FACTOR
 from ..control.controllers import CascadedP
 from ..control.loop import LoopParams, assemble
 from ..errors import CriticalSpeedWarning, ParameterError
-from . import batch_kernels as bk
+from . import kernels as bk
 from .engine import LADDER_DEPTH, MAX_STEPS, MAX_SWITCHES_PER_STEP
 from .reference import Reference
 
@@ -99,15 +99,6 @@ def _outputs(loop: Any) -> tuple[np.ndarray, np.ndarray]:
         c[:, 2] = k[:, None] * c[:, 0]
         d[:, 2] = k[:, None] * d[:, 0]
     return c, d
-
-
-_ACC_HOLD: list[np.ndarray] = []
-
-
-def acc_out(n: int) -> np.ndarray:
-    a = np.empty((n, bk.NACC))
-    _ACC_HOLD.append(a)
-    return a
 
 
 def _run_fast(loop: Any, *, r0: float, h: float, npts: int, sign: float, scale: float,
@@ -323,6 +314,19 @@ def simulate_batch(
             s_n = len(chunk)
             n, K = loop.A.shape[1], loop.W.shape[1]
             lay = loop.layout
+            if fast:
+                acc = np.empty((s_n, bk.NACC))
+                _run_fast(loop, r0=float(r_grid[0]), h=h, npts=nsteps + 1, sign=sign,
+                          scale=scale, xf=xf, band=band, is_step=is_step, acc=acc)
+                m = _finalize(acc, h=h, nsteps=nsteps, scale=scale, band=band,
+                              is_step=is_step, xf=xf, ref_flat=ref_flat, motor=motor,
+                              jumps=jumps)
+                for k in METRIC_NAMES:
+                    out[k].append(m[k])
+                done += s_n
+                if progress is not None:
+                    progress(done)
+                continue
             if digital:
                 big = np.zeros((s_n, n + K, n + K))
                 big[:, :n, :n], big[:, :n, n:] = loop.A, loop.Bq
@@ -333,18 +337,6 @@ def simulate_batch(
             else:
                 Mall = np.ascontiguousarray(loop.mode_matrices())
                 Phi = Gam = np.zeros((s_n, 1, 1))
-            if fast:
-                _run_fast(loop, r0=float(r_grid[0]), h=h, npts=nsteps + 1, sign=sign,
-                          scale=scale, xf=xf, band=band, is_step=is_step, acc=acc_out(s_n))
-                m = _finalize(_ACC_HOLD.pop(), h=h, nsteps=nsteps, scale=scale, band=band,
-                              is_step=is_step, xf=xf, ref_flat=ref_flat, motor=motor,
-                              jumps=jumps)
-                for k in METRIC_NAMES:
-                    out[k].append(m[k])
-                done += s_n
-                if progress is not None:
-                    progress(done)
-                continue
             WA = np.ascontiguousarray(loop.W @ loop.A)
             WB = np.ascontiguousarray(loop.W @ loop.Bq)
             oc, od = _outputs(loop)

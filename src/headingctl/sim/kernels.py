@@ -32,7 +32,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["ladder", "mode_code", "run_continuous", "run_digital"]
+__all__ = ["ACC", "NACC", "batch_run", "init_acc", "ladder", "mode_code", "run_continuous",
+           "run_digital", "update_metrics"]
 
 _TAYLOR_TERMS = 7
 _TAYLOR_RADIUS = 1.0 / 32.0
@@ -79,21 +80,35 @@ def ladder(M, h, J, out):  # pragma: no cover - compiled
     js = 0
     while norm * 2.0 ** (-js) > _TAYLOR_RADIUS and js < J:
         js += 1
-    # powers P[k] = Y^k / k!
-    P = np.empty((_TAYLOR_TERMS + 1, n, n))
-    P[0] = np.eye(n)
-    for k in range(1, _TAYLOR_TERMS + 1):
-        P[k] = (P[k - 1] @ Y) / k
+    # powers P[k] = Y^k / k!, written out (no temporaries: this runs once per visited mode)
+    T = _TAYLOR_TERMS
+    P = np.zeros((T + 1, n, n))
+    for i in range(n):
+        P[0, i, i] = 1.0
+    for k in range(1, T + 1):
+        for r in range(n):
+            for c in range(n):
+                s = 0.0
+                for m in range(n):
+                    s += P[k - 1, r, m] * Y[m, c]
+                P[k, r, c] = s / k
     for j in range(js, J + 1):
         c = 2.0 ** (-j)
-        acc = np.zeros((n, n))
-        ck = 1.0
-        for k in range(_TAYLOR_TERMS + 1):
-            acc += ck * P[k]
-            ck *= c
-        out[j] = acc
+        for r in range(n):
+            for cc in range(n):
+                s = 0.0
+                ck = 1.0
+                for k in range(T + 1):
+                    s += ck * P[k, r, cc]
+                    ck *= c
+                out[j, r, cc] = s
     for j in range(js - 1, -1, -1):
-        out[j] = out[j + 1] @ out[j + 1]
+        for r in range(n):
+            for c in range(n):
+                s = 0.0
+                for m in range(n):
+                    s += out[j + 1, r, m] * out[j + 1, m, c]
+                out[j, r, c] = s
 
 
 @nb.njit(cache=True, nogil=True)
@@ -224,3 +239,214 @@ def run_digital(Phi, Gam, W, Cq, lim, z0, r_grid, h, nsub, i_ref, i_rate,
             y[r] = s
         z[:] = y
     return 0
+
+
+# ---------------------------------------------------------------------------------------------
+# Batch kernel: S scenarios of one loop family, in parallel, metrics on the fly.
+#
+# Each scenario is stepped exactly as run_continuous (or run_digital) steps it — the same
+# _advance and mode_code — while the step metrics of headingctl.analysis.metrics.step_metrics
+# are accumulated as the run goes, so nothing of size (S × steps) is stored unless decimated
+# traces are asked for. headingctl.sim.batch turns the accumulators into the metrics. (These
+# live in this file, not a module of their own, because numba's on-disk cache only notices
+# changes to the file a compiled function is defined in.)
+
+#: Accumulator slots, one row per scenario.
+ACC = {name: k for k, name in enumerate((
+    "rise_lo", "rise_hi", "peak_x", "last_out", "x_out", "x_next", "iae", "max_e", "mid_max",
+    "last_max", "crossings", "peak_delta", "peak_rate", "peak_v", "peak_i", "peak_ay",
+    "n_vlim", "n_slim", "tail_lim", "flips", "e_final", "nonfinite", "switches", "tail_n",
+))}
+NACC = len(ACC)
+_RISE_LO, _RISE_HI, _PEAK_X, _LAST_OUT, _X_OUT, _X_NEXT, _IAE, _MAX_E, _MID_MAX, _LAST_MAX, \
+    _CROSS, _PEAK_D, _PEAK_DR, _PEAK_V, _PEAK_I, _PEAK_AY, _N_VLIM, _N_SLIM, _TAIL_LIM, _FLIPS, \
+    _E_FINAL, _NONFINITE, _SWITCHES, _TAIL_N = range(NACC)
+
+
+@nb.njit(cache=True, nogil=True)
+def _dot(c, z, d, q):  # pragma: no cover - compiled
+    s = 0.0
+    for i in range(z.shape[0]):
+        s += c[i] * z[i]
+    for i in range(q.shape[0]):
+        s += d[i] * q[i]
+    return s
+
+
+@nb.njit(cache=True, nogil=True)
+def _sign(x):  # pragma: no cover - compiled
+    return 1.0 if x > 0 else (-1.0 if x < 0 else 0.0)
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def update_metrics(a, k, npts, ref, theta, delta, rate, ay, volt, cur, code, K, motor, h, sign,
+                   size, xf, band, lo, hi, is_step, x_prev, e_prev, abs_e_prev, last_vsign,
+                   iae):  # pragma: no cover - compiled
+    """Fold the signals at step k into the accumulator row ``a``; return the carried values.
+
+    The same definitions as :func:`headingctl.analysis.metrics.step_metrics`
+    (target convention), computed as the run goes.
+    """
+    k1 = npts // 3
+    k2 = 2 * npts // 3
+    e = ref - theta
+    x = sign * theta / size
+    if is_step:
+        if a[_RISE_LO] < 0 and x >= lo * xf:
+            a[_RISE_LO] = 0.0 if k == 0 else (k - 1) * h + (lo * xf - x_prev) / (x - x_prev) * h
+        if a[_RISE_HI] < 0 and x >= hi * xf:
+            a[_RISE_HI] = 0.0 if k == 0 else (k - 1) * h + (hi * xf - x_prev) / (x - x_prev) * h
+        if x > a[_PEAK_X]:
+            a[_PEAK_X] = x
+    if a[_LAST_OUT] == k - 1 and k > 0:
+        a[_X_NEXT] = x
+    if abs(x - xf) > band:
+        a[_LAST_OUT] = k
+        a[_X_OUT] = x
+    ae = abs(e)
+    if k > 0:
+        iae += 0.5 * (ae + abs_e_prev) * h
+    if ae > a[_MAX_E]:
+        a[_MAX_E] = ae
+    if k1 <= k < k2 and ae > a[_MID_MAX]:
+        a[_MID_MAX] = ae
+    if k >= k2:
+        if ae > a[_LAST_MAX]:
+            a[_LAST_MAX] = ae
+        if k > k2 and _sign(e) != _sign(e_prev):
+            a[_CROSS] += 1.0
+    if not (np.isfinite(theta) and np.isfinite(delta) and np.isfinite(rate)):
+        a[_NONFINITE] = 1.0
+    if abs(delta) > a[_PEAK_D]:
+        a[_PEAK_D] = abs(delta)
+    if abs(rate) > a[_PEAK_DR]:
+        a[_PEAK_DR] = abs(rate)
+    if abs(ay) > a[_PEAK_AY]:
+        a[_PEAK_AY] = abs(ay)
+    if (code % 3) != 1:
+        a[_N_SLIM] += 1.0
+    if motor:
+        if abs(volt) > a[_PEAK_V]:
+            a[_PEAK_V] = abs(volt)
+        if abs(cur) > a[_PEAK_I]:
+            a[_PEAK_I] = abs(cur)
+        vlim = ((code // 3 ** (K - 1)) % 3) != 1
+        if vlim:
+            a[_N_VLIM] += 1.0
+        if k >= k2:
+            a[_TAIL_N] += 1.0
+            if vlim:
+                a[_TAIL_LIM] += 1.0
+                vs = _sign(volt)
+                if a[_TAIL_LIM] > 1.0 and vs != last_vsign:
+                    a[_FLIPS] += 1.0
+                last_vsign = vs
+    if k == npts - 1:
+        a[_E_FINAL] = e
+    return x, e, ae, last_vsign, iae
+
+
+def init_acc(a):  # pragma: no cover - compiled
+    """Reset one accumulator row."""
+    a[:] = 0.0
+    a[_RISE_LO] = -1.0
+    a[_RISE_HI] = -1.0
+    a[_PEAK_X] = -np.inf
+    a[_LAST_OUT] = -1.0
+
+
+init_acc = nb.njit(cache=True, nogil=True)(init_acc)
+
+
+@nb.njit(cache=True, nogil=True)
+def _one(s, Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, nsub, digital,
+         i_ref, i_rate, i_head, max_events, sign, size, xf, band, lo, hi, is_step, ideal,
+         motor, ref_flat, trace_every, traces, acc):  # pragma: no cover - compiled
+    n = z0.shape[0]
+    K = W.shape[1]
+    nm = Mall.shape[1]
+    nsteps = r_grid.shape[0] - 1
+    npts = nsteps + 1
+    z = z0.copy()
+    y = np.empty(n)
+    q = np.zeros(K)
+    qt = np.empty(K)
+    qd = np.zeros(K)
+    lad = np.empty((1, 1, 1, 1)) if digital else np.empty((nm, J + 1, n, n))
+    ready = np.zeros(nm, dtype=np.bool_)
+    a = acc[s]
+    init_acc(a)
+    x_prev = 0.0
+    e_prev = 0.0
+    abs_e_prev = 0.0
+    last_vsign = 0.0
+    code = 0
+    iae = 0.0
+    ntr = 0
+    Ms, Ws, Cqs, lims = Mall[s], W[s], Cq[s], lim[s]
+    for k in range(npts):
+        z[i_ref] = r_grid[k]
+        if k < nsteps:
+            z[i_rate] = (r_grid[k + 1] - r_grid[k]) / h
+        if not digital or k % nsub == 0:
+            code = mode_code(z, Ws, Cqs, lims, q)
+        # ---- signals at t_k
+        theta = z[i_head]
+        delta = _dot(out_c[s, 0], z, out_d[s, 0], q)
+        ay = _dot(out_c[s, 2], z, out_d[s, 2], q)
+        if motor:
+            rate = _dot(out_c[s, 1], z, out_d[s, 1], q)
+            volt = q[K - 1]
+            cur = _dot(out_c[s, 3], z, out_d[s, 3], q)
+        else:
+            volt = 0.0
+            cur = 0.0
+            rate = 0.0
+            if not digital:
+                c = code
+                for kk in range(K):
+                    lin = (c % 3) == 1
+                    c //= 3
+                    v = _dot(WA[s, kk], z, WB[s, kk], q)
+                    for j in range(kk):
+                        v += Cqs[kk, j] * qd[j]
+                    qd[kk] = v if lin else 0.0
+                rate = qd[K - 1]
+        x_prev, e_prev, abs_e_prev, last_vsign, iae = update_metrics(
+            a, k, npts, z[i_ref], theta, delta, rate, ay, volt, cur, code, K, motor, h, sign,
+            size, xf, band, lo, hi, is_step, x_prev, e_prev, abs_e_prev, last_vsign, iae)
+        if trace_every > 0 and k % trace_every == 0 and ntr < traces.shape[1]:
+            traces[s, ntr, 0] = theta
+            traces[s, ntr, 1] = delta
+            traces[s, ntr, 2] = volt if motor else np.nan
+            ntr += 1
+        if k == nsteps:
+            break
+        # ---- advance one step
+        if digital:
+            for r in range(n):
+                acc_r = 0.0
+                for c2 in range(n):
+                    acc_r += Phi[s, r, c2] * z[c2]
+                for c2 in range(K):
+                    acc_r += Gam[s, r, c2] * q[c2]
+                y[r] = acc_r
+            z[:] = y
+        else:
+            code, ev = _advance(z, code, Ms, lad, ready, Ws, Cqs, lims, h, J, max_events, y, qt)
+            a[_SWITCHES] += ev
+    a[_IAE] = iae
+    if not is_step:
+        a[_PEAK_X] = 0.0
+
+
+@nb.njit(parallel=True, cache=True)
+def batch_run(Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, nsub,
+              digital, i_ref, i_rate, i_head, max_events, sign, size, xf, band, lo, hi, is_step,
+              ideal, motor, ref_flat, trace_every, traces, acc):  # pragma: no cover - compiled
+    """Run every scenario of a chunk; fill ``acc`` (S, NACC) and, if asked, ``traces``."""
+    S = W.shape[0]
+    for s in nb.prange(S):
+        _one(s, Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, nsub,
+             digital, i_ref, i_rate, i_head, max_events, sign, size, xf, band, lo, hi, is_step,
+             ideal, motor, ref_flat, trace_every, traces, acc)
