@@ -287,6 +287,28 @@ class LoopModel:
     limits: np.ndarray
     channel_names: tuple[str, ...]
 
+    def fold_reference(self, reference: float) -> LoopModel:
+        """The same loops for a constant reference, without the reference states.
+
+        With θ_ref constant, ``reference`` and ``reference_rate`` are constants; the
+        reference folds into the ``one`` column, leaving z = (plant, actuator, one).
+        """
+        lay = self.layout
+        one, ref = lay.index("one"), lay.index("reference")
+        idx = [i for i, s in enumerate(lay.states) if s not in ("one", "reference",
+                                                                 "reference_rate")] + [one]
+        A = self.A[:, idx][:, :, idx]
+        A[:, :, -1] += reference * self.A[:, idx, ref]
+        W = self.W[:, :, idx]
+        W[:, :, -1] += reference * self.W[:, :, ref]
+        layout = Layout(states=tuple(lay.states[i] for i in idx), plant=lay.plant,
+                        actuator=lay.actuator, speed=lay.speed, wheelbase=lay.wheelbase,
+                        gear_ratio=lay.gear_ratio, steering_limit=lay.steering_limit,
+                        voltage_limit=lay.voltage_limit)
+        return LoopModel(layout=layout, A=A, Bq=np.ascontiguousarray(self.Bq[:, idx]),
+                         W=np.ascontiguousarray(W), Cq=self.Cq, limits=self.limits,
+                         channel_names=self.channel_names)
+
     def mode_matrices(self) -> np.ndarray:
         """M (S, 3^K, n, n) with ż = M[:, code] z in each mode.
 

@@ -106,31 +106,17 @@ def _run_fast(loop: Any, *, r0: float, h: float, npts: int, sign: float, scale: 
     """Run a chunk on the generated kernel, on the reduced system u = (states, 1)."""
     from .fastpath import kernel_for
 
-    lay = loop.layout
-    keep = [i for i, nm in enumerate(lay.states) if nm not in ("one", "reference",
-                                                                  "reference_rate")]
-    one, ref = lay.index("one"), lay.index("reference")
-    nx = len(keep)
-    M = loop.mode_matrices()
-    S, nm = M.shape[:2]
-    Mr = np.zeros((S, nm, nx + 1, nx + 1))
-    Mr[:, :, :nx, :nx] = M[:, :, keep][:, :, :, keep]
-    Mr[:, :, :nx, nx] = M[:, :, keep, one] + r0 * M[:, :, keep, ref]
-    Wr = np.zeros((S, loop.W.shape[1], nx + 1))
-    Wr[:, :, :nx] = loop.W[:, :, keep]
-    Wr[:, :, nx] = loop.W[:, :, one] + r0 * loop.W[:, :, ref]
-    oc, od = _outputs(loop)
-    ocr = np.zeros((S, 4, nx + 1))
-    ocr[:, :, :nx] = oc[:, :, keep]
-    ocr[:, :, nx] = oc[:, :, one] + r0 * oc[:, :, ref]
-    idx = {name: keep.index(lay.index(name)) for name in
+    red = loop.fold_reference(r0)
+    lay = red.layout
+    nx = len(lay.states) - 1
+    oc, od = _outputs(red)
+    idx = {name: lay.index(name) for name in
            ("heading", "motor_angle", "motor_speed", "motor_current")}
-    mod = kernel_for(nx, loop.W.shape[1], idx)
+    mod = kernel_for(nx, red.W.shape[1], idx)
     pars = np.array([npts, h, LADDER_DEPTH, MAX_SWITCHES_PER_STEP, r0, sign, scale, xf, band,
                      0.1, 0.9, 1.0 if is_step else 0.0])
-    mod.run(np.ascontiguousarray(Mr), np.ascontiguousarray(Wr),
-            np.ascontiguousarray(loop.Cq), np.ascontiguousarray(loop.limits),
-            np.ascontiguousarray(ocr), np.ascontiguousarray(od),
+    mod.run(red.mode_matrices(), red.W, np.ascontiguousarray(red.Cq),
+            np.ascontiguousarray(red.limits), oc, od,
             np.ascontiguousarray(1.0 / lay.gear_ratio), pars, acc)
 
 

@@ -65,6 +65,7 @@ def _source(nx: int, K: int, idx: dict[str, int]) -> str:
     a("    h, J, max_events, r0, sign, size, xf, band, lo, hi = (pars[1], int(pars[2]), "
       "int(pars[3]), pars[4], pars[5], pars[6], pars[7], pars[8], pars[9], pars[10])", 0)
     a("    is_step = pars[11] > 0", 0)
+    a("    xscale = sign / size", 0)
     a("    nsteps = npts - 1", 0)
     for l in range(L):
         a(f"s{l} = min(g * {L} + {l}, S - 1)", 1)
@@ -99,8 +100,9 @@ def _source(nx: int, K: int, idx: dict[str, int]) -> str:
         a(f"if act{l}:", 2)
         a(f"xp{l}, ep{l}, aep{l}, vs{l}, iae{l} = update_metrics(", 3)
         a(f"acc[s{l}], k, npts, r0, u{l}_{th}, u{l}_{tm} * N{l}, u{l}_{om} * N{l}, {ay}, "
-          f"q{l}[{K - 1}], u{l}_{cu}, c{l}, {K}, True, h, sign, size, xf, band, lo, hi, "
-          f"is_step, xp{l}, ep{l}, aep{l}, vs{l}, iae{l})", 4)
+          f"q{l}[{K - 1}], u{l}_{cu}, (c{l} % 3) != 1, (c{l} // {3 ** (K - 1)}) % 3 != 1, "
+          f"True, h, sign, xscale, xf, band, lo, hi, is_step, xp{l}, ep{l}, aep{l}, vs{l}, "
+          f"iae{l})", 4)
     a("if k == nsteps:", 2)
     a("break", 3)
     for l in range(L):

@@ -279,18 +279,19 @@ def _sign(x):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
-def update_metrics(a, k, npts, ref, theta, delta, rate, ay, volt, cur, code, K, motor, h, sign,
-                   size, xf, band, lo, hi, is_step, x_prev, e_prev, abs_e_prev, last_vsign,
-                   iae):  # pragma: no cover - compiled
+def update_metrics(a, k, npts, ref, theta, delta, rate, ay, volt, cur, slim, vlim, motor, h,
+                   sign, size, xf, band, lo, hi, is_step, x_prev, e_prev, abs_e_prev,
+                   last_vsign, iae):  # pragma: no cover - compiled
     """Fold the signals at step k into the accumulator row ``a``; return the carried values.
 
     The same definitions as :func:`headingctl.analysis.metrics.step_metrics`
-    (target convention), computed as the run goes.
+    (target convention), computed as the run goes. ``slim`` and ``vlim``: the
+    steering command and the voltage are at a limit.
     """
-    k1 = npts // 3
+    k1 = npts // 3  # loop-invariant: hoisted once inlined
     k2 = 2 * npts // 3
     e = ref - theta
-    x = sign * theta / size
+    x = theta * size  # size is passed as sign / (size of the step)
     if is_step:
         if a[_RISE_LO] < 0 and x >= lo * xf:
             a[_RISE_LO] = 0.0 if k == 0 else (k - 1) * h + (lo * xf - x_prev) / (x - x_prev) * h
@@ -323,14 +324,13 @@ def update_metrics(a, k, npts, ref, theta, delta, rate, ay, volt, cur, code, K, 
         a[_PEAK_DR] = abs(rate)
     if abs(ay) > a[_PEAK_AY]:
         a[_PEAK_AY] = abs(ay)
-    if (code % 3) != 1:
+    if slim:
         a[_N_SLIM] += 1.0
     if motor:
         if abs(volt) > a[_PEAK_V]:
             a[_PEAK_V] = abs(volt)
         if abs(cur) > a[_PEAK_I]:
             a[_PEAK_I] = abs(cur)
-        vlim = ((code // 3 ** (K - 1)) % 3) != 1
         if vlim:
             a[_N_VLIM] += 1.0
         if k >= k2:
@@ -384,6 +384,7 @@ def _one(s, Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, 
     iae = 0.0
     ntr = 0
     Ms, Ws, Cqs, lims = Mall[s], W[s], Cq[s], lim[s]
+    vdiv = 3 ** (K - 1)
     for k in range(npts):
         z[i_ref] = r_grid[k]
         if k < nsteps:
@@ -412,9 +413,11 @@ def _one(s, Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, 
                         v += Cqs[kk, j] * qd[j]
                     qd[kk] = v if lin else 0.0
                 rate = qd[K - 1]
+        slim = (code % 3) != 1
+        vlim = ((code // vdiv) % 3) != 1
         x_prev, e_prev, abs_e_prev, last_vsign, iae = update_metrics(
-            a, k, npts, z[i_ref], theta, delta, rate, ay, volt, cur, code, K, motor, h, sign,
-            size, xf, band, lo, hi, is_step, x_prev, e_prev, abs_e_prev, last_vsign, iae)
+            a, k, npts, z[i_ref], theta, delta, rate, ay, volt, cur, slim, vlim, motor, h, sign,
+            sign / size, xf, band, lo, hi, is_step, x_prev, e_prev, abs_e_prev, last_vsign, iae)
         if trace_every > 0 and k % trace_every == 0 and ntr < traces.shape[1]:
             traces[s, ntr, 0] = theta
             traces[s, ntr, 1] = delta
