@@ -139,3 +139,14 @@ def test_identify_json_keys_are_the_documented_ones(paper):
         "characteristic_speed", "gear_ratio", "max_steering_rate",
     }
     assert required <= keys
+
+
+def test_import_headingctl_loads_no_heavy_or_optional_package():
+    import subprocess
+    import sys
+
+    code = ("import sys, headingctl; heavy = [m for m in ('numba', 'matplotlib', 'control', "
+            "'pyarrow', 'dask', 'tqdm') if m in sys.modules]; print(heavy)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "[]"

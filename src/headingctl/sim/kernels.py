@@ -122,6 +122,14 @@ def _matvec(A, x, y):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True)
+def _set_reference(z, r_grid, k, h, i_ref, i_rate):  # pragma: no cover - compiled
+    """Reference and its slope over the coming step (linear between grid points)."""
+    z[i_ref] = r_grid[k]
+    if k + 1 < r_grid.shape[0]:
+        z[i_rate] = (r_grid[k + 1] - r_grid[k]) / h
+
+
+@nb.njit(cache=True, nogil=True)
 def _advance(z, code, Mall, lad, ready, W, Cq, lim, h, J, max_events, y, qt):  # pragma: no cover
     """Carry z (in mode ``code``) across one step of h in place; return (mode, switches).
 
@@ -189,9 +197,7 @@ def run_continuous(Mall, W, Cq, lim, z0, r_grid, h, J, i_ref, i_rate, max_events
     qt = np.empty(K)
     total_events = 0
     for k in range(nsteps + 1):
-        z[i_ref] = r_grid[k]
-        if k < nsteps:
-            z[i_rate] = (r_grid[k + 1] - r_grid[k]) / h
+        _set_reference(z, r_grid, k, h, i_ref, i_rate)
         code = mode_code(z, W, Cq, lim, q)
         Z[k] = z
         Q[k] = q
@@ -220,9 +226,7 @@ def run_digital(Phi, Gam, W, Cq, lim, z0, r_grid, h, nsub, i_ref, i_rate,
     q = np.zeros(K)
     code = 0
     for k in range(nsteps + 1):
-        z[i_ref] = r_grid[k]
-        if k < nsteps:
-            z[i_rate] = (r_grid[k + 1] - r_grid[k]) / h
+        _set_reference(z, r_grid, k, h, i_ref, i_rate)
         if k % nsub == 0:
             code = mode_code(z, W, Cq, lim, q)
         Z[k] = z
@@ -386,9 +390,7 @@ def _one(s, Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, 
     Ms, Ws, Cqs, lims = Mall[s], W[s], Cq[s], lim[s]
     vdiv = 3 ** (K - 1)
     for k in range(npts):
-        z[i_ref] = r_grid[k]
-        if k < nsteps:
-            z[i_rate] = (r_grid[k + 1] - r_grid[k]) / h
+        _set_reference(z, r_grid, k, h, i_ref, i_rate)
         if not digital or k % nsub == 0:
             code = mode_code(z, Ws, Cqs, lims, q)
         # ---- signals at t_k
