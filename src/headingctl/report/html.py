@@ -282,26 +282,36 @@ def _kinematic_section(rep: Reproduction) -> str:
             + _table(["V [m/s]", "θ/δ", "V/l [1/s]"], rows))
 
 
-def _metrics_rows(runs: Sequence[PaperRun]) -> list[tuple[Any, ...]]:
+def _label(r: PaperRun) -> str:
+    return f"{r.plant}, {'with' if r.actuator == 'motor' else 'without'} actuator"
+
+
+def _heading_rows(runs: Sequence[PaperRun]) -> list[tuple[Any, ...]]:
+    return [(_label(r), r.metrics.rise_time, r.metrics.settling_time,
+             r.metrics_5pct.settling_time, r.metrics.overshoot_percent,
+             None if r.metrics.steady_state_error is None else r.metrics.steady_state_error / DEG,
+             None if r.metrics.iae is None else r.metrics.iae / DEG,
+             "yes" if r.metrics.settled else f"no: {r.metrics.reason}") for r in runs]
+
+
+def _steering_rows(runs: Sequence[PaperRun]) -> list[tuple[Any, ...]]:
     rows = []
     for r in runs:
         m = r.metrics
-        rows.append((f"{r.plant}, {'with' if r.actuator == 'motor' else 'without'} actuator",
-                     m.rise_time, m.settling_time, r.metrics_5pct.settling_time,
-                     m.overshoot_percent,
+        rows.append((_label(r),
                      None if m.peak_steering_angle is None else m.peak_steering_angle / DEG,
                      "jump" if m.peak_steering_rate is None else m.peak_steering_rate / DEG,
                      m.peak_voltage,
                      None if m.voltage_saturated_fraction is None
                      else 100 * m.voltage_saturated_fraction,
-                     None if m.iae is None else m.iae / DEG,
-                     "yes" if m.settled else f"no: {m.reason}"))
+                     m.peak_current, m.peak_lateral_acceleration))
     return rows
 
 
-METRIC_HEAD = ["run", "rise [s]", "settling 2 % [s]", "settling 5 % [s]", "overshoot [%]",
-               "peak δ [°]", "peak δ̇ [°/s]", "peak |V| [V]", "V at limit [%]", "IAE [° s]",
-               "settled"]
+HEADING_HEAD = ["run", "rise [s]", "settling 2 % [s]", "settling 5 % [s]", "overshoot [%]",
+                "steady-state error [°]", "IAE [° s]", "settled"]
+STEERING_HEAD = ["run", "peak δ [°]", "peak δ̇ [°/s]", "peak |V| [V]", "V at limit [%]",
+                 "peak current [A]", "peak a_y [m/s²]"]
 
 
 def _sim_section(rep: Reproduction, pngs: dict[str, bytes]) -> str:
@@ -311,13 +321,15 @@ def _sim_section(rep: Reproduction, pngs: dict[str, bytes]) -> str:
     for speed, kp in PAPER_SPEEDS:
         runs = [r for r in rep.runs if r.speed == speed]
         fh, fs = FIGURES[speed]
-        for num, what in ((fh, "heading angle"), (fs, "steering angle and motor voltage")):
+        for num, what, head, rows in (
+                (fh, "heading angle", HEADING_HEAD, _heading_rows(runs)),
+                (fs, "steering angle and motor voltage", STEERING_HEAD, _steering_rows(runs))):
             b64 = base64.b64encode(pngs[f"fig{num}.png"]).decode()
             out.append(f'<figure><img alt="Fig. {num}" src="data:image/png;base64,{b64}">'
                        f"<figcaption>Fig. {num} equivalent: {what}, {speed:g} m/s, "
                        f"K_p = {kp:g}, dynamic vs kinematic, with vs without actuator."
                        "</figcaption></figure>")
-        out.append(_table(METRIC_HEAD, _metrics_rows(runs)))
+            out.append(_table(head, rows))
     return "".join(out)
 
 
