@@ -289,7 +289,6 @@ def step_metrics(result: SimulationResult, *, band: float = 0.02,
     if chatter:
         settled, reason = False, chatter + ("; " + reason if reason else "")
     motor = result.motor_voltage is not None
-    assert result.motor_voltage is not None or not motor
     return StepMetrics(
         rise_time=c.rise_time,
         settling_time=c.settling_time if settled else None,

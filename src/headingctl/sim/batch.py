@@ -25,7 +25,7 @@ from ..control.controllers import CascadedP
 from ..control.loop import LoopParams, assemble
 from ..errors import CriticalSpeedWarning, ParameterError
 from . import kernels as bk
-from .engine import LADDER_DEPTH, MAX_STEPS, MAX_SWITCHES_PER_STEP
+from .engine import LADDER_DEPTH, MAX_STEPS, MAX_SWITCHES_PER_STEP, output_grid
 from .reference import Reference
 
 __all__ = ["METRIC_NAMES", "BatchResult", "simulate_batch"]
@@ -62,17 +62,6 @@ class BatchResult:
 
     def __len__(self) -> int:
         return len(self.params)
-
-
-def _grid(duration: float, step: float, sample_rate: float | None) -> tuple[float, int, int]:
-    h, nsub = step, 1
-    if sample_rate is not None:
-        ts = 1.0 / sample_rate
-        nsub = max(1, math.ceil(ts / step - 1e-9))
-        h = ts / nsub
-    ratio = duration / h
-    n = round(ratio) if abs(ratio - round(ratio)) < 1e-9 * max(ratio, 1.0) else math.ceil(ratio)
-    return h, int(n), nsub
 
 
 def _outputs(loop: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -262,7 +251,7 @@ def simulate_batch(
         raise ParameterError("sample_rate", sample_rate, "a finite number > 0 Hz")
     if not isinstance(chunk_size, int) or chunk_size < 1:
         raise ParameterError("chunk_size", chunk_size, "a whole number >= 1")
-    h, nsteps, nsub = _grid(duration, step, sample_rate)
+    h, nsteps, nsub = output_grid(duration, step, sample_rate)
     if nsteps > MAX_STEPS:
         raise ParameterError("duration / step", nsteps, f"at most {MAX_STEPS:.0e} steps")
     S = len(params)
@@ -333,8 +322,8 @@ def simulate_batch(
             bk.batch_run(Mall, Phi, Gam, loop.W, loop.Cq, loop.limits, WA, WB, oc, od, z0,
                          r_grid, h, LADDER_DEPTH, nsub, digital, lay.index("reference"),
                          lay.index("reference_rate"), lay.index("heading"),
-                         MAX_SWITCHES_PER_STEP, sign, scale, xf, band, 0.1, 0.9, is_step, ideal,
-                         motor, ref_flat, trace_every, tr, acc)
+                         MAX_SWITCHES_PER_STEP, scale / sign, xf, band, 0.1, 0.9, is_step,
+                         motor, trace_every, tr, acc)
             m = _finalize(acc, h=h, nsteps=nsteps, scale=scale, band=band, is_step=is_step,
                           xf=xf, ref_flat=ref_flat, motor=motor, jumps=jumps)
             for k in METRIC_NAMES:

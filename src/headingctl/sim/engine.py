@@ -35,6 +35,23 @@ LADDER_DEPTH = 20
 MAX_SWITCHES_PER_STEP = 16
 
 
+def output_grid(duration: float, step: float, sample_rate: float | None
+                ) -> tuple[float, int, int]:
+    """The output grid: (step h [s], number of steps, steps per controller sample).
+
+    With a digital controller h is shortened, if needed, to divide the sample
+    period; the horizon is rounded up to whole steps.
+    """
+    h, nsub = step, 1
+    if sample_rate is not None:
+        ts = 1.0 / sample_rate
+        nsub = max(1, math.ceil(ts / step - 1e-9))
+        h = ts / nsub
+    ratio = duration / h
+    n = round(ratio) if abs(ratio - round(ratio)) < 1e-9 * max(ratio, 1.0) else math.ceil(ratio)
+    return h, int(n), nsub
+
+
 def _default_reference() -> Reference:
     return Reference.step(20.0 * DEG)
 
@@ -98,14 +115,7 @@ class Scenario:
 
     def grid(self) -> tuple[float, int, int]:
         """(h, number of steps, steps per controller sample) of the output grid."""
-        h, nsub = self.step, 1
-        if self.sample_rate is not None:
-            ts = 1.0 / self.sample_rate
-            nsub = max(1, math.ceil(ts / self.step - 1e-9))
-            h = ts / nsub
-        ratio = self.duration / h
-        n = round(ratio) if abs(ratio - round(ratio)) < 1e-9 * max(ratio, 1.0) else math.ceil(ratio)
-        return h, int(n), nsub
+        return output_grid(self.duration, self.step, self.sample_rate)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

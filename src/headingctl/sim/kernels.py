@@ -284,7 +284,7 @@ def _sign(x):  # pragma: no cover - compiled
 
 @nb.njit(cache=True, nogil=True, inline="always")
 def update_metrics(a, k, npts, ref, theta, delta, rate, ay, volt, cur, slim, vlim, motor, h,
-                   sign, size, xf, band, lo, hi, is_step, x_prev, e_prev, abs_e_prev,
+                   xscale, xf, band, lo, hi, is_step, x_prev, e_prev, abs_e_prev,
                    last_vsign, iae):  # pragma: no cover - compiled
     """Fold the signals at step k into the accumulator row ``a``; return the carried values.
 
@@ -295,7 +295,7 @@ def update_metrics(a, k, npts, ref, theta, delta, rate, ay, volt, cur, slim, vli
     k1 = npts // 3  # loop-invariant: hoisted once inlined
     k2 = 2 * npts // 3
     e = ref - theta
-    x = theta * size  # size is passed as sign / (size of the step)
+    x = theta * xscale  # xscale = sign of the step / its size
     if is_step:
         if a[_RISE_LO] < 0 and x >= lo * xf:
             a[_RISE_LO] = 0.0 if k == 0 else (k - 1) * h + (lo * xf - x_prev) / (x - x_prev) * h
@@ -364,8 +364,8 @@ init_acc = nb.njit(cache=True, nogil=True)(init_acc)
 
 @nb.njit(cache=True, nogil=True)
 def _one(s, Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, nsub, digital,
-         i_ref, i_rate, i_head, max_events, sign, size, xf, band, lo, hi, is_step, ideal,
-         motor, ref_flat, trace_every, traces, acc):  # pragma: no cover - compiled
+         i_ref, i_rate, i_head, max_events, signed_size, xf, band, lo, hi, is_step, motor,
+         trace_every, traces, acc):  # pragma: no cover - compiled
     n = z0.shape[0]
     K = W.shape[1]
     nm = Mall.shape[1]
@@ -418,8 +418,9 @@ def _one(s, Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, 
         slim = (code % 3) != 1
         vlim = ((code // vdiv) % 3) != 1
         x_prev, e_prev, abs_e_prev, last_vsign, iae = update_metrics(
-            a, k, npts, z[i_ref], theta, delta, rate, ay, volt, cur, slim, vlim, motor, h, sign,
-            sign / size, xf, band, lo, hi, is_step, x_prev, e_prev, abs_e_prev, last_vsign, iae)
+            a, k, npts, z[i_ref], theta, delta, rate, ay, volt, cur, slim, vlim, motor, h,
+            1.0 / signed_size, xf, band, lo, hi, is_step, x_prev, e_prev, abs_e_prev,
+            last_vsign, iae)
         if trace_every > 0 and k % trace_every == 0 and ntr < traces.shape[1]:
             traces[s, ntr, 0] = theta
             traces[s, ntr, 1] = delta
@@ -447,11 +448,11 @@ def _one(s, Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, 
 
 @nb.njit(parallel=True, cache=True)
 def batch_run(Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, nsub,
-              digital, i_ref, i_rate, i_head, max_events, sign, size, xf, band, lo, hi, is_step,
-              ideal, motor, ref_flat, trace_every, traces, acc):  # pragma: no cover - compiled
+              digital, i_ref, i_rate, i_head, max_events, signed_size, xf, band, lo, hi, is_step,
+              motor, trace_every, traces, acc):  # pragma: no cover - compiled
     """Run every scenario of a chunk; fill ``acc`` (S, NACC) and, if asked, ``traces``."""
     S = W.shape[0]
     for s in nb.prange(S):
         _one(s, Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, nsub,
-             digital, i_ref, i_rate, i_head, max_events, sign, size, xf, band, lo, hi, is_step,
-             ideal, motor, ref_flat, trace_every, traces, acc)
+             digital, i_ref, i_rate, i_head, max_events, signed_size, xf, band, lo, hi, is_step,
+             motor, trace_every, traces, acc)
