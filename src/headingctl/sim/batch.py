@@ -93,7 +93,7 @@ def _outputs(loop: Any) -> tuple[np.ndarray, np.ndarray]:
 def _run_fast(loop: Any, *, r0: float, h: float, npts: int, sign: float, scale: float,
               xf: float, band: float, is_step: bool, acc: np.ndarray) -> None:
     """Run a chunk on the generated kernel, on the reduced system u = (states, 1)."""
-    from .fastpath import kernel_for
+    from .fastpath import kernel_for, run_kernel
 
     red = loop.fold_reference(r0)
     lay = red.layout
@@ -104,9 +104,9 @@ def _run_fast(loop: Any, *, r0: float, h: float, npts: int, sign: float, scale: 
     mod = kernel_for(nx, red.W.shape[1], idx)
     pars = np.array([npts, h, LADDER_DEPTH, MAX_SWITCHES_PER_STEP, r0, sign, scale, xf, band,
                      0.1, 0.9, 1.0 if is_step else 0.0])
-    mod.run(red.mode_matrices(), red.W, np.ascontiguousarray(red.Cq),
-            np.ascontiguousarray(red.limits), oc, od,
-            np.ascontiguousarray(1.0 / lay.gear_ratio), pars, acc)
+    run_kernel(mod, red.mode_matrices(), red.W, np.ascontiguousarray(red.Cq),
+               np.ascontiguousarray(red.limits), oc, od,
+               np.ascontiguousarray(1.0 / lay.gear_ratio), pars, acc)
 
 
 def _finalize(acc: np.ndarray, *, h: float, nsteps: int, scale: float, band: float,

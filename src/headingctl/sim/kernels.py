@@ -31,9 +31,28 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
+from numba.core import types as _nbt
+from numba.extending import intrinsic
 
 __all__ = ["ACC", "NACC", "batch_run", "init_acc", "ladder", "mode_code", "run_continuous",
-           "run_digital", "update_metrics"]
+           "run_digital", "select", "update_metrics"]
+
+
+@intrinsic
+def select(typingctx, cond, a, b):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """``a if cond else b`` for float64 as one LLVM ``select`` (no branch).
+
+    numba lowers a conditional expression to a branch; a select keeps the generated
+    fast path free of control flow, which lets LLVM pack lanes into SIMD registers.
+    Both arms are evaluated.
+    """
+    sig = _nbt.float64(_nbt.boolean, _nbt.float64, _nbt.float64)
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        c, x, y = args
+        return builder.select(c, x, y)
+
+    return sig, codegen
 
 _TAYLOR_TERMS = 7
 _TAYLOR_RADIUS = 1.0 / 32.0
