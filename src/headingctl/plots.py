@@ -16,7 +16,8 @@ from .errors import HeadingctlError
 from .sim.engine import SimulationResult
 from .units import DEG
 
-__all__ = ["figure_png", "plot_responses", "pyplot", "save_figure", "sweep_maps"]
+__all__ = ["bode_figure", "figure_png", "plot_responses", "poles_vs_speed_figure", "pyplot",
+           "root_locus_figure", "save_figure", "sweep_maps"]
 
 
 def pyplot() -> Any:
@@ -157,3 +158,243 @@ def save_figure(fig: Any, path: str | Path, *, overwrite: bool = False) -> Path:
     pyplot().close(fig)
     return p
 
+
+
+# --- linearised heading loop: root locus, poles against speed, Bode diagram ------------------
+
+
+def _track_branches(poles: np.ndarray) -> np.ndarray:
+    """Reorder each row of poles (K, n) so that column j follows one branch of the locus.
+
+    Consecutive rows are matched by least total displacement (an assignment
+    problem), so lines drawn down the columns do not jump between branches
+    where the sorted order of the poles changes.
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    out = poles.copy()
+    for k in range(1, out.shape[0]):
+        cost = np.abs(out[k][:, None] - out[k - 1][None, :])
+        rows, cols = linear_sum_assignment(cost)
+        row = np.empty_like(out[k])
+        row[cols] = out[k][rows]
+        out[k] = row
+    return out
+
+
+def _plant_order(plant: str) -> int:
+    """How many closed-loop poles belong to the vehicle (the slow ones)."""
+    return 3 if plant == "dynamic" else 1
+
+
+def _zoom_radius(poles: np.ndarray, plant: str) -> float:
+    """1.5 × the largest |λ| among the vehicle's share of slowest poles of each row."""
+    m = np.sort(np.abs(poles.reshape(-1, poles.shape[-1])), axis=-1)
+    r = float(np.max(m[:, min(_plant_order(plant), m.shape[1]) - 1]))
+    return 1.5 * r if r > 0 else 1.0
+
+
+def _pole_axes(plt: Any, title: str) -> tuple[Any, Any, Any]:
+    fig, (ax_all, ax_dom) = plt.subplots(1, 2, figsize=(12, 5), constrained_layout=True)
+    for ax, sub in ((ax_all, "all poles"), (ax_dom, "dominant poles")):
+        ax.axvline(0.0, color="k", lw=0.8)  # the imaginary axis: the stability boundary
+        ax.axhline(0.0, color="0.6", lw=0.5)
+        ax.set_xlabel("real part [1/s]")
+        ax.set_ylabel("imaginary part [rad/s]")
+        ax.set_title(sub)
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(title)
+    return fig, ax_all, ax_dom
+
+
+def _set_zoom(ax: Any, radius: float) -> None:
+    ax.set_xlim(-radius, 0.25 * radius)
+    ax.set_ylim(-radius, radius)
+
+
+def root_locus_figure(setup: Any, speed: float, *, kp_range: Any, yaw_rate_gain: float = 0.0,
+                      inner_gain: float | None = None, mark_kp: float | None = None,
+                      plant: str = "dynamic", actuator: str = "motor", points: int = 400,
+                      zoom: float | None = None) -> Any:
+    """Root locus of the linearised heading loop in the outer gain K_p.
+
+    Parameters
+    ----------
+    setup : Setup or (BicycleParams, Actuator)
+    speed : float [m/s]
+    kp_range : (float, float) or array_like [rad/rad]
+        (K_p,min, K_p,max), spaced logarithmically when K_p,min > 0 and
+        linearly otherwise; or the gains themselves (more than two values).
+    yaw_rate_gain : float [rad/(rad/s)]
+    inner_gain : float [V/rad], optional
+        Default :func:`~headingctl.control.inner.inner_gain_critical`.
+    mark_kp : float, optional
+        A design gain whose closed-loop poles are marked.
+    plant, actuator : str
+    points : int
+        Gains along the locus when ``kp_range`` is a pair.
+    zoom : float [rad/s], optional
+        Half-width of the right ("dominant poles") panel; by default 1.5 ×
+        the largest magnitude reached by the vehicle's poles, so that the
+        fast motor poles do not squeeze the slow ones into the origin.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Two axes (all poles; dominant poles), open-loop poles as ×, the
+        marked gain's poles as squares, the imaginary axis drawn.
+    """
+    from .analysis.linear import closed_loop_poles
+
+    plt = pyplot()
+    kr = np.asarray(kp_range, dtype=float).ravel()
+    if kr.size == 2:
+        lo, hi = float(kr[0]), float(kr[1])
+        if not 0 <= lo < hi:
+            raise HeadingctlError(f"kp_range = {tuple(kr)}: must be (min, max) with "
+                                  "0 <= min < max")
+        gains = np.geomspace(lo, hi, points) if lo > 0 else np.linspace(lo, hi, points)
+    else:
+        gains = np.sort(kr)
+    kw = {"yaw_rate_gain": yaw_rate_gain, "inner_gain": inner_gain, "plant": plant,
+          "actuator": actuator}
+    locus = _track_branches(closed_loop_poles(setup, speed, kp=gains, **kw))
+    open_loop = closed_loop_poles(setup, speed, kp=0.0, **kw)
+    fig, ax_all, ax_dom = _pole_axes(
+        plt, f"root locus in K_p = {gains[0]:.3g} … {gains[-1]:.3g} rad/rad at V = {speed:g} m/s"
+             + (f", K_r = {yaw_rate_gain:g} s" if yaw_rate_gain else ""))
+    marked = None if mark_kp is None else closed_loop_poles(setup, speed, kp=mark_kp, **kw)
+    for ax in (ax_all, ax_dom):
+        for j in range(locus.shape[1]):
+            ax.plot(locus[:, j].real, locus[:, j].imag, color=f"C{j % 10}", lw=1.2)
+        ax.plot(open_loop.real, open_loop.imag, "x", color="k", ms=8, label="open loop (K_p = 0)")
+        ax.plot(locus[-1].real, locus[-1].imag, "o", mfc="none", color="0.3", ms=6,
+                label=f"K_p = {gains[-1]:.3g}")
+        if marked is not None:
+            ax.plot(marked.real, marked.imag, "s", color="red", ms=7,
+                    label=f"design K_p = {mark_kp:g}")
+    ref = locus if marked is None else marked[None]
+    _set_zoom(ax_dom, zoom if zoom is not None else
+              max(_zoom_radius(ref, plant), _zoom_radius(open_loop[None], plant)))
+    ax_dom.legend(fontsize=8, loc="best")
+    return fig
+
+
+def poles_vs_speed_figure(setup: Any, speeds: Any, *, kp: Any, yaw_rate_gain: Any = 0.0,
+                          inner_gain: float | None = None, plant: str = "dynamic",
+                          actuator: str = "motor", zoom: float | None = None) -> Any:
+    """Closed-loop poles of the linearised heading loop with speed as the parameter.
+
+    Parameters
+    ----------
+    setup : Setup or (BicycleParams, Actuator)
+    speeds : array_like [m/s]
+    kp, yaw_rate_gain : float or array_like
+        Scalars, or one value per speed (a gain schedule).
+    inner_gain : float [V/rad], optional
+    plant, actuator : str
+    zoom : float [rad/s], optional
+        Half-width of the "dominant poles" panel (see :func:`root_locus_figure`).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Two pole-map axes coloured by speed, and a colour bar "speed [m/s]".
+        An oversteering vehicle's critical speed is named in the title.
+    """
+    from .analysis.linear import poles_vs_speed
+    from .models.bicycle import critical_speed
+    from .params import Setup
+
+    plt = pyplot()
+    v = np.asarray(speeds, dtype=float).ravel()
+    poles = poles_vs_speed(setup, v, kp=kp, yaw_rate_gain=yaw_rate_gain, inner_gain=inner_gain,
+                           plant=plant, actuator=actuator)
+    bicycle = setup.bicycle() if isinstance(setup, Setup) else setup[0]
+    vc = critical_speed(bicycle) if plant == "dynamic" else None
+    sched = "scheduled gains" if np.ndim(kp) or np.ndim(yaw_rate_gain) else f"K_p = {kp:g}"
+    title = f"closed-loop poles for V = {v.min():g} … {v.max():g} m/s ({sched})"
+    if vc is not None:
+        title += f"; critical speed {vc:.1f} m/s"
+    fig, ax_all, ax_dom = _pole_axes(plt, title)
+    c = np.repeat(v, poles.shape[1])
+    for ax in (ax_all, ax_dom):
+        sc = ax.scatter(poles.real.ravel(), poles.imag.ravel(), c=c, cmap="viridis", s=14,
+                        vmin=v.min(), vmax=v.max())
+    fig.colorbar(sc, ax=[ax_all, ax_dom], label="speed [m/s]")
+    _set_zoom(ax_dom, zoom if zoom is not None else _zoom_radius(poles, plant))
+    return fig
+
+
+def bode_figure(setup: Any, speed: float, *, kp: float, yaw_rate_gain: float = 0.0,
+                inner_gain: float | None = None, plant: str = "dynamic",
+                actuator: str = "motor") -> Any:
+    """Bode diagram of the heading loop broken at the steering command, margins annotated.
+
+    Parameters
+    ----------
+    setup : Setup or (BicycleParams, Actuator)
+    speed : float [m/s]
+    kp : float [rad/rad]
+    yaw_rate_gain : float [rad/(rad/s)]
+    inner_gain : float [V/rad], optional
+    plant, actuator : str
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Magnitude [dB] and phase [deg] against frequency [rad/s], with the
+        gain margin drawn at the phase crossover and the phase margin at the
+        gain crossover (see :func:`~headingctl.analysis.linear.margins`).
+    """
+    from .analysis.linear import frequency_grid, frequency_response, margins, outer_loop_open
+
+    plt = pyplot()
+    loop = outer_loop_open(setup, speed, kp=kp, yaw_rate_gain=yaw_rate_gain,
+                           inner_gain=inner_gain, plant=plant, actuator=actuator)
+    m = margins(loop)
+    w = frequency_grid(loop, 50)
+    marks = [x for x in (m.gain_crossover, m.phase_crossover) if np.isfinite(x)]
+    if marks:  # two decades either side of the crossovers; the rest is asymptote
+        w = w[(w >= min(marks) / 100) & (w <= max(marks) * 100)]
+    L = frequency_response(loop, w)
+    mag = 20 * np.log10(np.abs(L))
+    # unwrapped from the low-frequency end, where the heading integrator gives −90°
+    phase = np.degrees(np.unwrap(np.angle(L)))
+    fig, (ax_m, ax_p) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True,
+                                     constrained_layout=True)
+    ax_m.semilogx(w, mag, color="C0")
+    ax_p.semilogx(w, phase, color="C0")
+    ax_m.axhline(0.0, color="0.5", lw=0.8)
+    for k in range(-3, 2):  # the −180° images the phase curve reaches
+        if phase.min() - 30 <= -180.0 + 360.0 * k <= phase.max() + 30:
+            ax_p.axhline(-180.0 + 360.0 * k, color="0.5", lw=0.8)
+    ax_m.set_ylabel("magnitude [dB]")
+    ax_p.set_ylabel("phase [deg]")
+    ax_p.set_xlabel("frequency [rad/s]")
+    for ax in (ax_m, ax_p):
+        ax.grid(True, which="both", alpha=0.3)
+    if np.isfinite(m.phase_crossover):
+        w180 = m.phase_crossover
+        ax_m.vlines(w180, -m.gain_margin_db, 0.0, color="C3", lw=2)
+        ax_m.annotate(f"GM = {m.gain_margin_db:.1f} dB\nat {w180:.3g} rad/s",
+                      (w180, -m.gain_margin_db / 2), xytext=(6, 0), textcoords="offset points",
+                      color="C3", fontsize=9, va="center")
+        gm_text = f"GM {m.gain_margin_db:.1f} dB"
+    else:
+        gm_text = "GM ∞"
+    if np.isfinite(m.gain_crossover):
+        wc = m.gain_crossover
+        ph = float(np.interp(np.log(wc), np.log(w), phase))  # on the drawn (unwrapped) branch
+        ax_p.vlines(wc, ph - m.phase_margin, ph, color="C2", lw=2)
+        ax_p.annotate(f"PM = {m.phase_margin:.1f}°\nat {wc:.3g} rad/s",
+                      (wc, ph - m.phase_margin / 2), xytext=(6, 0), textcoords="offset points",
+                      color="C2", fontsize=9, va="center")
+        pm_text = f"PM {m.phase_margin:.1f}°"
+    else:
+        pm_text = "PM ∞"
+    ax_m.set_title(f"loop broken at the steering command: V = {speed:g} m/s, K_p = {kp:g}"
+                   + (f", K_r = {yaw_rate_gain:g} s" if yaw_rate_gain else "")
+                   + f"\n{plant} plant, {actuator} actuator: {gm_text}, {pm_text}, "
+                   + f"delay margin {m.delay_margin:.3g} s", fontsize=10)
+    return fig

@@ -3,22 +3,39 @@
 With V = K_a (θ_m,ref − θ_m) on the motor of eq. (19), the inner loop's
 characteristic polynomial is
 
-    L J s³ + (L b + R J) s² + (R b + K_t K_b) s + K_t K_a = 0.
+    L J s³ + (L b + R J) s² + (R b + K_t K_b) s + K_t K_a = 0,        (I1)
+
+written c₃ s³ + c₂ s² + c₁ s + k below (k = K_t K_a). Broken at the motor
+voltage the loop gain is
+
+    L_in(s) = k / (s (c₃ s² + c₂ s + c₁)),                            (I2)
+
+and the closed inner loop is T_act(s) = θ_m/θ_m,ref = δ/δ_c = k / (I1)(s).
+Everything here is exact on these polynomials: margins, crossover
+frequencies and the −3 dB bandwidth are roots of low-order polynomials in
+ω², not read off a frequency grid.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import brentq
 
 from ..errors import ParameterError
 from ..params import Actuator
 
 __all__ = [
+    "InnerLoopReport",
+    "inner_bandwidth",
     "inner_characteristic_polynomial",
+    "inner_damping",
     "inner_gain_critical",
+    "inner_gain_for",
     "inner_gain_stability_limit",
+    "inner_loop_report",
     "warn_inner_loop",
 ]
 
@@ -92,3 +109,291 @@ def warn_inner_loop(a: Actuator, inner_gain: float, *, step: float | None = None
                       f"({a.mechanical_time_constant:.3g} s): peaks of current, voltage and "
                       "steering rate are read at the grid points and may be missed",
                       UserWarning, stacklevel=2)
+
+
+# --- inner-loop design to a damping or bandwidth target, and its report ---------------------
+
+
+def _motor_gain_check(name: str, value: object, unit: str) -> float:
+    """``value`` as a float, or :class:`ParameterError` unless it is finite and > 0."""
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating) \
+            or not math.isfinite(value) or not value > 0:
+        raise ParameterError(name, value, f"a finite number > 0 {unit}")
+    return float(value)
+
+
+def _dominant_damping(poles: np.ndarray) -> float:
+    """Damping ratio −Re λ/|λ| of the rightmost pole(s): 1 for a stable real pole.
+
+    No threshold separates "real" from "complex": at the breakaway point the
+    double root splits into a pair with Im λ of order √eps·|λ|, whose damping
+    1/√(1 + (Im/Re)²) is still 1 to rounding, so the function is continuous.
+    """
+    lam = poles[np.argmax(poles.real)]
+    return float(-lam.real / abs(lam))
+
+
+def inner_damping(a: Actuator, inner_gain: float) -> float:
+    """Damping ratio of the dominant pole(s) of the closed inner loop (I1), dimensionless.
+
+    Parameters
+    ----------
+    a : Actuator
+    inner_gain : float [V/rad]
+        K_a, volts per radian of motor-angle error.
+
+    Returns
+    -------
+    float
+        −Re λ/|λ| of the rightmost root of (I1): 1 while all poles are real
+        (K_a ≤ :func:`inner_gain_critical`), then the damping of the complex
+        pair, 0 at :func:`inner_gain_stability_limit`, negative beyond.
+    """
+    k = _motor_gain_check("inner_gain", inner_gain, "V/rad")
+    return _dominant_damping(np.roots(inner_characteristic_polynomial(a, k)))
+
+
+def _bandwidth_poly(a: Actuator, inner_gain: float) -> np.ndarray:
+    """P(x) with |T_act(jω)|² = 1/2 ⇔ P(ω²) = 0, highest power first.
+
+    |D(jω)|² = (k − c₂x)² + x (c₁ − c₃x)² with x = ω², D the cubic (I1), so
+    |D|² − 2k² = c₃² x³ + (c₂² − 2c₁c₃) x² + (c₁² − 2k c₂) x − k².
+    """
+    c3, c2, c1, k = inner_characteristic_polynomial(a, inner_gain)
+    return np.array([c3**2, c2**2 - 2 * c1 * c3, c1**2 - 2 * k * c2, -(k**2)])
+
+
+def _smallest_positive_real_root(p: np.ndarray) -> float:
+    """Smallest positive real root of a polynomial with p(0) < 0 ≤ p(∞) (one exists)."""
+    r = np.roots(p)
+    scale = np.max(np.abs(r))
+    x = np.sort(r[(np.abs(r.imag) <= 1e-9 * scale) & (r.real > 0)].real)
+    x0 = float(x[0])
+    dp = np.polyder(p)
+    for _ in range(2):  # Newton polish: the root is simple, np.roots is only backward stable
+        d = np.polyval(dp, x0)
+        if d != 0:
+            x0 -= float(np.polyval(p, x0) / d)
+    return x0
+
+
+def _bandwidth_any(a: Actuator, inner_gain: float) -> float:
+    """−3 dB frequency of k/D(jω) (rad/s), whether or not the loop is stable."""
+    return math.sqrt(_smallest_positive_real_root(_bandwidth_poly(a, inner_gain)))
+
+
+def inner_bandwidth(a: Actuator, inner_gain: float) -> float:
+    """Closed-loop −3 dB (half-power) bandwidth of θ_m/θ_m,ref (= δ/δ_c), rad/s.
+
+    Parameters
+    ----------
+    a : Actuator
+    inner_gain : float [V/rad]
+
+    Returns
+    -------
+    float [rad/s]
+        The lowest ω with |T_act(jω)| = 1/√2 (−3.0103 dB; T_act(0) = 1);
+        ``nan`` when the inner loop is not stable (K_a ≥
+        :func:`inner_gain_stability_limit`). python-control's ``bandwidth``
+        drops by exactly 3 dB unless given ``dbdrop=-3.0103``.
+
+    Notes
+    -----
+    |T_act(jω)|² = 1/2 is the cubic P(ω²) = 0 of :func:`_bandwidth_poly`; as
+    P(0) = −k² < 0 the bandwidth is the square root of its smallest positive
+    root, found exactly rather than on a grid.
+    """
+    k = _motor_gain_check("inner_gain", inner_gain, "V/rad")
+    if k >= inner_gain_stability_limit(a):
+        return math.nan
+    return _bandwidth_any(a, k)
+
+
+def inner_gain_for(a: Actuator, *, damping: float | None = None,
+                   bandwidth: float | None = None) -> float:
+    """Inner gain K_a (V per rad of motor angle) meeting a damping or a bandwidth target.
+
+    Parameters
+    ----------
+    a : Actuator
+    damping : float, optional
+        ζ ∈ (0, 1] of the dominant complex pair of the full cubic (I1) (with
+        inductance). ζ = 1 gives :func:`inner_gain_critical` exactly.
+    bandwidth : float [rad/s], optional
+        Closed-loop −3 dB bandwidth of θ_m/θ_m,ref (see :func:`inner_bandwidth`).
+
+    Exactly one target must be given.
+
+    Returns
+    -------
+    float [V/rad]
+        K_a in (0, :func:`inner_gain_stability_limit`). Multiply by the gear
+        ratio N for volts per radian of front-wheel angle.
+
+    Raises
+    ------
+    ParameterError
+        No target or both; a target out of range, naming the reachable range:
+        ζ ∉ (0, 1], a motor with no real breakaway point (no gain gives a
+        dominant pair of a chosen damping), or a bandwidth at or beyond the
+        one the stable range allows.
+
+    Notes
+    -----
+    Both targets are solved with :func:`scipy.optimize.brentq` on a function
+    that is strictly monotone in K_a over the bracket, so the root is unique:
+
+    *Damping.* Let the roots of (I1) be σ ± jω and p, u = −σ, and
+    s = c₂/c₃, q = c₁/c₃. Vieta gives 2σ + p = −s and σ² + ω² + 2σp = q, so
+
+        ζ² = u² / (q − 2us + 4u²),   d(ζ²)/du ∝ u (q − u s).
+
+    On [K_crit, K_max] the pair runs from the breakaway point u_b (the root
+    of 3u² − 2su + q nearer zero) to u = 0, while the real root p moves
+    monotonically left (no critical point of the locus lies left of it), so
+    u = (s + p)/2 decreases with K_a. Since u_b < q/s (3u² − 2su + q is
+    positive at 0 and q(3q/s² − 1) < 0 at q/s when s² > 3q, the condition
+    for a breakaway point), ζ² increases with u there: ζ falls strictly
+    from 1 at K_crit to 0 at K_max. The pair is dominant on this range
+    (p = 2u − s < −s/3 < σ).
+
+    *Bandwidth.* With P_k of :func:`_bandwidth_poly`, ∂P_k/∂k = −2 (c₂ x + k)
+    < 0 for x, k > 0: raising the gain lowers P everywhere, so its smallest
+    positive root — the bandwidth squared — strictly increases with K_a.
+    The reachable set is (0, ω_b(K_max)) (open: K_max is marginally stable).
+    A monotone function may still jump (a tangency of P_k); the result is
+    checked against the target and a target inside a jump is refused.
+    """
+    if (damping is None) == (bandwidth is None):
+        raise ParameterError("damping/bandwidth", {"damping": damping, "bandwidth": bandwidth},
+                             "exactly one target: damping (0 < ζ <= 1) or bandwidth [rad/s]")
+    kmax = inner_gain_stability_limit(a)
+    if damping is not None:
+        if isinstance(damping, bool) or not isinstance(damping, int | float | np.floating) \
+                or not math.isfinite(damping) or not 0 < damping <= 1:
+            raise ParameterError("damping", damping,
+                                 "a damping ratio in (0, 1] (1: critical damping)")
+        try:
+            kc = inner_gain_critical(a)
+        except ParameterError:
+            raise ParameterError(
+                "damping", damping,
+                "unreachable for this motor: its inner-loop root locus has no real breakaway "
+                "point ((L b + R J)^2 <= 3 L J (R b + K_t K_b)), so no gain places a dominant "
+                "pair of a chosen damping; give a bandwidth or the inner gain instead") from None
+        if damping == 1:
+            return kc
+        f = lambda k: inner_damping(a, k) - damping  # noqa: E731 - decreasing on [kc, kmax]
+        if f(kc) <= 0:  # ζ within rounding of 1
+            return kc
+        return float(brentq(f, kc, kmax, xtol=1e-14 * kmax, rtol=4 * np.finfo(float).eps))
+    wb = _motor_gain_check("bandwidth", bandwidth, "rad/s")
+    wmax = _bandwidth_any(a, kmax)
+    if wb >= wmax:
+        raise ParameterError(
+            "bandwidth", wb,
+            f"a finite number in (0, {wmax:.6g}) rad/s: the -3 dB bandwidth the inner loop "
+            f"reaches while stable (K_a < {kmax:.6g} V/rad)")
+    g = lambda k: _bandwidth_any(a, k) - wb  # noqa: E731 - increasing in k
+    # low-gain asymptote T ≈ k/(c₁ s + k): ω_b ≈ K_t K_a / c₁; start below it
+    c1 = inner_characteristic_polynomial(a, 0.0)[2]
+    lo = min(0.5 * wb * c1 / a.torque_constant, 0.5 * kmax)
+    while g(lo) >= 0:
+        lo *= 0.5
+    k = float(brentq(g, lo, kmax, xtol=1e-14 * kmax, rtol=4 * np.finfo(float).eps))
+    if not math.isclose(_bandwidth_any(a, k), wb, rel_tol=1e-8):
+        raise ParameterError(
+            "bandwidth", wb,
+            f"a bandwidth the inner loop reaches: this motor's bandwidth jumps past "
+            f"{wb:g} rad/s at K_a = {k:.6g} V/rad (reachable range (0, {wmax:.6g}) rad/s "
+            "with a gap there)")
+    return k
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class InnerLoopReport:
+    """Linear figures of the inner (motor-position) loop at one gain.
+
+    Attributes
+    ----------
+    inner_gain : float [V/rad]
+        K_a, volts per radian of motor-angle error.
+    gain_per_wheel_angle : float [V/rad]
+        K_a N, volts per radian of front-wheel-angle error.
+    stable_range : tuple of float [V/rad]
+        (0, K_a,max): the open interval of gains with a stable inner loop.
+    stable : bool
+    poles : tuple of complex [rad/s]
+        Roots of (I1), sorted by real then imaginary part.
+    damping : float [-]
+        Of the dominant pole(s) (see :func:`inner_damping`).
+    bandwidth : float [rad/s]
+        −3 dB bandwidth of θ_m/θ_m,ref; ``nan`` when unstable.
+    gain_margin : float [-]
+        Factor by which K_a may grow before instability: K_a,max/K_a.
+    gain_margin_db : float [dB]
+    phase_margin : float [deg]
+        180° + ∠L_in(jω_c) in (−180, 180]; at several gain crossovers the one
+        of least magnitude (python-control's convention).
+    gain_crossover : float [rad/s]
+        ω_c, |L_in(jω_c)| = 1.
+    phase_crossover : float [rad/s]
+        ω_180 = √(c₁/c₃), where ∠L_in = −180°.
+    """
+
+    inner_gain: float
+    gain_per_wheel_angle: float
+    stable_range: tuple[float, float]
+    stable: bool
+    poles: tuple[complex, ...]
+    damping: float
+    bandwidth: float
+    gain_margin: float
+    gain_margin_db: float
+    phase_margin: float
+    gain_crossover: float
+    phase_crossover: float
+
+
+def inner_loop_report(a: Actuator, inner_gain: float) -> InnerLoopReport:
+    """Poles, damping, bandwidth and margins of the inner loop broken at the motor voltage.
+
+    Parameters
+    ----------
+    a : Actuator
+    inner_gain : float [V/rad]
+
+    Returns
+    -------
+    InnerLoopReport
+
+    Notes
+    -----
+    With L_in(jω) = k / (−c₂ω² + jω (c₁ − c₃ω²)) from (I2):
+
+    * the phase is −180° only where c₁ = c₃ω², so ω_180 = √(c₁/c₃) and
+      |L_in(jω_180)| = k c₃/(c₂ c₁) = K_a/K_a,max: the gain margin is
+      K_a,max/K_a exactly (the Routh–Hurwitz limit again);
+    * |L_in| = 1 where c₃² x³ + (c₂² − 2c₁c₃) x² + c₁² x − k² = 0 (x = ω²),
+      and there the phase margin is atan2(c₁ − c₃ω², c₂ ω).
+    """
+    k = _motor_gain_check("inner_gain", inner_gain, "V/rad")
+    c3, c2, c1, kk = inner_characteristic_polynomial(a, k)
+    kmax = inner_gain_stability_limit(a)
+    roots = np.roots([c3, c2, c1, kk]).astype(complex)
+    roots = roots[np.lexsort((roots.imag, roots.real))]
+    stable = k < kmax
+    gm = kmax / k
+    r = np.roots([c3**2, c2**2 - 2 * c1 * c3, c1**2, -(kk**2)])
+    x = np.sort(r[(np.abs(r.imag) <= 1e-9 * np.max(np.abs(r))) & (r.real > 0)].real)
+    wc = np.sqrt(x)
+    pm = np.degrees(np.arctan2(c1 - c3 * x, c2 * wc))
+    i = int(np.argmin(np.abs(pm)))
+    return InnerLoopReport(
+        inner_gain=k, gain_per_wheel_angle=k * a.gear_ratio, stable_range=(0.0, float(kmax)),
+        stable=bool(stable), poles=tuple(complex(z) for z in roots),
+        damping=_dominant_damping(roots), bandwidth=_bandwidth_any(a, k) if stable else math.nan,
+        gain_margin=float(gm), gain_margin_db=20 * math.log10(gm), phase_margin=float(pm[i]),
+        gain_crossover=float(wc[i]), phase_crossover=math.sqrt(c1 / c3),
+    )
