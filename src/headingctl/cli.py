@@ -323,7 +323,12 @@ def _csv_paths(path: Path, combos: list[tuple[str, str]]) -> list[Path]:
 @app.command("simulate")
 def simulate_cmd(
     speed: Annotated[float, typer.Option("--speed", help="Longitudinal speed, m/s.")],
-    kp: Annotated[float, typer.Option("--kp", help="Outer (heading) gain Kp, rad/rad.")],
+    kp: Annotated[float | None, typer.Option(
+        "--kp", help="Outer (heading) gain Kp, rad/rad (or give --schedule).",
+        show_default=False)] = None,
+    schedule: Annotated[Path | None, typer.Option(
+        "--schedule", help="Take Kp, Kr and Ka at --speed from a gain schedule (TOML, from "
+        "headingctl schedule).", readable=False, show_default=False)] = None,
     plant: Annotated[PlantChoice, typer.Option(help="Vehicle model.")] = PlantChoice.dynamic,
     actuator: Annotated[ActuatorChoice, typer.Option(
         help="motor: DC motor with inductance; ideal: the wheel follows the command at once."
@@ -331,8 +336,9 @@ def simulate_cmd(
     inner_gain: Annotated[float | None, typer.Option(
         "--inner-gain", help="Inner gain Ka, V per rad of motor angle "
         "(default: critical damping of the inner loop).", show_default=False)] = None,
-    yaw_rate_gain: Annotated[float, typer.Option(
-        "--yaw-rate-gain", help="Yaw-rate feedback Kr, rad per rad/s (0: the paper's P).")] = 0.0,
+    yaw_rate_gain: Annotated[float | None, typer.Option(
+        "--yaw-rate-gain", help="Yaw-rate feedback Kr, rad per rad/s (default 0: the paper's "
+        "P).", show_default=False)] = None,
     target_deg: Annotated[float, typer.Option("--target-deg", help="Heading step, deg.")] = 20.0,
     reference: Annotated[ReferenceChoice, typer.Option(
         help="step, or ramp to the target over --ramp-time.")] = ReferenceChoice.step,
@@ -374,6 +380,27 @@ def simulate_cmd(
             ref = Reference.ramp(target_deg * DEG, ramp_time)
         else:
             ref = Reference.step(target_deg * DEG)
+        gain_source = "given"
+        if schedule is not None:
+            from .design import load_schedule
+
+            if kp is not None or yaw_rate_gain is not None:
+                raise HeadingctlError("give either --schedule or --kp/--yaw-rate-gain, not both")
+            sched = load_schedule(schedule)
+            kp, yaw_rate_gain = sched.gains_at(speed)
+            if inner_gain is None:
+                inner_gain = sched.inner_gain
+            gain_source = f"schedule {schedule}"
+            vc = sched.critical_speed
+            if vc is not None and speed >= vc:
+                from .errors import CriticalSpeedWarning
+
+                warnings.warn(CriticalSpeedWarning(
+                    f"{speed:g} m/s is at or above the critical speed {vc:.2f} m/s of the "
+                    "vehicle the schedule was designed for"), stacklevel=1)
+        elif kp is None:
+            raise HeadingctlError("give the outer gain: --kp VALUE, or --schedule FILE")
+        yaw_rate_gain = 0.0 if yaw_rate_gain is None else yaw_rate_gain
         ka = inner_gain_critical(setup.actuator) if inner_gain is None else inner_gain
         ctrl = CascadedP(kp=kp, inner_gain=ka, yaw_rate_gain=yaw_rate_gain)
         if any(a == "motor" for _, a in combos):
@@ -393,7 +420,8 @@ def simulate_cmd(
     inputs = {
         "vehicle": setup.source, "speed": speed, "controller": ctrl.describe(),
         "inner_gain_rule": "critical damping (full motor model)" if inner_gain is None
-        else "given",
+        else ("schedule" if schedule is not None else "given"),
+        "gains": gain_source,
         "reference": {"kind": ref.kind, "final_value": ref.final_value, "source": ref.source},
         "duration": duration, "step": results[0].step,
         "sample_rate": sample_rate, "settling_convention": settling.value,
@@ -404,9 +432,10 @@ def simulate_cmd(
                 for r, m in zip(results, metrics, strict=True)]
         _print_json({"inputs": inputs, "runs": runs} if compare else {**runs[0], "inputs": inputs})
         return
-    ctl = (f"Kp = {kp:g}" + (f", Kr = {yaw_rate_gain:g} s" if yaw_rate_gain else "")
+    ctl = (f"Kp = {kp:.4g}" + (f", Kr = {yaw_rate_gain:.4g} s" if yaw_rate_gain else "")
            + f", Ka = {ka:.4g} V/rad"
-           + (" (default: critical damping of the inner loop)" if inner_gain is None else ""))
+           + (" (default: critical damping of the inner loop)" if inner_gain is None else "")
+           + (f"; from {gain_source}" if schedule is not None else ""))
     sem = ("continuous controller" if sample_rate is None
            else f"digital controller at {sample_rate:g} Hz (zero-order hold)")
     typer.echo(f"vehicle: {setup.source}; {speed:g} m/s; {sem}\ncontroller: {ctl}\n"
@@ -509,6 +538,205 @@ def sweep(
     typer.echo(f"wrote {path}" + (f" and {plot}" if plot is not None else ""))
 
 
+class StructureChoice(StrEnum):
+    p = "p"
+    p_yawrate = "p-yawrate"
+
+
+OvershootOpt = Annotated[float, typer.Option(
+    "--overshoot", help="Largest overshoot allowed, % (2 % settling band).")]
+StructureOpt = Annotated[StructureChoice, typer.Option(
+    "--structure", help="p: the paper's P on heading; p-yawrate: P plus yaw-rate feedback.")]
+RobustOpt = Annotated[bool, typer.Option(
+    "--robust", help="Design for the worst case of the stiffness (±30 %), mass and inertia "
+    "(±10 %) cases instead of the nominal vehicle.")]
+InnerDampingOpt = Annotated[float | None, typer.Option(
+    "--inner-damping", help="Choose Ka for this damping of the inner loop (full motor "
+    "model) (default: 1, critical damping).", show_default=False)]
+InnerBandwidthOpt = Annotated[float | None, typer.Option(
+    "--inner-bandwidth", help="Choose Ka for this inner-loop bandwidth, rad/s.",
+    show_default=False)]
+SamplesOpt = Annotated[int, typer.Option(
+    "--samples", help="Monte Carlo samples of the robustness check (besides the nominal "
+    "case and the 16 corners).")]
+SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the Monte Carlo samples.")]
+
+
+def _design_inputs(setup: Setup, spec: Any, cases: Any, ka: float, structure: str,
+                   robust: bool, rule: str) -> dict[str, Any]:
+    return {"vehicle": setup.source, "structure": structure, "robust": robust,
+            "overshoot_percent": spec.overshoot_percent, "band": spec.band,
+            "step_deg": spec.step / DEG, "duration": spec.duration, "plant": spec.plant,
+            "inner_gain": ka, "inner_gain_rule": rule,
+            "uncertainty": {"front_stiffness": cases.front_stiffness,
+                            "rear_stiffness": cases.rear_stiffness, "mass": cases.mass,
+                            "yaw_inertia": cases.yaw_inertia, "samples": cases.samples,
+                            "seed": cases.seed},
+            "version": __version__}
+
+
+def _inner_rule(inner_gain: float | None, damping: float | None,
+                bandwidth: float | None) -> str:
+    if inner_gain is not None:
+        return "given"
+    if damping is not None:
+        return f"inner-loop damping {damping:g} (full motor model)"
+    if bandwidth is not None:
+        return f"inner-loop bandwidth {bandwidth:g} rad/s (full motor model)"
+    return "critical damping of the inner loop (full motor model)"
+
+
+@app.command("design")
+def design_cmd(
+    speeds: Annotated[list[float], typer.Option(
+        "--speeds", help="Speeds to design for, m/s (e.g. --speeds 4 10 20).")],
+    overshoot: OvershootOpt = 2.0,
+    structure: StructureOpt = StructureChoice.p_yawrate,
+    robust: RobustOpt = False,
+    inner_gain: Annotated[float | None, typer.Option(
+        "--inner-gain", help="Inner gain Ka, V per rad of motor angle.",
+        show_default=False)] = None,
+    inner_damping: InnerDampingOpt = None,
+    inner_bandwidth: InnerBandwidthOpt = None,
+    samples: SamplesOpt = 200,
+    seed: SeedOpt = 0,
+    vehicle: VehicleOpt = None,
+    json_out: JsonOpt = False,
+    out: Annotated[Path | None, typer.Option(
+        "--out", help="Folder for the plots and a short HTML page.", show_default=False)] = None,
+    overwrite: Annotated[bool, typer.Option(
+        "--overwrite", help="Replace files of the same names in --out.")] = False,
+) -> None:
+    """Design the controller to a spec at each speed; report it against the time-optimal bound."""
+    from .control.inner import inner_loop_report
+    from .design import Cases, DesignSpec, design_at, resolve_inner_gain
+
+    with _user_errors():
+        setup = _load(vehicle)
+        spec = DesignSpec(overshoot_percent=overshoot)
+        cases = Cases(samples=samples, seed=seed)
+        ka = resolve_inner_gain(setup, inner_gain=inner_gain, inner_damping=inner_damping,
+                                inner_bandwidth=inner_bandwidth)
+        if out is not None:
+            from .report.design_page import check_design_out
+
+            check_design_out(out, overwrite=overwrite)
+        inner = inner_loop_report(setup.actuator, ka)
+        designs = [design_at(setup, v, structure=structure.value, spec=spec, inner_gain=ka,
+                             robust=robust, robust_cases=cases) for v in speeds]
+        inputs = _design_inputs(setup, spec, cases, ka, structure.value, robust,
+                                _inner_rule(inner_gain, inner_damping, inner_bandwidth))
+        written: list[Path] = []
+        if out is not None:
+            from .report.design_page import write_design_page
+
+            written = write_design_page(designs, setup, inner, inputs, out)
+    if json_out:
+        from .report.design_page import inner_doc
+
+        _print_json({"designs": [d.as_dict() for d in designs], "inner_loop": inner_doc(inner),
+                     "inputs": inputs})
+        return
+    typer.echo(f"vehicle: {setup.source}; structure {structure.value}; overshoot <= "
+               f"{overshoot:g} %, 2 % band, {spec.step / DEG:g} deg step, {spec.plant} plant "
+               "with the motor" + ("; robust (worst case)" if robust else ""))
+    typer.echo(f"inner loop: Ka = {ka:.4g} V/rad ({inputs['inner_gain_rule']}); stable for "
+               f"0 < Ka < {inner.stable_range[1]:.4g}; gain margin {inner.gain_margin_db:.1f} dB, "
+               f"phase margin {inner.phase_margin:.1f} deg, bandwidth "
+               f"{inner.bandwidth:.1f} rad/s\n")
+    head = (f"{'V m/s':>6} {'Kp':>8} {'Kr s':>7} {'Ts s':>7} {'OS %':>6} {'peak deg':>8} "
+            f"{'rate deg/s':>10} {'bound s':>8} {'ratio':>6}")
+    if designs and designs[0].robust is not None:
+        head += f" {'worst Ts':>8} {'worst OS':>8} {'meet':>5}"
+    typer.echo(head)
+    for d in designs:
+        r = d.robust
+        typer.echo(f"{d.speed:6.3g} {d.kp:8.4g} {d.yaw_rate_gain:7.3g}"
+                   f" {_g(d.settling_time, '7.3f')} {_g(d.overshoot_percent, '6.2f')} {_g(_deg(d.peak_steering_angle), '8.2f')}"
+                   f" {_g(_deg(d.peak_steering_rate), '10.2f')} {d.time_optimal_bound:8.3f}"
+                   f" {_g(d.bound_ratio, '6.3f')}"
+                   + (f" {_g(_fin(r.worst_settling_time), '8.3f')}"
+                      f" {_g(_fin(r.worst_overshoot_percent), '8.2f')}"
+                      f" {r.share_meeting_spec:5.0%}" if r is not None else ""))
+    if designs and designs[0].robust is not None:
+        typer.echo(f"\nworst / meet: over {designs[0].robust.cases} cases (nominal, 16 corners, "
+                   f"{samples} samples of seed {seed}); 'n/a' = some case does not settle or "
+                   "is unstable")
+    for d in designs:
+        if d.note:
+            typer.echo(f"note: {d.note}")
+        if d.robust is not None and d.robust.above_critical_speed:
+            typer.echo(f"note: at {d.speed:g} m/s, {d.robust.above_critical_speed} of the "
+                       f"{d.robust.cases} cases are at or above their critical speed")
+    for pth in written[:1]:
+        typer.echo(f"\nwrote {len(written)} files to {out}/; open {pth}")
+
+
+def _deg(x: float | None) -> float | None:
+    return None if x is None else x / DEG
+
+
+def _fin(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+def _speed_range(text: str) -> tuple[float, float]:
+    try:
+        a, b = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise HeadingctlError(f"--speed-range {text!r}: give LOW:HIGH in m/s, e.g. 2:25") from None
+    if not (math.isfinite(a) and math.isfinite(b) and 0 < a < b <= 100):
+        raise HeadingctlError(f"--speed-range {text!r}: must satisfy 0 < LOW < HIGH <= 100 m/s")
+    return a, b
+
+
+@app.command("schedule")
+def schedule_cmd(
+    speed_range: Annotated[str, typer.Option(
+        "--speed-range", help="LOW:HIGH, m/s.")] = "2:25",
+    points: Annotated[int, typer.Option("--points", help="Design speeds in the range.")] = 24,
+    out: Annotated[Path, typer.Option("--out", help="Schedule file (TOML).")] = Path(
+        "schedule.toml"),
+    overshoot: OvershootOpt = 2.0,
+    structure: StructureOpt = StructureChoice.p_yawrate,
+    robust: RobustOpt = False,
+    inner_gain: Annotated[float | None, typer.Option(
+        "--inner-gain", help="Inner gain Ka, V per rad of motor angle.",
+        show_default=False)] = None,
+    inner_damping: InnerDampingOpt = None,
+    inner_bandwidth: InnerBandwidthOpt = None,
+    vehicle: VehicleOpt = None,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace --out.")] = False,
+) -> None:
+    """Design at speeds over a range and save the gain schedule (TOML) for simulate --schedule."""
+    from tqdm import tqdm
+
+    from .design import DesignSpec, build_schedule, resolve_inner_gain
+
+    with _user_errors():
+        lo, hi = _speed_range(speed_range)
+        if points < 2 or points > 1000:
+            raise HeadingctlError(f"--points = {points}: must be a whole number in [2, 1000]")
+        _check_output(out, overwrite, (".toml",))
+        setup = _load(vehicle)
+        ka = resolve_inner_gain(setup, inner_gain=inner_gain, inner_damping=inner_damping,
+                                inner_bandwidth=inner_bandwidth)
+        spec = DesignSpec(overshoot_percent=overshoot)
+        speeds = np.linspace(lo, hi, points)
+        with tqdm(total=points, file=sys.stderr, desc="schedule", unit="speed") as bar:
+            sched, designs = build_schedule(setup, speeds, structure=structure.value,
+                                            spec=spec, inner_gain=ka, robust=robust,
+                                            progress=lambda: bar.update(1))
+        sched.save(out, overwrite=True)
+    bad = [d.speed for d in designs if not d.meets_spec]
+    typer.echo(f"{points} designs, {lo:g}-{hi:g} m/s, structure {structure.value}; "
+               f"Kp {sched.kp.min():.3g}-{sched.kp.max():.3g}, Kr "
+               f"{sched.yaw_rate_gain.min():.3g}-{sched.yaw_rate_gain.max():.3g} s")
+    if bad:
+        typer.echo("note: the spec is not met at " + ", ".join(f"{v:.3g}" for v in bad) + " m/s")
+    typer.echo(f"wrote {out}")
+
+
 def _plot_axes(cfg: Any, axes: str | None) -> tuple[str, str]:
     from .errors import HeadingctlError
 
@@ -524,6 +752,26 @@ def _plot_axes(cfg: Any, axes: str | None) -> tuple[str, str]:
     return names[0], names[1]
 
 
+def _expand_multi(args: list[str], names: tuple[str, ...]) -> list[str]:
+    """``--speeds 4 10 20`` → ``--speeds 4 --speeds 10 --speeds 20`` (click takes one value
+    per option occurrence); values run until the next argument that starts with "--"."""
+    out: list[str] = []
+    i = 0
+    while i < len(args):
+        a = args[i]
+        out.append(a)
+        i += 1
+        if a in names:
+            first = True
+            while i < len(args) and not args[i].startswith("--"):
+                if not first:
+                    out.append(a)
+                out.append(args[i])
+                first = False
+                i += 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console entry point: usage errors, too, are one line on stderr with status 2."""
     try:  # typer >= 0.20 carries its own copy of click
@@ -531,7 +779,7 @@ def main(argv: list[str] | None = None) -> int:
     except ImportError:  # pragma: no cover - older typer on the system click
         import click.exceptions as cx  # type: ignore[no-redef]
 
-    args = argv if argv is not None else sys.argv[1:]
+    args = _expand_multi(list(argv if argv is not None else sys.argv[1:]), ("--speeds",))
     run: Callable[..., Any] = app
     try:
         code = run(args=args, prog_name="headingctl", standalone_mode=False)
@@ -542,7 +790,7 @@ def main(argv: list[str] | None = None) -> int:
         cmd = e.ctx.command_path if e.ctx is not None else "headingctl"
         typer.echo(f"error: {e.format_message()} (see '{cmd} --help')", err=True)
         return 2
-    except cx.Abort:
+    except typer.Abort:
         typer.echo("aborted", err=True)
         return 1
     return code if isinstance(code, int) else 0

@@ -16,8 +16,17 @@ from .errors import HeadingctlError
 from .sim.engine import SimulationResult
 from .units import DEG
 
-__all__ = ["bode_figure", "figure_png", "plot_responses", "poles_vs_speed_figure", "pyplot",
-           "root_locus_figure", "save_figure", "sweep_maps"]
+__all__ = [
+    "bode_figure",
+    "design_response_figure",
+    "figure_png",
+    "plot_responses",
+    "poles_vs_speed_figure",
+    "pyplot",
+    "root_locus_figure",
+    "save_figure",
+    "sweep_maps",
+]
 
 
 def pyplot() -> Any:
@@ -397,4 +406,46 @@ def bode_figure(setup: Any, speed: float, *, kp: float, yaw_rate_gain: float = 0
                    + (f", K_r = {yaw_rate_gain:g} s" if yaw_rate_gain else "")
                    + f"\n{plant} plant, {actuator} actuator: {gm_text}, {pm_text}, "
                    + f"delay margin {m.delay_margin:.3g} s", fontsize=10)
+    return fig
+
+
+def design_response_figure(designs: Sequence[Any], *, title: str = "") -> Any:
+    """Heading and steering of designed loops against their time-optimal trajectories.
+
+    Parameters
+    ----------
+    designs : sequence of :class:`~headingctl.design.Design`
+        Each contributes its verified run (solid) and the extremal trajectory of its
+        time-optimal bound (dashed, same colour), with the 2 % band and the bound's
+        settling instant marked.
+    """
+    plt = pyplot()
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+    for i, d in enumerate(designs):
+        col = f"C{i}"
+        r, b = d.result, d.bound
+        lab = f"{d.speed:g} m/s: Kp {d.kp:.3g}, Kr {d.yaw_rate_gain:.3g} s"
+        ax1.plot(r.time, r.heading / DEG, color=col, label=lab)
+        ax2.plot(r.time, r.steering_angle / DEG, color=col)
+        if b.feasible:
+            ax1.plot(b.t, b.heading / DEG, color=col, ls="--", lw=1)
+            ax2.plot(b.t, b.steering_angle / DEG, color=col, ls="--", lw=1)
+            ax1.axvline(b.time, color=col, ls=":", lw=0.8)
+        if d.settling_time is not None:
+            ax1.plot([d.settling_time], [r.heading[np.searchsorted(r.time, d.settling_time)]
+                                         / DEG], "o", color=col, ms=4)
+    if designs:
+        step = designs[0].spec.step / DEG
+        band = designs[0].spec.band
+        ax1.axhspan(step * (1 - band), step * (1 + band), color="0.85", zorder=0,
+                    label=f"±{band:.0%} band")
+    ax1.set_ylabel("heading [deg]")
+    ax2.set_ylabel("steering angle [deg]")
+    ax2.set_xlabel("time [s]")
+    ax1.legend(fontsize=8, loc="lower right")
+    ax1.set_title(title or "designs (solid) and time-optimal trajectories (dashed); "
+                  "dots: settling, dotted: bound", fontsize=9)
+    for ax in (ax1, ax2):
+        ax.grid(True, alpha=0.3)
+    fig.tight_layout()
     return fig

@@ -1,0 +1,140 @@
+"""Robustness to uncertain vehicle parameters: corner cases and a seeded Monte Carlo.
+
+The paper puts Hewson's stiffness estimate within about 30 %; mass and yaw inertia
+are known better. A :class:`Cases` set scales the front and rear axle cornering
+stiffnesses, the mass and the yaw inertia independently, by factors drawn from
+[1 − r, 1 + r]: the nominal vehicle, all 2^4 corners of that box, and seeded
+uniform samples inside it.
+Corners matter because the worst case of a saturated loop is usually at one; the
+samples give percentiles and the share of cases that meet the spec.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..control.loop import LoopParams
+from ..errors import ParameterError
+from ..params import Setup
+from ..sim.batch import simulate_batch
+from ..sim.reference import Reference
+
+if TYPE_CHECKING:
+    from .search import DesignSpec, RobustSummary
+
+__all__ = ["FIELDS", "Cases", "default_cases", "evaluate"]
+
+#: The uncertain fields, in the order of :attr:`Cases.factors` columns.
+FIELDS = ("cornering_stiffness_front_axle", "cornering_stiffness_rear_axle", "mass",
+          "yaw_inertia")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Cases:
+    """Relative uncertainty of each field and the sampling that covers it.
+
+    Attributes
+    ----------
+    front_stiffness, rear_stiffness, mass, yaw_inertia : float [-]
+        Half-widths r of the uniform factors 1 ± r (0.30, 0.30, 0.10, 0.10).
+    samples : int
+        Seeded samples evaluated besides the 16 corners (default 200).
+    design_samples : int
+        Samples (besides the corners) each candidate of a robust design runs (32).
+    seed : int
+    """
+
+    front_stiffness: float = 0.30
+    rear_stiffness: float = 0.30
+    mass: float = 0.10
+    yaw_inertia: float = 0.10
+    samples: int = 200
+    design_samples: int = 32
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("front_stiffness", "rear_stiffness", "mass", "yaw_inertia"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not 0 <= v < 1:
+                raise ParameterError(f"Cases.{name}", v, "a relative uncertainty in [0, 1)")
+        for name, lo in (("samples", 0), ("design_samples", 0), ("seed", 0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo or v > 10**6:
+                raise ParameterError(f"Cases.{name}", v, f"a whole number in [{lo}, 1e6]")
+
+    @property
+    def half_widths(self) -> np.ndarray:
+        """r per field of :data:`FIELDS`."""
+        return np.array([self.front_stiffness, self.rear_stiffness, self.mass,
+                         self.yaw_inertia])
+
+    def factors(self, *, design: bool = False) -> np.ndarray:
+        """Multipliers (C, 4): the nominal vehicle, the 16 corners, then the seeded samples."""
+        r = self.half_widths
+        corners = np.array(list(itertools.product((-1.0, 1.0), repeat=4))) * r + 1.0
+        n = self.design_samples if design else self.samples
+        u = np.random.default_rng(self.seed).uniform(-1.0, 1.0, size=(n, 4))
+        return np.vstack([np.ones((1, 4)), corners, 1.0 + u * r])
+
+    def params(self, setup: Setup, speed: float, *, design: bool = False) -> LoopParams:
+        """The cases at one speed as :class:`~headingctl.control.loop.LoopParams`."""
+        f = self.factors(design=design)
+        b = setup.bicycle()
+        return LoopParams.from_setup(setup, np.full(len(f), float(speed)),
+                                     **{k: getattr(b, k) * f[:, i] for i, k in enumerate(FIELDS)})
+
+
+def default_cases(setup: Setup | None = None) -> Cases:
+    """±30 % on each axle's cornering stiffness, ±10 % on mass and yaw inertia, seed 0."""
+    return Cases()
+
+
+def _critical(params: LoopParams) -> np.ndarray:
+    """Cases at or above their own critical speed (oversteer: C_f lf > C_r lr)."""
+    cf, cr = params.cornering_stiffness_front_axle, params.cornering_stiffness_rear_axle
+    num = cf * params.lf - cr * params.lr
+    with np.errstate(divide="ignore", invalid="ignore"):
+        vc2 = np.where(num > 0, cf * cr * params.wheelbase**2 / (params.mass * num), np.inf)
+    return params.speed**2 >= vc2
+
+
+def evaluate(setup: Setup, speed: float, *, kp: float, yaw_rate_gain: float,
+             inner_gain: float, spec: DesignSpec, cases: Cases) -> RobustSummary:
+    """Run one set of gains over all cases at one speed and summarise.
+
+    Returns
+    -------
+    RobustSummary
+        Worst case, percentiles (50, 90, 99) of settling time and overshoot, and the
+        share of cases that are stable, settle within the horizon and meet the
+        overshoot spec.
+    """
+    from .search import RobustSummary
+
+    params = cases.params(setup, speed)
+    C = len(params)
+    res = simulate_batch(params, kp=np.full(C, kp), inner_gain=inner_gain,
+                         yaw_rate_gain=np.full(C, yaw_rate_gain), plant=spec.plant,
+                         reference=Reference.step(spec.step), duration=spec.duration,
+                         step=spec.sim_step, band=spec.band)
+    m = res.metrics
+    stable = m["stable"].astype(bool)
+    settled = stable & m["settled"].astype(bool)
+    ts = np.where(settled, m["settling_time"], np.inf)
+    os_ = np.where(stable, np.nan_to_num(m["overshoot_percent"], nan=0.0), np.inf)
+    meets = settled & (os_ <= spec.overshoot_percent + 1e-9)
+
+    def pct(x: np.ndarray) -> dict[str, float]:
+        # "higher": an order statistic of the cases, so an inf (unsettled) case shows
+        return {f"p{q}": float(np.percentile(x, q, method="higher")) for q in (50, 90, 99)}
+
+    return RobustSummary(cases=C, worst_settling_time=float(ts.max()),
+                         worst_overshoot_percent=float(os_.max()),
+                         settling_percentiles=pct(ts), overshoot_percentiles=pct(os_),
+                         share_meeting_spec=float(meets.mean()),
+                         share_stable=float(stable.mean()),
+                         above_critical_speed=int(_critical(params).sum()), seed=cases.seed)

@@ -1,0 +1,481 @@
+"""Outer-loop design to a step-response spec, verified on the saturated loop with the motor.
+
+For each speed, the gains of a controller *structure* are searched on the batch
+engine (:func:`~headingctl.sim.batch.simulate_batch`): every candidate is simulated
+on the full nonlinear loop — dynamic or kinematic plant, DC motor with inductance,
+±V_max and ±δ_max saturations — and the one with the shortest settling time whose
+overshoot meets the spec wins. The search is a coarse grid over the structure's
+parameters, then grids of shrinking span around the best point; it needs no
+gradient, which matters because the settling time jumps as the response enters or
+leaves the band. The winner is re-run on the single-scenario engine
+(:func:`~headingctl.sim.simulate`) for its figures and traces, and its settling time
+is set against the time-optimal bound of :mod:`headingctl.design.bound`.
+
+Structures are pluggable: a :class:`Structure` maps search coordinates to the
+gains of :class:`~headingctl.control.CascadedP`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..analysis.metrics import StepMetrics, step_metrics
+from ..control.controllers import CascadedP
+from ..control.inner import inner_gain_critical, inner_gain_for, inner_gain_stability_limit
+from ..control.loop import LoopParams
+from ..errors import ParameterError
+from ..params import Setup
+from ..sim.batch import BatchResult, simulate_batch
+from ..sim.engine import Scenario, SimulationResult, simulate
+from ..sim.reference import Reference
+from ..units import DEG
+from .bound import TimeOptimalBound, setup_time_optimal_bound
+
+__all__ = ["STRUCTURES", "Design", "DesignSpec", "RobustSummary", "Structure", "design",
+           "design_at", "resolve_inner_gain"]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class DesignSpec:
+    """What a design must achieve, and how it is checked.
+
+    Attributes
+    ----------
+    overshoot_percent : float [%]
+        Largest overshoot allowed (default 2 %).
+    band : float [-]
+        Settling band as a fraction of the step (2 %).
+    step : float [rad]
+        Heading step the design is verified on (20°).
+    duration : float [s]
+        Simulated time of each candidate run. A run must settle within it.
+    sim_step : float [s]
+        Output resolution of the runs (1 ms), and so of the settling time.
+    plant : {"dynamic", "kinematic"}
+    """
+
+    overshoot_percent: float = 2.0
+    band: float = 0.02
+    step: float = 20.0 * DEG
+    duration: float = 5.0
+    sim_step: float = 1e-3
+    plant: str = "dynamic"
+
+    def __post_init__(self) -> None:
+        checks = (("overshoot_percent", self.overshoot_percent, 0.0, 100.0, "%"),
+                  ("band", self.band, 0.0, 0.5, "(fraction of the step)"),
+                  ("duration", self.duration, 0.0, 600.0, "s"),
+                  ("sim_step", self.sim_step, 0.0, 0.1, "s"))
+        for name, v, lo, hi, unit in checks:
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) \
+                    or not lo < v <= hi:
+                raise ParameterError(f"DesignSpec.{name}", v, f"a number in ({lo:g}, {hi:g}] "
+                                     f"{unit}")
+        if not (isinstance(self.step, int | float) and math.isfinite(self.step)
+                and 0 < abs(self.step) < math.pi):
+            raise ParameterError("DesignSpec.step", self.step, "a heading step of 0 < |Δθ| < π "
+                                 "rad")
+        if self.plant not in ("dynamic", "kinematic"):
+            raise ParameterError("DesignSpec.plant", self.plant, 'one of "dynamic", "kinematic"')
+        if self.sim_step * 100 > self.duration:
+            raise ParameterError("DesignSpec.sim_step", self.sim_step,
+                                 f"at most duration / 100 = {self.duration / 100:g} s")
+
+
+@dataclass(frozen=True, slots=True)
+class Structure:
+    """A controller structure as a search space.
+
+    Attributes
+    ----------
+    name : str
+        ``"p"`` or ``"p-yawrate"`` (the CLI's ``--structure``).
+    axes : tuple of (name, lo, hi, log)
+        Search coordinates: for each, the range searched and whether it is
+        searched on a log scale.
+    to_gains : callable
+        ``to_gains(X)`` with X of shape (M, len(axes)) → dict with ``kp`` and
+        ``yaw_rate_gain`` arrays of shape (M,).
+    points : tuple of int
+        Grid points per axis on the first pass.
+    """
+
+    name: str
+    axes: tuple[tuple[str, float, float, bool], ...]
+    to_gains: Callable[[np.ndarray], dict[str, np.ndarray]] = field(repr=False)
+    points: tuple[int, ...]
+
+
+def _p_gains(X: np.ndarray) -> dict[str, np.ndarray]:
+    return {"kp": X[:, 0], "yaw_rate_gain": np.zeros(len(X))}
+
+
+def _pr_gains(X: np.ndarray) -> dict[str, np.ndarray]:
+    # searched as K_p and the lead time τ = K_r / K_p: the command is K_p (e − τ r), so
+    # τ sets where the steering starts to unwind, nearly independently of K_p
+    return {"kp": X[:, 0], "yaw_rate_gain": X[:, 0] * X[:, 1]}
+
+
+#: The structures :func:`design` knows, by name.
+STRUCTURES: dict[str, Structure] = {
+    "p": Structure("p", (("kp", 1e-3, 50.0, True),), _p_gains, (97,)),
+    "p-yawrate": Structure("p-yawrate", (("kp", 1e-2, 200.0, True),
+                                         ("lead_time", 0.0, 2.0, False)), _pr_gains, (29, 25)),
+}
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class RobustSummary:
+    """How one set of gains fares over uncertain parameters (see :mod:`.robust`).
+
+    Attributes
+    ----------
+    cases : int
+        Number of parameter cases run (corners and seeded samples).
+    worst_settling_time : float [s]
+        ``inf`` if any case does not settle within the horizon.
+    worst_overshoot_percent : float [%]
+        ``inf`` if any case is unstable.
+    settling_percentiles, overshoot_percentiles : dict of str to float
+        50th, 90th and 99th percentiles ("p50" ...), unsettled runs counted as ``inf``.
+    share_meeting_spec : float [-]
+        Fraction of cases that are stable, settle, and meet the overshoot spec.
+    share_stable : float [-]
+    above_critical_speed : int
+        Cases whose speed is at or above their own critical speed (oversteer).
+    seed : int
+    """
+
+    cases: int
+    worst_settling_time: float
+    worst_overshoot_percent: float
+    settling_percentiles: dict[str, float]
+    overshoot_percentiles: dict[str, float]
+    share_meeting_spec: float
+    share_stable: float
+    above_critical_speed: int
+    seed: int
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Design:
+    """A controller designed for one speed, and how it performs.
+
+    Attributes
+    ----------
+    speed : float [m/s]
+    structure : str
+    kp : float [rad/rad]
+    yaw_rate_gain : float [rad/(rad/s)]
+    inner_gain : float [V/rad of motor angle]
+    settling_time : float or None [s]
+        2 % band around the target (``None`` if it does not settle).
+    overshoot_percent : float or None [%]
+    peak_steering_angle : float [rad]
+    peak_steering_rate : float or None [rad/s]
+    time_optimal_bound : float [s]
+        Shortest settling time any controller could reach (:mod:`.bound`).
+    bound_ratio : float or None
+        settling_time / time_optimal_bound.
+    meets_spec : bool
+        The verified run is stable, settles, and meets the overshoot spec (for a
+        robust design: every case does).
+    note : str
+        Why not, when ``meets_spec`` is false; empty otherwise.
+    robust : RobustSummary or None
+    robust_design : bool
+        The gains were chosen for the worst case rather than the nominal one.
+    candidates : int
+        Closed-loop runs simulated by the search.
+    metrics : StepMetrics
+        All step metrics of the verified nominal run.
+    result : SimulationResult
+        The verified nominal run (for plots).
+    bound : TimeOptimalBound
+    spec : DesignSpec
+    """
+
+    speed: float
+    structure: str
+    kp: float
+    yaw_rate_gain: float
+    inner_gain: float
+    settling_time: float | None
+    overshoot_percent: float | None
+    peak_steering_angle: float | None
+    peak_steering_rate: float | None
+    time_optimal_bound: float
+    bound_ratio: float | None
+    meets_spec: bool
+    note: str
+    robust: RobustSummary | None
+    robust_design: bool
+    candidates: int
+    metrics: StepMetrics = field(repr=False, compare=False)
+    result: SimulationResult = field(repr=False, compare=False)
+    bound: TimeOptimalBound = field(repr=False, compare=False)
+    spec: DesignSpec = field(repr=False, compare=False)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The ``headingctl design --json`` entry (SI units; ``None`` where not computed)."""
+        rb = None
+        if self.robust is not None:
+            r = self.robust
+            rb = {"worst_settling_time": _finite_or_none(r.worst_settling_time),
+                  "worst_overshoot_percent": _finite_or_none(r.worst_overshoot_percent),
+                  "share_meeting_spec": r.share_meeting_spec, "cases": r.cases,
+                  "share_stable": r.share_stable,
+                  "settling_percentiles": {k: _finite_or_none(v)
+                                           for k, v in r.settling_percentiles.items()},
+                  "overshoot_percentiles": {k: _finite_or_none(v)
+                                            for k, v in r.overshoot_percentiles.items()},
+                  "above_critical_speed": r.above_critical_speed, "seed": r.seed}
+        return {"speed": self.speed, "structure": self.structure, "kp": self.kp,
+                "yaw_rate_gain": self.yaw_rate_gain, "inner_gain": self.inner_gain,
+                "settling_time": self.settling_time,
+                "overshoot_percent": self.overshoot_percent,
+                "peak_steering_angle": self.peak_steering_angle,
+                "peak_steering_rate": self.peak_steering_rate,
+                "time_optimal_bound": _finite_or_none(self.time_optimal_bound),
+                "bound_ratio": self.bound_ratio, "meets_spec": self.meets_spec,
+                "note": self.note, "robust_design": self.robust_design, "robust": rb}
+
+
+def _finite_or_none(x: float | None) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def resolve_inner_gain(setup: Setup, *, inner_gain: float | None = None,
+                       inner_damping: float | None = None,
+                       inner_bandwidth: float | None = None) -> float:
+    """The inner gain K_a [V/rad] from a value or a target (at most one of the three).
+
+    Default: critical damping of the inner loop on the full motor model
+    (:func:`~headingctl.control.inner.inner_gain_critical`).
+    """
+    given = [x is not None for x in (inner_gain, inner_damping, inner_bandwidth)]
+    if sum(given) > 1:
+        raise ParameterError("inner gain", "given twice",
+                             "at most one of inner_gain, inner_damping, inner_bandwidth")
+    a = setup.actuator
+    if inner_damping is not None:
+        return inner_gain_for(a, damping=inner_damping)
+    if inner_bandwidth is not None:
+        return inner_gain_for(a, bandwidth=inner_bandwidth)
+    if inner_gain is not None:
+        kmax = inner_gain_stability_limit(a)
+        if not (isinstance(inner_gain, int | float) and 0 < inner_gain < kmax):
+            raise ParameterError("inner_gain", inner_gain,
+                                 f"a gain in the inner loop's stable range (0, {kmax:.4g}) V/rad")
+        return float(inner_gain)
+    return inner_gain_critical(a)
+
+
+def _grid(struct: Structure, center: np.ndarray | None, span: np.ndarray | None,
+          points: Sequence[int]) -> np.ndarray:
+    """Search coordinates (M, d): the full box, or a box of ±span around center."""
+    axes = []
+    for i, (_, lo, hi, log) in enumerate(struct.axes):
+        a, b = (math.log10(lo), math.log10(hi)) if log else (lo, hi)
+        if center is not None and span is not None:
+            c = math.log10(center[i]) if log else center[i]
+            a, b = max(a, c - span[i]), min(b, c + span[i])
+        g = np.linspace(a, b, points[i])
+        axes.append(10.0**g if log else g)
+    mesh = np.meshgrid(*axes, indexing="ij")
+    return np.stack([m.ravel() for m in mesh], axis=1)
+
+
+def _nominal_params(setup: Setup, speed: float, m: int) -> LoopParams:
+    return LoopParams.from_setup(setup, np.full(m, float(speed)))
+
+
+def _score(res: BatchResult, spec: DesignSpec, cases: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per candidate (rows of ``cases`` runs): (settling to minimise, overshoot), inf if bad.
+
+    A candidate counts only if every one of its runs is stable, settles within the
+    horizon and meets the overshoot spec; its score is then its worst settling time.
+    """
+    m = res.metrics
+    ts = np.where(m["settled"] & m["stable"], m["settling_time"], np.inf)
+    os_ = np.where(m["stable"], np.nan_to_num(m["overshoot_percent"], nan=0.0), np.inf)
+    ts, os_ = ts.reshape(-1, cases), os_.reshape(-1, cases)
+    worst_ts, worst_os = ts.max(axis=1), os_.max(axis=1)
+    ok = worst_os <= spec.overshoot_percent
+    # the ranking when nothing meets the spec: fewest failed (unstable or unsettled) runs,
+    # then the worst overshoot of the others
+    stable = m["stable"].reshape(-1, cases).astype(bool)
+    failed = (~np.isfinite(ts)).sum(axis=1)
+    os_ok = np.where(stable, os_, 0.0).max(axis=1)
+    fallback = failed * 1e6 + np.minimum(os_ok, 1e5)
+    return np.where(ok, worst_ts, np.inf), fallback
+
+
+def _search(setup: Setup, speed: float, struct: Structure, spec: DesignSpec, ka: float,
+            params: LoopParams, levels: int = 4) -> tuple[np.ndarray, bool, int]:
+    """Best search coordinates over the cases in ``params`` (C runs per candidate).
+
+    Returns (coordinates, whether any candidate met the spec, runs simulated). When
+    none does, the candidate with the fewest failed runs (unstable or unsettled), then
+    the smallest worst overshoot, is returned, so that the caller can report how far
+    the structure falls short.
+    """
+    C = len(params)
+    ref = Reference.step(spec.step)
+    best_x, best_s, best_os = None, np.inf, np.inf
+    center = span = None
+    runs = 0
+    points = struct.points
+    for _ in range(levels):
+        X = _grid(struct, center, span, points)
+
+        def run(X: np.ndarray, P: LoopParams) -> tuple[np.ndarray, np.ndarray]:
+            nonlocal runs
+            c = len(P)
+            g = struct.to_gains(X)
+            res = simulate_batch(P.take(np.tile(np.arange(c), len(X))),
+                                 kp=np.repeat(g["kp"], c), inner_gain=ka,
+                                 yaw_rate_gain=np.repeat(g["yaw_rate_gain"], c),
+                                 plant=spec.plant, reference=ref, duration=spec.duration,
+                                 step=spec.sim_step, band=spec.band)
+            runs += c * len(X)
+            return _score(res, spec, c)
+
+        score, worst_os = run(X, params.take(slice(0, 1)))
+        if C > 1:
+            # case 0 is the nominal vehicle: a candidate that fails it fails the worst case,
+            # so only the survivors run every case (all of them if none survives, to find
+            # the least bad)
+            keep = np.flatnonzero(np.isfinite(score))
+            if keep.size == 0:
+                keep = np.arange(len(X))
+            X = X[keep]
+            score, worst_os = run(X, params)
+        i = int(np.argmin(score))
+        if math.isfinite(score[i]) and score[i] < best_s:
+            best_x, best_s = X[i], float(score[i])
+        elif not math.isfinite(best_s):
+            j = int(np.argmin(worst_os))
+            if worst_os[j] < best_os:
+                best_x, best_os = X[j], float(worst_os[j])
+        if best_x is None:
+            break  # nothing stable anywhere in the box
+        # the next grid: a box around the best so far, a few cells of the last grid wide
+        widths = []
+        for d, (_, lo, hi, log) in enumerate(struct.axes):
+            a, b = (math.log10(lo), math.log10(hi)) if log else (lo, hi)
+            cell = (b - a) / max(points[d] - 1, 1) if span is None else 2 * span[d] / max(
+                points[d] - 1, 1)
+            widths.append(2.0 * cell)
+        center, span = best_x, np.array(widths)
+        points = tuple(min(p, 17) for p in struct.points)
+    if best_x is None:
+        return np.full(len(struct.axes), np.nan), False, runs
+    return best_x, math.isfinite(best_s), runs
+
+
+def design_at(setup: Setup, speed: float, *, structure: str = "p-yawrate",
+              spec: DesignSpec | None = None, inner_gain: float | None = None,
+              robust: bool = False, robust_cases: Any = None,
+              bound: TimeOptimalBound | None = None) -> Design:
+    """Design the outer loop for one speed (see the module docstring).
+
+    Parameters
+    ----------
+    setup : Setup
+    speed : float [m/s]
+    structure : str
+        A key of :data:`STRUCTURES`.
+    spec : DesignSpec, optional
+    inner_gain : float [V/rad], optional
+        Default: critical damping of the inner loop.
+    robust : bool
+        Choose the gains for the worst of ``robust_cases`` instead of the nominal
+        vehicle.
+    robust_cases : robust.Cases, optional
+        The uncertainty to evaluate (and, with ``robust``, design for); default
+        :func:`~headingctl.design.robust.default_cases`. ``None`` with
+        ``robust=False``: no robustness figures.
+    bound : TimeOptimalBound, optional
+        Reuse a bound computed already for this speed and spec.
+
+    Returns
+    -------
+    Design
+    """
+    from .robust import default_cases, evaluate
+
+    spec = spec or DesignSpec()
+    if structure not in STRUCTURES:
+        raise ParameterError("structure", structure, f"one of {', '.join(STRUCTURES)}")
+    if isinstance(speed, bool) or not isinstance(speed, int | float) or not (
+            math.isfinite(speed) and 0 < speed <= 100):
+        raise ParameterError("speed", speed, "a number in (0, 100] m/s")
+    struct = STRUCTURES[structure]
+    ka = resolve_inner_gain(setup, inner_gain=inner_gain)
+    if robust and robust_cases is None:
+        robust_cases = default_cases(setup)
+    if bound is None:
+        bound = setup_time_optimal_bound(setup, speed, step=spec.step, plant=spec.plant,
+                                         band=spec.band, horizon=spec.duration)
+    if robust:
+        params = robust_cases.params(setup, speed, design=True)
+    else:
+        params = _nominal_params(setup, speed, 1)
+    x, found, runs = _search(setup, speed, struct, spec, ka, params)
+    if np.any(np.isnan(x)):
+        g = {"kp": math.nan, "yaw_rate_gain": math.nan}
+    else:
+        gx = struct.to_gains(x[None, :])
+        g = {k: float(v[0]) for k, v in gx.items()}
+    note = ""
+    if not np.isfinite(g["kp"]):
+        raise ParameterError("structure", structure,
+                             f"a structure with a stable gain at {speed:g} m/s (none found in "
+                             "its search box)")
+    ctrl = CascadedP(kp=g["kp"], inner_gain=ka, yaw_rate_gain=g["yaw_rate_gain"])
+    result = simulate(Scenario(setup=setup, speed=float(speed), controller=ctrl,
+                               plant=spec.plant, reference=Reference.step(spec.step),
+                               duration=spec.duration, step=spec.sim_step))
+    m = step_metrics(result, band=spec.band)
+    summary = None
+    if robust_cases is not None:
+        summary = evaluate(setup, speed, kp=g["kp"], yaw_rate_gain=g["yaw_rate_gain"],
+                           inner_gain=ka, spec=spec, cases=robust_cases)
+    nominal_ok = bool(m.stable and m.settled and m.overshoot_percent is not None
+                      and m.overshoot_percent <= spec.overshoot_percent + 1e-9)
+    if robust:
+        ok = found and summary is not None and summary.share_meeting_spec == 1.0
+        if not ok:
+            note = (f"no {structure} gains meet the {spec.overshoot_percent:g} % overshoot spec "
+                    f"over all {summary.cases if summary else 0} cases at {speed:g} m/s (met in "
+                    f"{summary.share_meeting_spec if summary else 0:.0%}); these gains fail "
+                    "the fewest cases, with the smallest worst-case overshoot among the rest")
+    else:
+        ok = found and nominal_ok
+        if not ok:
+            note = (f"no {structure} gains meet the {spec.overshoot_percent:g} % overshoot spec "
+                    f"at {speed:g} m/s; these gains have the smallest overshoot found")
+    ts = m.settling_time if m.settled else None
+    ratio = (ts / bound.time if ts is not None and bound.feasible and bound.time > 0
+             else None)
+    return Design(speed=float(speed), structure=structure, kp=g["kp"],
+                  yaw_rate_gain=g["yaw_rate_gain"], inner_gain=ka, settling_time=ts,
+                  overshoot_percent=m.overshoot_percent,
+                  peak_steering_angle=m.peak_steering_angle,
+                  peak_steering_rate=m.peak_steering_rate,
+                  time_optimal_bound=bound.time, bound_ratio=ratio, meets_spec=bool(ok),
+                  note=note, robust=summary, robust_design=robust, candidates=runs,
+                  metrics=m, result=result, bound=bound, spec=spec)
+
+
+def design(setup: Setup, speeds: Sequence[float], **kw: Any) -> tuple[Design, ...]:
+    """:func:`design_at` for each speed, in order."""
+    if len(speeds) == 0:
+        raise ParameterError("speeds", list(speeds), "at least one speed")
+    return tuple(design_at(setup, float(v), **kw) for v in speeds)

@@ -1,0 +1,156 @@
+"""``headingctl design --out DIR``: the designs' plots, a JSON record and a short HTML page.
+
+The page (``design.html``, self-contained) holds the inputs, the inner loop's figures,
+the design table against the time-optimal bound, the robustness figures when computed,
+and the analysis plots: step responses against the time-optimal trajectories, root
+locus against the outer gain, closed-loop poles against speed, and the Bode plot with
+the margins of the linearised loop at each design speed.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import HeadingctlError
+from ..jsonio import jsonable
+from ..units import DEG
+from .html import _e, _Raw, _table
+
+__all__ = ["DESIGN_FILES", "check_design_out", "inner_doc", "write_design_page"]
+
+#: Files of fixed names the page writes (one root-locus and one Bode figure per speed too).
+DESIGN_FILES = ("design.html", "designs.json", "responses.png", "poles_vs_speed.png")
+
+_CSS = """body{font-family:system-ui,sans-serif;max-width:60rem;margin:2rem auto;padding:0 1rem;
+color:#222}table{border-collapse:collapse;margin:.5rem 0 1rem}td,th{border:1px solid #ccc;
+padding:.2rem .5rem;text-align:right}th{background:#f3f3f3}img{max-width:100%}
+.note{color:#a40}"""
+
+
+def check_design_out(out: Path, *, overwrite: bool) -> None:
+    """Refuse (before any work) to replace a page's files in ``out`` unless ``overwrite``."""
+    if out.exists() and not out.is_dir():
+        raise HeadingctlError(f"--out {out}: exists and is not a folder")
+    if overwrite or not out.exists():
+        return
+    clash = sorted({*(n for n in DESIGN_FILES if (out / n).exists()),
+                    *(p.name for p in out.glob("root_locus_*mps.png")),
+                    *(p.name for p in out.glob("bode_*mps.png"))})
+    if clash:
+        raise HeadingctlError(f"--out {out}: would replace {', '.join(clash[:4])}"
+                              f"{' ...' if len(clash) > 4 else ''} (choose another folder or "
+                              "pass --overwrite)")
+
+
+def inner_doc(inner: Any) -> dict[str, Any]:
+    """The inner loop's figures under the ``design --json`` keys (SI; margins in dB, deg)."""
+    return {"inner_gain": inner.inner_gain, "stable_range": list(inner.stable_range),
+            "gain_margin_db": inner.gain_margin_db, "phase_margin_deg": inner.phase_margin,
+            "gain_crossover": inner.gain_crossover, "phase_crossover": inner.phase_crossover,
+            "bandwidth": inner.bandwidth, "damping": inner.damping}
+
+
+def write_design_page(designs: Sequence[Any], setup: Any, inner: Any, inputs: dict[str, Any],
+                      out: Path) -> list[Path]:
+    """Write the figures, ``designs.json`` and ``design.html``; return the paths, page first."""
+    from ..plots import (
+        bode_figure,
+        design_response_figure,
+        figure_png,
+        poles_vs_speed_figure,
+        root_locus_figure,
+    )
+
+    out.mkdir(parents=True, exist_ok=True)
+    figs: list[tuple[str, str, bytes]] = []
+    figs.append(("responses.png", "Step responses of the designs (solid) and the time-optimal "
+                 "trajectories (dashed)", figure_png(design_response_figure(designs))))
+    speeds = np.array([d.speed for d in designs])
+    order = np.argsort(speeds)
+    v_grid = np.linspace(max(0.5, speeds.min() * 0.5), speeds.max() * 1.25, 60)
+    kp_s = np.exp(np.interp(v_grid, speeds[order], np.log([designs[i].kp for i in order])))
+    kr_s = np.interp(v_grid, speeds[order], [designs[i].yaw_rate_gain for i in order])
+    ka = designs[0].inner_gain
+    figs.append(("poles_vs_speed.png", "Closed-loop poles of the linearised loop against speed, "
+                 "with the designs' gains interpolated between design speeds",
+                 figure_png(poles_vs_speed_figure(setup, v_grid, kp=kp_s, yaw_rate_gain=kr_s,
+                                                  inner_gain=ka))))
+    for d in designs:
+        figs.append((f"root_locus_{d.speed:g}mps.png",
+                     f"Root locus against Kp at {d.speed:g} m/s (Kr = {d.yaw_rate_gain:.3g} s; "
+                     "the design's Kp marked)",
+                     figure_png(root_locus_figure(setup, d.speed,
+                                                  kp_range=(d.kp / 100, d.kp * 100),
+                                                  yaw_rate_gain=d.yaw_rate_gain, inner_gain=ka,
+                                                  mark_kp=d.kp))))
+        figs.append((f"bode_{d.speed:g}mps.png",
+                     f"Bode plot of the linearised outer loop at {d.speed:g} m/s, with its "
+                     "margins", figure_png(bode_figure(setup, d.speed, kp=d.kp,
+                                                       yaw_rate_gain=d.yaw_rate_gain,
+                                                       inner_gain=ka))))
+    written = []
+    for name, _, png in figs:
+        (out / name).write_bytes(png)
+        written.append(out / name)
+    doc = {"designs": [d.as_dict() for d in designs], "inner_loop": inner_doc(inner),
+           "inputs": inputs}
+    (out / "designs.json").write_text(json.dumps(jsonable(doc), indent=2), encoding="utf-8")
+    written.append(out / "designs.json")
+    page = out / "design.html"
+    page.write_text(_page(designs, inner, inputs, figs), encoding="utf-8")
+    return [page, *written]
+
+
+def _n(x: Any, fmt: str) -> Any:
+    return "—" if x is None or (isinstance(x, float) and not np.isfinite(x)) else format(x, fmt)
+
+
+def _page(designs: Sequence[Any], inner: Any, inputs: dict[str, Any],
+          figs: list[tuple[str, str, bytes]]) -> str:
+    robust = designs[0].robust is not None
+    head = ["speed [m/s]", "Kp [rad/rad]", "Kr [s]", "settling [s]", "overshoot [%]",
+            "peak steering [deg]", "peak rate [deg/s]", "time-optimal bound [s]", "ratio",
+            "meets spec"]
+    if robust:
+        head += ["worst settling [s]", "worst overshoot [%]", "share meeting spec"]
+    rows = []
+    for d in designs:
+        row = [_n(d.speed, "g"), _n(d.kp, ".4g"), _n(d.yaw_rate_gain, ".4g"),
+               _n(d.settling_time, ".3f"), _n(d.overshoot_percent, ".2f"),
+               _n(None if d.peak_steering_angle is None else d.peak_steering_angle / DEG, ".2f"),
+               _n(None if d.peak_steering_rate is None else d.peak_steering_rate / DEG, ".2f"),
+               _n(d.time_optimal_bound, ".3f"), _n(d.bound_ratio, ".3f"),
+               "yes" if d.meets_spec else "no"]
+        if robust:
+            r = d.robust
+            row += [_n(r.worst_settling_time, ".3f"), _n(r.worst_overshoot_percent, ".2f"),
+                    f"{r.share_meeting_spec:.0%}"]
+        rows.append(row)
+    notes = "".join(f'<p class="note">{_e(d.note)}</p>' for d in designs if d.note)
+    ins = "".join(f"<li>{_e(k)}: {_e(v)}</li>" for k, v in inputs.items())
+    pics = "".join(
+        f"<figure><img alt='{_e(cap)}' src='data:image/png;base64,"
+        f"{base64.b64encode(png).decode()}'><figcaption>{_e(cap)}</figcaption></figure>"
+        for _, cap, png in figs)
+    inner_rows = [["Ka [V/rad]", f"{inner.inner_gain:.4g}"],
+                  ["stable range [V/rad]", f"0 – {inner.stable_range[1]:.4g}"],
+                  ["gain margin [dB]", f"{inner.gain_margin_db:.2f}"],
+                  ["phase margin [deg]", f"{inner.phase_margin:.2f}"],
+                  ["bandwidth [rad/s]", f"{inner.bandwidth:.1f}"],
+                  ["dominant damping", f"{inner.damping:.3f}"]]
+    table = _table(head, rows)
+    return (f"<!doctype html><html><head><meta charset='utf-8'><title>headingctl design"
+            f"</title><style>{_CSS}</style></head><body><h1>Heading controller design</h1>"
+            f"<p>Each design is the shortest-settling set of gains of its structure whose "
+            f"overshoot meets the spec, verified on the saturated loop with the motor. The "
+            f"time-optimal bound is the shortest settling time any controller could reach "
+            f"with this plant and the actuator's steering-rate and angle limits.</p>"
+            f"<h2>Designs</h2>{_Raw(table)}{notes}"
+            f"<h2>Inner loop</h2>{_table(['', ''], inner_rows)}"
+            f"<h2>Inputs</h2><ul>{ins}</ul><h2>Figures</h2>{pics}</body></html>")

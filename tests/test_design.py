@@ -1,0 +1,274 @@
+"""Design to a spec, against the time-optimal bound; robustness; gain schedules; CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from headingctl.analysis.metrics import step_metrics
+from headingctl.cli import main
+from headingctl.control import CascadedP
+from headingctl.control.loop import LoopParams
+from headingctl.design import (
+    Cases,
+    DesignSpec,
+    GainSchedule,
+    build_schedule,
+    design_at,
+    load_schedule,
+    setup_time_optimal_bound,
+)
+from headingctl.errors import ParameterError
+from headingctl.paper import paper_setup
+from headingctl.sim import Reference, Scenario, simulate
+from headingctl.sim.batch import simulate_batch
+from headingctl.units import DEG
+
+PAPER = paper_setup()
+SPEEDS = (4.0, 10.0, 20.0)
+BOUND_DT = 5e-3  # the bound's discretisation: it may exceed the continuous bound by ~dt
+
+
+@pytest.fixture(scope="module")
+def designs():
+    return {(s, v): design_at(PAPER, v, structure=s) for s in ("p", "p-yawrate")
+            for v in SPEEDS}
+
+
+@pytest.fixture(scope="module")
+def bounds():
+    return {v: setup_time_optimal_bound(PAPER, v) for v in SPEEDS}
+
+
+def _rerun(d):
+    """The design's gains on the single-scenario engine, independently of the search."""
+    ctrl = CascadedP(kp=d.kp, inner_gain=d.inner_gain, yaw_rate_gain=d.yaw_rate_gain)
+    r = simulate(Scenario(setup=PAPER, speed=d.speed, controller=ctrl,
+                          reference=Reference.step(20 * DEG), duration=5.0, step=1e-3))
+    return step_metrics(r)
+
+
+@pytest.mark.parametrize("structure", ["p", "p-yawrate"])
+@pytest.mark.parametrize("speed", SPEEDS)
+def test_designs_meet_their_spec_in_simulation(designs, structure, speed):
+    d = designs[(structure, speed)]
+    m = _rerun(d)
+    assert d.meets_spec and m.stable and m.settled
+    assert m.overshoot_percent <= 2.0 + 1e-9
+    assert m.settling_time == pytest.approx(d.settling_time, abs=1e-9)
+    # nothing beats the bound (beyond its own resolution)
+    assert d.settling_time >= d.time_optimal_bound - BOUND_DT
+
+
+@pytest.mark.parametrize("speed", SPEEDS)
+def test_p_yawrate_design_is_within_15_percent_of_the_time_optimal_bound(designs, speed):
+    d = designs[("p-yawrate", speed)]
+    assert d.overshoot_percent <= 2.0
+    assert d.bound_ratio <= 1.15
+
+
+def test_yaw_rate_feedback_is_never_slower_than_p(designs):
+    # P is the special case K_r = 0 of P + yaw rate, whose search box contains it
+    # (lead time 0), so its best settling time cannot be worse beyond the grid resolution
+    for v in SPEEDS:
+        assert designs[("p-yawrate", v)].settling_time <= designs[("p", v)].settling_time + 0.02
+
+
+@settings(max_examples=25)
+@given(speed=st.sampled_from(SPEEDS), log_kp=st.floats(-2.0, 2.0),
+       lead=st.floats(0.0, 1.5), log_ka=st.floats(-0.5, 1.9))
+def test_no_simulated_controller_beats_the_bound(bounds, speed, log_kp, lead, log_ka):
+    kp = 10.0**log_kp
+    res = simulate_batch(LoopParams.from_setup(PAPER, np.array([speed])), kp=kp,
+                         yaw_rate_gain=kp * lead, inner_gain=10.0**log_ka)
+    m = res.metrics
+    if m["settled"][0] and m["stable"][0]:
+        assert m["settling_time"][0] >= bounds[speed].time - BOUND_DT
+
+
+def test_random_gain_batch_never_beats_the_bound(bounds):
+    rng = np.random.default_rng(7)
+    n = 3000
+    v = rng.choice(SPEEDS, n)
+    kp = 10.0 ** rng.uniform(-2, 2, n)
+    res = simulate_batch(LoopParams.from_setup(PAPER, v), kp=kp,
+                         yaw_rate_gain=kp * rng.uniform(0, 1.5, n),
+                         inner_gain=10.0 ** rng.uniform(-0.5, 1.9, n))
+    m = res.metrics
+    ok = m["settled"] & m["stable"]
+    assert ok.sum() > 100  # the test says something
+    b = np.array([bounds[x].time for x in v])
+    assert np.all(m["settling_time"][ok] >= b[ok] - BOUND_DT)
+
+
+@pytest.fixture(scope="module")
+def robust_designs():
+    return {v: design_at(PAPER, v, structure="p-yawrate", robust=True,
+                         robust_cases=Cases(samples=100)) for v in SPEEDS}
+
+
+@pytest.mark.parametrize("speed", SPEEDS)
+def test_robust_design_keeps_every_case_stable_and_within_5_percent(robust_designs, speed):
+    d = robust_designs[speed]
+    r = d.robust
+    assert r.cases == 1 + 16 + 100
+    assert r.share_stable == 1.0
+    assert r.worst_overshoot_percent <= 5.0
+    assert math.isfinite(r.worst_settling_time)
+    # an independent check of one corner: front stiffness +30 %, rear −30 %, mass and inertia +10 %
+    b = PAPER.bicycle()
+    p = LoopParams.from_setup(PAPER, np.array([speed]),
+                              cornering_stiffness_front_axle=b.cornering_stiffness_front_axle * 1.3,
+                              cornering_stiffness_rear_axle=b.cornering_stiffness_rear_axle * 0.7,
+                              mass=b.mass * 1.1, yaw_inertia=b.yaw_inertia * 1.1)
+    one = simulate_batch(p, kp=d.kp, yaw_rate_gain=d.yaw_rate_gain, inner_gain=d.inner_gain)
+    assert one.metrics["stable"][0]
+    assert one.metrics["overshoot_percent"][0] <= r.worst_overshoot_percent + 1e-9
+
+
+def test_robust_summary_is_deterministic_and_seeded():
+    kw = dict(kp=0.9, yaw_rate_gain=0.2, inner_gain=1.6345, spec=DesignSpec())
+    from headingctl.design import evaluate
+
+    a = evaluate(PAPER, 10.0, cases=Cases(samples=20, seed=3), **kw)
+    b = evaluate(PAPER, 10.0, cases=Cases(samples=20, seed=3), **kw)
+    c = evaluate(PAPER, 10.0, cases=Cases(samples=20, seed=4), **kw)
+    assert a == b
+    assert a.cases == c.cases == 37
+    assert Cases(samples=20, seed=3).factors().tolist() != Cases(samples=20, seed=4).factors(
+    ).tolist()
+
+
+def test_cases_cover_the_corners_and_stay_in_the_box():
+    f = Cases(samples=500).factors()
+    r = Cases().half_widths
+    assert np.all(np.abs(f - 1.0) <= r + 1e-15)
+    assert np.allclose(f[0], 1.0)
+    corners = {tuple(np.sign(x - 1.0)) for x in f[1:17]}
+    assert len(corners) == 16
+
+
+def test_robust_design_says_plainly_when_no_gain_meets_the_spec():
+    # ±90 % stiffness at 20 m/s: some corners are far above their critical speed (rear
+    # stiffness ×0.1), where no P gain holds the heading
+    d = design_at(PAPER, 20.0, structure="p", robust=True,
+                  spec=DesignSpec(overshoot_percent=0.5),
+                  robust_cases=Cases(samples=8, front_stiffness=0.9, rear_stiffness=0.9))
+    assert not d.meets_spec
+    assert d.robust.share_meeting_spec < 1.0
+    assert "no p gains meet the 0.5 % overshoot spec" in d.note
+
+
+def test_schedule_round_trips_and_interpolates(tmp_path):
+    sched, ds = build_schedule(PAPER, [4.0, 10.0, 20.0], structure="p-yawrate")
+    path = sched.save(tmp_path / "s.toml")
+    back = load_schedule(path)
+    np.testing.assert_array_equal(back.speeds, sched.speeds)
+    np.testing.assert_array_equal(back.kp, sched.kp)
+    np.testing.assert_array_equal(back.yaw_rate_gain, sched.yaw_rate_gain)
+    assert back.inner_gain == sched.inner_gain
+    for d in ds:  # at the nodes the schedule gives the designs' gains
+        kp, kr = back.gains_at(d.speed)
+        assert kp == pytest.approx(d.kp, rel=1e-12) and kr == pytest.approx(d.yaw_rate_gain,
+                                                                            abs=1e-12)
+    kp7, _ = back.gains_at(7.0)  # log-linear between nodes
+    assert min(ds[0].kp, ds[1].kp) <= kp7 <= max(ds[0].kp, ds[1].kp)
+    with pytest.raises(ParameterError, match="range"):
+        back.gains_at(25.0)
+    with pytest.raises(ParameterError, match="does not exist"):
+        sched.save(path)
+
+
+def test_schedule_warns_at_or_above_the_critical_speed():
+    from headingctl.errors import CriticalSpeedWarning
+
+    with pytest.warns(CriticalSpeedWarning, match="critical speed"):
+        build_schedule(PAPER, [20.0, 28.0], structure="p-yawrate",
+                       spec=DesignSpec(duration=3.0))
+
+
+def test_schedule_validates_its_points():
+    with pytest.raises(ParameterError, match="increasing"):
+        GainSchedule(speeds=np.array([4.0, 2.0]), kp=np.array([1.0, 1.0]),
+                     yaw_rate_gain=np.zeros(2), inner_gain=1.0, structure="p",
+                     meets_spec=np.ones(2, bool), settling_time=np.zeros(2),
+                     time_optimal_bound=np.zeros(2), overshoot_percent=np.zeros(2),
+                     critical_speed=None, info={})
+
+
+def test_bad_design_input_names_the_field():
+    with pytest.raises(ParameterError, match="structure"):
+        design_at(PAPER, 10.0, structure="pid")
+    with pytest.raises(ParameterError, match="overshoot_percent"):
+        DesignSpec(overshoot_percent=-1.0)
+    with pytest.raises(ParameterError, match="speed"):
+        design_at(PAPER, -3.0)
+
+
+# --- CLI -------------------------------------------------------------------------------
+
+JSON_KEYS = {"speed", "kp", "yaw_rate_gain", "inner_gain", "settling_time", "overshoot_percent",
+             "peak_steering_angle", "peak_steering_rate", "time_optimal_bound", "bound_ratio",
+             "robust"}
+
+
+def test_cli_design_json_has_the_documented_keys(capsys):
+    assert main(["design", "--speeds", "4", "10", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert [d["speed"] for d in doc["designs"]] == [4.0, 10.0]
+    for d in doc["designs"]:
+        assert JSON_KEYS <= set(d)
+        assert set(d["robust"]) >= {"worst_settling_time", "worst_overshoot_percent",
+                                    "share_meeting_spec"}
+        assert d["overshoot_percent"] <= 2.0
+    assert doc["inputs"]["version"]
+
+
+def test_cli_design_out_writes_the_page_and_refuses_to_overwrite(tmp_path, capsys):
+    out = tmp_path / "d"
+    assert main(["design", "--speeds", "10", "--structure", "p", "--out", str(out)]) == 0
+    names = {p.name for p in out.iterdir()}
+    assert {"design.html", "designs.json", "responses.png", "poles_vs_speed.png",
+            "root_locus_10mps.png", "bode_10mps.png"} <= names
+    html = (out / "design.html").read_text()
+    assert "time-optimal bound" in html and "data:image/png;base64" in html
+    capsys.readouterr()
+    assert main(["design", "--speeds", "10", "--out", str(out)]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+
+
+def test_cli_schedule_then_simulate_with_it(tmp_path, capsys):
+    out = tmp_path / "s.toml"
+    assert main(["schedule", "--speed-range", "4:12", "--points", "3", "--out", str(out)]) == 0
+    sched = load_schedule(out)
+    capsys.readouterr()
+    assert main(["simulate", "--speed", "8", "--schedule", str(out), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    kp, kr = sched.gains_at(8.0)
+    assert doc["inputs"]["controller"]["kp"] == pytest.approx(kp)
+    assert doc["inputs"]["controller"]["yaw_rate_gain"] == pytest.approx(kr)
+    assert main(["simulate", "--speed", "30", "--schedule", str(out)]) == 2
+    assert "range" in capsys.readouterr().err
+    assert main(["simulate", "--speed", "8", "--schedule", str(out), "--kp", "1"]) == 2
+    assert main(["schedule", "--speed-range", "4:12", "--points", "3", "--out", str(out)]) == 2
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["schedule", "--speed-range", "25:2"], "LOW < HIGH"),
+    (["schedule", "--speed-range", "abc"], "LOW:HIGH"),
+    (["schedule", "--points", "1"], "--points"),
+    (["design", "--speeds", "10", "--overshoot", "-2"], "overshoot_percent"),
+    (["design", "--speeds", "10", "--inner-gain", "500"], "stable range"),
+    (["design", "--speeds", "10", "--inner-damping", "0.7", "--inner-gain", "2"], "at most one"),
+    (["simulate", "--speed", "10"], "--kp"),
+])
+def test_cli_bad_input_is_one_line(argv, needle, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and "Traceback" not in err and len(err.splitlines()) == 1
