@@ -222,9 +222,9 @@ def test_cli_design_json_has_the_documented_keys(capsys):
     doc = json.loads(capsys.readouterr().out)
     assert [d["speed"] for d in doc["designs"]] == [4.0, 10.0]
     for d in doc["designs"]:
-        assert JSON_KEYS <= set(d)
-        assert set(d["robust"]) >= {"worst_settling_time", "worst_overshoot_percent",
-                                    "share_meeting_spec"}
+        assert set(d) >= JSON_KEYS
+        assert {"worst_settling_time", "worst_overshoot_percent",
+                "share_meeting_spec"} <= set(d["robust"])
         assert d["overshoot_percent"] <= 2.0
     assert doc["inputs"]["version"]
 

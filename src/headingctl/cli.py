@@ -652,7 +652,8 @@ def design_cmd(
     for d in designs:
         r = d.robust
         typer.echo(f"{d.speed:6.3g} {d.kp:8.4g} {d.yaw_rate_gain:7.3g}"
-                   f" {_g(d.settling_time, '7.3f')} {_g(d.overshoot_percent, '6.2f')} {_g(_deg(d.peak_steering_angle), '8.2f')}"
+                   f" {_g(d.settling_time, '7.3f')} {_g(d.overshoot_percent, '6.2f')}"
+                   f" {_g(_deg(d.peak_steering_angle), '8.2f')}"
                    f" {_g(_deg(d.peak_steering_rate), '10.2f')} {d.time_optimal_bound:8.3f}"
                    f" {_g(d.bound_ratio, '6.3f')}"
                    + (f" {_g(_fin(r.worst_settling_time), '8.3f')}"
