@@ -1,0 +1,653 @@
+"""The time-optimal settling bound: how fast could *any* controller settle a heading step?
+
+Given the plant (dynamic or kinematic bicycle model), the steering actuator's
+rate limit ρ and angle limit δ_max, the bound is the shortest time after which
+the heading can stay inside Δθ ± band·|Δθ| until the end of a finite horizon,
+starting at rest. No controller, however clever, settles faster in a
+simulation of the same plant, limits and horizon (up to the sampling effects
+listed in :func:`time_optimal_bound`), which makes the bound a yardstick for
+the controllers of :mod:`headingctl.control`.
+
+Method
+------
+The plant is driven by the steering *rate* u = δ̇ (the actuator limits bind on
+δ̇ and δ, so δ becomes a state) and discretised by zero-order hold with step
+dt: augmented state (v_y, r, θ, δ) for the dynamic plant, (θ, δ) for the
+kinematic one (θ̇ = V/l · δ). From rest, every sampled state is a linear map
+of the rate samples, x_k = Σ_{j<k} h_{k-1-j} u_j with the Markov parameters
+h_m = Φ^m Γ (the discrete impulse response), so heading and steering angle
+are lower-triangular Toeplitz maps of u ("condensed" form: no state
+variables). Whether the heading can be inside the band from sample N on is a
+linear feasibility programme in u (HiGHS through :func:`scipy.optimize.linprog`);
+feasibility is monotone in N, so the smallest feasible N is found by a
+galloping search and bisection, and T = N·dt.
+
+Speed
+-----
+A condensed programme over the whole horizon (1000 rates for 5 s at 5 ms) has
+dense band rows over the whole horizon and takes 1-2 s to solve; a dozen of
+them would take far too long. Each candidate N is therefore decided on a
+window [0, K] a little past N, by two programmes that bracket the
+full-horizon one:
+
+* a *relaxation* — the band is imposed on samples N..K only and nothing is
+  asked after K. If it is infeasible, so is the full problem;
+* a *restriction* — in addition the plant must be at rest at K (δ = 0, and
+  v_y = r = 0 for the dynamic plant) and the rate is zero afterwards; the
+  heading then stays where it is, so a solution is a full-horizon solution.
+
+One of the two settles the question unless the window is too short, in
+which case it is doubled, up to the full horizon where the exact programme
+is solved. The result is the exact discrete optimum, not an approximation.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.linalg import expm, toeplitz
+from scipy.optimize import linprog
+
+from ..errors import ParameterError
+from ..models.bicycle import MAX_SPEED, critical_speed, dynamic_matrices, warn_if_critical
+from ..params import AGREEMENT_RTOL, BicycleParams, Setup, check_number
+from ..units import DEG
+
+__all__ = [
+    "MAX_SAMPLES",
+    "PLANTS",
+    "TERMINALS",
+    "TimeOptimalBound",
+    "setup_time_optimal_bound",
+    "time_optimal_bound",
+]
+
+#: Plant models the bound can be computed for.
+PLANTS: tuple[str, ...] = ("dynamic", "kinematic")
+#: Terminal conditions (see :func:`time_optimal_bound`).
+TERMINALS: tuple[str, ...] = ("free", "rest")
+
+#: Largest number of samples horizon/dt: the band rows of the programme are dense,
+#: so memory and solve time grow with the square of the window.
+MAX_SAMPLES = 4000
+#: Largest steering-rate limit accepted, rad/s (far beyond any steering actuator).
+MAX_STEERING_RATE = 100.0
+#: Largest horizon accepted, s.
+MAX_HORIZON = 600.0
+
+#: Primal feasibility tolerance of the programmes, in the scaled units they are posed in
+#: (heading over |Δθ|, angle over δ_max, rate over ρ): ``band=0`` is an equality to about
+#: a nanoradian (HiGHS accepts no less than 1e-10).
+LP_TOLERANCE = 1e-9
+#: Largest growth of an unstable open-loop mode over the horizon the programmes are posed
+#: with (above an oversteering vehicle's critical speed): beyond it the impulse response
+#: spans too many orders of magnitude for a double-precision LP (HiGHS fails near 1e16).
+MAX_GROWTH = 1e12
+#: (linprog method, presolve, feasibility tolerance) tried in turn on a programme until one
+#: gives a verdict. HiGHS's presolve can stop without one (status 4, "numerical
+#: difficulties"), and the same programme without presolve then decides it; a programme
+#: feasible only to within about the tolerance (seen with band = 0) is decided at 1e-8.
+LP_METHODS = (("highs", True, LP_TOLERANCE), ("highs", False, LP_TOLERANCE),
+              ("highs-ipm", False, LP_TOLERANCE), ("highs", True, 10 * LP_TOLERANCE))
+#: Slack, as a fraction of |Δθ|, with which a returned sample counts as in the band
+#: (the loosest LP tolerance, twice — row and slack — plus rounding in re-simulating).
+BAND_SLACK = 5e-8
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TimeOptimalBound:
+    """The time-optimal settling bound and one trajectory that attains it.
+
+    Attributes
+    ----------
+    time : float [s]
+        N·dt, the first sample time from which the heading can stay in the
+        band until the end of the horizon; ``inf`` when the step cannot be
+        reached (and held) within the horizon.
+    feasible : bool
+        Whether the step can be settled within the horizon at all.
+    dt : float [s]
+        Sample time of the discretisation (the resolution of ``time``).
+    horizon : float [s]
+        Horizon actually used, N_h·dt (the requested one rounded down to a
+        whole number of samples).
+    band : float [-]
+        Settling band as a fraction of |step|.
+    step : float [rad]
+        Heading step Δθ; positive is a left (counter-clockwise) turn, as δ > 0
+        steers left in :mod:`headingctl.models.bicycle`.
+    steering_rate_limit : float [rad/s]
+        ρ, the bound on |δ̇|.
+    steering_limit : float [rad]
+        δ_max, the bound on |δ|.
+    t : ndarray [s], shape (N_h + 1,)
+        Sample times of the extremal trajectory (empty if infeasible).
+    heading : ndarray [rad], shape (N_h + 1,)
+        θ_k of the extremal trajectory; it enters the band at ``time`` and
+        stays in it (at the samples).
+    steering_angle : ndarray [rad], shape (N_h + 1,)
+        δ_k.
+    steering_rate : ndarray [rad/s], shape (N_h,)
+        u_k = δ̇ on [t_k, t_{k+1}), piecewise constant.
+    plant : str
+        ``"dynamic"`` or ``"kinematic"``.
+    terminal : str
+        ``"free"`` or ``"rest"``.
+    speed : float [m/s]
+        Longitudinal speed.
+    """
+
+    time: float
+    feasible: bool
+    dt: float
+    horizon: float
+    band: float
+    step: float
+    steering_rate_limit: float
+    steering_limit: float
+    t: np.ndarray = field(repr=False, compare=False)
+    heading: np.ndarray = field(repr=False, compare=False)
+    steering_angle: np.ndarray = field(repr=False, compare=False)
+    steering_rate: np.ndarray = field(repr=False, compare=False)
+    plant: str = "dynamic"
+    terminal: str = "free"
+    speed: float = math.nan
+
+    @property
+    def samples(self) -> int | None:
+        """N, the bound in samples (``None`` if infeasible)."""
+        return round(self.time / self.dt) if self.feasible else None
+
+
+# ---------------------------------------------------------------------------
+# validation
+
+
+def _range(unit: str, **bounds: float) -> dict[str, Any]:
+    meta: dict[str, Any] = {"unit": unit, "gt": None, "ge": None, "lt": None, "le": None,
+                            "scale": 1.0}
+    meta.update(bounds)
+    return meta
+
+
+def _check_choice(name: str, value: Any, choices: tuple[str, ...]) -> None:
+    if not isinstance(value, str) or value not in choices:
+        raise ParameterError(name, value, f"one of {choices}")
+
+
+def _validate(bicycle: Any, speed: Any, step: Any, rate: Any, angle: Any, plant: Any,
+              wheelbase: Any, band: Any, horizon: Any, dt: Any, terminal: Any) -> float:
+    """Check every argument of :func:`time_optimal_bound`; return the wheelbase to use, m."""
+    _check_choice("plant", plant, PLANTS)
+    _check_choice("terminal", terminal, TERMINALS)
+    if bicycle is not None and not isinstance(bicycle, BicycleParams):
+        raise ParameterError("bicycle", bicycle, "a BicycleParams or None")
+    if plant == "dynamic" and bicycle is None:
+        raise ParameterError("bicycle", None, 'a BicycleParams for plant "dynamic"')
+    check_number("speed", speed, _range("m/s", gt=0, le=MAX_SPEED))
+    if isinstance(step, bool) or not isinstance(step, int | float) or not math.isfinite(step) \
+            or not 0 < abs(step) <= math.pi:
+        raise ParameterError("step", step, "a finite non-zero angle with |step| <= π rad")
+    check_number("steering_rate_limit", rate, _range("rad/s", gt=0, le=MAX_STEERING_RATE))
+    check_number("steering_limit", angle, _range("rad", gt=0, lt=math.pi / 2))
+    check_number("band", band, _range("-", ge=0, lt=1))
+    check_number("horizon", horizon, _range("s", gt=0, le=MAX_HORIZON))
+    check_number("dt", dt, _range("s", gt=0, lt=horizon))
+    if math.floor(horizon / dt + 1e-9) > MAX_SAMPLES:
+        raise ParameterError("dt", dt, f"a finite number in [{horizon / MAX_SAMPLES:g}, "
+                             f"{horizon:g}) s: at most {MAX_SAMPLES} samples in the horizon")
+    if wheelbase is not None:
+        check_number("wheelbase", wheelbase, _range("m", gt=0, le=100))
+    if bicycle is not None:
+        if wheelbase is not None and abs(wheelbase - bicycle.wheelbase) \
+                > AGREEMENT_RTOL * bicycle.wheelbase:
+            raise ParameterError("wheelbase", wheelbase, f"None or the bicycle's lf + lr = "
+                                 f"{bicycle.wheelbase:g} m (within {AGREEMENT_RTOL:.1%})")
+        return float(bicycle.wheelbase if wheelbase is None else wheelbase)
+    if wheelbase is None:
+        raise ParameterError("wheelbase", None,
+                             'a finite number > 0 m for plant "kinematic" without a bicycle')
+    return float(wheelbase)
+
+
+# ---------------------------------------------------------------------------
+# the discretised plant and its programmes
+
+
+def _kinematic_estimate(wheelbase: float, speed: float, step: float, rate: float, angle: float,
+                       band: float) -> float:
+    """Continuous-time optimum for the kinematic plant, s (used as the search's first guess).
+
+    With a = V ρ / l the heading is a double integrator, |θ̈| ≤ a, with also
+    |θ̇| ≤ V δ_max / l. To be in the band from t₁ on, the heading must be at
+    least L = (1 − band)|Δθ| at t₁ and able to stop by H = (1 + band)|Δθ|;
+    the fastest way is to go all out for a rest-to-rest move to H (a triangle
+    in δ, or a trapezoid when δ_max binds) and t₁ is when it passes L on the
+    way in. ``band = 0`` gives 2 sqrt(|Δθ| l / (V ρ)) (triangle) or
+    |Δθ| l / (V δ_max) + δ_max / ρ (trapezoid).
+    """
+    a = speed * rate / wheelbase  # rad/s², largest heading acceleration
+    lo, hi = (1.0 - band) * abs(step), (1.0 + band) * abs(step)
+    if rate * math.sqrt(hi / a) <= angle:  # triangle: peak δ = ρ T/2 = ρ sqrt(H/a) within δ_max
+        return 2.0 * math.sqrt(hi / a) - math.sqrt(2.0 * (hi - lo) / a)
+    ramp = angle / rate  # s, to reach δ_max at the full rate
+    total = hi * wheelbase / (speed * angle) + ramp
+    braking = speed * angle * ramp / (2.0 * wheelbase)  # heading covered while braking, rad
+    if hi - lo <= braking:
+        return total - math.sqrt(2.0 * (hi - lo) / a)
+    return total - ramp - (hi - lo - braking) * wheelbase / (speed * angle)
+
+
+def _dynamic_estimate(A: np.ndarray, B: np.ndarray, wheelbase: float, speed: float, step: float,
+                      rate: float, angle: float, band: float) -> float:
+    """First guess for the dynamic plant, s: the kinematic optimum with its yaw gain and lag.
+
+    For manoeuvres slow against the tires, r(s)/δ(s) ≈ G(0) e^{−τ s}: the steady
+    yaw-rate gain G(0) = −C A⁻¹ B (V / l_eff with l_eff = l + K V², K the
+    understeer gradient) and the lag τ = −G'(0)/G(0) = −C A⁻² B / (C A⁻¹ B).
+    So the kinematic optimum on the wheelbase l_eff, delayed by τ. Falls back
+    to the kinematic one where that is meaningless (unstable plant).
+    """
+    kin = _kinematic_estimate(wheelbase, speed, step, rate, angle, band)
+    try:
+        x1 = np.linalg.solve(A, B[:, 0])
+        g0, g1 = -x1[1], -np.linalg.solve(A, x1)[1]  # −C A⁻¹ B, −C A⁻² B with C = [0, 1]
+    except np.linalg.LinAlgError:  # pragma: no cover - singular A: exactly at V_crit
+        return kin
+    if not (np.isfinite(g0) and g0 > 0 and np.all(np.linalg.eigvals(A).real < 0)):
+        return kin
+    lag = max(0.0, -g1 / g0)
+    return _kinematic_estimate(speed / g0, speed, step, rate, angle, band) + lag
+
+
+class _Problem:
+    """The discretised plant from rest and the feasibility programmes on it.
+
+    Everything is posed for a positive step Δθ = |step| (the plant and the
+    limits are symmetric) in scaled units: the rate as v = u/ρ ∈ [−1, 1],
+    the heading over Δθ, the angle over δ_max.
+    """
+
+    def __init__(self, A: np.ndarray, B: np.ndarray, *, theta: int, delta: int,
+                 rest: tuple[int, ...], dt: float, samples: int, step: float, band: float,
+                 rate: float, angle: float, terminal: str) -> None:
+        n = A.shape[0]
+        big = np.zeros((n + 1, n + 1))
+        big[:n, :n], big[:n, n] = A, B
+        E = expm(big * dt)  # Van Loan: [[Φ, Γ], [0, 1]] = exp([[A, B], [0, 0]] dt)
+        self.Phi, self.Gamma = E[:n, :n], E[:n, n]
+        h = np.empty((samples, n))  # Markov parameters h_m = Φ^m Γ: x_k = Σ_{j<k} h_{k-1-j} u_j
+        x = self.Gamma.copy()
+        for m in range(samples):
+            h[m] = x
+            x = self.Phi @ x
+        self.h = h * rate  # per unit of v = u/ρ
+        self.theta, self.delta, self.rest = theta, delta, rest
+        self.dt, self.samples, self.step, self.band = dt, samples, step, band
+        self.rate, self.angle, self.terminal = rate, angle, terminal
+        # |δ_k| ≤ ρ k dt, so the angle limit can bind only from this sample on
+        self.first_angle_row = math.floor(angle / (rate * dt) * (1.0 + 1e-12)) + 1
+
+    # -- maps -------------------------------------------------------------------------
+
+    def _rows(self, state: int, first: int, last: int, width: int) -> np.ndarray:
+        """Rows mapping v_0..v_{width-1} to x_k[state], k = first..last (lower-triangular Toeplitz)."""
+        hs = self.h[:, state]
+        col = hs[first - 1:last]
+        row = np.zeros(width)
+        row[:first] = hs[first - 1::-1]
+        return toeplitz(col, row)
+
+    def simulate(self, v: np.ndarray) -> np.ndarray:
+        """States x_0..x_{N_h} for rates ρ v (ZOH recursion, not the Toeplitz maps)."""
+        X = np.zeros((v.size + 1, self.Phi.shape[0]))
+        g = self.Gamma * self.rate
+        for k, vk in enumerate(v):
+            X[k + 1] = self.Phi @ X[k] + g * vk
+        return X
+
+    def entry(self, v: np.ndarray) -> int:
+        """First sample from which the re-simulated heading stays in the band."""
+        err = np.abs(self.simulate(v)[:, self.theta] / self.step - 1.0)
+        outside = np.flatnonzero(err > self.band + BAND_SLACK)
+        return int(outside[-1]) + 1 if outside.size else 0
+
+    # -- programmes -------------------------------------------------------------------
+
+    def solve(self, N: int, K: int, *, end: str = "none") -> np.ndarray | None:
+        """Rates v_0..v_{N_h-1} with the heading in the band on samples N..K.
+
+        ``end`` asks in addition, at sample K: ``"none"`` nothing (the rates
+        after K are then zero, and meaningless); ``"rest"`` the plant at rest
+        (δ = 0, v_y = r = 0), the rates after K zero, so it stays there;
+        ``"periodic"`` x_K = x_{K−2} (K ≥ N + 1), the last two rates repeated
+        after K, so the states, and the heading in the band, repeat with
+        period 2. Returns ``None`` if the programme is infeasible. The
+        objective is zero: only feasibility is asked, and any witness will do.
+        """
+        # Variables: v_0..v_{K-1}; a slack s_k per band row (G v − s = 0, lo ≤ s ≤ hi: the
+        # ranged rows linprog lacks, at half the rows of writing both sides in A_ub); and
+        # d_k = δ_k/δ_max for the samples where the angle limit can bind.
+        n_s = K - N + 1
+        k0 = self.first_angle_row
+        n_d = max(0, K - k0 + 1)
+        blocks = [[sp.csr_array(self._rows(self.theta, N, K, K) / self.step),
+                   -sp.eye_array(n_s, format="csr"), None]]
+        if n_d:
+            # δ_k = dt Σ_{j<k} u_j is the lower-triangular cumulative sum of the rates; it is
+            # written in its factored form d_k0 = c Σ_{j<k0} v_j, d_k = d_{k-1} + c v_{k-1}
+            # (c = ρ dt/δ_max), which keeps the rows sparse instead of K²/2 entries.
+            c = self.rate * self.dt / self.angle
+            r = np.concatenate([np.zeros(k0, int), np.arange(1, n_d)])
+            j = np.concatenate([np.arange(k0), np.arange(k0, K)])
+            Gd = sp.csr_array((np.full(r.size, -c), (r, j)), shape=(n_d, K))
+            D = sp.eye_array(n_d, format="csr") - sp.eye_array(n_d, k=-1, format="csr")
+            blocks.append([Gd, None, D])
+        if end != "none":
+            R = self.h[K - 1::-1].T.copy()  # x_K per unit of v
+            if end == "rest":
+                R = R[list(self.rest)]
+            else:  # x_K − x_{K-2}
+                R[:, :K - 2] -= self.h[K - 3::-1].T
+            R /= np.abs(R).max(axis=1, keepdims=True)
+            blocks.append([sp.csr_array(R), None, None])
+        A_eq = sp.block_array(blocks, format="csc")  # a column of None blocks only is dropped
+        bounds = np.empty((K + n_s + n_d, 2))
+        bounds[:K] = (-1.0, 1.0)
+        bounds[K:K + n_s] = (1.0 - self.band, 1.0 + self.band)
+        bounds[K + n_s:] = (-1.0, 1.0)
+        return self._feasible(A_eq, bounds, K, periodic=end == "periodic")
+
+    def _feasible(self, A_eq: Any, bounds: np.ndarray, K: int, *, periodic: bool
+                  ) -> np.ndarray | None:
+        """Solve the feasibility LP; the first K variables are v. ``None`` if infeasible."""
+        for method, presolve, tol in LP_METHODS:
+            res = linprog(np.zeros(bounds.shape[0]), A_eq=A_eq, b_eq=np.zeros(A_eq.shape[0]),
+                          bounds=bounds, method=method,
+                          options={"primal_feasibility_tolerance": tol, "presolve": presolve})
+            if res.status == 2:
+                return None
+            if res.status == 0:
+                v = np.zeros(self.samples)
+                v[:K] = np.clip(res.x[:K], -1.0, 1.0)
+                if periodic:
+                    v[K:] = np.resize(v[K - 2:K], self.samples - K)
+                return v
+        raise RuntimeError(  # pragma: no cover - not a user error
+            f"time-optimal bound: the LP solver failed ({res.message})")
+
+
+class _Search:
+    """Smallest feasible entry sample N by galloping search and bisection."""
+
+    def __init__(self, prob: _Problem, window: int) -> None:
+        self.prob, self.window = prob, window
+
+    def check(self, N: int, *, likely: bool) -> np.ndarray | None:
+        """Decide whether the heading can be in band from sample N to the end; a witness if so.
+
+        ``likely`` orders the two window programmes so that the expected answer
+        comes from the first one.
+        """
+        p, Nh = self.prob, self.prob.samples
+        # "free": a periodic end (rest two samples before K is one) also admits holding the
+        # heading by alternating the rate, which the sampled plant allows with band = 0
+        restriction = "rest" if p.terminal == "rest" else "periodic"
+        while True:
+            K = min(N + self.window, Nh)
+            if K == Nh:  # the window is the horizon: the exact programme
+                return p.solve(N, Nh, end="rest" if p.terminal == "rest" else "none")
+            order = ("restrict", "relax") if likely else ("relax", "restrict")
+            for kind in order:
+                if kind == "restrict":
+                    v = p.solve(N, K, end=restriction)
+                    # the witness is extended past K by holding the end condition, which the
+                    # LP meets to its tolerance only; re-simulated, it must still be in band
+                    if v is not None and p.entry(v) <= N:
+                        return v
+                elif p.solve(N, K) is None:
+                    return None
+            # undecided: the window was too short for the plant to come to rest; the next
+            # probes, at nearby N, will need at least as long a one
+            self.window *= 2
+
+    def run(self, guess: int) -> tuple[int, np.ndarray] | None:
+        """(N, witness rates) for the smallest feasible N, or ``None`` if none is feasible."""
+        p, Nh = self.prob, self.prob.samples
+        # invariant: every N <= lo is infeasible, hi is feasible (hi = Nh + 1: none known yet).
+        # Sample 0 is the start at rest, outside any band narrower than the step.
+        lo, hi, best = 0, Nh + 1, None
+        # a step that may be out of reach is settled at once by the last sample alone
+        # (a single band row, so a cheap programme), before the search proper
+        pending = [Nh, guess] if 2 * guess >= Nh else [guess]
+        found_lo = found_hi = False
+        last_ok, gap, probe = True, 1, guess
+        while hi - lo > 1:
+            probe = min(max(pending.pop(0) if pending else probe, lo + 1), hi - 1)
+            v = self.check(probe, likely=last_ok)  # expect what the previous probe gave
+            last_ok = v is not None
+            if v is not None:
+                entry = p.entry(v)
+                if entry > probe:  # pragma: no cover - a witness that is not one
+                    raise RuntimeError(
+                        f"time-optimal bound: the LP's witness for entry sample {probe} leaves "
+                        f"the band until sample {entry} when re-simulated (numerical trouble)")
+                hi, best, found_hi = max(lo + 1, entry), v, True
+            else:
+                lo, found_lo = probe, True
+            if found_lo and found_hi:
+                probe = (lo + hi) // 2
+            elif found_hi:  # gallop down
+                probe, gap = hi - gap, gap * 2
+            else:  # gallop up
+                probe, gap = lo + gap, gap * 2
+        return None if best is None else (hi, best)
+
+
+def _settling_window(prob: _Problem, A: np.ndarray | None, guess: int, band: float) -> int:
+    """First window, in samples: time to brake the steering inside the band plus tire settling."""
+    s = math.sqrt(4.0 * band)
+    share = min(2.0, 1.25 * s / max(2.0 * math.sqrt(1.0 + band) - s, 1e-9))
+    settle = 0.0
+    if A is not None:
+        decay = -np.linalg.eigvals(A).real.max()
+        settle = min(0.5, 1.0 / decay) if decay > 0 else 0.5
+    return max(4, math.ceil(share * guess) + math.ceil(settle / prob.dt) + 2)
+
+
+def time_optimal_bound(
+    bicycle: BicycleParams | None,
+    speed: float,
+    *,
+    step: float,
+    steering_rate_limit: float,
+    steering_limit: float,
+    plant: str = "dynamic",
+    wheelbase: float | None = None,
+    band: float = 0.02,
+    horizon: float = 5.0,
+    dt: float = 5e-3,
+    terminal: str = "free",
+) -> TimeOptimalBound:
+    """Shortest time in which any controller could settle a heading step.
+
+    Parameters
+    ----------
+    bicycle : BicycleParams or None
+        Required for ``plant="dynamic"``; for ``"kinematic"`` only its
+        wheelbase is used (as the default for ``wheelbase``).
+    speed : float [m/s]
+        Longitudinal speed V, in (0, 1000].
+    step : float [rad]
+        Heading step Δθ, 0 < |Δθ| ≤ π. A negative step (to the right) has
+        the mirrored answer: the plant and the limits are symmetric.
+    steering_rate_limit : float [rad/s]
+        ρ > 0: |δ̇| ≤ ρ (e.g. :attr:`Actuator.max_steering_rate`).
+    steering_limit : float [rad]
+        δ_max in (0, π/2): |δ| ≤ δ_max.
+    plant : {"dynamic", "kinematic"}
+        Dynamic bicycle model (states v_y, r; linear tires) or kinematic
+        θ̇ = V/l · δ.
+    wheelbase : float [m], optional
+        l for the kinematic plant; defaults to the bicycle's lf + lr. When
+        both are given they must agree.
+    band : float [-]
+        Settling band as a fraction of |Δθ|, in [0, 1). ``band=0`` asks for
+        the heading to be exactly Δθ from the bound on.
+    horizon : float [s]
+        The heading must stay in the band until the end of the horizon,
+        rounded down to a whole number N_h of samples.
+    dt : float [s]
+        Sample time, in (0, horizon), at most :data:`MAX_SAMPLES` samples.
+    terminal : {"free", "rest"}
+        ``"free"`` (default): nothing is asked of the final state. This is
+        the relaxation, so the bound is a lower bound on the settling time
+        of any controller in a simulation of the same horizon.
+        ``"rest"``: in addition the plant is at rest at the end of the
+        horizon (δ = 0, and v_y = r = 0 for the dynamic plant), as after a
+        completed manoeuvre; never shorter than ``"free"``. With
+        ``band=0`` on the kinematic plant, rest at the end is the same as
+        arriving at rest and holding: θ_{k+1} = θ_k forces δ_{k+1} = −δ_k
+        from the arrival on, so δ = 0 at the end means δ = 0 at arrival,
+        which gives the classical rest-to-rest closed forms (triangle
+        2 sqrt(|Δθ| l/(V ρ)), or the trapezoid |Δθ| l/(V δ_max) + δ_max/ρ when
+        the angle limit binds).
+
+    Returns
+    -------
+    TimeOptimalBound
+        ``time = N·dt`` with N the smallest feasible entry sample, and one
+        trajectory that attains it; ``time = inf`` and ``feasible=False``
+        (empty arrays) when the step cannot be settled within the horizon.
+
+    Raises
+    ------
+    ParameterError
+        For any argument out of its range (naming the argument, the value
+        and the valid range).
+
+    Notes
+    -----
+    *Sampling.* The zero-order hold restricts the rate to piecewise-constant
+    values on the dt grid, so the discrete bound can exceed the continuous
+    one (any measurable rate history) by about dt at most; and the band is
+    checked at the samples t_k = k dt only (between samples the heading of
+    the extremal trajectory may leave it by O(ρ V dt²/l)). The start, at
+    rest with θ = 0, is sample 0; the entry sample N ≥ 1.
+
+    *Relation to simulations.* A simulation of the same plant and limits
+    whose heading is in the band from time t_s to the end of the same
+    horizon, sampled on the same grid, has t_s ≥ time − dt (its first
+    in-band sample cannot precede N; :mod:`headingctl.analysis.metrics`
+    interpolates between the last outside and the first inside sample).
+
+    *Method.* See the module docstring: condensed feasibility LPs on
+    windows, bracketed by a relaxation and a restriction, galloping search
+    from the kinematic closed form and bisection on N. For the paper vehicle
+    a call takes of the order of 0.1-0.3 s.
+
+    Examples
+    --------
+    >>> b = time_optimal_bound(None, 10.0, step=0.2, steering_rate_limit=0.5,
+    ...                        steering_limit=1.5, plant="kinematic", wheelbase=2.5,
+    ...                        band=0.0, terminal="rest")
+    >>> round(b.time, 3), round(2 * (0.2 * 2.5 / (10.0 * 0.5)) ** 0.5, 3)
+    (0.635, 0.632)
+    """
+    l = _validate(bicycle, speed, step, steering_rate_limit, steering_limit, plant, wheelbase,
+                  band, horizon, dt, terminal)
+    speed, step, band, dt = float(speed), float(step), float(band), float(dt)
+    rate, angle = float(steering_rate_limit), float(steering_limit)
+    samples = math.floor(horizon / dt + 1e-9)
+    sign, size = (1.0 if step > 0 else -1.0), abs(step)
+
+    if plant == "dynamic":
+        assert bicycle is not None
+        A2, B2 = dynamic_matrices(bicycle, speed)
+        growth = float(np.linalg.eigvals(A2).real.max()) * samples * dt
+        if growth > math.log(MAX_GROWTH):
+            vc = critical_speed(bicycle)  # not None: only an oversteering vehicle is unstable
+            raise ParameterError(
+                "speed", speed,
+                f"a speed at which the open-loop yaw mode grows by at most {MAX_GROWTH:.0e} "
+                f"over the {samples * dt:g} s horizon (it grows by e^{growth:.3g}: above the "
+                f"critical speed {vc or math.nan:.3g} m/s the vehicle is unstable); shorten "
+                "the horizon",
+            )
+        warn_if_critical(bicycle, speed, stacklevel=3)
+        A = np.zeros((4, 4))  # states (v_y, r, θ, δ), input u = δ̇
+        A[:2, :2], A[:2, 3], A[2, 1] = A2, B2[:, 0], 1.0
+        B = np.array([0.0, 0.0, 0.0, 1.0])
+        idx: dict[str, Any] = {"theta": 2, "delta": 3, "rest": (0, 1, 3)}
+    else:
+        A2 = B2 = None
+        A = np.array([[0.0, speed / l], [0.0, 0.0]])  # states (θ, δ)
+        B = np.array([0.0, 1.0])
+        idx = {"theta": 0, "delta": 1, "rest": (1,)}
+    prob = _Problem(A, B, **idx, dt=dt, samples=samples, step=size, band=band, rate=rate,
+                    angle=angle, terminal=terminal)
+    if plant == "dynamic":
+        estimate = _dynamic_estimate(A2, B2, l, speed, size, rate, angle, band)
+    else:
+        estimate = _kinematic_estimate(l, speed, size, rate, angle, band)
+    guess = math.ceil(estimate / dt)
+    found = _Search(prob, _settling_window(prob, A2, guess, band)).run(guess)
+
+    common: dict[str, Any] = {
+        "dt": dt, "horizon": samples * dt, "band": band, "step": step,
+        "steering_rate_limit": rate, "steering_limit": angle, "plant": plant,
+        "terminal": terminal, "speed": speed,
+    }
+    if found is None:
+        empty = np.empty(0)
+        empty.flags.writeable = False
+        return TimeOptimalBound(time=math.inf, feasible=False, t=empty, heading=empty,
+                                steering_angle=empty, steering_rate=empty, **common)
+    N, v = found
+    X = prob.simulate(v)
+    arrays = {
+        "t": np.arange(samples + 1) * dt,
+        "heading": sign * X[:, prob.theta],
+        "steering_angle": sign * X[:, prob.delta],
+        "steering_rate": sign * rate * v,
+    }
+    for a in arrays.values():
+        a.flags.writeable = False
+    return TimeOptimalBound(time=N * dt, feasible=True, **arrays, **common)
+
+
+def setup_time_optimal_bound(
+    setup: Setup,
+    speed: float,
+    *,
+    step: float = 20.0 * DEG,
+    plant: str = "dynamic",
+    band: float = 0.02,
+    horizon: float = 5.0,
+    dt: float = 5e-3,
+    terminal: str = "free",
+) -> TimeOptimalBound:
+    """:func:`time_optimal_bound` for a set-up: its bicycle and its actuator's limits.
+
+    The rate limit is :attr:`Actuator.max_steering_rate` (the no-load
+    steering rate at the voltage limit), the angle limit
+    :attr:`Actuator.steering_limit` and the wheelbase the bicycle's lf + lr.
+
+    Examples
+    --------
+    >>> from headingctl.paper import paper_setup
+    >>> b = setup_time_optimal_bound(paper_setup(), 10.0)
+    >>> b.feasible, round(b.time, 3)
+    (True, 1.015)
+    """
+    if not isinstance(setup, Setup):
+        raise ParameterError("setup", setup, "a Setup")
+    a = setup.actuator
+    return time_optimal_bound(setup.bicycle(), speed, step=step,
+                              steering_rate_limit=a.max_steering_rate,
+                              steering_limit=a.steering_limit, plant=plant, band=band,
+                              horizon=horizon, dt=dt, terminal=terminal)
