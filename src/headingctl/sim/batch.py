@@ -17,6 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 from scipy.linalg import expm
 
@@ -106,7 +107,7 @@ def _run_fast(loop: Any, *, r0: float, h: float, npts: int, sign: float, scale: 
                      0.1, 0.9, 1.0 if is_step else 0.0])
     run_kernel(mod, red.mode_matrices(), red.W, np.ascontiguousarray(red.Cq),
                np.ascontiguousarray(red.limits), oc, od,
-               np.ascontiguousarray(1.0 / lay.gear_ratio), pars, acc)
+               np.ascontiguousarray(1.0 / lay.gear_ratio), pars, acc, numba.get_num_threads())
 
 
 def _finalize(acc: np.ndarray, *, h: float, nsteps: int, scale: float, band: float,

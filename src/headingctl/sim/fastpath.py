@@ -264,12 +264,15 @@ def _source(nx: int, K: int, idx: dict[str, int]) -> str:
     a("", 0)
     a("", 0)
     a("@nb.njit(parallel=True, cache=True)", 0)
-    a("def run(Mall, W, Cq, lim, oc, od, inv_n, pars, acc):", 0)
+    a("def run(Mall, W, Cq, lim, oc, od, inv_n, pars, acc, threads):", 0)
     a("S = W.shape[0]", 1)
     a(f"groups = (S + {L - 1}) // {L}", 1)
     a("nm = Mall.shape[1]", 1)
     a("J = int(pars[2])", 1)
-    a("for g in nb.prange(groups):", 1)
+    # one workspace per thread, reused by its groups: the ladders alone are ~150 kB, and
+    # allocating them per group costs page faults (and kernel locks) on every group
+    a("nth = max(1, min(threads, groups))", 1)
+    a("for t in nb.prange(nth):", 1)
     a(f"zbuf = np.zeros(({L}, {n}))", 2)
     a(f"lad = np.empty(({L}, nm, J + 1, {n}, {n}))", 2)
     a(f"ready = np.zeros(({L}, nm), dtype=np.bool_)", 2)
@@ -281,8 +284,10 @@ def _source(nx: int, K: int, idx: dict[str, int]) -> str:
     a(f"Cb = np.zeros(({K}, {K}, {L}))", 2)
     a(f"Lb = np.empty(({K}, {L}))", 2)
     a(f"Ob = np.empty(({n + K}, {L}))", 2)
-    a("_group(g, S, Mall, W, Cq, lim, oc, od, inv_n, pars, acc, zbuf, lad, ready, qbuf, ybuf,", 2)
-    a("       qtbuf, Pb, Wb, Cb, Lb, Ob)", 2)
+    a("for g in range(t, groups, nth):", 2)
+    a("ready[:, :] = False", 3)
+    a("_group(g, S, Mall, W, Cq, lim, oc, od, inv_n, pars, acc, zbuf, lad, ready, qbuf,", 3)
+    a("       ybuf, qtbuf, Pb, Wb, Cb, Lb, Ob)", 3)
     header = _HEADER.format(nx=nx, K=K, L=L)
     return header + "\n".join(lines) + "\n"
 
