@@ -47,8 +47,9 @@ def kinematic(speed, wheelbase, rate, step, *, angle=1.5, band=0.0, terminal="re
         move = triangle(speed, wheelbase, rate, far) \
             if triangle_peak(speed, wheelbase, rate, far) <= angle \
             else trapezoid(speed, wheelbase, rate, angle, far)
-        horizon = 1.3 * move + 0.5
-        dt = max(dt, horizon / 1500)  # keep the programme small; the tolerance follows dt
+        # short: band 0 is decided by full-horizon programmes (see time_optimal_bound)
+        dt = max(dt, (move + 0.25) / 1500)  # and small; the tolerances follow dt
+        horizon = move + 0.25 + 4 * dt
     return time_optimal_bound(None, speed, step=step, steering_rate_limit=rate,
                               steering_limit=angle, plant="kinematic", wheelbase=wheelbase,
                               band=band, horizon=horizon, dt=dt, terminal=terminal)
@@ -168,7 +169,11 @@ def test_kinematic_trapezoid_closed_form(speed, wheelbase, rate, angle, step):
     T = trapezoid(speed, wheelbase, rate, angle, step)
     assert T - 1e-6 <= b.time <= T + 2 * b.dt
     assert_extremal(b, *augmented("kinematic", speed, wheelbase=wheelbase))
-    assert np.max(np.abs(b.steering_angle)) == pytest.approx(angle, abs=1e-9)  # it holds δ_max
+    # the angle limit binds: in T' = N dt from rest to rest at rates ≤ ρ, a peak p covers at
+    # most (V/l) p (T' − p/ρ), which must reach Δθ; at T' = T the smallest such p is δ_max
+    A, Tn = step * wheelbase / speed, b.time
+    p_min = (rate * Tn - math.sqrt((rate * Tn) ** 2 - 4 * rate * A)) / 2
+    assert p_min - 1e-9 <= np.max(np.abs(b.steering_angle)) <= angle + 1e-9
 
 
 @settings(max_examples=10)
@@ -260,6 +265,18 @@ def test_free_is_not_longer_than_rest(plant, speed):
     assert free.time <= rest.time
     assert_extremal(rest, *augmented(plant, speed, bicycle=paper_setup().bicycle(),
                                      wheelbase=paper_setup().vehicle.wheelbase))
+
+
+@pytest.mark.parametrize("speed", [4.0, 10.0, 20.0])
+def test_band_zero_free_is_rest_or_one_sample_less(speed):
+    # Kinematic, band 0: θ_{k+1} = θ_k forces δ_{k+1} = −δ_k after the entry, so "free" may
+    # hold the heading by alternating δ = ±ε with |u| = 2ε/dt ≤ ρ; bringing ε to 0 takes one
+    # more sample (and a scaling down of the whole history by a factor < 1 to land on Δθ
+    # exactly), so rest ≤ free + 1.
+    free = paper_bound(speed, plant="kinematic", band=0.0, horizon=2.5)
+    rest = paper_bound(speed, plant="kinematic", band=0.0, terminal="rest", horizon=2.5)
+    assert rest.samples - 1 <= free.samples <= rest.samples
+    assert_extremal(free, *augmented("kinematic", speed, wheelbase=paper_setup().vehicle.wheelbase))
 
 
 @settings(max_examples=6)

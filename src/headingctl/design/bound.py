@@ -25,20 +25,28 @@ galloping search and bisection, and T = N·dt.
 Speed
 -----
 A condensed programme over the whole horizon (1000 rates for 5 s at 5 ms) has
-dense band rows over the whole horizon and takes 1-2 s to solve; a dozen of
+dense band rows over most of the horizon and takes 1-2 s to solve; a dozen of
 them would take far too long. Each candidate N is therefore decided on a
-window [0, K] a little past N, by two programmes that bracket the
-full-horizon one:
+window [0, K] a little past N, by programmes that bracket the full-horizon
+one:
 
 * a *relaxation* — the band is imposed on samples N..K only and nothing is
   asked after K. If it is infeasible, so is the full problem;
 * a *restriction* — in addition the plant must be at rest at K (δ = 0, and
-  v_y = r = 0 for the dynamic plant) and the rate is zero afterwards; the
-  heading then stays where it is, so a solution is a full-horizon solution.
+  v_y = r = 0 for the dynamic plant) and the rate is zero afterwards: the
+  heading then stays where it is, so a solution (re-simulated to the end of
+  the horizon to be sure) is a full-horizon solution. For ``terminal="free"``
+  a second restriction, x_K = x_{K-2} with the last two rates repeated, also
+  admits holding the heading by steering back and forth at the Nyquist rate,
+  which the sampled plant allows and ``band=0`` may need.
 
-One of the two settles the question unless the window is too short, in
-which case it is doubled, up to the full horizon where the exact programme
-is solved. The result is the exact discrete optimum, not an approximation.
+One of them settles the question unless the window is too short, in which
+case it is doubled, up to the full horizon where the exact programme is
+solved. The result is the exact discrete optimum, not an approximation. The
+search starts from the continuous-time kinematic optimum (for the dynamic
+plant with its steady yaw gain and lag), usually within a sample or two, and
+a last programme picks, among the trajectories entering the band at N, one
+of least steering travel as the extremal trajectory returned.
 """
 
 from __future__ import annotations
@@ -71,9 +79,10 @@ PLANTS: tuple[str, ...] = ("dynamic", "kinematic")
 #: Terminal conditions (see :func:`time_optimal_bound`).
 TERMINALS: tuple[str, ...] = ("free", "rest")
 
-#: Largest number of samples horizon/dt: the band rows of the programme are dense,
-#: so memory and solve time grow with the square of the window.
-MAX_SAMPLES = 4000
+#: Largest number of samples horizon/dt (10 s at 5 ms). The band rows of the programmes
+#: are dense: a full-horizon one holds up to N_h² entries (32 MB at 2000), and its solve
+#: time grows faster still.
+MAX_SAMPLES = 2000
 #: Largest steering-rate limit accepted, rad/s (far beyond any steering actuator).
 MAX_STEERING_RATE = 100.0
 #: Largest horizon accepted, s.
@@ -88,11 +97,11 @@ LP_TOLERANCE = 1e-9
 #: spans too many orders of magnitude for a double-precision LP (HiGHS fails near 1e16).
 MAX_GROWTH = 1e12
 #: (linprog method, presolve, feasibility tolerance) tried in turn on a programme until one
-#: gives a verdict. HiGHS's presolve can stop without one (status 4, "numerical
-#: difficulties"), and the same programme without presolve then decides it; a programme
-#: feasible only to within about the tolerance (seen with band = 0) is decided at 1e-8.
-LP_METHODS = (("highs", True, LP_TOLERANCE), ("highs", False, LP_TOLERANCE),
-              ("highs-ipm", False, LP_TOLERANCE), ("highs", True, 10 * LP_TOLERANCE))
+#: gives a verdict. HiGHS can stop without one (status 4, "numerical difficulties"), seen
+#: on programmes feasible only to within about the tolerance (band = 0 near the critical
+#: speed), which 1e-8 then decides; or in presolve, which the programme without it avoids.
+LP_METHODS = (("highs", True, LP_TOLERANCE), ("highs", True, 10 * LP_TOLERANCE),
+              ("highs", False, 10 * LP_TOLERANCE), ("highs-ipm", False, 10 * LP_TOLERANCE))
 #: Slack, as a fraction of |Δθ|, with which a returned sample counts as in the band
 #: (the loosest LP tolerance, twice — row and slack — plus rounding in re-simulating).
 BAND_SLACK = 5e-8
@@ -153,9 +162,9 @@ class TimeOptimalBound:
     heading: np.ndarray = field(repr=False, compare=False)
     steering_angle: np.ndarray = field(repr=False, compare=False)
     steering_rate: np.ndarray = field(repr=False, compare=False)
-    plant: str = "dynamic"
-    terminal: str = "free"
-    speed: float = math.nan
+    plant: str
+    terminal: str
+    speed: float
 
     @property
     def samples(self) -> int | None:
@@ -261,6 +270,8 @@ def _dynamic_estimate(A: np.ndarray, B: np.ndarray, wheelbase: float, speed: flo
     if not (np.isfinite(g0) and g0 > 0 and np.all(np.linalg.eigvals(A).real < 0)):
         return kin
     lag = max(0.0, -g1 / g0)
+    if lag > 0.5 * kin:  # the tire mode is not fast against the manoeuvre (near V_crit)
+        return kin
     return _kinematic_estimate(speed / g0, speed, step, rate, angle, band) + lag
 
 
@@ -295,7 +306,7 @@ class _Problem:
     # -- maps -------------------------------------------------------------------------
 
     def _rows(self, state: int, first: int, last: int, width: int) -> np.ndarray:
-        """Rows mapping v_0..v_{width-1} to x_k[state], k = first..last (lower-triangular Toeplitz)."""
+        """Rows mapping v_0..v_{width-1} to x_k[state], k = first..last (a Toeplitz block)."""
         hs = self.h[:, state]
         col = hs[first - 1:last]
         row = np.zeros(width)
@@ -318,7 +329,8 @@ class _Problem:
 
     # -- programmes -------------------------------------------------------------------
 
-    def solve(self, N: int, K: int, *, end: str = "none") -> np.ndarray | None:
+    def solve(self, N: int, K: int, *, end: str = "none", polish: bool = False
+              ) -> np.ndarray | None:
         """Rates v_0..v_{N_h-1} with the heading in the band on samples N..K.
 
         ``end`` asks in addition, at sample K: ``"none"`` nothing (the rates
@@ -326,8 +338,13 @@ class _Problem:
         (δ = 0, v_y = r = 0), the rates after K zero, so it stays there;
         ``"periodic"`` x_K = x_{K−2} (K ≥ N + 1), the last two rates repeated
         after K, so the states, and the heading in the band, repeat with
-        period 2. Returns ``None`` if the programme is infeasible. The
-        objective is zero: only feasibility is asked, and any witness will do.
+        period 2. Returns ``None`` if the programme is infeasible.
+
+        The objective is zero — only feasibility is asked, and any witness
+        will do — unless ``polish``: then, among the feasible rate histories,
+        one of least steering travel Σ|δ_{k+1} − δ_k| (an L1 objective, with
+        v = p − q, p, q ≥ 0). It picks a clean extremal trajectory out of the
+        many the optimal N admits; it cannot change the verdict.
         """
         # Variables: v_0..v_{K-1}; a slack s_k per band row (G v − s = 0, lo ≤ s ≤ hi: the
         # ranged rows linprog lacks, at half the rows of writing both sides in A_ub); and
@@ -335,8 +352,7 @@ class _Problem:
         n_s = K - N + 1
         k0 = self.first_angle_row
         n_d = max(0, K - k0 + 1)
-        blocks = [[sp.csr_array(self._rows(self.theta, N, K, K) / self.step),
-                   -sp.eye_array(n_s, format="csr"), None]]
+        rows_v = [sp.csr_array(self._rows(self.theta, N, K, K) / self.step)]
         if n_d:
             # δ_k = dt Σ_{j<k} u_j is the lower-triangular cumulative sum of the rates; it is
             # written in its factored form d_k0 = c Σ_{j<k0} v_j, d_k = d_{k-1} + c v_{k-1}
@@ -344,9 +360,7 @@ class _Problem:
             c = self.rate * self.dt / self.angle
             r = np.concatenate([np.zeros(k0, int), np.arange(1, n_d)])
             j = np.concatenate([np.arange(k0), np.arange(k0, K)])
-            Gd = sp.csr_array((np.full(r.size, -c), (r, j)), shape=(n_d, K))
-            D = sp.eye_array(n_d, format="csr") - sp.eye_array(n_d, k=-1, format="csr")
-            blocks.append([Gd, None, D])
+            rows_v.append(sp.csr_array((np.full(r.size, -c), (r, j)), shape=(n_d, K)))
         if end != "none":
             R = self.h[K - 1::-1].T.copy()  # x_K per unit of v
             if end == "rest":
@@ -354,29 +368,44 @@ class _Problem:
             else:  # x_K − x_{K-2}
                 R[:, :K - 2] -= self.h[K - 3::-1].T
             R /= np.abs(R).max(axis=1, keepdims=True)
-            blocks.append([sp.csr_array(R), None, None])
-        A_eq = sp.block_array(blocks, format="csc")  # a column of None blocks only is dropped
-        bounds = np.empty((K + n_s + n_d, 2))
-        bounds[:K] = (-1.0, 1.0)
-        bounds[K:K + n_s] = (1.0 - self.band, 1.0 + self.band)
-        bounds[K + n_s:] = (-1.0, 1.0)
-        return self._feasible(A_eq, bounds, K, periodic=end == "periodic")
+            rows_v.append(sp.csr_array(R))
+        G = sp.vstack(rows_v, format="csr")
+        m = G.shape[0]
+        # the slack columns: −I against the band rows, D = I − (subdiagonal) against the angle
+        # rows, nothing against the end rows
+        D = sp.eye_array(n_d) - sp.eye_array(n_d, k=-1) if n_d > 1 else sp.eye_array(n_d)
+        S = sp.block_diag([-sp.eye_array(n_s), D, sp.csr_array((m - n_s - n_d, 0))],
+                          format="csr")
+        ranges = np.concatenate([np.tile([1.0 - self.band, 1.0 + self.band], (n_s, 1)),
+                                 np.tile([-1.0, 1.0], (n_d, 1))]).reshape(-1, 2)
+        if polish:
+            A_eq = sp.hstack([G, -G, S], format="csc")
+            bounds = np.concatenate([np.tile([0.0, 1.0], (2 * K, 1)), ranges])
+            cost = np.concatenate([np.ones(2 * K), np.zeros(n_s + n_d)])
+        else:
+            A_eq = sp.hstack([G, S], format="csc")
+            bounds = np.concatenate([np.tile([-1.0, 1.0], (K, 1)), ranges])
+            cost = np.zeros(bounds.shape[0])
+        x = self._lp(cost, A_eq, bounds)
+        if x is None:
+            return None
+        v = np.zeros(self.samples)
+        v[:K] = np.clip(x[:K] - x[K:2 * K] if polish else x[:K], -1.0, 1.0)
+        if end == "periodic":
+            v[K:] = np.resize(v[K - 2:K], self.samples - K)
+        return v
 
-    def _feasible(self, A_eq: Any, bounds: np.ndarray, K: int, *, periodic: bool
-                  ) -> np.ndarray | None:
-        """Solve the feasibility LP; the first K variables are v. ``None`` if infeasible."""
+    @staticmethod
+    def _lp(cost: np.ndarray, A_eq: Any, bounds: np.ndarray) -> np.ndarray | None:
+        """Solve the LP (HiGHS, see :data:`LP_METHODS`); ``None`` if it is infeasible."""
         for method, presolve, tol in LP_METHODS:
-            res = linprog(np.zeros(bounds.shape[0]), A_eq=A_eq, b_eq=np.zeros(A_eq.shape[0]),
-                          bounds=bounds, method=method,
+            res = linprog(cost, A_eq=A_eq, b_eq=np.zeros(A_eq.shape[0]), bounds=bounds,
+                          method=method,
                           options={"primal_feasibility_tolerance": tol, "presolve": presolve})
             if res.status == 2:
                 return None
             if res.status == 0:
-                v = np.zeros(self.samples)
-                v[:K] = np.clip(res.x[:K], -1.0, 1.0)
-                if periodic:
-                    v[K:] = np.resize(v[K - 2:K], self.samples - K)
-                return v
+                return np.asarray(res.x)
         raise RuntimeError(  # pragma: no cover - not a user error
             f"time-optimal bound: the LP solver failed ({res.message})")
 
@@ -387,36 +416,51 @@ class _Search:
     def __init__(self, prob: _Problem, window: int) -> None:
         self.prob, self.window = prob, window
 
-    def check(self, N: int, *, likely: bool) -> np.ndarray | None:
-        """Decide whether the heading can be in band from sample N to the end; a witness if so.
+    def check(self, N: int, *, likely: bool) -> tuple[np.ndarray, int, str] | None:
+        """Whether the heading can be in band from sample N to the end.
 
-        ``likely`` orders the two window programmes so that the expected answer
-        comes from the first one.
+        Returns a witness (rates, the K and the end condition of the programme
+        that gave it) or ``None``. ``likely`` orders the window programmes so
+        that the expected answer comes from the first one.
         """
         p, Nh = self.prob, self.prob.samples
-        # "free": a periodic end (rest two samples before K is one) also admits holding the
-        # heading by alternating the rate, which the sampled plant allows with band = 0
-        restriction = "rest" if p.terminal == "rest" else "periodic"
         while True:
-            K = min(N + self.window, Nh)
-            if K == Nh:  # the window is the horizon: the exact programme
-                return p.solve(N, Nh, end="rest" if p.terminal == "rest" else "none")
-            order = ("restrict", "relax") if likely else ("relax", "restrict")
-            for kind in order:
-                if kind == "restrict":
-                    v = p.solve(N, K, end=restriction)
-                    # the witness is extended past K by holding the end condition, which the
-                    # LP meets to its tolerance only; re-simulated, it must still be in band
-                    if v is not None and p.entry(v) <= N:
-                        return v
-                elif p.solve(N, K) is None:
-                    return None
+            if N + self.window >= Nh:  # the window is the horizon: the exact programme
+                end = "rest" if p.terminal == "rest" else "none"
+                v = p.solve(N, Nh, end=end)
+                return None if v is None else (v, Nh, end)
+            K = N + self.window
+            if likely:
+                found = self._restricted(N, K, "rest")
+                if found is not None:
+                    return found
+            if p.solve(N, K) is None:  # the relaxation
+                return None
+            if not likely:
+                found = self._restricted(N, K, "rest")
+                if found is not None:
+                    return found
+            if p.terminal == "free":
+                # Rest two samples before K is a special periodic end; the periodic end also
+                # admits holding the heading by alternating the rate (at the Nyquist rate),
+                # which the sampled plant allows, and with band = 0 may need to.
+                found = self._restricted(N, K, "periodic")
+                if found is not None:
+                    return found
             # undecided: the window was too short for the plant to come to rest; the next
             # probes, at nearby N, will need at least as long a one
             self.window *= 2
 
-    def run(self, guess: int) -> tuple[int, np.ndarray] | None:
-        """(N, witness rates) for the smallest feasible N, or ``None`` if none is feasible."""
+    def _restricted(self, N: int, K: int, end: str) -> tuple[np.ndarray, int, str] | None:
+        v = self.prob.solve(N, K, end=end)
+        # the witness is extended past K by holding the end condition, which the LP meets
+        # to its tolerance only: re-simulated, it must still be in the band
+        if v is None or self.prob.entry(v) > N:
+            return None
+        return v, K, end
+
+    def run(self, guess: int) -> tuple[int, tuple[np.ndarray, int, str]] | None:
+        """(N, witness as from :meth:`check`) for the smallest feasible N; ``None`` if none."""
         p, Nh = self.prob, self.prob.samples
         # invariant: every N <= lo is infeasible, hi is feasible (hi = Nh + 1: none known yet).
         # Sample 0 is the start at rest, outside any band narrower than the step.
@@ -424,19 +468,19 @@ class _Search:
         # a step that may be out of reach is settled at once by the last sample alone
         # (a single band row, so a cheap programme), before the search proper
         pending = [Nh, guess] if 2 * guess >= Nh else [guess]
-        found_lo = found_hi = False
+        found_lo = found_hi = False  # by a probe of the search proper (not the last sample)
         last_ok, gap, probe = True, 1, guess
         while hi - lo > 1:
             probe = min(max(pending.pop(0) if pending else probe, lo + 1), hi - 1)
-            v = self.check(probe, likely=last_ok)  # expect what the previous probe gave
-            last_ok = v is not None
-            if v is not None:
-                entry = p.entry(v)
+            w = self.check(probe, likely=last_ok)  # expect what the previous probe gave
+            last_ok = w is not None
+            if w is not None:
+                entry = p.entry(w[0])
                 if entry > probe:  # pragma: no cover - a witness that is not one
                     raise RuntimeError(
                         f"time-optimal bound: the LP's witness for entry sample {probe} leaves "
                         f"the band until sample {entry} when re-simulated (numerical trouble)")
-                hi, best, found_hi = max(lo + 1, entry), v, True
+                hi, best, found_hi = max(lo + 1, entry), w, found_hi or probe < Nh
             else:
                 lo, found_lo = probe, True
             if found_lo and found_hi:
@@ -540,21 +584,31 @@ def time_optimal_bound(
     rest with θ = 0, is sample 0; the entry sample N ≥ 1.
 
     *Relation to simulations.* A simulation of the same plant and limits
-    whose heading is in the band from time t_s to the end of the same
-    horizon, sampled on the same grid, has t_s ≥ time − dt (its first
-    in-band sample cannot precede N; :mod:`headingctl.analysis.metrics`
-    interpolates between the last outside and the first inside sample).
+    whose heading is in the band from t_s to the end of the same horizon
+    settles no earlier than about ``time`` − 2 dt: the piecewise-constant
+    restriction above (≲ dt) and the interpolation of
+    :mod:`headingctl.analysis.metrics` between the last sample outside the
+    band and the first inside it (≤ one sample).
 
     *Method.* See the module docstring: condensed feasibility LPs on
     windows, bracketed by a relaxation and a restriction, galloping search
     from the kinematic closed form and bisection on N. For the paper vehicle
-    a call takes of the order of 0.1-0.3 s.
+    (5 s, dt = 5 ms, 2 % band) a call takes about 0.1-0.2 s, 4 to 6 LPs.
+    Slower: a step that takes most of the horizon (the programmes then span
+    it, about 0.2 s each), and ``band=0`` (or nearly 0) with a long horizon,
+    where the sampled plant can hold the heading exactly by steering back and
+    forth at the Nyquist rate, which only a full-horizon programme rules out
+    — seconds, up to tens of seconds close to an oversteering vehicle's
+    critical speed. Keep the horizon short for ``band=0``.
 
     Examples
     --------
+    Kinematic, rate limit only, arriving at rest: 2 sqrt(Δθ l / (V ρ)) to
+    within 2 dt.
+
     >>> b = time_optimal_bound(None, 10.0, step=0.2, steering_rate_limit=0.5,
     ...                        steering_limit=1.5, plant="kinematic", wheelbase=2.5,
-    ...                        band=0.0, terminal="rest")
+    ...                        band=0.0, terminal="rest", horizon=1.0)
     >>> round(b.time, 3), round(2 * (0.2 * 2.5 / (10.0 * 0.5)) ** 0.5, 3)
     (0.635, 0.632)
     """
@@ -607,7 +661,12 @@ def time_optimal_bound(
         empty.flags.writeable = False
         return TimeOptimalBound(time=math.inf, feasible=False, t=empty, heading=empty,
                                 steering_angle=empty, steering_rate=empty, **common)
-    N, v = found
+    N, (v, K, end) = found
+    # the search's witness is any vertex of the programme (rates chattering between the
+    # limits where nothing binds); re-solve once for the one of least steering travel
+    clean = prob.solve(N, K, end=end, polish=True)
+    if clean is not None and prob.entry(clean) <= N:
+        v = clean
     X = prob.simulate(v)
     arrays = {
         "t": np.arange(samples + 1) * dt,

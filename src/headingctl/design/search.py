@@ -69,7 +69,7 @@ class DesignSpec:
     def __post_init__(self) -> None:
         checks = (("overshoot_percent", self.overshoot_percent, 0.0, 100.0, "%"),
                   ("band", self.band, 0.0, 0.5, "(fraction of the step)"),
-                  ("duration", self.duration, 0.0, 600.0, "s"),
+                  ("duration", self.duration, 0.0, 10.0, "s (the bound: at most 2000 LP samples)"),
                   ("sim_step", self.sim_step, 0.0, 0.1, "s"))
         for name, v, lo, hi, unit in checks:
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) \
