@@ -550,6 +550,8 @@ StructureOpt = Annotated[StructureChoice, typer.Option(
 RobustOpt = Annotated[bool, typer.Option(
     "--robust", help="Design for the worst case of the stiffness (±30 %), mass and inertia "
     "(±10 %) cases instead of the nominal vehicle.")]
+InnerGainOpt = Annotated[float | None, typer.Option(
+    "--inner-gain", help="Inner gain Ka, V per rad of motor angle.", show_default=False)]
 InnerDampingOpt = Annotated[float | None, typer.Option(
     "--inner-damping", help="Choose Ka for this damping of the inner loop (full motor "
     "model) (default: 1, critical damping).", show_default=False)]
@@ -593,9 +595,7 @@ def design_cmd(
     overshoot: OvershootOpt = 2.0,
     structure: StructureOpt = StructureChoice.p_yawrate,
     robust: RobustOpt = False,
-    inner_gain: Annotated[float | None, typer.Option(
-        "--inner-gain", help="Inner gain Ka, V per rad of motor angle.",
-        show_default=False)] = None,
+    inner_gain: InnerGainOpt = None,
     inner_damping: InnerDampingOpt = None,
     inner_bandwidth: InnerBandwidthOpt = None,
     samples: SamplesOpt = 200,
@@ -701,9 +701,7 @@ def schedule_cmd(
     overshoot: OvershootOpt = 2.0,
     structure: StructureOpt = StructureChoice.p_yawrate,
     robust: RobustOpt = False,
-    inner_gain: Annotated[float | None, typer.Option(
-        "--inner-gain", help="Inner gain Ka, V per rad of motor angle.",
-        show_default=False)] = None,
+    inner_gain: InnerGainOpt = None,
     inner_damping: InnerDampingOpt = None,
     inner_bandwidth: InnerBandwidthOpt = None,
     vehicle: VehicleOpt = None,
