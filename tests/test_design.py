@@ -31,7 +31,10 @@ from headingctl.units import DEG
 
 PAPER = paper_setup()
 SPEEDS = (4.0, 10.0, 20.0)
-BOUND_DT = 5e-3  # the bound's discretisation: it may exceed the continuous bound by ~dt
+# The bound is the exact optimum over steering rates held for dt = 5 ms; the continuous
+# optimum can be lower by up to 2 dt (see tests/test_bound.py), so a controller may come
+# that close below it, but no closer.
+BOUND_TOL = 2 * 5e-3
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +65,7 @@ def test_designs_meet_their_spec_in_simulation(designs, structure, speed):
     assert m.overshoot_percent <= 2.0 + 1e-9
     assert m.settling_time == pytest.approx(d.settling_time, abs=1e-9)
     # nothing beats the bound (beyond its own resolution)
-    assert d.settling_time >= d.time_optimal_bound - BOUND_DT
+    assert d.settling_time >= d.time_optimal_bound - BOUND_TOL
 
 
 @pytest.mark.parametrize("speed", SPEEDS)
@@ -88,7 +91,7 @@ def test_no_simulated_controller_beats_the_bound(bounds, speed, log_kp, lead, lo
                          yaw_rate_gain=kp * lead, inner_gain=10.0**log_ka)
     m = res.metrics
     if m["settled"][0] and m["stable"][0]:
-        assert m["settling_time"][0] >= bounds[speed].time - BOUND_DT
+        assert m["settling_time"][0] >= bounds[speed].time - BOUND_TOL
 
 
 def test_random_gain_batch_never_beats_the_bound(bounds):
@@ -103,7 +106,7 @@ def test_random_gain_batch_never_beats_the_bound(bounds):
     ok = m["settled"] & m["stable"]
     assert ok.sum() > 100  # the test says something
     b = np.array([bounds[x].time for x in v])
-    assert np.all(m["settling_time"][ok] >= b[ok] - BOUND_DT)
+    assert np.all(m["settling_time"][ok] >= b[ok] - BOUND_TOL)
 
 
 @pytest.fixture(scope="module")
