@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -18,6 +19,7 @@ from headingctl.design import (
     Cases,
     DesignSpec,
     GainSchedule,
+    ScheduleWarning,
     build_schedule,
     design_at,
     load_schedule,
@@ -167,8 +169,38 @@ def test_robust_design_says_plainly_when_no_gain_meets_the_spec():
     assert "no p gains meet the 0.5 % overshoot spec" in d.note
 
 
-def test_schedule_round_trips_and_interpolates(tmp_path):
-    sched, ds = build_schedule(PAPER, [4.0, 10.0, 20.0], structure="p-yawrate")
+@pytest.fixture(scope="module")
+def coarse_schedule():
+    """Three design speeds: too coarse, so designs are added between them."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ScheduleWarning)
+        sched, ds = build_schedule(PAPER, [4.0, 10.0, 20.0], structure="p-yawrate")
+    return sched, ds, [w for w in caught if issubclass(w.category, ScheduleWarning)]
+
+
+def test_schedule_checks_its_midpoints_and_adds_designs_where_they_fail(coarse_schedule):
+    sched, ds, caught = coarse_schedule
+    check = sched.info["midpoint_check"]
+    assert sched.info["added_design_speeds"] == len(ds) - 3 > 0
+    assert list(sched.speeds) == sorted(d.speed for d in ds)
+    # the check is what an independent run of the interpolated gains gives
+    for v, os_, ok in zip(check["speed_m_s"], check["overshoot_percent"], check["meets_spec"],
+                          strict=True):
+        kp, kr = sched.gains_at(v)
+        m = _rerun(type("D", (), {"kp": kp, "inner_gain": sched.inner_gain,
+                                  "yaw_rate_gain": kr, "speed": v})())
+        assert m.overshoot_percent == pytest.approx(os_, abs=1e-9)
+        assert ok == (m.settled and m.overshoot_percent <= 2.0 + 1e-9)
+    # a warning names exactly the midpoints that still miss the spec
+    missing = [v for v, ok in zip(check["speed_m_s"], check["meets_spec"], strict=True)
+               if not ok]
+    assert bool(caught) == bool(missing)
+    for v in missing:
+        assert f"{v:.4g} m/s" in str(caught[0].message)
+
+
+def test_schedule_round_trips_and_interpolates(tmp_path, coarse_schedule):
+    sched, ds, _ = coarse_schedule
     path = sched.save(tmp_path / "s.toml")
     back = load_schedule(path)
     np.testing.assert_array_equal(back.speeds, sched.speeds)
@@ -179,8 +211,10 @@ def test_schedule_round_trips_and_interpolates(tmp_path):
         kp, kr = back.gains_at(d.speed)
         assert kp == pytest.approx(d.kp, rel=1e-12) and kr == pytest.approx(d.yaw_rate_gain,
                                                                             abs=1e-12)
-    kp7, _ = back.gains_at(7.0)  # log-linear between nodes
-    assert min(ds[0].kp, ds[1].kp) <= kp7 <= max(ds[0].kp, ds[1].kp)
+    v = back.speeds  # log-linear between nodes
+    x = 0.5 * (v[0] + v[1])
+    kp_mid, _ = back.gains_at(float(x))
+    assert kp_mid == pytest.approx(math.sqrt(back.kp[0] * back.kp[1]), rel=1e-12)
     with pytest.raises(ParameterError, match="range"):
         back.gains_at(25.0)
     with pytest.raises(ParameterError, match="does not exist"):
@@ -190,9 +224,11 @@ def test_schedule_round_trips_and_interpolates(tmp_path):
 def test_schedule_warns_at_or_above_the_critical_speed():
     from headingctl.errors import CriticalSpeedWarning
 
-    with pytest.warns(CriticalSpeedWarning, match="critical speed"):
-        build_schedule(PAPER, [20.0, 28.0], structure="p-yawrate",
-                       spec=DesignSpec(duration=3.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ScheduleWarning)
+        with pytest.warns(CriticalSpeedWarning, match="critical speed"):
+            build_schedule(PAPER, [20.0, 28.0], structure="p-yawrate",
+                           spec=DesignSpec(duration=3.0))
 
 
 def test_schedule_validates_its_points():
@@ -265,7 +301,9 @@ def test_cli_schedule_then_simulate_with_it(tmp_path, capsys):
     (["schedule", "--speed-range", "25:2"], "LOW < HIGH"),
     (["schedule", "--speed-range", "abc"], "LOW:HIGH"),
     (["schedule", "--points", "1"], "--points"),
-    (["design", "--speeds", "10", "--overshoot", "-2"], "overshoot_percent"),
+    (["design", "--speeds", "10", "--overshoot", "-2"], "--overshoot = -2.0"),
+    (["design", "--speeds", "0.1"], "--speeds = 0.1"),
+    (["design", "--speeds", "10", "--samples", "-1"], "--samples"),
     (["design", "--speeds", "10", "--inner-gain", "500"], "stable range"),
     (["design", "--speeds", "10", "--inner-damping", "0.7", "--inner-gain", "2"], "at most one"),
     (["simulate", "--speed", "10"], "--kp"),

@@ -22,7 +22,7 @@ import typer
 from . import __version__
 from .analysis.metrics import StepMetrics, step_metrics
 from .control import CascadedP, inner_gain_critical, warn_inner_loop
-from .errors import HeadingctlError
+from .errors import HeadingctlError, ParameterError
 from .identify import identify as identify_setup
 from .jsonio import jsonable
 from .models import (
@@ -61,17 +61,28 @@ def _fail(message: str) -> None:
 
 
 @contextmanager
-def _user_errors() -> Iterator[None]:
-    """Turn input errors into one line and exit 2; show warnings as one line each."""
+def _user_errors(options: dict[str, str] | None = None) -> Iterator[None]:
+    """Turn input errors into one line and exit 2; show each distinct warning once.
+
+    ``options`` maps library field names to the command's options, so that an error
+    names what the user typed (``--overshoot``, not ``DesignSpec.overshoot_percent``).
+    """
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
             yield
+        except ParameterError as e:
+            name = (options or {}).get(e.field)
+            _fail(f"{name} = {e.value!r}: must be {e.allowed}" if name else str(e))
         except HeadingctlError as e:
             _fail(str(e))
         finally:
+            seen: set[str] = set()
             for w in caught:
-                typer.echo(f"warning: {w.message}", err=True)
+                text = str(w.message)
+                if text not in seen:
+                    seen.add(text)
+                    typer.echo(f"warning: {text}", err=True)
 
 
 def _load(vehicle: Path | None) -> Setup:
@@ -91,7 +102,11 @@ def _table(title: str, rows: list[tuple[str, str, str]]) -> str:
 
 
 def _g(x: float | None, fmt: str = ".4g") -> str:
-    return "n/a" if x is None else format(x, fmt)
+    """``format(x, fmt)``, or "n/a" padded to the same width."""
+    if x is None:
+        width = fmt.split(".")[0]
+        return format("n/a", f">{width}") if width.isdigit() else "n/a"
+    return format(x, fmt)
 
 
 def _poly(p: np.ndarray) -> str:
@@ -390,6 +405,17 @@ def simulate_cmd(
             kp, yaw_rate_gain = sched.gains_at(speed)
             if inner_gain is None:
                 inner_gain = sched.inner_gain
+            elif inner_gain != sched.inner_gain:
+                warnings.warn(f"--inner-gain {inner_gain:g} V/rad replaces the schedule's "
+                              f"Ka = {sched.inner_gain:.4g} V/rad", stacklevel=1)
+            made_for = sched.info.get("vehicle")
+            if made_for is not None and made_for != setup.source:
+                warnings.warn(f"the schedule was designed for {made_for}, not {setup.source}",
+                              stacklevel=1)
+            unmet = sched.unmet_near(speed)
+            if unmet:
+                warnings.warn("the schedule's design at " + ", ".join(f"{v:g}" for v in unmet)
+                              + " m/s did not meet its spec", stacklevel=1)
             gain_source = f"schedule {schedule}"
             vc = sched.critical_speed
             if vc is not None and speed >= vc:
@@ -588,6 +614,18 @@ def _inner_rule(inner_gain: float | None, damping: float | None,
     return "critical damping of the inner loop (full motor model)"
 
 
+#: Library field names → the design and schedule commands' options, for error messages.
+_DESIGN_OPTIONS = {"DesignSpec.overshoot_percent": "--overshoot", "Cases.samples": "--samples",
+                   "Cases.seed": "--seed", "damping": "--inner-damping",
+                   "bandwidth": "--inner-bandwidth", "inner_gain": "--inner-gain",
+                   "DesignSpec.duration": "--duration", "speed": "--speeds",
+                   "inner gain": "--inner-gain / --inner-damping / --inner-bandwidth"}
+
+DurationOpt = Annotated[float, typer.Option(
+    "--duration", help="Length of each verification run (20° step, 1 ms resolution), s; a "
+    "design must settle within it.")]
+
+
 @app.command("design")
 def design_cmd(
     speeds: Annotated[list[float], typer.Option(
@@ -600,6 +638,7 @@ def design_cmd(
     inner_bandwidth: InnerBandwidthOpt = None,
     samples: SamplesOpt = 200,
     seed: SeedOpt = 0,
+    duration: DurationOpt = 5.0,
     vehicle: VehicleOpt = None,
     json_out: JsonOpt = False,
     out: Annotated[Path | None, typer.Option(
@@ -611,10 +650,11 @@ def design_cmd(
     from .control.inner import inner_loop_report
     from .design import Cases, DesignSpec, design_at, resolve_inner_gain
 
-    with _user_errors():
+    with _user_errors(_DESIGN_OPTIONS):
         setup = _load(vehicle)
-        spec = DesignSpec(overshoot_percent=overshoot)
+        spec = DesignSpec(overshoot_percent=overshoot, duration=duration)
         cases = Cases(samples=samples, seed=seed)
+        speeds = list(dict.fromkeys(speeds))  # each speed once, in the order given
         ka = resolve_inner_gain(setup, inner_gain=inner_gain, inner_damping=inner_damping,
                                 inner_bandwidth=inner_bandwidth)
         if out is not None:
@@ -641,13 +681,14 @@ def design_cmd(
                f"{overshoot:g} %, 2 % band, {spec.step / DEG:g} deg step, {spec.plant} plant "
                "with the motor" + ("; robust (worst case)" if robust else ""))
     typer.echo(f"inner loop: Ka = {ka:.4g} V/rad ({inputs['inner_gain_rule']}); stable for "
-               f"0 < Ka < {inner.stable_range[1]:.4g}; gain margin {inner.gain_margin_db:.1f} dB, "
+               f"0 < Ka < {inner.stable_range[1]:.4g} V/rad; gain margin "
+               f"{inner.gain_margin_db:.1f} dB, "
                f"phase margin {inner.phase_margin:.1f} deg, bandwidth "
                f"{inner.bandwidth:.1f} rad/s\n")
     head = (f"{'V m/s':>6} {'Kp':>8} {'Kr s':>7} {'Ts s':>7} {'OS %':>6} {'peak deg':>8} "
             f"{'rate deg/s':>10} {'bound s':>8} {'ratio':>6}")
     if designs and designs[0].robust is not None:
-        head += f" {'worst Ts':>8} {'worst OS':>8} {'meet':>5}"
+        head += f" {'worst Ts':>8} {'worst OS':>8} {'meet':>5} {'stable':>6}"
     typer.echo(head)
     for d in designs:
         r = d.robust
@@ -658,11 +699,13 @@ def design_cmd(
                    f" {_g(d.bound_ratio, '6.3f')}"
                    + (f" {_g(_fin(r.worst_settling_time), '8.3f')}"
                       f" {_g(_fin(r.worst_overshoot_percent), '8.2f')}"
-                      f" {r.share_meeting_spec:5.0%}" if r is not None else ""))
+                      f" {r.share_meeting_spec:5.0%} {r.share_stable:6.0%}"
+                      if r is not None else ""))
     if designs and designs[0].robust is not None:
-        typer.echo(f"\nworst / meet: over {designs[0].robust.cases} cases (nominal, 16 corners, "
-                   f"{samples} samples of seed {seed}); 'n/a' = some case does not settle or "
-                   "is unstable")
+        typer.echo(f"\nworst / meet / stable: over {designs[0].robust.cases} cases (nominal, "
+                   f"16 corners of ±30 % axle stiffness and ±10 % mass and yaw inertia, "
+                   f"{samples} samples of seed {seed}); worst 'n/a': some case is unstable or "
+                   "does not settle")
     for d in designs:
         if d.note:
             typer.echo(f"note: {d.note}")
@@ -712,7 +755,7 @@ def schedule_cmd(
 
     from .design import DesignSpec, build_schedule, resolve_inner_gain
 
-    with _user_errors():
+    with _user_errors(_DESIGN_OPTIONS):
         lo, hi = _speed_range(speed_range)
         if points < 2 or points > 1000:
             raise HeadingctlError(f"--points = {points}: must be a whole number in [2, 1000]")
@@ -728,7 +771,10 @@ def schedule_cmd(
                                             progress=lambda: bar.update(1))
         sched.save(out, overwrite=True)
     bad = [d.speed for d in designs if not d.meets_spec]
-    typer.echo(f"{points} designs, {lo:g}-{hi:g} m/s, structure {structure.value}; "
+    added = int(sched.info.get("added_design_speeds", 0))
+    typer.echo(f"{len(designs)} designs ({points} asked for"
+               + (f", {added} added where the interpolated gains missed the spec" if added
+                  else "") + f"), {lo:g}-{hi:g} m/s, structure {structure.value}; "
                f"Kp {sched.kp.min():.3g}-{sched.kp.max():.3g}, Kr "
                f"{sched.yaw_rate_gain.min():.3g}-{sched.yaw_rate_gain.max():.3g} s")
     if bad:

@@ -3,7 +3,7 @@ schedules and robustness to uncertain parameters."""
 
 from .bound import TimeOptimalBound, setup_time_optimal_bound, time_optimal_bound
 from .robust import Cases, default_cases, evaluate
-from .schedule import GainSchedule, build_schedule, load_schedule
+from .schedule import GainSchedule, ScheduleWarning, build_schedule, load_schedule
 from .search import (
     STRUCTURES,
     Design,
@@ -16,6 +16,6 @@ from .search import (
 )
 
 __all__ = ["STRUCTURES", "Cases", "Design", "DesignSpec", "GainSchedule", "RobustSummary",
-           "Structure", "TimeOptimalBound", "build_schedule", "default_cases", "design",
-           "design_at", "evaluate", "load_schedule", "resolve_inner_gain",
-           "setup_time_optimal_bound", "time_optimal_bound"]
+           "ScheduleWarning", "Structure", "TimeOptimalBound", "build_schedule",
+           "default_cases", "design", "design_at", "evaluate", "load_schedule",
+           "resolve_inner_gain", "setup_time_optimal_bound", "time_optimal_bound"]

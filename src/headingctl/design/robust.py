@@ -88,7 +88,7 @@ class Cases:
                                      **{k: getattr(b, k) * f[:, i] for i, k in enumerate(FIELDS)})
 
 
-def default_cases(setup: Setup | None = None) -> Cases:
+def default_cases() -> Cases:
     """±30 % on each axle's cornering stiffness, ±10 % on mass and yaw inertia, seed 0."""
     return Cases()
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +36,7 @@ from ..models.bicycle import critical_speed
 from ..params import Setup
 from .search import Design, design_at
 
-__all__ = ["GainSchedule", "build_schedule", "load_schedule"]
+__all__ = ["GainSchedule", "ScheduleWarning", "build_schedule", "load_schedule"]
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -76,15 +76,20 @@ class GainSchedule:
         if v.ndim != 1 or v.size < 1 or not np.all(np.isfinite(v)) or np.any(v <= 0):
             raise ParameterError("schedule speeds", v.tolist(), "positive finite speeds")
         if v.size > 1 and np.any(np.diff(v) <= 0):
-            raise ParameterError("schedule speeds", v.tolist(), "strictly increasing speeds")
+            raise ParameterError("schedule speeds", [float(x) for x in v],
+                                 "strictly increasing speeds")
         for name in ("kp", "yaw_rate_gain"):
             a = np.asarray(getattr(self, name), float)
             if a.shape != v.shape or not np.all(np.isfinite(a)):
                 raise ParameterError(f"schedule {name}", a.tolist(),
                                      f"{v.size} finite values, one per speed")
-        if np.any(np.asarray(self.kp) <= 0) or np.any(np.asarray(self.yaw_rate_gain) < 0):
-            raise ParameterError("schedule gains", {"kp": list(self.kp)},
-                                 "kp > 0 and yaw_rate_gain >= 0")
+        for name, a, ok in (("kp", np.asarray(self.kp), "> 0"),
+                            ("yaw_rate_gain", np.asarray(self.yaw_rate_gain), ">= 0")):
+            bad = np.flatnonzero(a <= 0 if ok == "> 0" else a < 0)
+            if bad.size:
+                i = int(bad[0])
+                raise ParameterError(f"schedule {name} at {v[i]:g} m/s", float(a[i]),
+                                     f"a gain {ok}")
 
     def gains_at(self, speed: float) -> tuple[float, float]:
         """(K_p, K_r) at ``speed``: log-linear in K_p, linear in K_r, within the range only."""
@@ -96,6 +101,12 @@ class GainSchedule:
         kp = float(np.exp(np.interp(speed, v, np.log(self.kp))))
         kr = float(np.interp(speed, v, self.yaw_rate_gain))
         return kp, kr
+
+    def unmet_near(self, speed: float) -> list[float]:
+        """Design speeds next to ``speed`` whose designs did not meet their spec."""
+        i = int(np.searchsorted(self.speeds, speed))
+        near = {max(i - 1, 0), min(i, len(self.speeds) - 1)}
+        return [float(self.speeds[j]) for j in sorted(near) if not self.meets_spec[j]]
 
     def to_toml(self) -> str:
         """The schedule file's text."""
@@ -138,10 +149,15 @@ def build_schedule(setup: Setup, speeds: Sequence[float], *,
                    ) -> tuple[GainSchedule, tuple[Design, ...]]:
     """Design at each speed and collect the gains (warns at or above the critical speed).
 
-    ``design_kw`` go to :func:`~headingctl.design.search.design_at`; ``progress`` is
-    called after each speed.
+    Designs follow one another in speed, each preferring, among equally fast gains,
+    those nearest the previous speed's. The interpolated gains are then simulated
+    halfway between design speeds; where they miss the spec, a design is added there
+    (up to :data:`MIDPOINT_ROUNDS` rounds), and a :class:`ScheduleWarning` names any
+    midpoint still missing it. ``design_kw`` go to
+    :func:`~headingctl.design.search.design_at`; ``progress`` is called after each
+    design.
     """
-    v = np.asarray(speeds, float)
+    v = np.round(np.asarray(speeds, float), 9)  # 15.8, not 15.799999999999999, in the file
     if v.ndim != 1 or v.size < 2:
         raise ParameterError("speeds", v.tolist(), "at least two speeds")
     vc = critical_speed(setup.bicycle())
@@ -152,18 +168,59 @@ def build_schedule(setup: Setup, speeds: Sequence[float], *,
             f"critical speed {vc:.2f} m/s of this oversteering vehicle: the open-loop yaw "
             "dynamics are unstable there, and the gains rely on the feedback alone"),
             stacklevel=2)
-    designs = []
+    designs: list[Design] = []
     for s in v:
-        designs.append(design_at(setup, float(s), **design_kw))
+        # continuation: among equally fast gains, those nearest the previous speed's, so
+        # that the schedule interpolates between like designs
+        prefer = (designs[-1].kp, designs[-1].yaw_rate_gain) if designs else None
+        designs.append(design_at(setup, float(s), prefer=prefer, **design_kw))
         if progress is not None:
             progress()
     spec = designs[0].spec
     info = {"vehicle": setup.source, "overshoot_percent": spec.overshoot_percent,
             "band": spec.band, "step_deg": math.degrees(spec.step), "plant": spec.plant,
             "robust": bool(designs[0].robust_design), "headingctl_version": __version__}
+    sched = _from_designs(designs, vc, info)
+    # halfway between design speeds the interpolated gains are simulated too; where they
+    # miss the spec a design is added there (a few rounds), so the file holds gains that
+    # were verified between its points as well as at them
+    added = 0
+    for _ in range(MIDPOINT_ROUNDS):
+        check = _check_midpoints(setup, sched, designs[0])
+        bad = [i for i, ok in enumerate(check["meets_spec"]) if not ok]
+        if not bad:
+            break
+        for i in bad:
+            left = designs[i]
+            designs.append(design_at(setup, check["speed_m_s"][i],
+                                     prefer=(left.kp, left.yaw_rate_gain), **design_kw))
+            added += 1
+            if progress is not None:
+                progress()
+        designs.sort(key=lambda d: d.speed)
+        sched = _from_designs(designs, vc, info)
+    check = _check_midpoints(setup, sched, designs[0])
+    if not all(check["meets_spec"]):
+        miss = [f"{x:.4g} m/s ({o:.2f} %)" if math.isfinite(o) else f"{x:.4g} m/s (unsettled)"
+                for x, o, ok in zip(check["speed_m_s"], check["overshoot_percent"],
+                                    check["meets_spec"], strict=True) if not ok]
+        warnings.warn(ScheduleWarning(
+            "between design speeds the interpolated gains miss the spec at "
+            + ", ".join(miss) + "; design more speeds there (--points)"), stacklevel=2)
+    sched = replace(sched, info={**info, "added_design_speeds": added,
+                                 "midpoint_check": check})
+    return sched, tuple(designs)
+
+
+#: Rounds of adding designs where the interpolated gains miss the spec.
+MIDPOINT_ROUNDS = 3
+
+
+def _from_designs(designs: Sequence[Design], vc: float | None,
+                  info: dict[str, Any]) -> GainSchedule:
     nan = float("nan")
-    sched = GainSchedule(
-        speeds=v, kp=np.array([d.kp for d in designs]),
+    return GainSchedule(
+        speeds=np.array([d.speed for d in designs]), kp=np.array([d.kp for d in designs]),
         yaw_rate_gain=np.array([d.yaw_rate_gain for d in designs]),
         inner_gain=designs[0].inner_gain, structure=designs[0].structure,
         meets_spec=np.array([d.meets_spec for d in designs]),
@@ -173,15 +230,62 @@ def build_schedule(setup: Setup, speeds: Sequence[float], *,
         overshoot_percent=np.array([d.overshoot_percent if d.overshoot_percent is not None
                                     else nan for d in designs]),
         critical_speed=vc, info=info)
-    return sched, tuple(designs)
+
+
+class ScheduleWarning(UserWarning):
+    """Interpolated gains miss the design spec between a schedule's design speeds."""
+
+
+def _check_midpoints(setup: Setup, sched: GainSchedule, d0: Design) -> dict[str, list[Any]]:
+    """Simulate the interpolated gains halfway between design speeds (nominal vehicle)."""
+    from ..control.loop import LoopParams
+    from ..sim.batch import simulate_batch
+    from ..sim.reference import Reference
+
+    spec = d0.spec
+    v = sched.speeds
+    mid = 0.5 * (v[1:] + v[:-1])
+    g = np.array([sched.gains_at(float(x)) for x in mid])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CriticalSpeedWarning)  # said once already
+        res = simulate_batch(LoopParams.from_setup(setup, mid), kp=g[:, 0],
+                             yaw_rate_gain=g[:, 1], inner_gain=sched.inner_gain,
+                             plant=spec.plant, reference=Reference.step(spec.step),
+                             duration=spec.duration, step=spec.sim_step, band=spec.band)
+    m = res.metrics
+    ok = m["stable"] & m["settled"] & (np.nan_to_num(m["overshoot_percent"], nan=np.inf)
+                                       <= spec.overshoot_percent + 1e-9)
+    return {"speed_m_s": [round(float(x), 9) for x in mid],
+            "overshoot_percent": [float(x) for x in np.nan_to_num(m["overshoot_percent"],
+                                                                  nan=np.inf)],
+            "settling_time_s": [float(x) for x in np.nan_to_num(m["settling_time"],
+                                                                nan=np.inf)],
+            "meets_spec": [bool(x) for x in ok]}
+
+
+#: Keys of a schedule file: [schedule] and each [[point]]; anything else is refused.
+HEAD_KEYS = ("structure", "inner_gain_v_per_rad", "interpolation", "critical_speed_m_s",
+             "vehicle", "overshoot_percent", "band", "step_deg", "plant", "robust",
+             "headingctl_version", "added_design_speeds", "midpoint_check")
+POINT_KEYS = ("speed_m_s", "kp", "yaw_rate_gain_s", "meets_spec", "settling_time_s",
+              "time_optimal_bound_s", "overshoot_percent")
 
 
 def load_schedule(path: str | Path) -> GainSchedule:
-    """Read a schedule file written by :meth:`GainSchedule.save` (errors name file and key)."""
+    """Read a schedule file written by :meth:`GainSchedule.save`.
+
+    Every key is checked: errors name the file, the key (``point[i]`` counts from 0, as
+    TOML arrays do) and what is allowed.
+    """
     from ..paramfile import read_toml
+    from .search import STRUCTURES
 
     doc, _ = read_toml(path)
     p = str(path)
+    for key in doc:
+        if key not in ("schedule", "point"):
+            raise ParameterFileError(p, key, "unknown table (a schedule file has [schedule] "
+                                     "and [[point]])")
     head = doc.get("schedule")
     pts = doc.get("point")
     if not isinstance(head, dict):
@@ -189,30 +293,47 @@ def load_schedule(path: str | Path) -> GainSchedule:
     if not isinstance(pts, list) or not pts:
         raise ParameterFileError(p, "[[point]]", "no points")
 
-    def num(tab: dict[str, Any], key: str, where: str, default: float | None = None) -> float:
+    def check_keys(tab: dict[str, Any], allowed: tuple[str, ...], where: str) -> None:
+        for key in tab:
+            if key not in allowed:
+                raise ParameterFileError(p, f"{where}.{key}", f"unknown key (allowed: "
+                                         f"{', '.join(allowed)})")
+
+    def num(tab: dict[str, Any], key: str, where: str, *, required: bool = True,
+            lo: float | None = None, lo_open: bool = False) -> float:
         if key not in tab:
-            if default is not None:
-                return default
-            raise ParameterFileError(p, f"{where}.{key}", "missing")
+            if required:
+                raise ParameterFileError(p, f"{where}.{key}", "missing")
+            return nan
         x = tab[key]
         if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
-            raise ParameterFileError(p, f"{where}.{key}", f"= {x!r}: must be a finite number")
+            raise ParameterFileError(p, f"{where}.{key}", f"{x!r} is not a finite number")
+        if lo is not None and (x <= lo if lo_open else x < lo):
+            raise ParameterFileError(p, f"{where}.{key}",
+                                     f"{x!r}: must be {'>' if lo_open else '>='} {lo:g}")
         return float(x)
 
-    ka = num(head, "inner_gain_v_per_rad", "schedule")
-    if ka <= 0:
-        raise ParameterFileError(p, "schedule.inner_gain_v_per_rad", f"= {ka}: must be > 0")
-    structure = head.get("structure", "p-yawrate")
+    check_keys(head, HEAD_KEYS, "schedule")
+    ka = num(head, "inner_gain_v_per_rad", "schedule", lo=0.0, lo_open=True)
+    structure = head.get("structure")
+    if structure not in STRUCTURES:
+        raise ParameterFileError(p, "schedule.structure", f"{structure!r}: must be one of "
+                                 f"{', '.join(STRUCTURES)}")
     rows = []
     for i, row in enumerate(pts):
-        if not isinstance(row, dict):
-            raise ParameterFileError(p, f"point[{i}]", "must be a table")
         w = f"point[{i}]"
-        rows.append((num(row, "speed_m_s", w), num(row, "kp", w),
-                     num(row, "yaw_rate_gain_s", w, 0.0), bool(row.get("meets_spec", True)),
-                     num(row, "settling_time_s", w, nan), num(row, "time_optimal_bound_s", w,
-                                                              nan),
-                     num(row, "overshoot_percent", w, nan)))
+        if not isinstance(row, dict):
+            raise ParameterFileError(p, w, "must be a table")
+        check_keys(row, POINT_KEYS, w)
+        meets = row.get("meets_spec")
+        if not isinstance(meets, bool):
+            raise ParameterFileError(p, f"{w}.meets_spec", f"{meets!r}: must be true or false")
+        rows.append((num(row, "speed_m_s", w, lo=0.0, lo_open=True),
+                     num(row, "kp", w, lo=0.0, lo_open=True),
+                     num(row, "yaw_rate_gain_s", w, lo=0.0), meets,
+                     num(row, "settling_time_s", w, required=False),
+                     num(row, "time_optimal_bound_s", w, required=False),
+                     num(row, "overshoot_percent", w, required=False)))
     a = np.array([r[:3] for r in rows])
     vc = head.get("critical_speed_m_s")
     try:

@@ -103,12 +103,16 @@ class Structure:
         ``yaw_rate_gain`` arrays of shape (M,).
     points : tuple of int
         Grid points per axis on the first pass.
+    from_gains : callable
+        ``from_gains(kp, yaw_rate_gain)`` → search coordinates (the inverse of
+        ``to_gains``).
     """
 
     name: str
     axes: tuple[tuple[str, float, float, bool], ...]
     to_gains: Callable[[np.ndarray], dict[str, np.ndarray]] = field(repr=False)
     points: tuple[int, ...]
+    from_gains: Callable[[float, float], np.ndarray] = field(repr=False)
 
 
 def _p_gains(X: np.ndarray) -> dict[str, np.ndarray]:
@@ -123,9 +127,11 @@ def _pr_gains(X: np.ndarray) -> dict[str, np.ndarray]:
 
 #: The structures :func:`design` knows, by name.
 STRUCTURES: dict[str, Structure] = {
-    "p": Structure("p", (("kp", 1e-3, 50.0, True),), _p_gains, (97,)),
+    "p": Structure("p", (("kp", 1e-3, 50.0, True),), _p_gains, (97,),
+                   lambda kp, kr: np.array([kp])),
     "p-yawrate": Structure("p-yawrate", (("kp", 1e-2, 200.0, True),
-                                         ("lead_time", 0.0, 2.0, False)), _pr_gains, (29, 25)),
+                                         ("lead_time", 0.0, 2.0, False)), _pr_gains, (29, 25),
+                           lambda kp, kr: np.array([kp, kr / kp])),
 }
 
 
@@ -316,9 +322,28 @@ def _score(res: BatchResult, spec: DesignSpec, cases: int) -> tuple[np.ndarray, 
     return np.where(ok, worst_ts, np.inf), fallback
 
 
+def _unit(struct: Structure, x: np.ndarray) -> np.ndarray:
+    """Search coordinates mapped to [0, 1] per axis (log axes in log)."""
+    out = []
+    for i, (_, lo, hi, log) in enumerate(struct.axes):
+        a, b, c = ((math.log10(lo), math.log10(hi), math.log10(x[i])) if log
+                   else (lo, hi, x[i]))
+        out.append((c - a) / (b - a))
+    return np.array(out)
+
+
+def _distance(struct: Structure, x: np.ndarray, prefer: np.ndarray) -> float:
+    return float(np.linalg.norm(_unit(struct, x) - _unit(struct, prefer)))
+
+
 def _search(setup: Setup, speed: float, struct: Structure, spec: DesignSpec, ka: float,
-            params: LoopParams, levels: int = 4) -> tuple[np.ndarray, bool, int]:
+            params: LoopParams, levels: int = 4, prefer: np.ndarray | None = None
+            ) -> tuple[np.ndarray, bool, int]:
     """Best search coordinates over the cases in ``params`` (C runs per candidate).
+
+    Among candidates whose settling times tie (within two output steps), the one
+    nearest ``prefer`` (search coordinates) wins, or else the one with the smallest
+    gains.
 
     Returns (coordinates, whether any candidate met the spec, runs simulated). When
     none does, the candidate with the fewest failed runs (unstable or unsettled), then
@@ -356,9 +381,24 @@ def _search(setup: Setup, speed: float, struct: Structure, spec: DesignSpec, ka:
                 keep = np.arange(len(X))
             X = X[keep]
             score, worst_os = run(X, params)
-        i = int(np.argmin(score))
-        if math.isfinite(score[i]) and score[i] < best_s:
-            best_x, best_s = X[i], float(score[i])
+        if np.isfinite(score).any():
+            # settling times within two output steps are a tie (the grid resolves 1 ms);
+            # among ties the gentlest gains win — smallest K_p, then K_r — so that designs
+            # at neighbouring speeds come from the same part of the (often flat) optimum
+            # and a schedule interpolates between like designs
+            top = min(float(score.min()), best_s)
+            # with a preferred point (continuation) ties are looser: 1 % of settling buys
+            # designs that vary smoothly with speed
+            tie = top + max(2.0 * spec.sim_step, (0.01 * top if prefer is not None else 0.0))
+            pool = [X[k] for k in np.flatnonzero(score <= tie)]
+            if best_x is not None and best_s <= tie:
+                pool.append(best_x)
+            if prefer is None:
+                gp = struct.to_gains(np.array(pool))
+                k = int(np.lexsort((gp["yaw_rate_gain"], gp["kp"]))[0])
+            else:  # continuation: the tie nearest the preferred point, axes scaled to [0, 1]
+                k = int(np.argmin([_distance(struct, x, prefer) for x in pool]))
+            best_x, best_s = pool[k], top
         elif not math.isfinite(best_s):
             j = int(np.argmin(worst_os))
             if worst_os[j] < best_os:
@@ -382,7 +422,8 @@ def _search(setup: Setup, speed: float, struct: Structure, spec: DesignSpec, ka:
 def design_at(setup: Setup, speed: float, *, structure: str = "p-yawrate",
               spec: DesignSpec | None = None, inner_gain: float | None = None,
               robust: bool = False, robust_cases: Any = None,
-              bound: TimeOptimalBound | None = None) -> Design:
+              bound: TimeOptimalBound | None = None,
+              prefer: tuple[float, float] | None = None) -> Design:
     """Design the outer loop for one speed (see the module docstring).
 
     Parameters
@@ -403,6 +444,10 @@ def design_at(setup: Setup, speed: float, *, structure: str = "p-yawrate",
         ``robust=False``: no robustness figures.
     bound : TimeOptimalBound, optional
         Reuse a bound computed already for this speed and spec.
+    prefer : (kp, yaw_rate_gain), optional
+        Among gains that settle equally fast, take those nearest these (a schedule
+        passes the previous speed's, so that neighbouring designs are alike); by
+        default the smallest gains.
 
     Returns
     -------
@@ -419,15 +464,24 @@ def design_at(setup: Setup, speed: float, *, structure: str = "p-yawrate",
     struct = STRUCTURES[structure]
     ka = resolve_inner_gain(setup, inner_gain=inner_gain)
     if robust and robust_cases is None:
-        robust_cases = default_cases(setup)
+        robust_cases = default_cases()
     if bound is None:
         bound = setup_time_optimal_bound(setup, speed, step=spec.step, plant=spec.plant,
                                          band=spec.band, horizon=spec.duration)
+    if not bound.feasible:
+        raise ParameterError("speed", speed, f"a speed at which a {math.degrees(spec.step):g}° "
+                             f"step can settle within the {spec.duration:g} s run at all (at "
+                             f"{speed:g} m/s not even a time-optimal controller can: the "
+                             "vehicle turns too slowly; lengthen the run)")
     if robust:
         params = robust_cases.params(setup, speed, design=True)
     else:
         params = _nominal_params(setup, speed, 1)
-    x, found, runs = _search(setup, speed, struct, spec, ka, params)
+    px = None
+    if prefer is not None:
+        kp0, kr0 = prefer
+        px = struct.from_gains(float(kp0), float(kr0))
+    x, found, runs = _search(setup, speed, struct, spec, ka, params, prefer=px)
     if np.any(np.isnan(x)):
         g = {"kp": math.nan, "yaw_rate_gain": math.nan}
     else:

@@ -68,17 +68,29 @@ def write_design_page(designs: Sequence[Any], setup: Any, inner: Any, inputs: di
     )
 
     out.mkdir(parents=True, exist_ok=True)
+    # --overwrite was given (or the folder held none of these): figures of speeds not
+    # designed this time would sit beside the new page as if they belonged to it
+    for old in (*out.glob("root_locus_*mps.png"), *out.glob("bode_*mps.png")):
+        old.unlink()
     figs: list[tuple[str, str, bytes]] = []
     figs.append(("responses.png", "Step responses of the designs (solid) and the time-optimal "
                  "trajectories (dashed)", figure_png(design_response_figure(designs))))
     speeds = np.array([d.speed for d in designs])
     order = np.argsort(speeds)
-    v_grid = np.linspace(max(0.5, speeds.min() * 0.5), speeds.max() * 1.25, 60)
-    kp_s = np.exp(np.interp(v_grid, speeds[order], np.log([designs[i].kp for i in order])))
-    kr_s = np.interp(v_grid, speeds[order], [designs[i].yaw_rate_gain for i in order])
     ka = designs[0].inner_gain
-    figs.append(("poles_vs_speed.png", "Closed-loop poles of the linearised loop against speed, "
-                 "with the designs' gains interpolated between design speeds",
+    if len(designs) > 1:  # between the design speeds only: no extrapolated gains
+        v_grid = np.linspace(speeds.min(), speeds.max(), 60)
+        kp_s = np.exp(np.interp(v_grid, speeds[order], np.log([designs[i].kp for i in order])))
+        kr_s = np.interp(v_grid, speeds[order], [designs[i].yaw_rate_gain for i in order])
+        cap = ("Closed-loop poles of the linearised loop against speed, with the designs' "
+               "gains interpolated between design speeds (K_p log-linearly, K_r linearly)")
+    else:
+        d = designs[0]
+        v_grid = np.linspace(0.5 * d.speed, 1.5 * d.speed, 60)
+        kp_s, kr_s = np.full(60, d.kp), np.full(60, d.yaw_rate_gain)
+        cap = (f"Closed-loop poles of the linearised loop against speed, with the gains of "
+               f"the {d.speed:g} m/s design held fixed")
+    figs.append(("poles_vs_speed.png", cap,
                  figure_png(poles_vs_speed_figure(setup, v_grid, kp=kp_s, yaw_rate_gain=kr_s,
                                                   inner_gain=ka))))
     for d in designs:
@@ -107,6 +119,35 @@ def write_design_page(designs: Sequence[Any], setup: Any, inner: Any, inputs: di
     return [page, *written]
 
 
+_INPUT_LABELS = {
+    "vehicle": ("vehicle", ""), "structure": ("structure", ""),
+    "robust": ("designed for the worst case", ""),
+    "overshoot_percent": ("overshoot allowed", "%"), "band": ("settling band", "of the step"),
+    "step_deg": ("heading step", "deg"), "duration": ("run length", "s"),
+    "plant": ("plant", ""), "inner_gain": ("inner gain Ka", "V/rad"),
+    "inner_gain_rule": ("inner gain rule", ""), "version": ("headingctl version", ""),
+}
+
+
+def _input_rows(inputs: dict[str, Any]) -> list[list[str]]:
+    rows = []
+    for k, v in inputs.items():
+        if k == "uncertainty":
+            continue
+        label, unit = _INPUT_LABELS.get(k, (k, ""))
+        if isinstance(v, bool):
+            text = "yes" if v else "no"
+        elif k == "band":
+            text = f"{100 * v:g} %"
+            unit = "of the step"
+        elif isinstance(v, float):
+            text = f"{v:.4g}"
+        else:
+            text = str(v)
+        rows.append([label, f"{text} {unit}".strip()])
+    return rows
+
+
 def _n(x: Any, fmt: str) -> Any:
     return "—" if x is None or (isinstance(x, float) and not np.isfinite(x)) else format(x, fmt)
 
@@ -133,7 +174,12 @@ def _page(designs: Sequence[Any], inner: Any, inputs: dict[str, Any],
                     f"{r.share_meeting_spec:.0%}"]
         rows.append(row)
     notes = "".join(f'<p class="note">{_e(d.note)}</p>' for d in designs if d.note)
-    ins = "".join(f"<li>{_e(k)}: {_e(v)}</li>" for k, v in inputs.items())
+    for d in designs:
+        if d.robust is not None and d.robust.above_critical_speed:
+            notes += (f'<p class="note">At {d.speed:g} m/s, {d.robust.above_critical_speed} of '
+                      f"the {d.robust.cases} robustness cases are at or above their own critical "
+                      "speed (open-loop unstable yaw).</p>")
+    ins = _table(["input", "value"], _input_rows(inputs))
     pics = "".join(
         f"<figure><img alt='{_e(cap)}' src='data:image/png;base64,"
         f"{base64.b64encode(png).decode()}'><figcaption>{_e(cap)}</figcaption></figure>"
@@ -145,12 +191,27 @@ def _page(designs: Sequence[Any], inner: Any, inputs: dict[str, Any],
                   ["bandwidth [rad/s]", f"{inner.bandwidth:.1f}"],
                   ["dominant damping", f"{inner.damping:.3f}"]]
     table = _table(head, rows)
+    legend = ("<p>Settling: 2 % band around the target, on the nominal vehicle; “—”: not "
+              "settled (or, in the worst-case columns, some case unstable or unsettled).")
+    if robust:
+        u = inputs.get("uncertainty", {})
+        legend += (f" Robustness cases: the nominal vehicle, the 16 corners of ±"
+                   f"{100 * u.get('front_stiffness', 0):g} % front and ±"
+                   f"{100 * u.get('rear_stiffness', 0):g} % rear axle cornering stiffness, ±"
+                   f"{100 * u.get('mass', 0):g} % mass and ±{100 * u.get('yaw_inertia', 0):g} % "
+                   f"yaw inertia, and {u.get('samples', 0)} uniform samples of that box "
+                   f"(seed {u.get('seed', 0)}).")
+    legend += ("</p><p>The root locus and Bode plots are of the loop linearised about the "
+               "unsaturated state; a 20° step drives the motor voltage to its limit for most "
+               "of the turn, which the step responses (and the design search) include.</p>")
     return (f"<!doctype html><html><head><meta charset='utf-8'><title>headingctl design"
             f"</title><style>{_CSS}</style></head><body><h1>Heading controller design</h1>"
             f"<p>Each design is the shortest-settling set of gains of its structure whose "
             f"overshoot meets the spec, verified on the saturated loop with the motor. The "
             f"time-optimal bound is the shortest settling time any controller could reach "
-            f"with this plant and the actuator's steering-rate and angle limits.</p>"
-            f"<h2>Designs</h2>{_Raw(table)}{notes}"
-            f"<h2>Inner loop</h2>{_table(['', ''], inner_rows)}"
-            f"<h2>Inputs</h2><ul>{ins}</ul><h2>Figures</h2>{pics}</body></html>")
+            f"with this plant and the actuator's steering-rate and angle limits (exact for "
+            f"steering rates held over 5 ms samples; a continuous controller could come up "
+            f"to about 10 ms below it).</p>"
+            f"<h2>Designs</h2>{_Raw(table)}{legend}{notes}"
+            f"<h2>Inner loop</h2>{_table(['figure', 'value'], inner_rows)}"
+            f"<h2>Inputs</h2>{ins}<h2>Figures</h2>{pics}</body></html>")
