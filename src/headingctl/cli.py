@@ -765,7 +765,8 @@ def schedule_cmd(
                                 inner_bandwidth=inner_bandwidth)
         spec = DesignSpec(overshoot_percent=overshoot)
         speeds = np.linspace(lo, hi, points)
-        with tqdm(total=points, file=sys.stderr, desc="schedule", unit="speed") as bar:
+        with tqdm(total=points, file=sys.stderr, desc="schedule", unit="design",
+                  disable=None) as bar:  # no bar when stderr is not a terminal
             sched, designs = build_schedule(setup, speeds, structure=structure.value,
                                             spec=spec, inner_gain=ka, robust=robust,
                                             progress=lambda: bar.update(1))
