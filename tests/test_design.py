@@ -313,3 +313,15 @@ def test_cli_bad_input_is_one_line(argv, needle, capsys, tmp_path, monkeypatch):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert needle in err and "Traceback" not in err and len(err.splitlines()) == 1
+
+
+def test_example_schedule_is_a_valid_verified_schedule():
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "paper-vehicle-schedule.toml"
+    sched = load_schedule(path)
+    assert sched.speeds[0] == 2.0 and sched.speeds[-1] == 25.0
+    assert sched.meets_spec.all()
+    assert all(sched.info["midpoint_check"]["meets_spec"])
+    kp, kr = sched.gains_at(12.0)
+    assert kp > 0 and kr >= 0
