@@ -276,7 +276,9 @@ def root_locus_figure(setup: Any, speed: float, *, kp_range: Any, yaw_rate_gain:
     for ax in (ax_all, ax_dom):
         for j in range(locus.shape[1]):
             ax.plot(locus[:, j].real, locus[:, j].imag, color=f"C{j % 10}", lw=1.2)
-        ax.plot(open_loop.real, open_loop.imag, "x", color="k", ms=8, label="open loop (K_p = 0)")
+        start = ("open loop (K_p = 0)" if not yaw_rate_gain
+                 else f"K_p = 0 (K_r = {yaw_rate_gain:.3g} s held)")
+        ax.plot(open_loop.real, open_loop.imag, "x", color="k", ms=8, label=start)
         ax.plot(locus[-1].real, locus[-1].imag, "o", mfc="none", color="0.3", ms=6,
                 label=f"K_p = {gains[-1]:.3g}")
         if marked is not None:
