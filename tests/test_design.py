@@ -325,3 +325,14 @@ def test_example_schedule_is_a_valid_verified_schedule():
     assert all(sched.info["midpoint_check"]["meets_spec"])
     kp, kr = sched.gains_at(12.0)
     assert kp > 0 and kr >= 0
+
+
+def test_cli_design_on_the_kinematic_plant(tmp_path, capsys):
+    # kinematic plant + motor: the bound is the kinematic one, and the design meets its spec
+    assert main(["design", "--speeds", "10", "--plant", "kinematic", "--json",
+                 "--out", str(tmp_path / "k")]) == 0
+    d = json.loads(capsys.readouterr().out)["designs"][0]
+    b = setup_time_optimal_bound(PAPER, 10.0, plant="kinematic")
+    assert d["time_optimal_bound"] == pytest.approx(b.time)
+    assert d["overshoot_percent"] <= 2.0 and d["meets_spec"]
+    assert d["settling_time"] >= b.time - BOUND_TOL

@@ -639,6 +639,9 @@ def design_cmd(
     samples: SamplesOpt = 200,
     seed: SeedOpt = 0,
     duration: DurationOpt = 5.0,
+    plant: Annotated[PlantChoice, typer.Option(
+        help="Vehicle model the design is verified on (always with the motor).")
+    ] = PlantChoice.dynamic,
     vehicle: VehicleOpt = None,
     json_out: JsonOpt = False,
     out: Annotated[Path | None, typer.Option(
@@ -652,7 +655,7 @@ def design_cmd(
 
     with _user_errors(_DESIGN_OPTIONS):
         setup = _load(vehicle)
-        spec = DesignSpec(overshoot_percent=overshoot, duration=duration)
+        spec = DesignSpec(overshoot_percent=overshoot, duration=duration, plant=plant.value)
         cases = Cases(samples=samples, seed=seed)
         speeds = list(dict.fromkeys(speeds))  # each speed once, in the order given
         ka = resolve_inner_gain(setup, inner_gain=inner_gain, inner_damping=inner_damping,

@@ -78,6 +78,7 @@ def write_design_page(designs: Sequence[Any], setup: Any, inner: Any, inputs: di
     speeds = np.array([d.speed for d in designs])
     order = np.argsort(speeds)
     ka = designs[0].inner_gain
+    plant = designs[0].spec.plant
     if len(designs) > 1:  # between the design speeds only: no extrapolated gains
         v_grid = np.linspace(speeds.min(), speeds.max(), 60)
         kp_s = np.exp(np.interp(v_grid, speeds[order], np.log([designs[i].kp for i in order])))
@@ -92,7 +93,7 @@ def write_design_page(designs: Sequence[Any], setup: Any, inner: Any, inputs: di
                f"the {d.speed:g} m/s design held fixed")
     figs.append(("poles_vs_speed.png", cap,
                  figure_png(poles_vs_speed_figure(setup, v_grid, kp=kp_s, yaw_rate_gain=kr_s,
-                                                  inner_gain=ka))))
+                                                  inner_gain=ka, plant=plant))))
     for d in designs:
         figs.append((f"root_locus_{d.speed:g}mps.png",
                      f"Root locus against Kp at {d.speed:g} m/s (Kr = {d.yaw_rate_gain:.3g} s; "
@@ -100,12 +101,12 @@ def write_design_page(designs: Sequence[Any], setup: Any, inner: Any, inputs: di
                      figure_png(root_locus_figure(setup, d.speed,
                                                   kp_range=(d.kp / 100, d.kp * 100),
                                                   yaw_rate_gain=d.yaw_rate_gain, inner_gain=ka,
-                                                  mark_kp=d.kp))))
+                                                  mark_kp=d.kp, plant=plant))))
         figs.append((f"bode_{d.speed:g}mps.png",
                      f"Bode plot of the linearised outer loop at {d.speed:g} m/s, with its "
                      "margins", figure_png(bode_figure(setup, d.speed, kp=d.kp,
                                                        yaw_rate_gain=d.yaw_rate_gain,
-                                                       inner_gain=ka))))
+                                                       inner_gain=ka, plant=plant))))
     written = []
     for name, _, png in figs:
         (out / name).write_bytes(png)
