@@ -137,4 +137,7 @@ def evaluate(setup: Setup, speed: float, *, kp: float, yaw_rate_gain: float,
                          settling_percentiles=pct(ts), overshoot_percentiles=pct(os_),
                          share_meeting_spec=float(meets.mean()),
                          share_stable=float(stable.mean()),
-                         above_critical_speed=int(_critical(params).sum()), seed=cases.seed)
+                         # the kinematic plant has no tires, so no critical speed
+                         above_critical_speed=(int(_critical(params).sum())
+                                               if spec.plant == "dynamic" else 0),
+                         seed=cases.seed)
