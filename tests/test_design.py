@@ -50,10 +50,10 @@ def bounds():
     return {v: setup_time_optimal_bound(PAPER, v) for v in SPEEDS}
 
 
-def _rerun(d):
-    """The design's gains on the single-scenario engine, independently of the search."""
-    ctrl = CascadedP(kp=d.kp, inner_gain=d.inner_gain, yaw_rate_gain=d.yaw_rate_gain)
-    r = simulate(Scenario(setup=PAPER, speed=d.speed, controller=ctrl,
+def _rerun(speed, kp, yaw_rate_gain, inner_gain):
+    """Gains on the single-scenario engine, independently of the search."""
+    ctrl = CascadedP(kp=kp, inner_gain=inner_gain, yaw_rate_gain=yaw_rate_gain)
+    r = simulate(Scenario(setup=PAPER, speed=speed, controller=ctrl,
                           reference=Reference.step(20 * DEG), duration=5.0, step=1e-3))
     return step_metrics(r)
 
@@ -62,7 +62,7 @@ def _rerun(d):
 @pytest.mark.parametrize("speed", SPEEDS)
 def test_designs_meet_their_spec_in_simulation(designs, structure, speed):
     d = designs[(structure, speed)]
-    m = _rerun(d)
+    m = _rerun(d.speed, d.kp, d.yaw_rate_gain, d.inner_gain)
     assert d.meets_spec and m.stable and m.settled
     assert m.overshoot_percent <= 2.0 + 1e-9
     assert m.settling_time == pytest.approx(d.settling_time, abs=1e-9)
@@ -187,8 +187,7 @@ def test_schedule_checks_its_midpoints_and_adds_designs_where_they_fail(coarse_s
     for v, os_, ok in zip(check["speed_m_s"], check["overshoot_percent"], check["meets_spec"],
                           strict=True):
         kp, kr = sched.gains_at(v)
-        m = _rerun(type("D", (), {"kp": kp, "inner_gain": sched.inner_gain,
-                                  "yaw_rate_gain": kr, "speed": v})())
+        m = _rerun(v, kp, kr, sched.inner_gain)
         assert m.overshoot_percent == pytest.approx(os_, abs=1e-9)
         assert ok == (m.settled and m.overshoot_percent <= 2.0 + 1e-9)
     # a warning names exactly the midpoints that still miss the spec

@@ -695,13 +695,14 @@ def design_cmd(
     typer.echo(head)
     for d in designs:
         r = d.robust
+        rd = r.as_dict() if r is not None else {}
         typer.echo(f"{d.speed:6.3g} {d.kp:8.4g} {d.yaw_rate_gain:7.3g}"
                    f" {_g(d.settling_time, '7.3f')} {_g(d.overshoot_percent, '6.2f')}"
                    f" {_g(_deg(d.peak_steering_angle), '8.2f')}"
                    f" {_g(_deg(d.peak_steering_rate), '10.2f')} {d.time_optimal_bound:8.3f}"
                    f" {_g(d.bound_ratio, '6.3f')}"
-                   + (f" {_g(_fin(r.worst_settling_time), '8.3f')}"
-                      f" {_g(_fin(r.worst_overshoot_percent), '8.2f')}"
+                   + (f" {_g(rd['worst_settling_time'], '8.3f')}"
+                      f" {_g(rd['worst_overshoot_percent'], '8.2f')}"
                       f" {r.share_meeting_spec:5.0%} {r.share_stable:6.0%}"
                       if r is not None else ""))
     if designs and designs[0].robust is not None:
@@ -721,10 +722,6 @@ def design_cmd(
 
 def _deg(x: float | None) -> float | None:
     return None if x is None else x / DEG
-
-
-def _fin(x: float) -> float | None:
-    return x if math.isfinite(x) else None
 
 
 def _speed_range(text: str) -> tuple[float, float]:

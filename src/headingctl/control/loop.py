@@ -160,6 +160,18 @@ class LoopParams:
         """l = lf + lr, m."""
         return self.lf + self.lr
 
+    def at_or_above_critical_speed(self) -> np.ndarray:
+        """Bool (S,): speed ≥ the scenario's critical speed (oversteer, C_f lf > C_r lr).
+
+        V_crit² = C_f C_r l² / (m (C_f lf − C_r lr)); an understeering or neutral
+        scenario has none.
+        """
+        cf, cr = self.cornering_stiffness_front_axle, self.cornering_stiffness_rear_axle
+        num = cf * self.lf - cr * self.lr
+        with np.errstate(divide="ignore", invalid="ignore"):
+            vc2 = np.where(num > 0, cf * cr * self.wheelbase**2 / (self.mass * num), np.inf)
+        return self.speed**2 >= vc2
+
     def take(self, index: Any) -> LoopParams:
         """The scenarios at ``index`` (an int, slice or index array)."""
         return LoopParams(**{f.name: np.atleast_1d(getattr(self, f.name)[index])
@@ -420,11 +432,7 @@ def assemble(
 
 def _warn_critical(p: LoopParams) -> None:
     """One warning for the first scenario at or above its critical speed."""
-    num = p.cornering_stiffness_front_axle * p.lf - p.cornering_stiffness_rear_axle * p.lr
-    with np.errstate(divide="ignore", invalid="ignore"):
-        vc2 = np.where(num > 0, p.cornering_stiffness_front_axle * p.cornering_stiffness_rear_axle
-                       * p.wheelbase**2 / (p.mass * num), np.inf)
-    bad = np.flatnonzero(p.speed**2 >= vc2)
+    bad = np.flatnonzero(p.at_or_above_critical_speed())
     if bad.size:
         k = int(bad[0])
         warn_if_critical(BicycleParams(

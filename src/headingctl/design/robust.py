@@ -26,7 +26,7 @@ from ..sim.reference import Reference
 if TYPE_CHECKING:
     from .search import DesignSpec, RobustSummary
 
-__all__ = ["FIELDS", "Cases", "default_cases", "evaluate"]
+__all__ = ["FIELDS", "Cases", "default_cases", "evaluate", "outcomes"]
 
 #: The uncertain fields, in the order of :attr:`Cases.factors` columns.
 FIELDS = ("cornering_stiffness_front_axle", "cornering_stiffness_rear_axle", "mass",
@@ -93,13 +93,16 @@ def default_cases() -> Cases:
     return Cases()
 
 
-def _critical(params: LoopParams) -> np.ndarray:
-    """Cases at or above their own critical speed (oversteer: C_f lf > C_r lr)."""
-    cf, cr = params.cornering_stiffness_front_axle, params.cornering_stiffness_rear_axle
-    num = cf * params.lf - cr * params.lr
-    with np.errstate(divide="ignore", invalid="ignore"):
-        vc2 = np.where(num > 0, cf * cr * params.wheelbase**2 / (params.mass * num), np.inf)
-    return params.speed**2 >= vc2
+def outcomes(metrics: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(settling time, overshoot) per run of a batch, ``inf`` where a run fails.
+
+    Settling is ``inf`` unless the run is stable and settles within the horizon;
+    overshoot is ``inf`` for an unstable run and 0 where none is defined (no rise).
+    """
+    stable = metrics["stable"].astype(bool)
+    ts = np.where(stable & metrics["settled"].astype(bool), metrics["settling_time"], np.inf)
+    os_ = np.where(stable, np.nan_to_num(metrics["overshoot_percent"], nan=0.0), np.inf)
+    return ts, os_
 
 
 def evaluate(setup: Setup, speed: float, *, kp: float, yaw_rate_gain: float,
@@ -121,12 +124,9 @@ def evaluate(setup: Setup, speed: float, *, kp: float, yaw_rate_gain: float,
                          yaw_rate_gain=np.full(C, yaw_rate_gain), plant=spec.plant,
                          reference=Reference.step(spec.step), duration=spec.duration,
                          step=spec.sim_step, band=spec.band)
-    m = res.metrics
-    stable = m["stable"].astype(bool)
-    settled = stable & m["settled"].astype(bool)
-    ts = np.where(settled, m["settling_time"], np.inf)
-    os_ = np.where(stable, np.nan_to_num(m["overshoot_percent"], nan=0.0), np.inf)
-    meets = settled & (os_ <= spec.overshoot_percent + 1e-9)
+    stable = res.metrics["stable"].astype(bool)
+    ts, os_ = outcomes(res.metrics)
+    meets = np.isfinite(ts) & (os_ <= spec.overshoot_percent + 1e-9)
 
     def pct(x: np.ndarray) -> dict[str, float]:
         # "higher": an order statistic of the cases, so an inf (unsettled) case shows
@@ -138,6 +138,6 @@ def evaluate(setup: Setup, speed: float, *, kp: float, yaw_rate_gain: float,
                          share_meeting_spec=float(meets.mean()),
                          share_stable=float(stable.mean()),
                          # the kinematic plant has no tires, so no critical speed
-                         above_critical_speed=(int(_critical(params).sum())
+                         above_critical_speed=(int(params.at_or_above_critical_speed().sum())
                                                if spec.plant == "dynamic" else 0),
                          seed=cases.seed)

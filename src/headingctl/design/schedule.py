@@ -31,10 +31,14 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
+from ..control.loop import LoopParams
 from ..errors import CriticalSpeedWarning, ParameterError, ParameterFileError
 from ..models.bicycle import critical_speed
 from ..params import Setup
-from .search import Design, design_at
+from ..sim.batch import simulate_batch
+from ..sim.reference import Reference
+from .robust import outcomes
+from .search import Design, DesignSpec, design_at
 
 __all__ = ["GainSchedule", "ScheduleWarning", "build_schedule", "load_schedule"]
 
@@ -185,8 +189,8 @@ def build_schedule(setup: Setup, speeds: Sequence[float], *,
     # miss the spec a design is added there (a few rounds), so the file holds gains that
     # were verified between its points as well as at them
     added = 0
+    check = _check_midpoints(setup, sched, spec)
     for _ in range(MIDPOINT_ROUNDS):
-        check = _check_midpoints(setup, sched, designs[0])
         bad = [i for i, ok in enumerate(check["meets_spec"]) if not ok]
         if not bad:
             break
@@ -199,11 +203,12 @@ def build_schedule(setup: Setup, speeds: Sequence[float], *,
                 progress()
         designs.sort(key=lambda d: d.speed)
         sched = _from_designs(designs, vc, info)
-    check = _check_midpoints(setup, sched, designs[0])
+        check = _check_midpoints(setup, sched, spec)
     if not all(check["meets_spec"]):
-        miss = [f"{x:.4g} m/s ({o:.2f} %)" if math.isfinite(o) else f"{x:.4g} m/s (unsettled)"
-                for x, o, ok in zip(check["speed_m_s"], check["overshoot_percent"],
-                                    check["meets_spec"], strict=True) if not ok]
+        miss = [f"{x:.4g} m/s ({o:.2f} %)" if math.isfinite(t) else f"{x:.4g} m/s (unsettled)"
+                for x, o, t, ok in zip(check["speed_m_s"], check["overshoot_percent"],
+                                       check["settling_time_s"], check["meets_spec"],
+                                       strict=True) if not ok]
         warnings.warn(ScheduleWarning(
             "between design speeds the interpolated gains miss the spec at "
             + ", ".join(miss) + "; design more speeds there (--points)"), stacklevel=2)
@@ -218,7 +223,7 @@ MIDPOINT_ROUNDS = 3
 
 def _from_designs(designs: Sequence[Design], vc: float | None,
                   info: dict[str, Any]) -> GainSchedule:
-    nan = float("nan")
+    nan = math.nan
     return GainSchedule(
         speeds=np.array([d.speed for d in designs]), kp=np.array([d.kp for d in designs]),
         yaw_rate_gain=np.array([d.yaw_rate_gain for d in designs]),
@@ -236,13 +241,9 @@ class ScheduleWarning(UserWarning):
     """Interpolated gains miss the design spec between a schedule's design speeds."""
 
 
-def _check_midpoints(setup: Setup, sched: GainSchedule, d0: Design) -> dict[str, list[Any]]:
+def _check_midpoints(setup: Setup, sched: GainSchedule, spec: DesignSpec
+                     ) -> dict[str, list[Any]]:
     """Simulate the interpolated gains halfway between design speeds (nominal vehicle)."""
-    from ..control.loop import LoopParams
-    from ..sim.batch import simulate_batch
-    from ..sim.reference import Reference
-
-    spec = d0.spec
     v = sched.speeds
     mid = 0.5 * (v[1:] + v[:-1])
     g = np.array([sched.gains_at(float(x)) for x in mid])
@@ -252,15 +253,11 @@ def _check_midpoints(setup: Setup, sched: GainSchedule, d0: Design) -> dict[str,
                              yaw_rate_gain=g[:, 1], inner_gain=sched.inner_gain,
                              plant=spec.plant, reference=Reference.step(spec.step),
                              duration=spec.duration, step=spec.sim_step, band=spec.band)
-    m = res.metrics
-    ok = m["stable"] & m["settled"] & (np.nan_to_num(m["overshoot_percent"], nan=np.inf)
-                                       <= spec.overshoot_percent + 1e-9)
+    ts, os_ = outcomes(res.metrics)
+    ok = np.isfinite(ts) & (os_ <= spec.overshoot_percent + 1e-9)
     return {"speed_m_s": [round(float(x), 9) for x in mid],
-            "overshoot_percent": [float(x) for x in np.nan_to_num(m["overshoot_percent"],
-                                                                  nan=np.inf)],
-            "settling_time_s": [float(x) for x in np.nan_to_num(m["settling_time"],
-                                                                nan=np.inf)],
-            "meets_spec": [bool(x) for x in ok]}
+            "overshoot_percent": [float(x) for x in os_],
+            "settling_time_s": [float(x) for x in ts], "meets_spec": [bool(x) for x in ok]}
 
 
 #: Keys of a schedule file: [schedule] and each [[point]]; anything else is refused.
@@ -304,7 +301,7 @@ def load_schedule(path: str | Path) -> GainSchedule:
         if key not in tab:
             if required:
                 raise ParameterFileError(p, f"{where}.{key}", "missing")
-            return nan
+            return math.nan
         x = tab[key]
         if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
             raise ParameterFileError(p, f"{where}.{key}", f"{x!r} is not a finite number")
@@ -349,5 +346,3 @@ def load_schedule(path: str | Path) -> GainSchedule:
     except ParameterError as e:
         raise ParameterFileError(p, "[[point]]", str(e)) from None
 
-
-nan = float("nan")

@@ -35,6 +35,7 @@ from ..sim.engine import Scenario, SimulationResult, simulate
 from ..sim.reference import Reference
 from ..units import DEG
 from .bound import TimeOptimalBound, setup_time_optimal_bound
+from .robust import default_cases, evaluate, outcomes
 
 __all__ = ["STRUCTURES", "Design", "DesignSpec", "RobustSummary", "Structure", "design",
            "design_at", "resolve_inner_gain"]
@@ -167,6 +168,18 @@ class RobustSummary:
     above_critical_speed: int
     seed: int
 
+    def as_dict(self) -> dict[str, Any]:
+        """The ``robust`` entry of ``design --json`` (``None`` for an infinite figure)."""
+        return {"worst_settling_time": _finite_or_none(self.worst_settling_time),
+                "worst_overshoot_percent": _finite_or_none(self.worst_overshoot_percent),
+                "share_meeting_spec": self.share_meeting_spec, "cases": self.cases,
+                "share_stable": self.share_stable,
+                "settling_percentiles": {k: _finite_or_none(v)
+                                         for k, v in self.settling_percentiles.items()},
+                "overshoot_percentiles": {k: _finite_or_none(v)
+                                          for k, v in self.overshoot_percentiles.items()},
+                "above_critical_speed": self.above_critical_speed, "seed": self.seed}
+
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Design:
@@ -229,18 +242,7 @@ class Design:
 
     def as_dict(self) -> dict[str, Any]:
         """The ``headingctl design --json`` entry (SI units; ``None`` where not computed)."""
-        rb = None
-        if self.robust is not None:
-            r = self.robust
-            rb = {"worst_settling_time": _finite_or_none(r.worst_settling_time),
-                  "worst_overshoot_percent": _finite_or_none(r.worst_overshoot_percent),
-                  "share_meeting_spec": r.share_meeting_spec, "cases": r.cases,
-                  "share_stable": r.share_stable,
-                  "settling_percentiles": {k: _finite_or_none(v)
-                                           for k, v in r.settling_percentiles.items()},
-                  "overshoot_percentiles": {k: _finite_or_none(v)
-                                            for k, v in r.overshoot_percentiles.items()},
-                  "above_critical_speed": r.above_critical_speed, "seed": r.seed}
+        rb = None if self.robust is None else self.robust.as_dict()
         return {"speed": self.speed, "structure": self.structure, "kp": self.kp,
                 "yaw_rate_gain": self.yaw_rate_gain, "inner_gain": self.inner_gain,
                 "settling_time": self.settling_time,
@@ -282,63 +284,59 @@ def resolve_inner_gain(setup: Setup, *, inner_gain: float | None = None,
     return inner_gain_critical(a)
 
 
+def _box(struct: Structure) -> np.ndarray:
+    """(d, 2): each axis's range in search space (log10 on log axes)."""
+    return np.array([(math.log10(lo), math.log10(hi)) if log else (lo, hi)
+                     for _, lo, hi, log in struct.axes])
+
+
+def _to_space(struct: Structure, x: np.ndarray) -> np.ndarray:
+    """Coordinates → search space (log10 on log axes)."""
+    return np.array([math.log10(v) if ax[3] else v for v, ax in zip(x, struct.axes,
+                                                                     strict=True)])
+
+
 def _grid(struct: Structure, center: np.ndarray | None, span: np.ndarray | None,
           points: Sequence[int]) -> np.ndarray:
     """Search coordinates (M, d): the full box, or a box of ±span around center."""
+    box = _box(struct)
+    if center is not None and span is not None:
+        c = _to_space(struct, center)
+        box = np.stack([np.maximum(box[:, 0], c - span), np.minimum(box[:, 1], c + span)],
+                       axis=1)
     axes = []
-    for i, (_, lo, hi, log) in enumerate(struct.axes):
-        a, b = (math.log10(lo), math.log10(hi)) if log else (lo, hi)
-        if center is not None and span is not None:
-            c = math.log10(center[i]) if log else center[i]
-            a, b = max(a, c - span[i]), min(b, c + span[i])
-        g = np.linspace(a, b, points[i])
+    for (a, b), n, (_, _, _, log) in zip(box, points, struct.axes, strict=True):
+        g = np.linspace(a, b, n)
         axes.append(10.0**g if log else g)
     mesh = np.meshgrid(*axes, indexing="ij")
     return np.stack([m.ravel() for m in mesh], axis=1)
 
 
-def _nominal_params(setup: Setup, speed: float, m: int) -> LoopParams:
-    return LoopParams.from_setup(setup, np.full(m, float(speed)))
-
-
 def _score(res: BatchResult, spec: DesignSpec, cases: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per candidate (rows of ``cases`` runs): (settling to minimise, overshoot), inf if bad.
+    """Per candidate (rows of ``cases`` runs): (settling to minimise, fallback rank).
 
     A candidate counts only if every one of its runs is stable, settles within the
     horizon and meets the overshoot spec; its score is then its worst settling time.
     """
-    m = res.metrics
-    ts = np.where(m["settled"] & m["stable"], m["settling_time"], np.inf)
-    os_ = np.where(m["stable"], np.nan_to_num(m["overshoot_percent"], nan=0.0), np.inf)
-    ts, os_ = ts.reshape(-1, cases), os_.reshape(-1, cases)
-    worst_ts, worst_os = ts.max(axis=1), os_.max(axis=1)
-    ok = worst_os <= spec.overshoot_percent
+    ts, os_ = (x.reshape(-1, cases) for x in outcomes(res.metrics))
+    ok = os_.max(axis=1) <= spec.overshoot_percent
     # the ranking when nothing meets the spec: fewest failed (unstable or unsettled) runs,
-    # then the worst overshoot of the others
-    stable = m["stable"].reshape(-1, cases).astype(bool)
+    # then the worst overshoot of the stable ones
     failed = (~np.isfinite(ts)).sum(axis=1)
-    os_ok = np.where(stable, os_, 0.0).max(axis=1)
-    fallback = failed * 1e6 + np.minimum(os_ok, 1e5)
-    return np.where(ok, worst_ts, np.inf), fallback
-
-
-def _unit(struct: Structure, x: np.ndarray) -> np.ndarray:
-    """Search coordinates mapped to [0, 1] per axis (log axes in log)."""
-    out = []
-    for i, (_, lo, hi, log) in enumerate(struct.axes):
-        a, b, c = ((math.log10(lo), math.log10(hi), math.log10(x[i])) if log
-                   else (lo, hi, x[i]))
-        out.append((c - a) / (b - a))
-    return np.array(out)
+    os_stable = np.where(np.isfinite(os_), os_, 0.0).max(axis=1)
+    fallback = failed * 1e6 + np.minimum(os_stable, 1e5)
+    return np.where(ok, ts.max(axis=1), np.inf), fallback
 
 
 def _distance(struct: Structure, x: np.ndarray, prefer: np.ndarray) -> float:
-    return float(np.linalg.norm(_unit(struct, x) - _unit(struct, prefer)))
+    """Distance in search space, each axis scaled to [0, 1]."""
+    box = _box(struct)
+    width = box[:, 1] - box[:, 0]
+    return float(np.linalg.norm((_to_space(struct, x) - _to_space(struct, prefer)) / width))
 
 
-def _search(setup: Setup, speed: float, struct: Structure, spec: DesignSpec, ka: float,
-            params: LoopParams, levels: int = 4, prefer: np.ndarray | None = None
-            ) -> tuple[np.ndarray, bool, int]:
+def _search(struct: Structure, spec: DesignSpec, ka: float, params: LoopParams,
+            levels: int = 4, prefer: np.ndarray | None = None) -> tuple[np.ndarray, bool, int]:
     """Best search coordinates over the cases in ``params`` (C runs per candidate).
 
     Among candidates whose settling times tie (within two output steps), the one
@@ -352,26 +350,27 @@ def _search(setup: Setup, speed: float, struct: Structure, spec: DesignSpec, ka:
     """
     C = len(params)
     ref = Reference.step(spec.step)
-    best_x, best_s, best_os = None, np.inf, np.inf
+    best_x, best_s, best_fb = None, np.inf, np.inf
     center = span = None
     runs = 0
     points = struct.points
+
+    def run(X: np.ndarray, P: LoopParams) -> tuple[np.ndarray, np.ndarray]:
+        """Every candidate of X on every case of P: their scores."""
+        nonlocal runs
+        c = len(P)
+        g = struct.to_gains(X)
+        res = simulate_batch(P.take(np.tile(np.arange(c), len(X))),
+                             kp=np.repeat(g["kp"], c), inner_gain=ka,
+                             yaw_rate_gain=np.repeat(g["yaw_rate_gain"], c),
+                             plant=spec.plant, reference=ref, duration=spec.duration,
+                             step=spec.sim_step, band=spec.band)
+        runs += c * len(X)
+        return _score(res, spec, c)
+
     for _ in range(levels):
         X = _grid(struct, center, span, points)
-
-        def run(X: np.ndarray, P: LoopParams) -> tuple[np.ndarray, np.ndarray]:
-            nonlocal runs
-            c = len(P)
-            g = struct.to_gains(X)
-            res = simulate_batch(P.take(np.tile(np.arange(c), len(X))),
-                                 kp=np.repeat(g["kp"], c), inner_gain=ka,
-                                 yaw_rate_gain=np.repeat(g["yaw_rate_gain"], c),
-                                 plant=spec.plant, reference=ref, duration=spec.duration,
-                                 step=spec.sim_step, band=spec.band)
-            runs += c * len(X)
-            return _score(res, spec, c)
-
-        score, worst_os = run(X, params.take(slice(0, 1)))
+        score, fallback = run(X, params.take(slice(0, 1)))
         if C > 1:
             # case 0 is the nominal vehicle: a candidate that fails it fails the worst case,
             # so only the survivors run every case (all of them if none survives, to find
@@ -380,7 +379,7 @@ def _search(setup: Setup, speed: float, struct: Structure, spec: DesignSpec, ka:
             if keep.size == 0:
                 keep = np.arange(len(X))
             X = X[keep]
-            score, worst_os = run(X, params)
+            score, fallback = run(X, params)
         if np.isfinite(score).any():
             # settling times within two output steps are a tie (the grid resolves 1 ms);
             # among ties the gentlest gains win — smallest K_p, then K_r — so that designs
@@ -400,19 +399,15 @@ def _search(setup: Setup, speed: float, struct: Structure, spec: DesignSpec, ka:
                 k = int(np.argmin([_distance(struct, x, prefer) for x in pool]))
             best_x, best_s = pool[k], top
         elif not math.isfinite(best_s):
-            j = int(np.argmin(worst_os))
-            if worst_os[j] < best_os:
-                best_x, best_os = X[j], float(worst_os[j])
+            j = int(np.argmin(fallback))
+            if fallback[j] < best_fb:
+                best_x, best_fb = X[j], float(fallback[j])
         if best_x is None:
             break  # nothing stable anywhere in the box
-        # the next grid: a box around the best so far, a few cells of the last grid wide
-        widths = []
-        for d, (_, lo, hi, log) in enumerate(struct.axes):
-            a, b = (math.log10(lo), math.log10(hi)) if log else (lo, hi)
-            cell = (b - a) / max(points[d] - 1, 1) if span is None else 2 * span[d] / max(
-                points[d] - 1, 1)
-            widths.append(2.0 * cell)
-        center, span = best_x, np.array(widths)
+        # the next grid: a box around the best so far, two cells of the last grid each way
+        extent = (_box(struct) @ np.array([-1.0, 1.0])) if span is None else 2.0 * span
+        span = 2.0 * extent / np.maximum(np.array(points) - 1, 1)
+        center = best_x
         points = tuple(min(p, 17) for p in struct.points)
     if best_x is None:
         return np.full(len(struct.axes), np.nan), False, runs
@@ -453,8 +448,6 @@ def design_at(setup: Setup, speed: float, *, structure: str = "p-yawrate",
     -------
     Design
     """
-    from .robust import default_cases, evaluate
-
     spec = spec or DesignSpec()
     if structure not in STRUCTURES:
         raise ParameterError("structure", structure, f"one of {', '.join(STRUCTURES)}")
@@ -473,25 +466,16 @@ def design_at(setup: Setup, speed: float, *, structure: str = "p-yawrate",
                              f"step can settle within the {spec.duration:g} s run at all (at "
                              f"{speed:g} m/s not even a time-optimal controller can: the "
                              "vehicle turns too slowly; lengthen the run)")
-    if robust:
-        params = robust_cases.params(setup, speed, design=True)
-    else:
-        params = _nominal_params(setup, speed, 1)
-    px = None
-    if prefer is not None:
-        kp0, kr0 = prefer
-        px = struct.from_gains(float(kp0), float(kr0))
-    x, found, runs = _search(setup, speed, struct, spec, ka, params, prefer=px)
+    params = (robust_cases.params(setup, speed, design=True) if robust
+              else LoopParams.from_setup(setup, np.array([float(speed)])))
+    px = None if prefer is None else struct.from_gains(float(prefer[0]), float(prefer[1]))
+    x, found, runs = _search(struct, spec, ka, params, prefer=px)
     if np.any(np.isnan(x)):
-        g = {"kp": math.nan, "yaw_rate_gain": math.nan}
-    else:
-        gx = struct.to_gains(x[None, :])
-        g = {k: float(v[0]) for k, v in gx.items()}
-    note = ""
-    if not np.isfinite(g["kp"]):
         raise ParameterError("structure", structure,
                              f"a structure with a stable gain at {speed:g} m/s (none found in "
                              "its search box)")
+    g = {k: float(v[0]) for k, v in struct.to_gains(x[None, :]).items()}
+    note = ""
     ctrl = CascadedP(kp=g["kp"], inner_gain=ka, yaw_rate_gain=g["yaw_rate_gain"])
     result = simulate(Scenario(setup=setup, speed=float(speed), controller=ctrl,
                                plant=spec.plant, reference=Reference.step(spec.step),
@@ -516,8 +500,7 @@ def design_at(setup: Setup, speed: float, *, structure: str = "p-yawrate",
             note = (f"no {structure} gains meet the {spec.overshoot_percent:g} % overshoot spec "
                     f"at {speed:g} m/s; these gains have the smallest overshoot found")
     ts = m.settling_time if m.settled else None
-    ratio = (ts / bound.time if ts is not None and bound.feasible and bound.time > 0
-             else None)
+    ratio = ts / bound.time if ts is not None and bound.time > 0 else None
     return Design(speed=float(speed), structure=structure, kp=g["kp"],
                   yaw_rate_gain=g["yaw_rate_gain"], inner_gain=ka, settling_time=ts,
                   overshoot_percent=m.overshoot_percent,
