@@ -86,6 +86,9 @@ def test_batch_refuses_bad_parameters_naming_the_scenario():
 def test_generated_fast_path_equals_the_general_kernel():
     # Step reference, motor, continuous: the generated kernel runs; it must agree with the
     # general one (and so with single runs) to rounding, unstable and unsettled runs included.
+    # The two are built differently (vectorised, contracted), so they round differently; each
+    # step's exp(M h) is good to ~1e-14 (test_ladder_is_exp_to_rounding_in_every_mode), so
+    # 6000 steps stay below ~6e-11 even if every error added: rtol 1e-9 leaves a margin.
     speed, kp, cf, cr, kr = _cases(37, seed=3)  # not a multiple of the lane count
     speed[:3] = [35.0, 20.0, 4.0]
     kp[:3] = [0.01, 2.0, 20.0]  # diverging above the critical speed; unstable; limit cycle

@@ -93,6 +93,35 @@ def test_continuous_engine_matches_tight_tolerance_solution(paper, speed, kp, kr
     assert r.switches >= 2
 
 
+@pytest.mark.parametrize("speed", [4.0, 10.0, 20.0])
+def test_ladder_is_exp_to_rounding_in_every_mode(paper, speed):
+    # The ladder squares its finest level up js times, which multiplies rounding by up to
+    # 2^js: after balancing, the paper loop has ||M h||_1 < 8 at 1 ms, so js <= 8 and the
+    # bound is 2^8 n u = 5e-13 (n = 9 states). Unbalanced, js reached the depth cap of 20 and
+    # the top of the ladder was only good to 2e-11. Compared where the error means something
+    # for every state: in the balanced coordinates of scipy's own gebal.
+    from scipy.linalg import expm, matrix_balance
+
+    from headingctl.control.loop import LoopParams, assemble
+    from headingctl.sim.engine import LADDER_DEPTH
+    from headingctl.sim.kernels import ladder
+
+    params = LoopParams.from_setup(paper, np.array([speed]))
+    loop = assemble(params, controller=CascadedP(kp=0.8, inner_gain=inner_gain_critical(
+        paper.actuator), yaw_rate_gain=0.05), warn=False)
+    h, J = 1e-3, LADDER_DEPTH
+    for M in loop.mode_matrices()[0]:
+        n = M.shape[0]
+        out = np.zeros((J + 1, n, n))
+        ladder(np.ascontiguousarray(M), h, J, out)
+        _, (sc, _) = matrix_balance(M, permute=False, separate=True)
+        for j in (0, 4, 8, 12, J):
+            E = expm(M * h * 2.0**-j)
+            err = (out[j] - E) / sc[:, None] * sc[None, :]
+            scale = np.abs(E / sc[:, None] * sc[None, :]).max()
+            assert np.abs(err).max() <= 2**8 * n * np.finfo(float).eps * scale, j
+
+
 def test_steering_rate_never_exceeds_the_actuator_bound_and_reaches_it(paper):
     bound = paper.actuator.max_steering_rate
     r = simulate(scenario(paper))

@@ -13,7 +13,9 @@ Continuous controller (:func:`run_continuous`)
     taken in the new mode, again in binary pieces. With J = 20 and h = 1 ms
     the switching time is resolved to 1e-9 s. Since the saturation is
     continuous, the vector field is continuous across a switch and that
-    residual costs an error of order |ΔM ż| (h 2^-J)², below 1e-14 here.
+    residual costs an error of order |ΔM ż| (h 2^-J)² / 2: with (h 2^-J)² = 1e-18 s²,
+    about 1e-11 A in the motor current (the fastest channel: 1/L ≈ 1.2e4 H⁻¹)
+    and far less in the heading.
 
 Digital controller (:func:`run_digital`)
     The controller output is computed from the state at each sample and held
@@ -21,10 +23,16 @@ Digital controller (:func:`run_digital`)
     input, so z⁺ = Φ z + Γ q with Φ = exp(A h), Γ = ∫₀ʰ exp(A s) ds B_q is
     exact for the sampled-data system.
 
-The ladder is built by scaling and squaring with a Taylor series: for
-levels where ‖M h 2^-j‖₁ ≤ 2^-5 an 8-term series (powers 0-7) of precomputed
-powers is exact to rounding (remainder below (1/32)^8/8! = 2e-17); the coarser
-levels are squares of the finer ones.
+The ladder is built by scaling and squaring with a Taylor series, on the
+balanced matrix (:func:`_balance`): for levels where ‖M h 2^-j‖₁ ≤ 2^-5 an
+8-term series (powers 0-7) of precomputed powers is exact to rounding
+(remainder below (1/32)^8/8! = 2e-17); the coarser levels are squares of the
+finer ones. Each squaring can double the rounding error, so the number of
+squarings js is what sets the ladder's accuracy, about 2^js u. Balancing takes
+the paper loop's ‖M h‖₁ at 1 ms from 5e4 to below 8 (js from 20 to 8), and the
+top of the ladder from 2e-11 to 1e-14 relative; without it, two builds of the
+same kernel that round differently (another CPU, other vector widths) disagree
+in the ninth digit.
 """
 
 from __future__ import annotations
@@ -86,10 +94,60 @@ def mode_code(z, W, Cq, lim, q):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True)
+def _balance(Y, d):  # pragma: no cover - compiled
+    """Balance Y in place: Y <- D^-1 Y D with D = diag(d), d powers of two.
+
+    Parlett-Reinsch (as LAPACK's gebal without permutation): each row and
+    column pair is scaled by 2^k until their off-diagonal 1-norms are within a
+    factor 2. The loop's matrices mix volts, amperes and radians and have
+    entries from 1e-2 to 1e8 per second; unbalanced, their 1-norm is ~1e4 times
+    the balanced one, which costs ~13 more squarings in the ladder and
+    amplifies rounding by 2^13 (exp(M h) only good to ~1e-11). Powers of two
+    make the scaling exact. Written here because the ladder is built inside
+    compiled code, where LAPACK's gebal is not reachable.
+    """
+    n = Y.shape[0]
+    for i in range(n):
+        d[i] = 1.0
+    done = False
+    while not done:
+        done = True
+        for i in range(n):
+            c = 0.0
+            r = 0.0
+            for k in range(n):
+                if k != i:
+                    c += abs(Y[k, i])
+                    r += abs(Y[i, k])
+            if c == 0.0 or r == 0.0:
+                continue
+            s = c + r
+            f = 1.0
+            while c < r / 2.0:
+                f *= 2.0
+                c *= 4.0
+            while c > r * 2.0:
+                f /= 2.0
+                c /= 4.0
+            if (c + r) / f < 0.95 * s:
+                done = False
+                d[i] *= f
+                for k in range(n):
+                    Y[i, k] /= f
+                    Y[k, i] *= f
+
+
+@nb.njit(cache=True, nogil=True)
 def ladder(M, h, J, out):  # pragma: no cover - compiled
-    """Fill out[j] = exp(M h 2^-j) for j = 0..J (scaling and squaring, Taylor series)."""
+    """Fill out[j] = exp(M h 2^-j) for j = 0..J (scaling and squaring, Taylor series).
+
+    The series and the squarings run on the balanced matrix D^-1 M h D (see
+    :func:`_balance`); out[j] = D exp(.) D^-1 is exact in the scaling.
+    """
     n = M.shape[0]
     Y = M * h
+    d = np.empty(n)
+    _balance(Y, d)
     norm = 0.0
     for c in range(n):
         s = 0.0
@@ -128,6 +186,11 @@ def ladder(M, h, J, out):  # pragma: no cover - compiled
                 for m in range(n):
                     s += out[j + 1, r, m] * out[j + 1, m, c]
                 out[j, r, c] = s
+    # back to the loop's coordinates: exp(M h 2^-j) = D exp(D^-1 M h D 2^-j) D^-1
+    for j in range(J + 1):
+        for r in range(n):
+            for c in range(n):
+                out[j, r, c] *= d[r] / d[c]
 
 
 @nb.njit(cache=True, nogil=True)
