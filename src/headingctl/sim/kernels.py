@@ -43,7 +43,7 @@ from numba.core import types as _nbt
 from numba.extending import intrinsic
 
 __all__ = ["ACC", "NACC", "batch_run", "init_acc", "ladder", "mode_code", "run_continuous",
-           "run_digital", "select", "update_metrics"]
+           "run_digital", "select", "update_metrics", "wide_vectors"]
 
 
 @intrinsic
@@ -61,6 +61,29 @@ def select(typingctx, cond, a, b):  # type: ignore[no-untyped-def]  # pragma: no
         return builder.select(c, x, y)
 
     return sig, codegen
+
+@intrinsic
+def wide_vectors(typingctx):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Let LLVM use 512-bit vectors in the calling function (emits no code).
+
+    On AVX-512 machines LLVM prefers 256-bit vectors by default (the wider ones
+    once cost clock speed); for the batch fast path's lane loops the 512-bit
+    registers hold twice the lanes. The attributes are those clang sets for
+    ``-mprefer-vector-width=512`` and apply to this one function only; on a
+    machine without AVX-512 they change nothing.
+    """
+    sig = _nbt.none()
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        attrs = builder.function.attributes
+        # llvmlite's attribute set only accepts its known keywords; string attributes
+        # are written verbatim into the function definition
+        set.add(attrs, '"prefer-vector-width"="512"')
+        set.add(attrs, '"min-legal-vector-width"="512"')
+        return context.get_dummy_value()
+
+    return sig, codegen
+
 
 _TAYLOR_TERMS = 7
 _TAYLOR_RADIUS = 1.0 / 32.0
@@ -138,6 +161,18 @@ def _balance(Y, d):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True)
+def _matmul_into(C, A, B, n):  # pragma: no cover - compiled
+    """C = A B for flat n x n rows (C must not be A or B)."""
+    for r in range(n):
+        for c in range(n):
+            C[r * n + c] = 0.0
+        for m in range(n):
+            a = A[r * n + m]
+            for c in range(n):
+                C[r * n + c] += a * B[m * n + c]
+
+
+@nb.njit(cache=True, nogil=True)
 def ladder(M, h, J, out):  # pragma: no cover - compiled
     """Fill out[j] = exp(M h 2^-j) for j = 0..J (scaling and squaring, Taylor series).
 
@@ -157,40 +192,40 @@ def ladder(M, h, J, out):  # pragma: no cover - compiled
     js = 0
     while norm * 2.0 ** (-js) > _TAYLOR_RADIUS and js < J:
         js += 1
-    # powers P[k] = Y^k / k!, written out (no temporaries: this runs once per visited mode)
+    # powers P[k] = Y^k / k!, written out (no temporaries: this runs once per visited mode).
+    # The products run on flat rows with the innermost loop along a row (i-k-j order):
+    # that loop has no reduction and unit stride, so LLVM vectorises it, and each entry
+    # still sums its terms in the order a dot product would.
     T = _TAYLOR_TERMS
-    P = np.zeros((T + 1, n, n))
+    nn = n * n
+    P = np.zeros((T + 1, nn))
+    Yf = Y.reshape(nn)
+    of = out.reshape((J + 1, nn))
     for i in range(n):
-        P[0, i, i] = 1.0
+        P[0, i * n + i] = 1.0
     for k in range(1, T + 1):
-        for r in range(n):
-            for c in range(n):
-                s = 0.0
-                for m in range(n):
-                    s += P[k - 1, r, m] * Y[m, c]
-                P[k, r, c] = s / k
+        _matmul_into(P[k], P[k - 1], Yf, n)
+        for e in range(nn):
+            P[k, e] /= k
     for j in range(js, J + 1):
         c = 2.0 ** (-j)
-        for r in range(n):
-            for cc in range(n):
-                s = 0.0
-                ck = 1.0
-                for k in range(T + 1):
-                    s += ck * P[k, r, cc]
-                    ck *= c
-                out[j, r, cc] = s
+        row = of[j]
+        row[:] = 0.0
+        ck = 1.0
+        for k in range(T + 1):
+            Pk = P[k]
+            for e in range(nn):
+                row[e] += ck * Pk[e]
+            ck *= c
     for j in range(js - 1, -1, -1):
-        for r in range(n):
-            for c in range(n):
-                s = 0.0
-                for m in range(n):
-                    s += out[j + 1, r, m] * out[j + 1, m, c]
-                out[j, r, c] = s
+        _matmul_into(of[j], of[j + 1], of[j + 1], n)
     # back to the loop's coordinates: exp(M h 2^-j) = D exp(D^-1 M h D 2^-j) D^-1
-    for j in range(J + 1):
-        for r in range(n):
-            for c in range(n):
-                out[j, r, c] *= d[r] / d[c]
+    for r in range(n):
+        for c in range(n):
+            f = d[r] / d[c]
+            if f != 1.0:
+                for j in range(J + 1):
+                    out[j, r, c] *= f
 
 
 @nb.njit(cache=True, nogil=True)
