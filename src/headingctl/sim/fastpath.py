@@ -70,8 +70,10 @@ _SLOTS = {"rl": "rise_lo", "rh": "rise_hi", "px": "peak_x", "lout": "last_out",
           "pi": "peak_i", "pa": "peak_ay", "nv": "n_vlim", "ns": "n_slim", "tl": "tail_lim",
           "fl": "flips", "tn": "tail_n", "ef": "e_final", "iae": "iae"}
 _INIT = {"rl": "-1.0", "rh": "-1.0", "px": "-np.inf", "lout": "-1.0"}
-# values carried to the next step besides the accumulators
-_CARRIED = ("xp", "ep", "aep", "vs")
+# values carried to the next step besides the accumulators; rlx, rlp (rhx, rhp): the
+# samples either side of the 10 % (90 %) crossing, interpolated once after the run
+_CARRIED = ("xp", "ep", "aep", "vs", "rlx", "rlp", "rhx", "rhp")
+_CARRIED_INIT = {"rlx": "np.nan", "rlp": "np.nan", "rhx": "np.nan", "rhp": "np.nan"}
 
 # The metric update of headingctl.sim.kernels.update_metrics, as (condition, statements).
 # A condition depends on the step only, so it is evaluated once per step for all lanes and
@@ -98,10 +100,18 @@ pi = select(ai > pi, ai, pi)
 ns += sl
 nv += vl
 me = select(ae > me, ae, me)"""),
+    # rise times: update_metrics interpolates at the crossing; here the crossing step
+    # (k - 1, in rl) and its two samples are kept and the same expression is evaluated
+    # after the run, which keeps a division out of every step
     ("is_step and k > 0", """
-dx = x - xp
-rl = select((rl < 0.0) & (x >= lox), km1 * h + (lox - xp) / dx * h, rl)
-rh = select((rh < 0.0) & (x >= hix), km1 * h + (hix - xp) / dx * h, rh)"""),
+hl = (rl < 0.0) & (x >= lox)
+hh = (rh < 0.0) & (x >= hix)
+rlx = select(hl, x, rlx)
+rlp = select(hl, xp, rlp)
+rl = select(hl, km1, rl)
+rhx = select(hh, x, rhx)
+rhp = select(hh, xp, rhp)
+rh = select(hh, km1, rh)"""),
     ("is_step and k == 0", """
 rl = select((rl < 0.0) & (x >= lox), 0.0, rl)
 rh = select((rh < 0.0) & (x >= hix), 0.0, rh)"""),
@@ -135,7 +145,23 @@ aep = ae"""),
 ef = e"""),
 )
 
+# Each block's condition over the bulk of the run, where the step loop is split in three
+# (A: 0 < k < k1, B: k1 <= k < k2, C: k2 < k < nsteps) and a block is then compiled in,
+# left out, or guarded by is_step alone. The first step, step k2 and the last sample run the
+# general body with every condition evaluated.
+_PHASES: dict[str, dict[str, bool | str]] = {
+    "is_step and k > 0": {"A": "is_step", "B": "is_step", "C": "is_step"},
+    "is_step and k == 0": {"A": False, "B": False, "C": False},
+    "is_step": {"A": "is_step", "B": "is_step", "C": "is_step"},
+    "k > 0": {"A": True, "B": True, "C": True},
+    "k1 <= k < k2": {"A": False, "B": True, "C": False},
+    "k > k2": {"A": False, "B": False, "C": True},
+    "k >= k2": {"A": False, "B": False, "C": True},
+    "k == nsteps": {"A": False, "B": False, "C": False},
+}
+
 _STATEMENT = re.compile(r"(\w+) (\+?=) (.*)")
+_NAME = re.compile(r"[A-Za-z_]\w*")
 
 
 def _guarded(text: str, flag: str | None) -> list[str]:
@@ -154,10 +180,19 @@ def _guarded(text: str, flag: str | None) -> list[str]:
     return out
 
 
+def _tree(terms: list[str]) -> str:
+    """The sum of ``terms`` as a balanced tree of additions."""
+    while len(terms) > 1:
+        terms = [f"({terms[i]} + {terms[i + 1]})" if i + 1 < len(terms) else terms[i]
+                 for i in range(0, len(terms), 2)]
+    return terms[0]
+
+
 def _rows(nx: int, K: int) -> dict[str, int]:
     """First row of each quantity in the workspace (a row holds one value per lane)."""
     n = nx + 1
-    sizes = [("P", nx * n), ("W", K * n), ("C", K * K), ("L", K), ("O", n + K), ("U", nx),
+    sizes = [("P", nx * n), ("W", K * n), ("WP", K * n), ("C", K * K), ("L", K), ("O", n + K),
+             ("U", nx),
              ("QV", K), ("DC", K), ("VL", 1), ("SL", 1), ("N", 1), ("CH", 1)]
     sizes += [(m, 1) for m in (*_SLOTS, *_CARRIED)]
     rows, r = {}, 0
@@ -227,6 +262,16 @@ def _source(nx: int, K: int, idx: dict[str, int]) -> str:
     a(f"for i in range({nx}):", 1)
     a(f"for cc in range({n}):", 2)
     a(f"{at_row('P', f'i * {n} + cc')} = lad[c, 0, i, cc]", 3)
+    # the channels one step ahead straight from u: (W P) u, so that they need not wait
+    # for the new state (a shorter chain of dependent operations per step)
+    a(f"for j in range({K}):", 1)
+    a(f"for cc in range({n}):", 2)
+    a("v = 0.0", 3)
+    a(f"for i in range({nx}):", 3)
+    a("v += W[j, i] * lad[c, 0, i, cc]", 4)
+    a(f"if cc == {nx}:", 3)
+    a(f"v += W[j, {nx}]", 4)
+    a(f"{at_row('WP', f'j * {n} + cc')} = v", 3)
     a("c = mode_code(z, W, Cq, lim, q)", 1)
     for j in range(K):
         a(f"{at('QV', j, 'l')} = q[{j}]", 1)
@@ -258,23 +303,42 @@ def _source(nx: int, K: int, idx: dict[str, int]) -> str:
     ay = " + ".join(f"{at('O', i)} * u_{i}" for i in range(nx)) + f" + {at('O', nx)}" + "".join(
         f" + {at('O', n + j)} * qv_{j}" for j in range(K))
     flags = {cond: f"f{i}" for i, (cond, _) in enumerate(_METRICS) if cond is not None}
-    load = [f"u_{i} = {at('U', i)}" for i in range(nx)]
-    load += [f"qv_{j} = {at('QV', j)}" for j in range(K)]
-    load += [f"vl = {at('VL')}", f"sl = {at('SL')}", f"N = {at('N')}"]
-    load += [f"{m} = {at(m)}" for m in (*_SLOTS, *_CARRIED)]
-    metrics: list[str] = []
-    for cond, text in _METRICS:
-        metrics += _guarded(text.format(th=th, tm=tm, om=om, cu=cu, ay=ay, kv=K - 1),
-                            None if cond is None else flags[cond])
-    store = [f"{at(m)} = {m}" for m in (*_SLOTS, *_CARRIED)]
+    carried = (*_SLOTS, *_CARRIED)
+
+    def metric_body(phase: str | None) -> list[str]:
+        """Loads, metric update and stores of one step; ``phase`` None: every condition."""
+        lines_: list[str] = []
+        for cond, text in _METRICS:
+            src_ = text.format(th=th, tm=tm, om=om, cu=cu, ay=ay, kv=K - 1)
+            if cond is None:
+                flag = None
+            elif phase is None:
+                flag = flags[cond]
+            else:
+                truth = _PHASES[cond][phase]
+                if truth is False:
+                    continue
+                flag = None if truth is True else "fstep"
+            lines_ += _guarded(src_, flag)
+        used = {w for ln in lines_ for w in _NAME.findall(ln)}
+        written = {_STATEMENT.fullmatch(ln).group(1) for ln in lines_}  # type: ignore[union-attr]
+        load = [f"u_{i} = {at('U', i)}" for i in range(nx)]
+        load += [f"qv_{j} = {at('QV', j)}" for j in range(K)]
+        load += [f"vl = {at('VL')}", f"sl = {at('SL')}", f"N = {at('N')}"]
+        # only what the phase touches is loaded, and only what it changes is stored back
+        load += [f"{m} = {at(m)}" for m in carried if m in used]
+        store = [f"{at(m)} = {m}" for m in carried if m in written]
+        return load + lines_ + store
+
     update = []
+    # sums as balanced trees: the step's chain of dependent operations is log2(n) long
     for i in range(nx):
-        terms = " + ".join(f"{at('P', i * n + c)} * u_{c}" for c in range(nx))
-        update.append(f"t_{i} = {terms} + {at('P', i * n + nx)}")
+        update.append(f"t_{i} = " + _tree([f"{at('P', i * n + c)} * u_{c}" for c in range(nx)]
+                                          + [at('P', i * n + nx)]))
     for j in range(K):
-        terms = " + ".join(f"{at('W', j * n + i)} * t_{i}" for i in range(nx))
+        terms = [f"{at('WP', j * n + c)} * u_{c}" for c in range(nx)] + [at('WP', j * n + nx)]
         coup = "".join(f" + {at('C', j * K + jj)} * qn_{jj}" for jj in range(j))
-        update += [f"pc = {terms} + {at('W', j * n + nx)}{coup}",
+        update += [f"pc = {_tree(terms)}{coup}",
                    f"lm = {at('L', j)}",
                    f"qn_{j} = select(pc > lm, lm, select(pc < -lm, -lm, pc))",
                    f"dn_{j} = select(pc > lm, 2.0, select(pc < -lm, 0.0, 1.0))"]
@@ -284,12 +348,6 @@ def _source(nx: int, K: int, idx: dict[str, int]) -> str:
     update += [f"{at('U', i)} = select(keep, t_{i}, u_{i})" for i in range(nx)]
     update += [f"{at('QV', j)} = select(keep, qn_{j}, qv_{j})" for j in range(K)]
     update += [f"{at('CH')} = ch", "nch += 0 if keep else 1"]
-
-    def step_flags(depth: int) -> None:
-        a("kf = float(k)", depth)
-        a("km1 = kf - 1.0", depth)
-        for cond, name in flags.items():
-            a(f"{name} = {cond}", depth)
 
     # -- one group of lanes --------------------------------------------------------------
     a("@nb.njit(**_JIT)", 0)
@@ -331,31 +389,55 @@ def _source(nx: int, K: int, idx: dict[str, int]) -> str:
     for m in _SLOTS:
         a(f"{at(m, 0, 'l')} = {_INIT.get(m, '0.0')}", 2)
     for m in _CARRIED:
-        a(f"{at(m, 0, 'l')} = 0.0", 2)
-    a("for k in range(nsteps):", 1)
-    step_flags(2)
-    a("nch = 0", 2)
-    a(f"for g in range({G}):", 2)
-    for ln in load + metrics + store + update:
-        a(ln, 3)
-    a("if nch == 0:", 2)
-    a("continue", 3)
-    a(f"for l in range({G}):", 2)
-    a(f"if {at('CH', 0, 'l')} != 0.0:", 3)
-    a("s = sidx[l]", 4)
-    a("cm[l], ev = _redo(X, l, cm[l], Mall[s], lad[l], ready[l], W[s], Cq[s], lim[s], h, J,", 4)
-    a("                  max_events, zbuf[l], ybuf[l], qtbuf[l], qbuf[l])", 4)
-    a(f"if gi * {G} + l < S:", 4)
-    a("acc[s, SWITCHES] += ev", 5)
+        a(f"{at(m, 0, 'l')} = {_CARRIED_INIT.get(m, '0.0')}", 2)
+    a("fstep = is_step", 1)
+    a("kc = k2 if 1 <= k2 < nsteps else 0", 1)  # step k2 on its own (if it is a step)
+
+    def step_loop(bounds: str, phase: str | None) -> None:
+        a(f"for k in range({bounds}):", 1)
+        a("kf = float(k)", 2)
+        a("km1 = kf - 1.0", 2)
+        if phase is None:
+            for cond, name in flags.items():
+                a(f"{name} = {cond}", 2)
+        a("nch = 0", 2)
+        a(f"for g in range({G}):", 2)
+        for ln in metric_body(phase) + update:
+            a(ln, 3)
+        a("if nch == 0:", 2)
+        a("continue", 3)
+        a(f"for l in range({G}):", 2)
+        a(f"if {at('CH', 0, 'l')} != 0.0:", 3)
+        a("s = sidx[l]", 4)
+        a("cm[l], ev = _redo(X, l, cm[l], Mall[s], lad[l], ready[l], W[s], Cq[s], lim[s], h, "
+          "J,", 4)
+        a("                  max_events, zbuf[l], ybuf[l], qtbuf[l], qbuf[l])", 4)
+        a(f"if gi * {G} + l < S:", 4)
+        a("acc[s, SWITCHES] += ev", 5)
+
+    # every k in 0..nsteps - 1 exactly once, whatever npts: 0, A, B, k2, C
+    step_loop("0, min(1, nsteps)", None)
+    step_loop("1, min(k1, nsteps)", "A")
+    step_loop("max(1, k1), min(k2, nsteps)", "B")
+    step_loop("kc, kc + 1 if kc > 0 else 0", None)
+    step_loop("max(1, k2 + 1), nsteps", "C")
     # the last sample: metrics only
     a("k = nsteps", 1)
-    step_flags(1)
+    a("kf = float(k)", 1)
+    a("km1 = kf - 1.0", 1)
+    for cond, name in flags.items():
+        a(f"{name} = {cond}", 1)
     a(f"for g in range({G}):", 1)
-    for ln in load + metrics + store:
+    for ln in metric_body(None):
         a(ln, 2)
     a(f"for l in range({G}):", 1)
     a(f"if gi * {G} + l < S:", 2)
     a("s = sidx[l]", 3)
+    for r_, x_, p_, lev in (("rl", "rlx", "rlp", "lox"), ("rh", "rhx", "rhp", "hix")):
+        # the crossing's interpolation, as update_metrics evaluates it (rl holds k - 1)
+        a(f"if not np.isnan({at(x_, 0, 'l')}):", 3)
+        a(f"{at(r_, 0, 'l')} = {at(r_, 0, 'l')} * h + (({lev} - {at(p_, 0, 'l')}) / "
+          f"({at(x_, 0, 'l')} - {at(p_, 0, 'l')})) * h", 4)
     for m, slot in _SLOTS.items():
         a(f"acc[s, {ACC_INDEX[slot]}] = {at(m, 0, 'l')}", 3)
     # a non-finite value propagates through the linear steps: the final state shows it
