@@ -64,6 +64,27 @@ def test_batch_equals_a_loop_of_single_runs(plant, actuator, sample_rate):
         assert b.metrics["reason"][i] == m["reason"]
 
 
+@pytest.mark.parametrize("nsteps", [1, 2, 3, 4, 5, 7, 13])
+@pytest.mark.parametrize("n", [1, 9])
+def test_fast_path_covers_every_step_for_short_runs(nsteps, n):
+    # The fast path splits its step loop where the metric windows change (k1 = npts // 3,
+    # k2 = 2 npts // 3); for short runs those pieces are empty or one step long, and the
+    # group of eight lanes is partly empty. Every metric must still be the general kernel's.
+    speed, kp, cf, cr, kr = _cases(n, seed=5)
+    kp[0] = 1.5  # the voltage saturates at once and leaves its limit within a few steps
+    params = LoopParams.from_setup(PAPER, speed, cornering_stiffness_front_axle=cf,
+                                   cornering_stiffness_rear_axle=cr)
+    kw = {"kp": kp, "inner_gain": KA, "yaw_rate_gain": kr, "duration": nsteps * 1e-3}
+    fast = simulate_batch(params, **kw)
+    slow = simulate_batch(params, use_fast_path=False, **kw)
+    for k in METRIC_NAMES:
+        a, b = fast.metrics[k], slow.metrics[k]
+        if a.dtype.kind == "f":
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12, err_msg=k)
+        else:
+            np.testing.assert_array_equal(a, b, err_msg=k)
+
+
 def test_batch_is_deterministic_and_chunking_does_not_matter():
     speed, kp, cf, _cr, _ = _cases(30, seed=2)
     params = LoopParams.from_setup(PAPER, speed, cornering_stiffness_front_axle=cf)
