@@ -163,13 +163,14 @@ def _balance(Y, d):  # pragma: no cover - compiled
 @nb.njit(cache=True, nogil=True)
 def _matmul_into(C, A, B, n):  # pragma: no cover - compiled
     """C = A B for flat n x n rows (C must not be A or B)."""
+    # each entry summed in a register: C may alias A or B as far as LLVM knows, so an
+    # update in place would go through memory on every product
     for r in range(n):
         for c in range(n):
-            C[r * n + c] = 0.0
-        for m in range(n):
-            a = A[r * n + m]
-            for c in range(n):
-                C[r * n + c] += a * B[m * n + c]
+            s = 0.0
+            for m in range(n):
+                s += A[r * n + m] * B[m * n + c]
+            C[r * n + c] = s
 
 
 @nb.njit(cache=True, nogil=True)
@@ -192,10 +193,8 @@ def ladder(M, h, J, out):  # pragma: no cover - compiled
     js = 0
     while norm * 2.0 ** (-js) > _TAYLOR_RADIUS and js < J:
         js += 1
-    # powers P[k] = Y^k / k!, written out (no temporaries: this runs once per visited mode).
-    # The products run on flat rows with the innermost loop along a row (i-k-j order):
-    # that loop has no reduction and unit stride, so LLVM vectorises it, and each entry
-    # still sums its terms in the order a dot product would.
+    # powers P[k] = Y^k / k!, written out (no temporaries: this runs once per visited mode),
+    # on flat rows
     T = _TAYLOR_TERMS
     nn = n * n
     P = np.zeros((T + 1, nn))
@@ -209,10 +208,20 @@ def ladder(M, h, J, out):  # pragma: no cover - compiled
             P[k, e] /= k
     for j in range(js, J + 1):
         c = 2.0 ** (-j)
+        # the finer the level, the fewer terms matter: term k is at most (norm c)^k / k!,
+        # so the series stops where that falls below 1e-17 (the rest sums to less)
+        x = norm * c
+        tk = 1.0
+        kmax = 0
+        for k in range(1, T + 1):
+            tk *= x / k
+            if tk < 1e-17:
+                break
+            kmax = k
         row = of[j]
         row[:] = 0.0
         ck = 1.0
-        for k in range(T + 1):
+        for k in range(kmax + 1):
             Pk = P[k]
             for e in range(nn):
                 row[e] += ck * Pk[e]
@@ -220,12 +229,14 @@ def ladder(M, h, J, out):  # pragma: no cover - compiled
     for j in range(js - 1, -1, -1):
         _matmul_into(of[j], of[j + 1], of[j + 1], n)
     # back to the loop's coordinates: exp(M h 2^-j) = D exp(D^-1 M h D 2^-j) D^-1
+    F = np.empty(nn)
     for r in range(n):
         for c in range(n):
-            f = d[r] / d[c]
-            if f != 1.0:
-                for j in range(J + 1):
-                    out[j, r, c] *= f
+            F[r * n + c] = d[r] / d[c]
+    for j in range(J + 1):
+        row = of[j]
+        for e in range(nn):
+            row[e] *= F[e]
 
 
 @nb.njit(cache=True, nogil=True)
