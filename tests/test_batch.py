@@ -13,8 +13,13 @@ from headingctl.control import CascadedP, inner_gain_critical
 from headingctl.control.loop import LoopParams
 from headingctl.paper import paper_setup
 from headingctl.params import Tires
-from headingctl.sim import Scenario, simulate
+from headingctl.sim import Reference, Scenario, simulate
+from headingctl.sim import batch as batch_module
 from headingctl.sim.batch import METRIC_NAMES, simulate_batch
+from headingctl.sim.kernels import ACC
+from headingctl.units import DEG
+
+from .tolerances import OVERSHOOT_ATOL, RTOL
 
 PAPER = paper_setup()
 KA = inner_gain_critical(PAPER.actuator)
@@ -60,29 +65,63 @@ def test_batch_equals_a_loop_of_single_runs(plant, actuator, sample_rate):
             elif single is None:
                 assert np.isnan(batch), (i, k, batch)
             else:
-                assert batch == pytest.approx(single, rel=1e-9, abs=1e-12), (i, k)
+                atol = OVERSHOOT_ATOL if k == "overshoot_percent" else 1e-12
+                assert batch == pytest.approx(single, rel=RTOL, abs=atol), (i, k)
         assert b.metrics["reason"][i] == m["reason"]
+
+
+def _accumulators(monkeypatch, params, **kw):
+    """The raw accumulator rows the engine hands to its finalisation, and the result."""
+    seen = []
+    real = batch_module._finalize
+
+    def spy(acc, **k):
+        seen.append(acc.copy())
+        return real(acc, **k)
+
+    with monkeypatch.context() as m:
+        m.setattr(batch_module, "_finalize", spy)
+        res = simulate_batch(params, **kw)
+    return np.concatenate(seen), res
+
+
+def _assert_same_runs(monkeypatch, params, **kw):
+    """Fast path and general kernel: the same accumulators and metrics, to rounding."""
+    fa, fast = _accumulators(monkeypatch, params, **kw)
+    sa, slow = _accumulators(monkeypatch, params, use_fast_path=False, **kw)
+    # every accumulator, so a metric window (mid_max, crossings, tail counts) that is
+    # off shows even where the metrics only read it through a threshold; over the stable
+    # runs only: in a diverging run with saturations, rounding differences grow with it
+    np.testing.assert_array_equal(fast.metrics["stable"], slow.metrics["stable"])
+    ok = slow.metrics["stable"]
+    for name, k in ACC.items():
+        atol = 100 * RTOL if name == "peak_x" else 1e-12  # peak_x: overshoot's cancellation
+        np.testing.assert_allclose(fa[ok, k], sa[ok, k], rtol=RTOL, atol=atol, err_msg=name)
+    for k in METRIC_NAMES:
+        a, b = fast.metrics[k], slow.metrics[k]
+        if a.dtype.kind == "f":
+            atol = OVERSHOOT_ATOL if k == "overshoot_percent" else 1e-12
+            np.testing.assert_allclose(a, b, rtol=RTOL, atol=atol, err_msg=k)
+        else:
+            np.testing.assert_array_equal(a, b, err_msg=k)
+    return fast
 
 
 @pytest.mark.parametrize("nsteps", [1, 2, 3, 4, 5, 7, 13])
 @pytest.mark.parametrize("n", [1, 9])
-def test_fast_path_covers_every_step_for_short_runs(nsteps, n):
+def test_fast_path_covers_every_step_for_short_runs(monkeypatch, nsteps, n):
     # The fast path splits its step loop where the metric windows change (k1 = npts // 3,
     # k2 = 2 npts // 3); for short runs those pieces are empty or one step long, and the
-    # group of eight lanes is partly empty. Every metric must still be the general kernel's.
-    speed, kp, cf, cr, kr = _cases(n, seed=5)
-    kp[0] = 1.5  # the voltage saturates at once and leaves its limit within a few steps
+    # group of eight lanes is partly empty. A 0.5 deg step with Kp 0.5 takes every lane off
+    # its voltage limit within the first steps, so lanes are redone at k = 0, at k2 and at
+    # the last step too.
+    speed, _, cf, cr, kr = _cases(n, seed=5)
     params = LoopParams.from_setup(PAPER, speed, cornering_stiffness_front_axle=cf,
                                    cornering_stiffness_rear_axle=cr)
-    kw = {"kp": kp, "inner_gain": KA, "yaw_rate_gain": kr, "duration": nsteps * 1e-3}
-    fast = simulate_batch(params, **kw)
-    slow = simulate_batch(params, use_fast_path=False, **kw)
-    for k in METRIC_NAMES:
-        a, b = fast.metrics[k], slow.metrics[k]
-        if a.dtype.kind == "f":
-            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12, err_msg=k)
-        else:
-            np.testing.assert_array_equal(a, b, err_msg=k)
+    fast = _assert_same_runs(monkeypatch, params, kp=0.5, inner_gain=KA, yaw_rate_gain=kr,
+                             reference=Reference.step(0.5 * DEG), duration=nsteps * 1e-3)
+    if nsteps >= 13:
+        assert np.all(fast.metrics["switches"] > 0)
 
 
 def test_batch_is_deterministic_and_chunking_does_not_matter():
@@ -104,12 +143,10 @@ def test_batch_refuses_bad_parameters_naming_the_scenario():
                        kp=np.array([0.5, 0.0]), inner_gain=KA)
 
 
-def test_generated_fast_path_equals_the_general_kernel():
+def test_generated_fast_path_equals_the_general_kernel(monkeypatch):
     # Step reference, motor, continuous: the generated kernel runs; it must agree with the
-    # general one (and so with single runs) to rounding, unstable and unsettled runs included.
-    # The two are built differently (vectorised, contracted), so they round differently; each
-    # step's exp(M h) is good to ~1e-14 (test_ladder_is_exp_to_rounding_in_every_mode), so
-    # 6000 steps stay below ~6e-11 even if every error added: rtol 1e-9 leaves a margin.
+    # general one (and so with single runs) to rounding (tests/tolerances.py), unstable and
+    # unsettled runs included.
     speed, kp, cf, cr, kr = _cases(37, seed=3)  # not a multiple of the lane count
     speed[:3] = [35.0, 20.0, 4.0]
     kp[:3] = [0.01, 2.0, 20.0]  # diverging above the critical speed; unstable; limit cycle
@@ -117,13 +154,6 @@ def test_generated_fast_path_equals_the_general_kernel():
     cf[:3] = cr[:3] = PAPER.bicycle().cornering_stiffness_front_axle  # the oversteering vehicle
     params = LoopParams.from_setup(PAPER, speed, cornering_stiffness_front_axle=cf,
                                    cornering_stiffness_rear_axle=cr)
-    kw = {"kp": kp, "inner_gain": KA, "yaw_rate_gain": kr, "duration": 6.0, "chunk_size": 16}
-    fast = simulate_batch(params, **kw)
-    slow = simulate_batch(params, use_fast_path=False, **kw)
+    fast = _assert_same_runs(monkeypatch, params, kp=kp, inner_gain=KA, yaw_rate_gain=kr,
+                             duration=6.0, chunk_size=16)
     assert not fast.metrics["stable"][:2].any()
-    for k in METRIC_NAMES:
-        a, b = fast.metrics[k], slow.metrics[k]
-        if a.dtype.kind == "f":
-            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12, err_msg=k)
-        else:
-            np.testing.assert_array_equal(a, b, err_msg=k)

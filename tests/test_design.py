@@ -31,6 +31,8 @@ from headingctl.sim import Reference, Scenario, simulate
 from headingctl.sim.batch import simulate_batch
 from headingctl.units import DEG
 
+from .tolerances import OVERSHOOT_ATOL
+
 PAPER = paper_setup()
 SPEEDS = (4.0, 10.0, 20.0)
 # The bound is the exact optimum over steering rates held for dt = 5 ms; the continuous
@@ -64,7 +66,7 @@ def test_designs_meet_their_spec_in_simulation(designs, structure, speed):
     d = designs[(structure, speed)]
     m = _rerun(d.speed, d.kp, d.yaw_rate_gain, d.inner_gain)
     assert d.meets_spec and m.stable and m.settled
-    assert m.overshoot_percent <= 2.0 + 1e-9
+    assert m.overshoot_percent <= 2.0 + OVERSHOOT_ATOL  # rerun on another engine
     assert m.settling_time == pytest.approx(d.settling_time, abs=1e-9)
     # nothing beats the bound (beyond its own resolution)
     assert d.settling_time >= d.time_optimal_bound - BOUND_TOL
@@ -188,8 +190,8 @@ def test_schedule_checks_its_midpoints_and_adds_designs_where_they_fail(coarse_s
                           strict=True):
         kp, kr = sched.gains_at(v)
         m = _rerun(v, kp, kr, sched.inner_gain)
-        assert m.overshoot_percent == pytest.approx(os_, abs=1e-9)
-        assert ok == (m.settled and m.overshoot_percent <= 2.0 + 1e-9)
+        assert m.overshoot_percent == pytest.approx(os_, abs=OVERSHOOT_ATOL)
+        assert ok == (m.settled and m.overshoot_percent <= 2.0 + OVERSHOOT_ATOL)
     # a warning names exactly the midpoints that still miss the spec
     missing = [v for v, ok in zip(check["speed_m_s"], check["meets_spec"], strict=True)
                if not ok]

@@ -122,6 +122,16 @@ def test_ladder_is_exp_to_rounding_in_every_mode(paper, speed):
             assert np.abs(err).max() <= 2**8 * n * np.finfo(float).eps * scale, j
 
 
+def test_ladder_of_a_non_finite_matrix_returns_non_finite_levels():
+    # balancing scales rows and columns until their norms match; an infinite entry has no
+    # such scale, and the ladder must still return (the run is then flagged as diverged)
+    from headingctl.sim.kernels import ladder
+
+    out = np.zeros((21, 2, 2))
+    ladder(np.array([[0.0, 1.0], [np.inf, -1.0]]), 1e-3, 20, out)
+    assert not np.all(np.isfinite(out[0]))
+
+
 def test_steering_rate_never_exceeds_the_actuator_bound_and_reaches_it(paper):
     bound = paper.actuator.max_steering_rate
     r = simulate(scenario(paper))

@@ -15,11 +15,11 @@ vector instructions, eight lanes per instruction (see
 constant offsets, which is what lets LLVM prove that the lanes' loads and stores
 do not overlap.
 
-Whenever a lane's mode changes during a step, that lane's step is redone by the
-engine's own ``_advance`` (bisection of the switching instant on the ladder), so
-the result is the one the general kernel gives. The metric update is that of
-:func:`headingctl.sim.kernels.update_metrics`, written out as selects (a test
-holds the two paths equal).
+Whenever a lane's mode changes during a step, that lane's step is redone by a copy
+of the engine's ``_advance`` (bisection of the switching instant on the ladder; see
+:func:`_specialised`), so the result is the one the general kernel gives. The metric
+update is that of :func:`headingctl.sim.kernels.update_metrics`, written out as
+selects (a test holds the two paths equal, accumulator by accumulator).
 
 The generated module is written once per family into the package's cache
 folder and imported, so numba can cache its compiled code like any other.
@@ -55,9 +55,10 @@ from headingctl.sim.kernels import (ACC, _TAYLOR_RADIUS, _TAYLOR_TERMS, init_acc
 
 SWITCHES = ACC["switches"]
 
-# contract only: products fuse into FMAs (rounding differs by ~1e-16) while NaN and inf
-# semantics stay, so a diverging run is still caught; error_model "numpy" because the
-# selects evaluate both arms, and a discarded arm may divide by zero.
+# the lane loop and its helpers: contract only, so products fuse into FMAs (each rounds
+# once instead of twice) while NaN and inf semantics stay and a diverging run is still
+# caught; error_model "numpy" because the selects evaluate both arms, and a discarded arm
+# may divide by zero.
 _JIT = dict(cache=True, nogil=True, fastmath={{"contract"}}, error_model="numpy")
 
 
@@ -191,8 +192,7 @@ def _tree(terms: list[str]) -> str:
 def _rows(nx: int, K: int) -> dict[str, int]:
     """First row of each quantity in the workspace (a row holds one value per lane)."""
     n = nx + 1
-    sizes = [("P", nx * n), ("W", K * n), ("WP", K * n), ("C", K * K), ("L", K), ("O", n + K),
-             ("U", nx),
+    sizes = [("P", nx * n), ("WP", K * n), ("C", K * K), ("L", K), ("O", n + K), ("U", nx),
              ("QV", K), ("DC", K), ("VL", 1), ("SL", 1), ("N", 1), ("CH", 1)]
     sizes += [(m, 1) for m in (*_SLOTS, *_CARRIED)]
     rows, r = {}, 0
@@ -208,7 +208,8 @@ def _specialised(n: int) -> str:
 
     Copied from :mod:`headingctl.sim.kernels` with ``n`` a literal: LLVM then unrolls
     and vectorises their small loops, which halves the cost of a ladder (the fixed
-    cost of every mode a scenario visits). The arithmetic is the same, term by term.
+    cost of every mode a scenario visits). They keep the engine's compiler flags (no
+    contraction), so their results are the engine's bit for bit.
     """
     import inspect
 
@@ -226,7 +227,7 @@ def _specialised(n: int) -> str:
     parts = []
     for f, reps in subs.items():
         text = inspect.getsource(f.py_func)
-        for old, new in [("@nb.njit(cache=True, nogil=True)", "@nb.njit(**_JIT)"), *reps]:
+        for old, new in reps:
             # a change in kernels.py that breaks a substitution must not pass unnoticed
             assert text.count(old) == 1, (f.__name__, old)
             text = text.replace(old, new)
@@ -376,8 +377,6 @@ def _source(nx: int, K: int, idx: dict[str, int]) -> str:
     for j in range(K):
         a(f"{at('O', n + j, 'l')} = od[s, 2, {j}]", 2)
         a(f"{at('L', j, 'l')} = lim[s, {j}]", 2)
-        a(f"for i in range({n}):", 2)
-        a(f"{at_row('W', f'{j * n} + i')} = W[s, {j}, i]", 3)
         for jj in range(j):
             a(f"{at('C', j * K + jj, 'l')} = Cq[s, {j}, {jj}]", 2)
     a("c = mode_code(z, W[s], Cq[s], lim[s], qbuf[l])", 2)
@@ -452,7 +451,7 @@ def _source(nx: int, K: int, idx: dict[str, int]) -> str:
     a(f"groups = (S + {G - 1}) // {G}", 1)
     a("nm = Mall.shape[1]", 1)
     a("J = int(pars[2])", 1)
-    # one workspace per thread, reused by its groups: the ladders alone are ~100 kB a lane,
+    # one workspace per thread, reused by its groups: the ladders alone are ~75 kB a lane,
     # and allocating them per group costs page faults (and kernel locks) on every group
     a("nth = max(1, min(threads, groups))", 1)
     a("for t in nb.prange(nth):", 1)

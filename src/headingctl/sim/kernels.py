@@ -142,8 +142,8 @@ def _balance(Y, d):  # pragma: no cover - compiled
                 if k != i:
                     c += abs(Y[k, i])
                     r += abs(Y[i, k])
-            if c == 0.0 or r == 0.0:
-                continue
+            if c == 0.0 or r == 0.0 or not np.isfinite(c + r):
+                continue  # nothing to balance (or nothing finite: the run is flagged later)
             s = c + r
             f = 1.0
             while c < r / 2.0:
