@@ -94,9 +94,8 @@ def _assert_same_runs(monkeypatch, params, **kw):
     # runs only: in a diverging run with saturations, rounding differences grow with it
     np.testing.assert_array_equal(fast.metrics["stable"], slow.metrics["stable"])
     ok = slow.metrics["stable"]
-    for name, k in ACC.items():
-        atol = 100 * RTOL if name == "peak_x" else 1e-12  # peak_x: overshoot's cancellation
-        np.testing.assert_allclose(fa[ok, k], sa[ok, k], rtol=RTOL, atol=atol, err_msg=name)
+    for name, k in ACC.items():  # the accumulators are the values themselves: no cancellation
+        np.testing.assert_allclose(fa[ok, k], sa[ok, k], rtol=RTOL, atol=1e-12, err_msg=name)
     for k in METRIC_NAMES:
         a, b = fast.metrics[k], slow.metrics[k]
         if a.dtype.kind == "f":

@@ -95,11 +95,11 @@ def test_continuous_engine_matches_tight_tolerance_solution(paper, speed, kp, kr
 
 @pytest.mark.parametrize("speed", [4.0, 10.0, 20.0])
 def test_ladder_is_exp_to_rounding_in_every_mode(paper, speed):
-    # The ladder squares its finest level up js times, which multiplies rounding by up to
-    # 2^js: after balancing, the paper loop has ||M h||_1 < 8 at 1 ms, so js <= 8 and the
-    # bound is 2^8 n u = 5e-13 (n = 9 states). Unbalanced, js reached the depth cap of 20 and
-    # the top of the ladder was only good to 2e-11. Compared where the error means something
-    # for every state: in the balanced coordinates of scipy's own gebal.
+    # The ladder squares its series level up js times, which multiplies rounding by up to
+    # 2^js; js is what it takes to bring the balanced ||M h||_1 within 1/32 (below 8 here:
+    # js <= 8, bound 2^8 n u = 5e-13 for n = 9 states). Unbalanced, js reached the depth cap
+    # of 20 and the top of the ladder was only good to 2e-11. Compared where the error means
+    # something for every state: in the balanced coordinates of scipy's own gebal.
     from scipy.linalg import expm, matrix_balance
 
     from headingctl.control.loop import LoopParams, assemble
@@ -114,12 +114,13 @@ def test_ladder_is_exp_to_rounding_in_every_mode(paper, speed):
         n = M.shape[0]
         out = np.zeros((J + 1, n, n))
         ladder(np.ascontiguousarray(M), h, J, out)
-        _, (sc, _) = matrix_balance(M, permute=False, separate=True)
-        for j in (0, 4, 8, 12, J):
+        B, (sc, _) = matrix_balance(M, permute=False, separate=True)
+        js = max(0, math.ceil(math.log2(np.abs(B * h).sum(axis=0).max() * 32)))
+        for j in range(J + 1):
             E = expm(M * h * 2.0**-j)
             err = (out[j] - E) / sc[:, None] * sc[None, :]
             scale = np.abs(E / sc[:, None] * sc[None, :]).max()
-            assert np.abs(err).max() <= 2**8 * n * np.finfo(float).eps * scale, j
+            assert np.abs(err).max() <= 2**js * n * np.finfo(float).eps * scale, j
 
 
 def test_ladder_of_a_non_finite_matrix_returns_non_finite_levels():

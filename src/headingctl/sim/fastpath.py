@@ -70,11 +70,12 @@ _SLOTS = {"rl": "rise_lo", "rh": "rise_hi", "px": "peak_x", "lout": "last_out",
           "cr": "crossings", "pd": "peak_delta", "pr": "peak_rate", "pv": "peak_v",
           "pi": "peak_i", "pa": "peak_ay", "nv": "n_vlim", "ns": "n_slim", "tl": "tail_lim",
           "fl": "flips", "tn": "tail_n", "ef": "e_final", "iae": "iae"}
-_INIT = {"rl": "-1.0", "rh": "-1.0", "px": "-np.inf", "lout": "-1.0"}
+# initial values other than 0.0
+_INIT = {"rl": "-1.0", "rh": "-1.0", "px": "-np.inf", "lout": "-1.0",
+         "rlx": "np.nan", "rlp": "np.nan", "rhx": "np.nan", "rhp": "np.nan"}
 # values carried to the next step besides the accumulators; rlx, rlp (rhx, rhp): the
 # samples either side of the 10 % (90 %) crossing, interpolated once after the run
 _CARRIED = ("xp", "ep", "aep", "vs", "rlx", "rlp", "rhx", "rhp")
-_CARRIED_INIT = {"rlx": "np.nan", "rlp": "np.nan", "rhx": "np.nan", "rhp": "np.nan"}
 
 # The metric update of headingctl.sim.kernels.update_metrics, as (condition, statements).
 # A condition depends on the step only, so it is evaluated once per step for all lanes and
@@ -146,20 +147,35 @@ aep = ae"""),
 ef = e"""),
 )
 
-# Each block's condition over the bulk of the run, where the step loop is split in three
-# (A: 0 < k < k1, B: k1 <= k < k2, C: k2 < k < nsteps) and a block is then compiled in,
-# left out, or guarded by is_step alone. The first step, step k2 and the last sample run the
+# The step loop runs in pieces: the first step, the bulk phases A, B, C (their k ranges
+# below, as the generated loops write them), step k2 alone and the last sample. In a
+# bulk phase each block's condition is the same for every k, so the block is compiled in,
+# left out, or guarded by is_step alone (see _phase_truth); the single steps run the
 # general body with every condition evaluated.
-_PHASES: dict[str, dict[str, bool | str]] = {
-    "is_step and k > 0": {"A": "is_step", "B": "is_step", "C": "is_step"},
-    "is_step and k == 0": {"A": False, "B": False, "C": False},
-    "is_step": {"A": "is_step", "B": "is_step", "C": "is_step"},
-    "k > 0": {"A": True, "B": True, "C": True},
-    "k1 <= k < k2": {"A": False, "B": True, "C": False},
-    "k > k2": {"A": False, "B": False, "C": True},
-    "k >= k2": {"A": False, "B": False, "C": True},
-    "k == nsteps": {"A": False, "B": False, "C": False},
-}
+_PHASE_RANGES = {"A": "1, min(k1, nsteps)", "B": "max(1, k1), min(k2, nsteps)",
+                 "C": "max(1, k2 + 1), nsteps"}
+
+
+def _phase_truth(cond: str, phase: str) -> bool | str:
+    """``cond`` over ``phase``: True, False or "is_step", whatever the run's length.
+
+    Evaluated at every step of the phase for runs of several lengths; a condition that
+    is not constant over a phase is a bug in the split, and is refused.
+    """
+    seen = set()
+    for npts in (2, 3, 7, 30, 301, 5001):
+        env = {"npts": npts, "nsteps": npts - 1, "k1": npts // 3, "k2": 2 * npts // 3}
+        for k in eval(f"range({_PHASE_RANGES[phase]})", {}, env):  # our own text, not input
+            seen.add(tuple(eval(cond, {}, {**env, "k": k, "is_step": st})
+                           for st in (False, True)))
+    if seen <= {(True, True)}:
+        return True
+    if seen <= {(False, False)}:
+        return False
+    if seen <= {(False, True)}:
+        return "is_step"
+    raise AssertionError(f"{cond!r} is not constant over phase {phase}")
+
 
 _STATEMENT = re.compile(r"(\w+) (\+?=) (.*)")
 _NAME = re.compile(r"[A-Za-z_]\w*")
@@ -316,7 +332,7 @@ def _source(nx: int, K: int, idx: dict[str, int]) -> str:
             elif phase is None:
                 flag = flags[cond]
             else:
-                truth = _PHASES[cond][phase]
+                truth = _phase_truth(cond, phase)
                 if truth is False:
                     continue
                 flag = None if truth is True else "fstep"
@@ -385,20 +401,22 @@ def _source(nx: int, K: int, idx: dict[str, int]) -> str:
     a("ready[l, c] = True", 2)
     a("cm[l] = _enter(X, l, c, lad[l], z, qbuf[l], W[s], Cq[s], lim[s])", 2)
     a("init_acc(acc[s])", 2)
-    for m in _SLOTS:
+    for m in carried:
         a(f"{at(m, 0, 'l')} = {_INIT.get(m, '0.0')}", 2)
-    for m in _CARRIED:
-        a(f"{at(m, 0, 'l')} = {_CARRIED_INIT.get(m, '0.0')}", 2)
     a("fstep = is_step", 1)
     a("kc = k2 if 1 <= k2 < nsteps else 0", 1)  # step k2 on its own (if it is a step)
 
-    def step_loop(bounds: str, phase: str | None) -> None:
-        a(f"for k in range({bounds}):", 1)
-        a("kf = float(k)", 2)
-        a("km1 = kf - 1.0", 2)
+    def step_head(depth: int, phase: str | None) -> None:
+        """The step's values; with ``phase`` None, every block condition too."""
+        a("kf = float(k)", depth)
+        a("km1 = kf - 1.0", depth)
         if phase is None:
             for cond, name in flags.items():
-                a(f"{name} = {cond}", 2)
+                a(f"{name} = {cond}", depth)
+
+    def step_loop(bounds: str, phase: str | None) -> None:
+        a(f"for k in range({bounds}):", 1)
+        step_head(2, phase)
         a("nch = 0", 2)
         a(f"for g in range({G}):", 2)
         for ln in metric_body(phase) + update:
@@ -416,16 +434,13 @@ def _source(nx: int, K: int, idx: dict[str, int]) -> str:
 
     # every k in 0..nsteps - 1 exactly once, whatever npts: 0, A, B, k2, C
     step_loop("0, min(1, nsteps)", None)
-    step_loop("1, min(k1, nsteps)", "A")
-    step_loop("max(1, k1), min(k2, nsteps)", "B")
+    step_loop(_PHASE_RANGES["A"], "A")
+    step_loop(_PHASE_RANGES["B"], "B")
     step_loop("kc, kc + 1 if kc > 0 else 0", None)
-    step_loop("max(1, k2 + 1), nsteps", "C")
+    step_loop(_PHASE_RANGES["C"], "C")
     # the last sample: metrics only
     a("k = nsteps", 1)
-    a("kf = float(k)", 1)
-    a("km1 = kf - 1.0", 1)
-    for cond, name in flags.items():
-        a(f"{name} = {cond}", 1)
+    step_head(1, None)
     a(f"for g in range({G}):", 1)
     for ln in metric_body(None):
         a(ln, 2)
@@ -519,11 +534,12 @@ def run_kernel(mod: ModuleType, *args: object) -> None:
 
     numba leaves the superword-level-parallelism pass off by default. The lane loop is
     vectorised by the loop vectoriser; the SLP pass packs what that leaves in scalar
-    form (the ladder's products, the metric bookkeeping): 5.6 instead of 7.7 ns per
-    scenario-step on one AVX-512 core. It only regroups independent operations, so the
-    results are unchanged bit for bit. The setting is read whenever numba builds a pass
-    pipeline, so it is switched on around the call only; a kernel loaded from numba's
-    cache was compiled this way already.
+    form (the ladder's products, the metric bookkeeping): about a quarter off the time
+    per scenario-step on one AVX-512 core, as measured when the lane loop was written.
+    It only regroups independent operations, so the results are unchanged bit for bit.
+    The setting is read whenever numba builds a pass pipeline, so it is switched on
+    around the call only; a kernel loaded from numba's cache was compiled this way
+    already.
     """
     import numba
 

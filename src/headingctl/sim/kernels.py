@@ -62,6 +62,7 @@ def select(typingctx, cond, a, b):  # type: ignore[no-untyped-def]  # pragma: no
 
     return sig, codegen
 
+
 @intrinsic
 def wide_vectors(typingctx):  # type: ignore[no-untyped-def]  # pragma: no cover
     """Let LLVM use 512-bit vectors in the calling function (emits no code).
@@ -123,7 +124,7 @@ def _balance(Y, d):  # pragma: no cover - compiled
     Parlett-Reinsch (as LAPACK's gebal without permutation): each row and
     column pair is scaled by 2^k until their off-diagonal 1-norms are within a
     factor 2. The loop's matrices mix volts, amperes and radians and have
-    entries from 1e-2 to 1e8 per second; unbalanced, their 1-norm is ~1e4 times
+    entries from 1e-2 to 5e7 per second; unbalanced, their 1-norm is ~1e4 times
     the balanced one, which costs ~13 more squarings in the ladder and
     amplifies rounding by 2^13 (exp(M h) only good to ~1e-11). Powers of two
     make the scaling exact. Written here because the ladder is built inside
