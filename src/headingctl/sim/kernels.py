@@ -39,11 +39,20 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
+from llvmlite.ir import instructions as _llvm_ins
 from numba.core import types as _nbt
 from numba.extending import intrinsic
 
 __all__ = ["ACC", "NACC", "batch_run", "init_acc", "ladder", "mode_code", "run_continuous",
            "run_digital", "select", "update_metrics", "wide_vectors"]
+
+
+class _Freeze(_llvm_ins.Instruction):
+    """LLVM's ``freeze``, which llvmlite's IR builder does not offer."""
+
+    def descr(self, buf):  # type: ignore[no-untyped-def]  # pragma: no cover - codegen
+        (v,) = self.operands
+        buf.append(f"freeze {v.type} {v.get_reference()}\n")
 
 
 @intrinsic
@@ -53,12 +62,22 @@ def select(typingctx, cond, a, b):  # type: ignore[no-untyped-def]  # pragma: no
     numba lowers a conditional expression to a branch; a select keeps the generated
     fast path free of control flow, which lets LLVM pack lanes into SIMD registers.
     Both arms are evaluated.
+
+    The result is frozen (``freeze`` is the identity on any defined value, which all
+    of ours are). Without it, LLVM's code generator turns "store (select c, x,
+    (load p)), p" — every accumulator update of the lane loop — into a masked
+    store, which AMD's Zen cores execute as dozens of micro-operations: the fast
+    path ran 1.7 times slower on a Zen 3 core. The freeze hides the load from that
+    fold and costs no instruction.
     """
     sig = _nbt.float64(_nbt.boolean, _nbt.float64, _nbt.float64)
 
     def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
         c, x, y = args
-        return builder.select(c, x, y)
+        s = builder.select(c, x, y)
+        fr = _Freeze(builder.block, s.type, "freeze", [s])
+        builder._insert(fr)
+        return fr
 
     return sig, codegen
 
