@@ -317,7 +317,8 @@ class LoopModel:
                         actuator=lay.actuator, speed=lay.speed, wheelbase=lay.wheelbase,
                         gear_ratio=lay.gear_ratio, steering_limit=lay.steering_limit,
                         voltage_limit=lay.voltage_limit)
-        return LoopModel(layout=layout, A=A, Bq=np.ascontiguousarray(self.Bq[:, idx]),
+        return LoopModel(layout=layout, A=np.ascontiguousarray(A),
+                         Bq=np.ascontiguousarray(self.Bq[:, idx]),
                          W=np.ascontiguousarray(W), Cq=self.Cq, limits=self.limits,
                          channel_names=self.channel_names)
 
@@ -337,7 +338,11 @@ class LoopModel:
                 if sign:
                     Q[:, k, one] = sign * self.limits[:, k]
                 else:
-                    Q[:, k] = self.W[:, k] + np.einsum("sj,sjn->sn", self.Cq[:, k, :k], Q[:, :k])
+                    # the coupling Σ_j Cq[k, j] q_j written out (einsum on these small
+                    # operands costs more than the rest of this function)
+                    Q[:, k] = self.W[:, k]
+                    for j in range(k):
+                        Q[:, k] += self.Cq[:, k, j, None] * Q[:, j]
             out[:, code] = self.A + self.Bq @ Q
         return out
 

@@ -144,29 +144,38 @@ def _finalize(acc: np.ndarray, *, h: float, nsteps: int, scale: float, band: flo
     overshoot = np.maximum(0.0, A["peak_x"] - xf) * 100.0 if is_step else nan.copy()
     reason = np.full(S, "", dtype=object)
     final_pct = np.abs(A["e_final"]) / scale * 100
-    for k in np.flatnonzero(~settled | ~stable):
-        if unstable[k]:
-            reason[k] = "diverged: a signal became non-finite"
-        elif diverged[k]:
-            reason[k] = (f"diverged: the heading error exceeded {DIVERGENCE_FACTOR:g} × the "
+    bad = np.flatnonzero(~settled | ~stable)
+    # plain Python values for the few fields the texts read: indexing numpy arrays one
+    # element at a time costs more than the formatting (half a sweep may be unsettled)
+    cols = {name: x[bad].tolist() for name, x in (
+        ("unstable", unstable), ("diverged", diverged), ("growing", growing),
+        ("out_at_end", out_at_end), ("oscillating", oscillating), ("chatter", chatter),
+        ("mid", A["mid_max"] / scale), ("last", A["last_max"] / scale),
+        ("final", final_pct), ("tail_lim", A["tail_lim"]), ("tail_n", A["tail_n"]))}
+    texts = []
+    for i in range(bad.size):
+        if cols["unstable"][i]:
+            texts.append("diverged: a signal became non-finite")
+        elif cols["diverged"][i]:
+            texts.append(f"diverged: the heading error exceeded {DIVERGENCE_FACTOR:g} × the "
                          "reference's size")
-        elif growing[k]:
-            reason[k] = ("unstable: the heading error grows over the last third of the run "
-                         f"({A['mid_max'][k] / scale:.3g} → {A['last_max'][k] / scale:.3g} of "
-                         "the step)")
+        elif cols["growing"][i]:
+            texts.append("unstable: the heading error grows over the last third of the run "
+                         f"({cols['mid'][i]:.3g} → {cols['last'][i]:.3g} of the step)")
         else:
             text = ""
-            if out_at_end[k]:
+            if cols["out_at_end"][i]:
                 text = (f"not settled within the {nsteps * h:g} s horizon: final error "
-                        f"{final_pct[k]:.3g} % of the step (band {band * 100:g} %)")
-                if oscillating[k]:
+                        f"{cols['final'][i]:.3g} % of the step (band {band * 100:g} %)")
+                if cols["oscillating"][i]:
                     text = "sustained oscillation (limit cycle): " + text
-            if chatter[k]:
-                frac = A["tail_lim"][k] / A["tail_n"][k]
+            if cols["chatter"][i]:
+                frac = cols["tail_lim"][i] / cols["tail_n"][i]
                 text = ("actuator limit cycle: the motor voltage keeps switching between its "
                         f"limits (at a limit {frac:.0%} of the last third of the run)"
                         + ("; " + text if text else ""))
-            reason[k] = text
+            texts.append(text)
+    reason[bad] = np.array(texts, dtype=object)
     ok = stable
     good = ok & settled
 
