@@ -94,21 +94,34 @@ def test_continuous_engine_matches_tight_tolerance_solution(paper, speed, kp, kr
 
 
 @pytest.mark.parametrize("speed", [4.0, 10.0, 20.0])
-def test_ladder_is_exp_to_rounding_in_every_mode(paper, speed):
+@pytest.mark.parametrize("which", ["engine", "fast path"])
+def test_ladder_is_exp_to_rounding_in_every_mode(paper, speed, which):
     # The ladder squares its series level up js times, which multiplies rounding by up to
     # 2^js; js is what it takes to bring the balanced ||M h||_1 within 1/32 (below 8 here:
     # js <= 8, bound 2^8 n u = 5e-13 for n = 9 states). Unbalanced, js reached the depth cap
     # of 20 and the top of the ladder was only good to 2e-11. Compared where the error means
-    # something for every state: in the balanced coordinates of scipy's own gebal.
+    # something for every state: in the balanced coordinates of scipy's own gebal. The
+    # fast path carries its own copy (state size a literal, compiled with the batch
+    # kernel's vectoriser settings), on the reduced loop: it must be as good.
     from scipy.linalg import expm, matrix_balance
 
     from headingctl.control.loop import LoopParams, assemble
+    from headingctl.sim.batch import simulate_batch
     from headingctl.sim.engine import LADDER_DEPTH
+    from headingctl.sim.fastpath import kernel_for
     from headingctl.sim.kernels import ladder
 
     params = LoopParams.from_setup(paper, np.array([speed]))
     loop = assemble(params, controller=CascadedP(kp=0.8, inner_gain=inner_gain_critical(
         paper.actuator), yaw_rate_gain=0.05), warn=False)
+    if which == "fast path":
+        simulate_batch(params, kp=0.8, inner_gain=inner_gain_critical(paper.actuator),
+                       duration=0.01)  # compiled as the batch engine compiles it
+        loop = loop.fold_reference(0.3)
+        lay = loop.layout
+        idx = {name: lay.index(name) for name in (
+            "heading", "motor_angle", "motor_speed", "motor_current")}
+        ladder = kernel_for(len(lay.states) - 1, loop.W.shape[1], idx).ladder
     h, J = 1e-3, LADDER_DEPTH
     for M in loop.mode_matrices()[0]:
         n = M.shape[0]

@@ -19,7 +19,9 @@ Whenever a lane's mode changes during a step, that lane's step is redone by a co
 of the engine's ``_advance`` (bisection of the switching instant on the ladder; see
 :func:`_specialised`), so the result is the one the general kernel gives. The metric
 update is that of :func:`headingctl.sim.kernels.update_metrics`, written out as
-selects (a test holds the two paths equal, accumulator by accumulator).
+selects, except the counts that depend on the mode alone (samples at a limit, voltage
+flips), which are added once per mode a lane visits (a test holds the two paths equal,
+accumulator by accumulator).
 
 The generated module is written once per family into the package's cache
 folder and imported, so numba can cache its compiled code like any other.
@@ -74,14 +76,17 @@ _SLOTS = {"rl": "rise_lo", "rh": "rise_hi", "px": "peak_x", "lout": "last_out",
 _INIT = {"rl": "-1.0", "rh": "-1.0", "px": "-np.inf", "lout": "-1.0",
          "rlx": "np.nan", "rlp": "np.nan", "rhx": "np.nan", "rhp": "np.nan"}
 # values carried to the next step besides the accumulators; rlx, rlp (rhx, rhp): the
-# samples either side of the 10 % (90 %) crossing, interpolated once after the run
-_CARRIED = ("xp", "ep", "aep", "vs", "rlx", "rlp", "rhx", "rhp")
+# samples either side of the 10 % (90 %) crossing, interpolated once after the run; ks:
+# the first sample of the lane's current mode, and vs: the sign of the voltage at the
+# last sample it was at a limit in the tail (see _close)
+_CARRIED = ("xp", "ep", "aep", "vs", "rlx", "rlp", "rhx", "rhp", "ks")
 
 # The metric update of headingctl.sim.kernels.update_metrics, as (condition, statements).
 # A condition depends on the step only, so it is evaluated once per step for all lanes and
 # its block becomes selects on it; within a block, whatever differs between lanes is a
 # select too, so the lane loop has no branch. Each select keeps the semantics of the branch
-# it replaces, NaN included.
+# it replaces, NaN included. The counts that depend on the mode alone (samples at a limit,
+# in the tail, voltage flips) are not here: _close adds them once per mode a lane visits.
 _METRICS: tuple[tuple[str | None, str], ...] = (
     (None, """
 th = u_{th}
@@ -99,8 +104,6 @@ pr = select(ra > pr, ra, pr)
 pa = select(ayv > pa, ayv, pa)
 pv = select(av > pv, av, pv)
 pi = select(ai > pi, ai, pi)
-ns += sl
-nv += vl
 me = select(ae > me, ae, me)"""),
     # rise times: update_metrics interpolates at the crossing; here the crossing step
     # (k - 1, in rl) and its two samples are kept and the same expression is evaluated
@@ -133,12 +136,7 @@ sa = select(e > 0.0, 1.0, select(e < 0.0, -1.0, 0.0))
 sb = select(ep > 0.0, 1.0, select(ep < 0.0, -1.0, 0.0))
 cr += select(sa != sb, 1.0, 0.0)"""),
     ("k >= k2", """
-lx = select(ae > lx, ae, lx)
-tn += 1.0
-tl += vl
-vsn = select(vo > 0.0, 1.0, select(vo < 0.0, -1.0, 0.0))
-fl += select((vl > 0.0) & (tl > 1.0) & (vsn != vs), 1.0, 0.0)
-vs = select(vl > 0.0, vsn, vs)"""),
+lx = select(ae > lx, ae, lx)"""),
     (None, """
 xp = x
 ep = e
@@ -225,7 +223,9 @@ def _specialised(n: int) -> str:
     Copied from :mod:`headingctl.sim.kernels` with ``n`` a literal: LLVM then unrolls
     and vectorises their small loops, which halves the cost of a ladder (the fixed
     cost of every mode a scenario visits). They keep the engine's compiler flags (no
-    contraction), so their results are the engine's bit for bit.
+    contraction); compiled with the batch kernel (SLP vectoriser on, see
+    :func:`run_kernel`) the ladder's last bits can differ from the engine's, within its
+    accuracy (a test holds both to scipy's ``expm``).
     """
     import inspect
 
@@ -233,9 +233,6 @@ def _specialised(n: int) -> str:
 
     subs = {
         kernels._balance: [("n = Y.shape[0]", f"n = {n}")],
-        kernels._matmul_into: [
-            ('(C must not be A or B)."""', f'(C must not be A or B)."""\n    n = {n}'),
-            ("def _matmul_into(C, A, B, n):", "def _matmul_into(C, A, B, n_):")],
         kernels._matvec: [("n = x.shape[0]", f"n = {n}")],
         kernels.ladder: [("n = M.shape[0]", f"n = {n}")],
         kernels._advance: [],
@@ -248,7 +245,28 @@ def _specialised(n: int) -> str:
             assert text.count(old) == 1, (f.__name__, old)
             text = text.replace(old, new)
         parts.append(text)
-    return "\n\n".join(parts) + "\n\n"
+    return _matmul_source(n) + "\n\n" + "\n\n".join(parts) + "\n\n"
+
+
+def _matmul_source(n: int) -> str:
+    """:func:`headingctl.sim.kernels._matmul_into` for n x n, a row's n sums in registers.
+
+    The engine's version sums one entry at a time, a chain of n dependent additions;
+    here the n entries of a row advance together, so the additions of different entries
+    overlap (a third faster). Each entry is still 0.0 + A[r,0] B[0,c] + ... in the
+    engine's order, without contraction: the same value bit for bit.
+    """
+    s = ["def _matmul_into(C, A, B, n_):",
+         f'    """C = A B for flat {n} x {n} rows (C must not be A or B)."""',
+         f"    for r in range({n}):",
+         f"        o = r * {n}",
+         "        a = A[o]"]
+    s += [f"        s{c} = 0.0 + a * B[{c}]" for c in range(n)]
+    s += [f"        for m in range(1, {n}):",
+          "            a = A[o + m]"]
+    s += [f"            s{c} += a * B[m * {n} + {c}]" for c in range(n)]
+    s += [f"        C[o + {c}] = s{c}" for c in range(n)]
+    return "@nb.njit(cache=True, nogil=True)\n" + "\n".join(s) + "\n"
 
 
 def _source(nx: int, K: int, idx: dict[str, int]) -> str:
@@ -301,6 +319,30 @@ def _source(nx: int, K: int, idx: dict[str, int]) -> str:
     a("", 0)
     a("", 0)
 
+    # -- the counts that depend on the mode alone, added once per visit -------------------
+    # Between two mode changes, the flags "steering command at its limit" and "voltage at
+    # its limit" and the voltage's sign at a limit are constant, so update_metrics' per-sample
+    # counts over samples ks..k of one visit are products; its flip count can only change at
+    # the visit's first sample in the tail (later ones repeat the sign).
+    a("@nb.njit(**_JIT)", 0)
+    a("def _close(X, l, k, k2):", 0)
+    a('"""Add lane l\'s samples ks..k (floats), all in its current mode, to its counts."""', 1)
+    a(f"ks = {at('ks', 0, 'l')}", 1)
+    a("n = k - ks + 1.0", 1)
+    a(f"vl = {at('VL', 0, 'l')}", 1)
+    a(f"{at('ns', 0, 'l')} += {at('SL', 0, 'l')} * n", 1)
+    a(f"{at('nv', 0, 'l')} += vl * n", 1)
+    a("c = k - max(ks, k2) + 1.0", 1)
+    a("if vl > 0.0 and c > 0.0:", 1)
+    a(f"vsn = 1.0 if {at('DC', K - 1, 'l')} == 2.0 else -1.0", 2)
+    a(f"if {at('tl', 0, 'l')} > 0.0 and vsn != {at('vs', 0, 'l')}:", 2)
+    a(f"{at('fl', 0, 'l')} += 1.0", 3)
+    a(f"{at('tl', 0, 'l')} += c", 2)
+    a(f"{at('vs', 0, 'l')} = vsn", 2)
+    a(f"{at('ks', 0, 'l')} = k + 1.0", 1)
+    a("", 0)
+    a("", 0)
+
     # -- a lane whose mode changes during the step: the general kernel redoes it ---------
     a("@nb.njit(**_JIT)", 0)
     a("def _redo(X, l, c, Mall, lad, ready, W, Cq, lim, h, J, max_events, z, y, qt, q):", 0)
@@ -341,8 +383,9 @@ def _source(nx: int, K: int, idx: dict[str, int]) -> str:
         written = {_STATEMENT.fullmatch(ln).group(1) for ln in lines_}  # type: ignore[union-attr]
         load = [f"u_{i} = {at('U', i)}" for i in range(nx)]
         load += [f"qv_{j} = {at('QV', j)}" for j in range(K)]
-        load += [f"vl = {at('VL')}", f"sl = {at('SL')}", f"N = {at('N')}"]
         # only what the phase touches is loaded, and only what it changes is stored back
+        load += [f"{m} = {at(r)}" for m, r in (("vl", "VL"), ("sl", "SL"), ("N", "N"))
+                 if m in used]
         load += [f"{m} = {at(m)}" for m in carried if m in used]
         store = [f"{at(m)} = {m}" for m in carried if m in written]
         return load + lines_ + store
@@ -381,6 +424,7 @@ def _source(nx: int, K: int, idx: dict[str, int]) -> str:
     a("k2 = 2 * npts // 3", 1)
     a("lox = lo * xf", 1)
     a("hix = hi * xf", 1)
+    a("k2f = float(k2)", 1)
     a(f"for l in range({G}):", 1)
     a(f"s = min(gi * {G} + l, S - 1)", 2)
     a("sidx[l] = s", 2)
@@ -426,6 +470,7 @@ def _source(nx: int, K: int, idx: dict[str, int]) -> str:
         a(f"for l in range({G}):", 2)
         a(f"if {at('CH', 0, 'l')} != 0.0:", 3)
         a("s = sidx[l]", 4)
+        a("_close(X, l, kf, k2f)", 4)  # samples up to k were in the old mode
         a("cm[l], ev = _redo(X, l, cm[l], Mall[s], lad[l], ready[l], W[s], Cq[s], lim[s], h, "
           "J,", 4)
         a("                  max_events, zbuf[l], ybuf[l], qtbuf[l], qbuf[l])", 4)
@@ -445,6 +490,8 @@ def _source(nx: int, K: int, idx: dict[str, int]) -> str:
     for ln in metric_body(None):
         a(ln, 2)
     a(f"for l in range({G}):", 1)
+    a("_close(X, l, float(nsteps), k2f)", 2)
+    a(f"{at('tn', 0, 'l')} = float(max(0, nsteps - k2 + 1))", 2)  # samples k >= k2
     a(f"if gi * {G} + l < S:", 2)
     a("s = sidx[l]", 3)
     for r_, x_, p_, lev in (("rl", "rlx", "rlp", "lox"), ("rh", "rhx", "rhp", "hix")):
@@ -536,7 +583,8 @@ def run_kernel(mod: ModuleType, *args: object) -> None:
     vectorised by the loop vectoriser; the SLP pass packs what that leaves in scalar
     form (the ladder's products, the metric bookkeeping): about a quarter off the time
     per scenario-step on one AVX-512 core, as measured when the lane loop was written.
-    It only regroups independent operations, so the results are unchanged bit for bit.
+    It regroups independent operations; the ladder's last bits can change (within its
+    accuracy: tests hold the fast path to scipy's ``expm`` and to the general kernel).
     The setting is read whenever numba builds a pass pipeline, so it is switched on
     around the call only; a kernel loaded from numba's cache was compiled this way
     already.
