@@ -80,6 +80,8 @@ _INIT = {"rl": "-1.0", "rh": "-1.0", "px": "-np.inf", "lout": "-1.0",
 # the first sample of the lane's current mode, and vs: the sign of the voltage at the
 # last sample it was at a limit in the tail (see _close)
 _CARRIED = ("xp", "ep", "aep", "vs", "rlx", "rlp", "rhx", "rhp", "ks")
+# rows written by a step for the code after its lane loop, never read by the next step
+_SCRATCH = ("xq",)
 
 # The metric update of headingctl.sim.kernels.update_metrics, as (condition, statements).
 # A condition depends on the step only, so it is evaluated once per step for all lanes and
@@ -145,6 +147,17 @@ aep = ae"""),
 ef = e"""),
 )
 
+# In the bulk phases the rise-time block takes another form: each lane crosses 10 % and
+# 90 % once, so the lane loop only counts the lanes that cross at this step (nev) and keeps
+# the previous sample (xq), and _rise records the crossing for those lanes after the loop
+# (what the selects of the block above would store, without their loads and stores on
+# every step).
+_BULK_FORMS = {"is_step and k > 0": """
+hl = (rl < 0.0) & (x >= lox)
+hh = (rh < 0.0) & (x >= hix)
+xq = xp
+nev += 1 if fstep & (hl | hh) else 0"""}
+
 # The step loop runs in pieces: the first step, the bulk phases A, B, C (their k ranges
 # below, as the generated loops write them), step k2 alone and the last sample. In a
 # bulk phase each block's condition is the same for every k, so the block is compiled in,
@@ -208,7 +221,7 @@ def _rows(nx: int, K: int) -> dict[str, int]:
     n = nx + 1
     sizes = [("P", nx * n), ("WP", K * n), ("C", K * K), ("L", K), ("O", n + K), ("U", nx),
              ("QV", K), ("DC", K), ("VL", 1), ("SL", 1), ("N", 1), ("CH", 1)]
-    sizes += [(m, 1) for m in (*_SLOTS, *_CARRIED)]
+    sizes += [(m, 1) for m in (*_SLOTS, *_CARRIED, *_SCRATCH)]
     rows, r = {}, 0
     for name, count in sizes:
         rows[name] = r
@@ -319,6 +332,19 @@ def _source(nx: int, K: int, idx: dict[str, int]) -> str:
     a("", 0)
     a("", 0)
 
+    # -- a lane's 10 % or 90 % crossing, recorded after the lane loop (see _BULK_FORMS) ----
+    a("@nb.njit(**_JIT)", 0)
+    a("def _rise(X, l, km1, lox, hix):", 0)
+    a('"""Record lane l\'s crossings at this step as update_metrics does (rl: k - 1)."""', 1)
+    a(f"x = {at('xp', 0, 'l')}", 1)  # the lane loop has stored this step's sample as xp
+    for r_, x_, p_, lev in (("rl", "rlx", "rlp", "lox"), ("rh", "rhx", "rhp", "hix")):
+        a(f"if {at(r_, 0, 'l')} < 0.0 and x >= {lev}:", 1)
+        a(f"{at(r_, 0, 'l')} = km1", 2)
+        a(f"{at(x_, 0, 'l')} = x", 2)
+        a(f"{at(p_, 0, 'l')} = {at('xq', 0, 'l')}", 2)
+    a("", 0)
+    a("", 0)
+
     # -- the counts that depend on the mode alone, added once per visit -------------------
     # Between two mode changes, the flags "steering command at its limit" and "voltage at
     # its limit" and the voltage's sign at a limit are constant, so update_metrics' per-sample
@@ -368,6 +394,8 @@ def _source(nx: int, K: int, idx: dict[str, int]) -> str:
         """Loads, metric update and stores of one step; ``phase`` None: every condition."""
         lines_: list[str] = []
         for cond, text in _METRICS:
+            if phase is not None and cond in _BULK_FORMS:
+                text = _BULK_FORMS[cond]
             src_ = text.format(th=th, tm=tm, om=om, cu=cu, ay=ay, kv=K - 1)
             if cond is None:
                 flag = None
@@ -387,7 +415,7 @@ def _source(nx: int, K: int, idx: dict[str, int]) -> str:
         load += [f"{m} = {at(r)}" for m, r in (("vl", "VL"), ("sl", "SL"), ("N", "N"))
                  if m in used]
         load += [f"{m} = {at(m)}" for m in carried if m in used]
-        store = [f"{at(m)} = {m}" for m in carried if m in written]
+        store = [f"{at(m)} = {m}" for m in (*carried, *_SCRATCH) if m in written]
         return load + lines_ + store
 
     update = []
@@ -462,9 +490,14 @@ def _source(nx: int, K: int, idx: dict[str, int]) -> str:
         a(f"for k in range({bounds}):", 1)
         step_head(2, phase)
         a("nch = 0", 2)
+        a("nev = 0", 2)
         a(f"for g in range({G}):", 2)
         for ln in metric_body(phase) + update:
             a(ln, 3)
+        if phase is not None:
+            a("if nev > 0:", 2)
+            a(f"for l in range({G}):", 3)
+            a("_rise(X, l, km1, lox, hix)", 4)
         a("if nch == 0:", 2)
         a("continue", 3)
         a(f"for l in range({G}):", 2)
