@@ -136,6 +136,43 @@ def test_ladder_is_exp_to_rounding_in_every_mode(paper, speed, which):
             assert np.abs(err).max() <= 2**js * n * np.finfo(float).eps * scale, j
 
 
+def test_fast_path_channels_and_products_are_the_engines():
+    # The fast path's own matrix-vector product and mode code (sizes literal, written out)
+    # must be the engine's to rounding: compiled into the batch kernel their products may
+    # be fused into FMAs, so each sum is within 2 n u sum|a_i x_i| of the engine's (both
+    # within n u of the exact one); the codes must be the same, as no channel drawn here
+    # is that close to its limit. A wrong index or a missing term fails this.
+    from headingctl.sim import kernels
+    from headingctl.sim.fastpath import kernel_for
+
+    n, K = 7, 2
+    mod = kernel_for(n - 1, K, {"heading": 2, "motor_angle": 5, "motor_speed": 4,
+                                "motor_current": 3})
+    u = np.finfo(float).eps / 2
+    rng = np.random.default_rng(7)
+    for trial in range(200):
+        A = rng.standard_normal((n, n)) * 10.0 ** rng.integers(-6, 7, (n, n))
+        z = rng.standard_normal(n) * 10.0 ** rng.integers(-3, 4, n)
+        if trial == 0:
+            z[3] = np.nan  # a non-finite state: linear mode, NaN channels, in both
+        W = rng.standard_normal((K, n))
+        Cq = np.tril(rng.standard_normal((K, K)), -1)
+        lim = np.abs(rng.standard_normal(K)) * 10.0 ** rng.integers(-2, 3, K)
+        y1, y2 = np.empty(n), np.empty(n)
+        kernels._matvec(A, z, y1)
+        mod._matvec(A, z, y2)
+        bound = 2 * n * u * (np.abs(A) @ np.abs(z))
+        assert np.array_equal(np.isnan(y1), np.isnan(y2))
+        ok = ~np.isnan(y1)
+        assert np.all(np.abs(y1 - y2)[ok] <= bound[ok])
+        q1, q2 = np.empty(K), np.empty(K)
+        assert kernels.mode_code(z, W, Cq, lim, q1) == mod.mode_code(z, W, Cq, lim, q2)
+        qb = 2 * (n + K) * u * (np.abs(W) @ np.abs(z) + np.abs(Cq) @ np.abs(q1))
+        assert np.array_equal(np.isnan(q1), np.isnan(q2))
+        ok = ~np.isnan(q1)
+        assert np.all(np.abs(q1 - q2)[ok] <= qb[ok])
+
+
 def test_ladder_of_a_non_finite_matrix_returns_non_finite_levels():
     # balancing scales rows and columns until their norms match; an infinite entry has no
     # such scale, and the ladder must still return (the run is then flagged as diverged)

@@ -52,8 +52,8 @@ Do not edit.
 import numba as nb
 import numpy as np
 
-from headingctl.sim.kernels import (ACC, _TAYLOR_RADIUS, _TAYLOR_TERMS, init_acc, mode_code,
-                                    select, wide_vectors)
+from headingctl.sim.kernels import (ACC, _TAYLOR_RADIUS, _TAYLOR_TERMS, init_acc, select,
+                                    wide_vectors)
 
 SWITCHES = ACC["switches"]
 
@@ -230,15 +230,15 @@ def _rows(nx: int, K: int) -> dict[str, int]:
     return rows
 
 
-def _specialised(n: int) -> str:
+def _specialised(n: int, K: int) -> str:
     """The engine's ladder and step functions with the state size fixed at n.
 
     Copied from :mod:`headingctl.sim.kernels` with ``n`` a literal: LLVM then unrolls
     and vectorises their small loops, which halves the cost of a ladder (the fixed
-    cost of every mode a scenario visits). They keep the engine's compiler flags (no
-    contraction); compiled with the batch kernel (SLP vectoriser on, see
-    :func:`run_kernel`) the ladder's last bits can differ from the engine's, within its
-    accuracy (a test holds both to scipy's ``expm``).
+    cost of every mode a scenario visits). Compiled into the batch kernel, LLVM may fuse
+    their products and sums into FMAs, so their last bits can differ from the engine's
+    (tests hold the ladder to scipy's ``expm``, the products and codes to the engine's,
+    and the two paths' runs to each other).
     """
     import inspect
 
@@ -246,7 +246,6 @@ def _specialised(n: int) -> str:
 
     subs = {
         kernels._balance: [("n = Y.shape[0]", f"n = {n}")],
-        kernels._matvec: [("n = x.shape[0]", f"n = {n}")],
         kernels.ladder: [("n = M.shape[0]", f"n = {n}")],
         kernels._advance: [],
     }
@@ -258,7 +257,8 @@ def _specialised(n: int) -> str:
             assert text.count(old) == 1, (f.__name__, old)
             text = text.replace(old, new)
         parts.append(text)
-    return _matmul_source(n) + "\n\n" + "\n\n".join(parts) + "\n\n"
+    return "\n\n".join([_matmul_source(n), _matvec_source(n), _mode_code_source(n, K),
+                        *parts]) + "\n\n"
 
 
 def _matmul_source(n: int) -> str:
@@ -267,7 +267,7 @@ def _matmul_source(n: int) -> str:
     The engine's version sums one entry at a time, a chain of n dependent additions;
     here the n entries of a row advance together, so the additions of different entries
     overlap (a third faster). Each entry is still 0.0 + A[r,0] B[0,c] + ... in the
-    engine's order, without contraction: the same value bit for bit.
+    engine's order.
     """
     s = ["def _matmul_into(C, A, B, n_):",
          f'    """C = A B for flat {n} x {n} rows (C must not be A or B)."""',
@@ -279,6 +279,49 @@ def _matmul_source(n: int) -> str:
           "            a = A[o + m]"]
     s += [f"            s{c} += a * B[m * {n} + {c}]" for c in range(n)]
     s += [f"        C[o + {c}] = s{c}" for c in range(n)]
+    return "@nb.njit(cache=True, nogil=True)\n" + "\n".join(s) + "\n"
+
+
+def _matvec_source(n: int) -> str:
+    """:func:`headingctl.sim.kernels._matvec` for n states, written out.
+
+    x is read once into registers: as far as LLVM knows y may alias x, so the loop form
+    reloads x after every store to y, and its rows cannot overlap. The same sums in the
+    same order.
+    """
+    s = ["def _matvec(A, x, y):"]
+    s += [f"    x{c} = x[{c}]" for c in range(n)]
+    s += [f"    s{r} = 0.0" + "".join(f" + A[{r}, {c}] * x{c}" for c in range(n))
+          for r in range(n)]
+    s += [f"    y[{r}] = s{r}" for r in range(n)]
+    return "@nb.njit(cache=True, nogil=True)\n" + "\n".join(s) + "\n"
+
+
+def _mode_code_source(n: int, K: int) -> str:
+    """:func:`headingctl.sim.kernels.mode_code` for n states and K channels, written out.
+
+    The bisection of a switching instant evaluates it at every level; unrolled, with z
+    and the earlier channels in registers. The same sums in the same order and the same
+    comparisons.
+    """
+    s = ["def mode_code(z, W, Cq, lim, q):",
+         f'    """Channels at z into q, and the mode code ({K} channels, {n} states)."""']
+    s += [f"    z{i} = z[{i}]" for i in range(n)]
+    s += ["    code = 0"]
+    for k in range(K):
+        s += ["    p = 0.0" + "".join(f" + W[{k}, {i}] * z{i}" for i in range(n))
+              + "".join(f" + Cq[{k}, {j}] * q{j}" for j in range(k)),
+              f"    lk = lim[{k}]",
+              "    if p > lk:",
+              f"        q{k} = lk",
+              f"        code += {2 * 3 ** k}",
+              "    elif p < -lk:",
+              f"        q{k} = -lk",
+              "    else:",
+              f"        q{k} = p",
+              f"        code += {3 ** k}",
+              f"    q[{k}] = q{k}"]
+    s += ["    return code"]
     return "@nb.njit(cache=True, nogil=True)\n" + "\n".join(s) + "\n"
 
 
@@ -563,7 +606,7 @@ def _source(nx: int, K: int, idx: dict[str, int]) -> str:
     a("_group(g, S, Mall, W, Cq, lim, oc, od, inv_n, pars, acc, X, cm, sidx, zbuf, lad,", 3)
     a("       ready, qbuf, ybuf, qtbuf)", 3)
     header = _HEADER.format(nx=nx, K=K, G=G)
-    return header + _specialised(n) + "\n".join(lines) + "\n"
+    return header + _specialised(n, K) + "\n".join(lines) + "\n"
 
 
 def _cache_dir() -> Path:
@@ -616,8 +659,7 @@ def run_kernel(mod: ModuleType, *args: object) -> None:
     vectorised by the loop vectoriser; the SLP pass packs what that leaves in scalar
     form (the ladder's products, the metric bookkeeping): about a quarter off the time
     per scenario-step on one AVX-512 core, as measured when the lane loop was written.
-    It regroups independent operations; the ladder's last bits can change (within its
-    accuracy: tests hold the fast path to scipy's ``expm`` and to the general kernel).
+    It regroups independent operations.
     The setting is read whenever numba builds a pass pipeline, so it is switched on
     around the call only; a kernel loaded from numba's cache was compiled this way
     already.
