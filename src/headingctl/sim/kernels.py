@@ -286,13 +286,13 @@ def _advance(z, code, Mall, lad, ready, W, Cq, lim, h, J, max_events, y, qt):  #
     """
     rem = np.int64(1) << J
     events = 0
+    b = J  # the highest bit of rem: rem only falls, so b only falls
     while rem > 0:
         if not ready[code]:
             ladder(Mall[code], h, J, lad[code])
             ready[code] = True
-        b = 0
-        while (np.int64(1) << (b + 1)) <= rem:
-            b += 1
+        while (np.int64(1) << b) > rem:
+            b -= 1
         j = J - b
         _matvec(lad[code, j], z, y)
         c2 = mode_code(y, W, Cq, lim, qt)
