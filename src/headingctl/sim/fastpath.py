@@ -17,7 +17,7 @@ do not overlap.
 
 Whenever a lane's mode changes during a step, that lane's step is redone by a copy
 of the engine's ``_advance`` (bisection of the switching instant on the ladder; see
-:func:`_specialised`), so the result is the one the general kernel gives. The metric
+:func:`_specialised`), so the result is the general kernel's, to rounding. The metric
 update is that of :func:`headingctl.sim.kernels.update_metrics`, written out as
 selects, except the counts that depend on the mode alone (samples at a limit, voltage
 flips), which are added once per mode a lane visits (a test holds the two paths equal,
@@ -231,7 +231,7 @@ def _rows(nx: int, K: int) -> dict[str, int]:
 
 
 def _specialised(n: int, K: int) -> str:
-    """The engine's ladder and step functions with the state size fixed at n.
+    """The engine's ladder and step functions with the state size n (and K channels) fixed.
 
     Copied from :mod:`headingctl.sim.kernels` with ``n`` a literal: LLVM then unrolls
     and vectorises their small loops, which halves the cost of a ladder (the fixed
