@@ -102,7 +102,11 @@ def _run_fast(loop: Any, *, r0: float, h: float, npts: int, sign: float, scale: 
     oc, od = _outputs(red)
     idx = {name: lay.index(name) for name in
            ("heading", "motor_angle", "motor_speed", "motor_current")}
-    mod = kernel_for(nx, red.W.shape[1], idx)
+    # the lateral-acceleration row's entries that are zero in every scenario of the chunk
+    # (structurally: those of states a_y does not depend on) are left out of the kernel
+    ay_terms = tuple(int(i) for i in np.flatnonzero(np.any(
+        np.concatenate([oc[:, 2], od[:, 2]], axis=1) != 0.0, axis=0)))
+    mod = kernel_for(nx, red.W.shape[1], idx, ay_terms)
     pars = np.array([npts, h, LADDER_DEPTH, MAX_SWITCHES_PER_STEP, r0, sign, scale, xf, band,
                      0.1, 0.9, 1.0 if is_step else 0.0])
     run_kernel(mod, red.mode_matrices(), red.W, np.ascontiguousarray(red.Cq),

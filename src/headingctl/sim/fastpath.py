@@ -325,10 +325,13 @@ def _mode_code_source(n: int, K: int) -> str:
     return "@nb.njit(cache=True, nogil=True)\n" + "\n".join(s) + "\n"
 
 
-def _source(nx: int, K: int, idx: dict[str, int]) -> str:
+def _source(nx: int, K: int, idx: dict[str, int],
+            ay_terms: tuple[int, ...] | None = None) -> str:
     """Source of the family's kernel: nx states (+1 constant), K channels, motor actuator.
 
-    ``idx`` gives the positions of heading, motor angle, speed and current in u.
+    ``idx`` gives the positions of heading, motor angle, speed and current in u;
+    ``ay_terms`` the entries of the lateral-acceleration row (over u, then the channels)
+    that are not zero in every scenario (default: all).
     """
     G = GROUP
     n = nx + 1
@@ -428,8 +431,12 @@ def _source(nx: int, K: int, idx: dict[str, int]) -> str:
     a("", 0)
 
     # -- the lane loop's body ------------------------------------------------------------
-    ay = " + ".join(f"{at('O', i)} * u_{i}" for i in range(nx)) + f" + {at('O', nx)}" + "".join(
-        f" + {at('O', n + j)} * qv_{j}" for j in range(K))
+    # a_y = v̇_y + V r reads a few states only (the dynamic model's v_y, r and steering
+    # angle); a term that is zero in every scenario adds exactly zero, so it is left out
+    terms = range(n + K) if ay_terms is None else ay_terms
+    ay = " + ".join(
+        f"{at('O', i)} * u_{i}" if i < nx else at("O", i) if i == nx else
+        f"{at('O', i)} * qv_{i - n}" for i in terms) or "0.0"
     flags = {cond: f"f{i}" for i, (cond, _) in enumerate(_METRICS) if cond is not None}
     carried = (*_SLOTS, *_CARRIED)
 
@@ -620,15 +627,17 @@ def _cache_dir() -> Path:
 _FAMILIES: dict[tuple[object, ...], ModuleType] = {}
 
 
-def kernel_for(nx: int, K: int, idx: dict[str, int]) -> ModuleType:
+def kernel_for(nx: int, K: int, idx: dict[str, int],
+               ay_terms: tuple[int, ...] | None = None) -> ModuleType:
     """The generated module for a family (written once, generated and imported once per process).
 
-    ``idx`` gives the positions of heading, motor angle, speed and current in u.
+    ``idx`` gives the positions of heading, motor angle, speed and current in u;
+    ``ay_terms`` the non-zero entries of the lateral-acceleration row (see :func:`_source`).
     """
-    key = (nx, K, tuple(sorted(idx.items())))
+    key = (nx, K, tuple(sorted(idx.items())), ay_terms)
     if key in _FAMILIES:
         return _FAMILIES[key]
-    src = _source(nx, K, idx)
+    src = _source(nx, K, idx, ay_terms)
     # numba's cache looks only at the generated file, so its name carries the kernels it
     # calls: any change to them gives a new module (and a fresh compilation)
     deps = (Path(__file__).with_name("kernels.py").read_bytes())
