@@ -126,10 +126,10 @@ def main() -> None:
           f"{max(err_fr):16.2e} {fr_total / t_batch:9.0f}x {'>= 100x':>8s}")
     print(f"(c) float64 matmul peak {peak:.1f} GFLOP/s; engine {gf:.1f} GFLOP/s counting "
           f"{flops} flops per scenario-step = {100 * gf / peak:.1f} % of peak (target >= 30 %)")
-    # what the metrics read besides: lateral acceleration (a row of n + K), steering angle
-    # and rate from the motor (2 products), the normalised heading and the error (2), and
-    # the error integral (4)
-    full = flops + 2 * nx + 1 + 2 * nch + 2 + 2 + 4
+    # what the metrics read besides: lateral acceleration (v̇_y + V r reads v_y, r and the
+    # steering angle: 3 products, 2 additions), steering angle and rate from the motor
+    # (2 products), the normalised heading and the error (2), and the error integral (4)
+    full = flops + 5 + 2 + 2 + 4
     print(f"    counting also the outputs the metrics read ({full} flops): "
           f"{100 * gf * full / flops / peak:.1f} % of peak")
     print(f"    ({per * 1e6:.1f} us per scenario; stable {np.mean(res.metrics['stable']):.1%}, "
