@@ -106,9 +106,8 @@ def test_ladder_is_exp_to_rounding_in_every_mode(paper, speed, which):
     from scipy.linalg import expm, matrix_balance
 
     from headingctl.control.loop import LoopParams, assemble
-    from headingctl.sim.batch import simulate_batch
+    from headingctl.sim.batch import _fast_kernel, simulate_batch
     from headingctl.sim.engine import LADDER_DEPTH
-    from headingctl.sim.fastpath import kernel_for
     from headingctl.sim.kernels import ladder
 
     params = LoopParams.from_setup(paper, np.array([speed]))
@@ -118,10 +117,7 @@ def test_ladder_is_exp_to_rounding_in_every_mode(paper, speed, which):
         simulate_batch(params, kp=0.8, inner_gain=inner_gain_critical(paper.actuator),
                        duration=0.01)  # compiled as the batch engine compiles it
         loop = loop.fold_reference(0.3)
-        lay = loop.layout
-        idx = {name: lay.index(name) for name in (
-            "heading", "motor_angle", "motor_speed", "motor_current")}
-        ladder = kernel_for(len(lay.states) - 1, loop.W.shape[1], idx).ladder
+        ladder = _fast_kernel(loop)[0].ladder  # the very module that run used
     h, J = 1e-3, LADDER_DEPTH
     for M in loop.mode_matrices()[0]:
         n = M.shape[0]

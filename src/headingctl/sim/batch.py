@@ -91,14 +91,11 @@ def _outputs(loop: Any) -> tuple[np.ndarray, np.ndarray]:
     return c, d
 
 
-def _run_fast(loop: Any, *, r0: float, h: float, npts: int, sign: float, scale: float,
-              xf: float, band: float, is_step: bool, acc: np.ndarray) -> None:
-    """Run a chunk on the generated kernel, on the reduced system u = (states, 1)."""
-    from .fastpath import kernel_for, run_kernel
+def _fast_kernel(red: Any) -> tuple[Any, np.ndarray, np.ndarray]:
+    """The generated kernel for a reduced loop u = (states, 1), and its output rows."""
+    from .fastpath import kernel_for
 
-    red = loop.fold_reference(r0)
     lay = red.layout
-    nx = len(lay.states) - 1
     oc, od = _outputs(red)
     idx = {name: lay.index(name) for name in
            ("heading", "motor_angle", "motor_speed", "motor_current")}
@@ -106,7 +103,17 @@ def _run_fast(loop: Any, *, r0: float, h: float, npts: int, sign: float, scale: 
     # (structurally: those of states a_y does not depend on) are left out of the kernel
     ay_terms = tuple(int(i) for i in np.flatnonzero(np.any(
         np.concatenate([oc[:, 2], od[:, 2]], axis=1) != 0.0, axis=0)))
-    mod = kernel_for(nx, red.W.shape[1], idx, ay_terms)
+    return kernel_for(len(lay.states) - 1, red.W.shape[1], idx, ay_terms), oc, od
+
+
+def _run_fast(loop: Any, *, r0: float, h: float, npts: int, sign: float, scale: float,
+              xf: float, band: float, is_step: bool, acc: np.ndarray) -> None:
+    """Run a chunk on the generated kernel, on the reduced system u = (states, 1)."""
+    from .fastpath import run_kernel
+
+    red = loop.fold_reference(r0)
+    lay = red.layout
+    mod, oc, od = _fast_kernel(red)
     pars = np.array([npts, h, LADDER_DEPTH, MAX_SWITCHES_PER_STEP, r0, sign, scale, xf, band,
                      0.1, 0.9, 1.0 if is_step else 0.0])
     run_kernel(mod, red.mode_matrices(), red.W, np.ascontiguousarray(red.Cq),

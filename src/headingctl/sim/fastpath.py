@@ -82,6 +82,8 @@ _INIT = {"rl": "-1.0", "rh": "-1.0", "px": "-np.inf", "lout": "-1.0",
 _CARRIED = ("xp", "ep", "aep", "vs", "rlx", "rlp", "rhx", "rhp", "ks")
 # rows written by a step for the code after its lane loop, never read by the next step
 _SCRATCH = ("xq",)
+# the two rise crossings: step slot, the samples either side, the level's name
+_RISES = (("rl", "rlx", "rlp", "lox"), ("rh", "rhx", "rhp", "hix"))
 
 # The metric update of headingctl.sim.kernels.update_metrics, as (condition, statements).
 # A condition depends on the step only, so it is evaluated once per step for all lanes and
@@ -383,7 +385,7 @@ def _source(nx: int, K: int, idx: dict[str, int],
     a("def _rise(X, l, km1, lox, hix):", 0)
     a('"""Record lane l\'s crossings at this step as update_metrics does (rl: k - 1)."""', 1)
     a(f"x = {at('xp', 0, 'l')}", 1)  # the lane loop has stored this step's sample as xp
-    for r_, x_, p_, lev in (("rl", "rlx", "rlp", "lox"), ("rh", "rhx", "rhp", "hix")):
+    for r_, x_, p_, lev in _RISES:
         a(f"if {at(r_, 0, 'l')} < 0.0 and x >= {lev}:", 1)
         a(f"{at(r_, 0, 'l')} = km1", 2)
         a(f"{at(x_, 0, 'l')} = x", 2)
@@ -577,7 +579,7 @@ def _source(nx: int, K: int, idx: dict[str, int],
     a(f"{at('tn', 0, 'l')} = float(max(0, nsteps - k2 + 1))", 2)  # samples k >= k2
     a(f"if gi * {G} + l < S:", 2)
     a("s = sidx[l]", 3)
-    for r_, x_, p_, lev in (("rl", "rlx", "rlp", "lox"), ("rh", "rhx", "rhp", "hix")):
+    for r_, x_, p_, lev in _RISES:
         # the crossing's interpolation, as update_metrics evaluates it (rl holds k - 1)
         a(f"if not np.isnan({at(x_, 0, 'l')}):", 3)
         a(f"{at(r_, 0, 'l')} = {at(r_, 0, 'l')} * h + (({lev} - {at(p_, 0, 'l')}) / "
