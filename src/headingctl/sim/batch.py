@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections import deque
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -106,19 +108,20 @@ def _fast_kernel(red: Any) -> tuple[Any, np.ndarray, np.ndarray]:
     return kernel_for(len(lay.states) - 1, red.W.shape[1], idx, ay_terms), oc, od
 
 
-def _run_fast(loop: Any, *, r0: float, h: float, npts: int, sign: float, scale: float,
-              xf: float, band: float, is_step: bool, acc: np.ndarray) -> None:
-    """Run a chunk on the generated kernel, on the reduced system u = (states, 1)."""
-    from .fastpath import run_kernel
+def _fast_job(loop: Any, *, r0: float, h: float, npts: int, sign: float, scale: float,
+              xf: float, band: float, is_step: bool, acc: np.ndarray) -> tuple[Any, tuple]:
+    """A chunk's call of the generated kernel, on the reduced system u = (states, 1).
 
+    Returns the module and its arguments; ``run_kernel(mod, *args)`` fills ``acc``.
+    """
     red = loop.fold_reference(r0)
     lay = red.layout
     mod, oc, od = _fast_kernel(red)
     pars = np.array([npts, h, LADDER_DEPTH, MAX_SWITCHES_PER_STEP, r0, sign, scale, xf, band,
                      0.1, 0.9, 1.0 if is_step else 0.0])
-    run_kernel(mod, red.mode_matrices(), red.W, np.ascontiguousarray(red.Cq),
-               np.ascontiguousarray(red.limits), oc, od,
-               np.ascontiguousarray(1.0 / lay.gear_ratio), pars, acc, numba.get_num_threads())
+    return mod, (red.mode_matrices(), red.W, np.ascontiguousarray(red.Cq),
+                 np.ascontiguousarray(red.limits), oc, od,
+                 np.ascontiguousarray(1.0 / lay.gear_ratio), pars, acc)
 
 
 def _finalize(acc: np.ndarray, *, h: float, nsteps: int, scale: float, band: float,
@@ -299,10 +302,53 @@ def simulate_batch(
     traces = np.full((S, ntr, 3), np.nan) if ntr else None
     out: dict[str, list[np.ndarray]] = {k: [] for k in METRIC_NAMES}
     done = 0
+    fin = dict(h=h, nsteps=nsteps, scale=scale, band=band, is_step=is_step, xf=xf,
+               ref_flat=ref_flat, motor=motor, jumps=jumps)
+
+    def fast_job(idx: slice) -> tuple[Any, tuple]:
+        """A chunk's kernel call on the generated kernel (see :func:`_fast_job`)."""
+        chunk = params.take(idx)
+        loop = assemble(chunk, controller=CascadedP(**{k: v[idx] for k, v in gains.items()}),
+                        plant=plant, actuator=actuator, warn=False)
+        return _fast_job(loop, r0=float(r_grid[0]), h=h, npts=nsteps + 1, sign=sign,
+                         scale=scale, xf=xf, band=band, is_step=is_step,
+                         acc=np.empty((len(chunk), bk.NACC)))
+
+    def collect(idx: slice, acc: np.ndarray) -> None:
+        nonlocal done
+        m = _finalize(acc, **fin)
+        for k in METRIC_NAMES:
+            out[k].append(m[k])
+        done += idx.stop - idx.start
+        if progress is not None:
+            progress(done)
+
+    chunks = [slice(lo_, min(S, lo_ + chunk_size)) for lo_ in range(0, S, chunk_size)]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", CriticalSpeedWarning)  # unstable runs are flagged
-        for lo_ in range(0, S, chunk_size):
-            idx = slice(lo_, min(S, lo_ + chunk_size))
+        if fast:
+            # the kernel runs without the GIL on numba's number of threads, a chunk each;
+            # this thread assembles the next chunk meanwhile (one chunk ahead of them, so
+            # that a thread that finishes takes it at once) and collects results in order
+            from .fastpath import run_kernel
+
+            def kernel(job: tuple[Any, tuple]) -> np.ndarray:
+                run_kernel(job[0], *job[1])
+                return job[1][-1]
+
+            workers = numba.get_num_threads()
+            pending: deque[tuple[slice, Any]] = deque()
+            with ThreadPoolExecutor(max_workers=workers) as pool:
+                for idx in chunks:
+                    pending.append((idx, pool.submit(kernel, fast_job(idx))))
+                    if len(pending) > workers:
+                        idx0, f = pending.popleft()
+                        collect(idx0, f.result())
+                while pending:
+                    idx0, f = pending.popleft()
+                    collect(idx0, f.result())
+            chunks = []
+        for idx in chunks:
             chunk = params.take(idx)
             g = {k: v[idx] for k, v in gains.items()}
             loop = assemble(chunk, controller=CascadedP(**g), plant=plant, actuator=actuator,
@@ -310,19 +356,6 @@ def simulate_batch(
             s_n = len(chunk)
             n, K = loop.A.shape[1], loop.W.shape[1]
             lay = loop.layout
-            if fast:
-                acc = np.empty((s_n, bk.NACC))
-                _run_fast(loop, r0=float(r_grid[0]), h=h, npts=nsteps + 1, sign=sign,
-                          scale=scale, xf=xf, band=band, is_step=is_step, acc=acc)
-                m = _finalize(acc, h=h, nsteps=nsteps, scale=scale, band=band,
-                              is_step=is_step, xf=xf, ref_flat=ref_flat, motor=motor,
-                              jumps=jumps)
-                for k in METRIC_NAMES:
-                    out[k].append(m[k])
-                done += s_n
-                if progress is not None:
-                    progress(done)
-                continue
             if digital:
                 big = np.zeros((s_n, n + K, n + K))
                 big[:, :n, :n], big[:, :n, n:] = loop.A, loop.Bq
@@ -345,15 +378,9 @@ def simulate_batch(
                          lay.index("reference_rate"), lay.index("heading"),
                          MAX_SWITCHES_PER_STEP, scale / sign, xf, band, 0.1, 0.9, is_step,
                          motor, trace_every, tr, acc)
-            m = _finalize(acc, h=h, nsteps=nsteps, scale=scale, band=band, is_step=is_step,
-                          xf=xf, ref_flat=ref_flat, motor=motor, jumps=jumps)
-            for k in METRIC_NAMES:
-                out[k].append(m[k])
             if traces is not None:
                 traces[idx] = tr
-            done += s_n
-            if progress is not None:
-                progress(done)
+            collect(idx, acc)
     metrics = {k: np.concatenate(v) for k, v in out.items()}
     return BatchResult(metrics=metrics, trace_time=t[::trace_every] if ntr else None,
                        traces=traces, params=params)
