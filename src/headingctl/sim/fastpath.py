@@ -89,10 +89,10 @@ _INIT = {"rl": "-1.0", "rh": "-1.0", "px": "-np.inf", "lout": "-1.0",
 # values carried to the next step besides the accumulators; rlx, rlp (rhx, rhp): the
 # samples either side of the 10 % (90 %) crossing, interpolated once after the run; ks:
 # the first sample of the lane's current mode, and vs: the sign of the voltage at the
-# last sample it was at a limit in the tail (see _close)
-_CARRIED = ("xp", "ep", "aep", "vs", "rlx", "rlp", "rhx", "rhp", "ks")
-# rows written by a metric pass for the code after its lane loop, never read by the next
-# pass: xq0, xq1, ... (the sample before each of the pass's samples; see _BULK_FORMS)
+# last sample it was at a limit in the tail (see _close); ae0: the first sample's |e|
+_CARRIED = ("xp", "ep", "ae0", "vs", "rlx", "rlp", "rhx", "rhp", "ks")
+# a row written by a metric pass for the code after its lane loop, never read by the next
+# pass: the sample before the pass's first (see _PASS)
 _SCRATCH = "xq"
 # the two rise crossings: step slot, the samples either side, the level's name
 _RISES = (("rl", "rlx", "rlp", "lox"), ("rh", "rhx", "rhp", "hix"))
@@ -109,8 +109,8 @@ th = u_{th}
 x = th * xscale
 e = r0 - th
 ae = abs(e)
-de = abs(u_{tm} * N)
-ra = abs(u_{om} * N)
+de = abs(u_{tm})
+ra = abs(u_{om})
 ayv = abs({ay})
 vo = qv_{kv}
 av = abs(vo)
@@ -120,7 +120,8 @@ pr = select(ra > pr, ra, pr)
 pa = select(ayv > pa, ayv, pa)
 pv = select(av > pv, av, pv)
 pi = select(ai > pi, ai, pi)
-me = select(ae > me, ae, me)"""),
+me = select(ae > me, ae, me)
+iae += ae"""),
     # rise times: update_metrics interpolates at the crossing; here the crossing step
     # (k - 1, in rl) and its two samples are kept and the same expression is evaluated
     # after the run, which keeps a division out of every step
@@ -138,9 +139,10 @@ rl = select((rl < 0.0) & (x >= lox), 0.0, rl)
 rh = select((rh < 0.0) & (x >= hix), 0.0, rh)"""),
     ("is_step", """
 px = select(x > px, x, px)"""),
+    ("k == 0", """
+ae0 = ae"""),
     ("k > 0", """
-xn = select(lout == km1, x, xn)
-iae += 0.5 * (ae + aep) * h"""),
+xn = select(lout == km1, x, xn)"""),
     (None, """
 out = abs(x - xf) > band
 lout = select(out, kf, lout)
@@ -155,22 +157,26 @@ cr += select(sa != sb, 1.0, 0.0)"""),
 lx = select(ae > lx, ae, lx)"""),
     (None, """
 xp = x
-ep = e
-aep = ae"""),
+ep = e"""),
     ("k == nsteps", """
 ef = e"""),
 )
 
-# In the bulk phases the rise-time block takes another form: each lane crosses 10 % and
-# 90 % once, so the lane loop only counts the lanes that cross at this step (nev) and keeps
-# the previous sample (xq), and _rise records the crossing for those lanes after the loop
-# (what the selects of the block above would store, without their loads and stores on
-# every step).
-_BULK_FORMS = {"is_step and k > 0": """
-hl = (rl < 0.0) & (x >= lox)
-hh = (rh < 0.0) & (x >= hix)
-xq = xp
-nev += 1 if fstep & (hl | hh) else 0"""}
+# Three figures are finished after the run instead of on every sample: the peak steering
+# angle and rate are peaks of |motor angle| and |motor speed|, times 1/N at the end (x ->
+# x / N rounds monotonically, so the peak of the products is the product of the peak);
+# "iae" sums |e| over all samples, and the trapezoid rule's h (sum - (|e_0| + |e_n|) / 2)
+# is taken at the end.
+#
+# In the bulk phases the rise-time block is not evaluated per sample: a lane first reaches
+# 10 % (90 %) at the sample where its peak px first does, so a pass counts the lanes whose
+# px crossed a level during the pass (nev), and _rise finds the samples for those lanes
+# after the pass (what the selects of the block above would store, without their work on
+# every sample). A pass starts by keeping its previous sample (xq) and px.
+_BULK_FORMS = {"is_step and k > 0": None}
+_PASS = ("pxi = px\nxq = xp",
+         "nev += 1 if fstep & (((pxi < lox) & (px >= lox)) | ((pxi < hix) & (px >= hix))) "
+         "else 0")
 
 # The step loop runs in pieces: the first step, the bulk phases A, B, C (their k ranges
 # below, as the generated loops write them), step k2 alone and the last sample. In a
@@ -236,7 +242,7 @@ def _rows(nx: int, K: int) -> dict[str, int]:
     # U and QV: BLOCK sets of the state and channels (set s at row U + s nx, QV + s K)
     sizes = [("P", nx * n), ("WP", K * n), ("C", K * K), ("L", K), ("O", n + K),
              ("U", nx * BLOCK), ("QV", K * BLOCK), ("DC", K), ("VL", 1), ("SL", 1), ("N", 1),
-             ("CH", 1), (_SCRATCH, BLOCK)]
+             ("CH", 1), (_SCRATCH, 1)]
     sizes += [(m, 1) for m in (*_SLOTS, *_CARRIED)]
     rows, r = {}, 0
     for name, count in sizes:
@@ -397,18 +403,18 @@ def _source(nx: int, K: int, idx: dict[str, int],
 
     # -- a lane's 10 % or 90 % crossing, recorded after the lane loop (see _BULK_FORMS) ----
     a("@nb.njit(**_JIT)", 0)
-    a("def _rise(X, l, km1, m, lox, hix):", 0)
-    a('"""Record lane l\'s crossings at the pass\'s m samples as update_metrics does '
-      '(rl: k - 1)."""', 1)
+    a("def _rise(X, l, km1, m, lox, hix, xscale):", 0)
+    a('"""Record lane l\'s crossings at the pass\'s m samples (in state sets 0..m-1) as '
+      'update_metrics does (rl: k - 1)."""', 1)
+    a(f"prev = {at(_SCRATCH, 0, 'l')}", 1)
     a("for t in range(m):", 1)
-    # the pass stored the sample before each of its samples in xq0.., and its last as xp
-    a(f"prev = {at_row(_SCRATCH, 't')}", 2)
-    a(f"x = {at_row(_SCRATCH, 't + 1')} if t + 1 < m else {at('xp', 0, 'l')}", 2)
+    a(f"x = {at_row('U', f't * {nx} + {th}')} * xscale", 2)  # the pass's x, as it computed it
     for r_, x_, p_, lev in _RISES:
         a(f"if {at(r_, 0, 'l')} < 0.0 and x >= {lev}:", 2)
         a(f"{at(r_, 0, 'l')} = km1 + t", 3)
         a(f"{at(x_, 0, 'l')} = x", 3)
         a(f"{at(p_, 0, 'l')} = prev", 3)
+    a("prev = x", 2)
     a("", 0)
     a("", 0)
 
@@ -463,7 +469,7 @@ def _source(nx: int, K: int, idx: dict[str, int],
     flags = {cond: f"f{i}" for i, (cond, _) in enumerate(_METRICS) if cond is not None}
     carried = (*_SLOTS, *_CARRIED)
     per_sample = re.compile(r"\b(u|qv)_(\d+)\b")
-    step_names = re.compile(r"\b(kf|km1|xq)\b")
+    step_names = re.compile(r"\b(kf|km1)\b")
 
     def metric_body(phase: str | None, m: int = 1) -> list[str]:
         """Loads, metric update of samples k..k+m-1 (state sets 0..m-1) and stores.
@@ -471,10 +477,12 @@ def _source(nx: int, K: int, idx: dict[str, int],
         ``phase`` None: one sample, every condition evaluated. The carried values are
         loaded once, updated sample after sample, and stored once.
         """
-        lines_: list[str] = []
+        lines_: list[str] = [] if phase is None else _PASS[0].split("\n")
         for t in range(m):
             for cond, text in _METRICS:
                 if phase is not None and cond in _BULK_FORMS:
+                    if _BULK_FORMS[cond] is None:
+                        continue
                     text = _BULK_FORMS[cond]
                 src_ = text.format(th=th, tm=tm, om=om, cu=cu, ay=ay, kv=K - 1)
                 if cond is None:
@@ -490,6 +498,8 @@ def _source(nx: int, K: int, idx: dict[str, int],
                     # sample t reads set t, at step k + t
                     ln = per_sample.sub(rf"\g<1>{t}_\g<2>", ln)
                     lines_.append(step_names.sub(rf"\g<1>{t}", ln))
+        if phase is not None:
+            lines_.append(_PASS[1])
         used = {w for ln in lines_ for w in _NAME.findall(ln)}
         written = {_STATEMENT.fullmatch(ln).group(1) for ln in lines_}  # type: ignore[union-attr]
         load = [f"u{t}_{i} = {at('U', t * nx + i)}" for t in range(m) for i in range(nx)
@@ -501,8 +511,7 @@ def _source(nx: int, K: int, idx: dict[str, int],
                  if v in used]
         load += [f"{v} = {at(v)}" for v in carried if v in used]
         store = [f"{at(v)} = {v}" for v in carried if v in written]
-        store += [f"{at(_SCRATCH, t)} = {_SCRATCH}{t}" for t in range(m)
-                  if f"{_SCRATCH}{t}" in written]
+        store += [f"{at(_SCRATCH)} = {_SCRATCH}"] if _SCRATCH in written else []
         return load + lines_ + store
 
     def update_body(rs: int, ws: int) -> list[str]:
@@ -606,7 +615,7 @@ def _source(nx: int, K: int, idx: dict[str, int],
         if phase is not None:
             a("if nev > 0:", 2)
             a(f"for l in range({G}):", 3)
-            a("_rise(X, l, km10, 1, lox, hix)", 4)
+            a("_rise(X, l, km10, 1, lox, hix, xscale)", 4)
         a("nch = 0", 2)
         lanes(update_body(0, 1), 2)
         redo(2, "kf", 0, 1)
@@ -635,7 +644,7 @@ def _source(nx: int, K: int, idx: dict[str, int],
         lanes(metric_body(phase, m), 2)
         a("if nev > 0:", 2)
         a(f"for l in range({G}):", 3)
-        a(f"_rise(X, l, km10, {m}, lox, hix)", 4)
+        a(f"_rise(X, l, km10, {m}, lox, hix, xscale)", 4)
         a("nch = 0", 2)
         lanes(update_body(m - 1, 0), 2)
         redo(2, f"kf{m - 1}", m - 1, 0)
@@ -664,6 +673,13 @@ def _source(nx: int, K: int, idx: dict[str, int],
         a(f"if not np.isnan({at(x_, 0, 'l')}):", 3)
         a(f"{at(r_, 0, 'l')} = {at(r_, 0, 'l')} * h + (({lev} - {at(p_, 0, 'l')}) / "
           f"({at(x_, 0, 'l')} - {at(p_, 0, 'l')})) * h", 4)
+    # the figures finished after the run (see _BULK_FORMS)
+    a(f"{at('pd', 0, 'l')} *= {at('N', 0, 'l')}", 3)
+    a(f"{at('pr', 0, 'l')} *= {at('N', 0, 'l')}", 3)
+    a(f"sae = {at('iae', 0, 'l')}", 3)
+    a("if np.isfinite(sae):", 3)  # an inf or NaN sum is the trapezoid rule's too
+    a(f"{at('iae', 0, 'l')} = h * (sae - 0.5 * ({at('ae0', 0, 'l')} + abs({at('ef', 0, 'l')})))",
+      4)
     for v, slot in _SLOTS.items():
         a(f"acc[s, {ACC_INDEX[slot]}] = {at(v, 0, 'l')}", 3)
     # a non-finite value propagates through the linear steps: the final state shows it
