@@ -119,7 +119,7 @@ def _fast_job(loop: Any, *, r0: float, h: float, npts: int, sign: float, scale: 
     mod, oc, od = _fast_kernel(red)
     pars = np.array([npts, h, LADDER_DEPTH, MAX_SWITCHES_PER_STEP, r0, sign, scale, xf, band,
                      0.1, 0.9, 1.0 if is_step else 0.0])
-    return mod, (red.mode_matrices(), red.W, np.ascontiguousarray(red.Cq),
+    return mod, (red.A, red.Bq, red.W, np.ascontiguousarray(red.Cq),
                  np.ascontiguousarray(red.limits), oc, od,
                  np.ascontiguousarray(1.0 / lay.gear_ratio), pars, acc)
 

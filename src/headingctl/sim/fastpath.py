@@ -536,10 +536,40 @@ def _source(nx: int, K: int, idx: dict[str, int],
         body += [f"{at('CH')} = ch", "nch += 0 if ch == 0.0 else 1"]
         return body
 
+    # -- a lane's mode matrices -----------------------------------------------------------
+    # as LoopModel.mode_matrices computes them (the same sums, in the same order, but
+    # contracted into FMAs): built here, per lane, they cost a fraction of a microsecond of
+    # the kernel's threads instead of a chunk's assembly on the thread that feeds them
+    a("@nb.njit(**_JIT)", 0)
+    a("def _modes(A, Bq, W, Cq, lim, Q, out):", 0)
+    a('"""out[code] = A + Bq Q(code): dz/dt = out[code] z in mode code (see mode_code)."""', 1)
+    a(f"for code in range({3 ** K}):", 1)
+    for k in range(K):
+        a(f"sgn = (code // {3 ** k}) % 3 - 1", 2)
+        a("if sgn != 0:", 2)
+        a(f"for c in range({n}):", 3)
+        a(f"Q[{k}, c] = 0.0", 4)
+        a(f"Q[{k}, {nx}] = sgn * lim[{k}]", 3)
+        a("else:", 2)
+        a(f"for c in range({n}):", 3)
+        a(f"v = W[{k}, c]", 4)
+        for j in range(k):
+            a(f"v += Cq[{k}, {j}] * Q[{j}, c]", 4)
+        a(f"Q[{k}, c] = v", 4)
+    a(f"for i in range({n}):", 2)
+    a(f"for c in range({n}):", 3)
+    a("v = 0.0", 4)
+    for k in range(K):
+        a(f"v += Bq[i, {k}] * Q[{k}, c]", 4)
+    a("out[code, i, c] = A[i, c] + v", 4)
+    a("", 0)
+    a("", 0)
+
     # -- one group of lanes --------------------------------------------------------------
     a("@nb.njit(**_JIT)", 0)
-    a("def _group(gi, S, Mall, W, Cq, lim, oc, od, inv_n, pars, acc, X, cm, sidx, zbuf, lad,", 0)
-    a("           ready, qbuf, ybuf, qtbuf):", 0)
+    a("def _group(gi, S, A, Bq, W, Cq, lim, oc, od, inv_n, pars, acc, X, cm, sidx, zbuf, lad,",
+      0)
+    a("           ready, qbuf, ybuf, qtbuf, mall, Qbuf):", 0)
     a("wide_vectors()", 1)
     a("npts = int(pars[0])", 1)
     a("h, J, max_events, r0, sign, size, xf, band, lo, hi = (pars[1], int(pars[2]), "
@@ -567,8 +597,9 @@ def _source(nx: int, K: int, idx: dict[str, int],
         for jj in range(j):
             a(f"{at('C', j * K + jj, 'l')} = Cq[s, {j}, {jj}]", 2)
     a("c = mode_code(z, W[s], Cq[s], lim[s], qbuf[l])", 2)
+    a("_modes(A[s], Bq[s], W[s], Cq[s], lim[s], Qbuf, mall[l])", 2)
     a("ready[l, :] = False", 2)
-    a("ladder(Mall[s, c], h, J, lad[l, c])", 2)
+    a("ladder(mall[l, c], h, J, lad[l, c])", 2)
     a("ready[l, c] = True", 2)
     a("cm[l] = _enter(X, l, c, lad[l], z, qbuf[l], W[s], Cq[s], lim[s], 0)", 2)
     a("init_acc(acc[s])", 2)
@@ -595,7 +626,7 @@ def _source(nx: int, K: int, idx: dict[str, int],
         a(f"if {at('CH', 0, 'l')} != 0.0:", depth + 2)
         a("s = sidx[l]", depth + 3)
         a(f"_close(X, l, {k}, k2f)", depth + 3)  # samples up to k were in the old mode
-        a("cm[l], ev = _redo(X, l, cm[l], Mall[s], lad[l], ready[l], W[s], Cq[s], lim[s], h, "
+        a("cm[l], ev = _redo(X, l, cm[l], mall[l], lad[l], ready[l], W[s], Cq[s], lim[s], h, "
           "J,", depth + 3)
         a(f"                  max_events, zbuf[l], ybuf[l], qtbuf[l], qbuf[l], {rs}, {ws})",
           depth + 3)
@@ -692,10 +723,10 @@ def _source(nx: int, K: int, idx: dict[str, int],
     # its own, so that one thread's Python work (the next chunk's matrices) overlaps the
     # others' kernels, and a thread that finishes takes the next chunk
     a("@nb.njit(cache=True, nogil=True)", 0)
-    a("def run(Mall, W, Cq, lim, oc, od, inv_n, pars, acc):", 0)
+    a("def run(A, Bq, W, Cq, lim, oc, od, inv_n, pars, acc):", 0)
     a("S = W.shape[0]", 1)
     a(f"groups = (S + {G - 1}) // {G}", 1)
-    a("nm = Mall.shape[1]", 1)
+    a(f"nm = {3 ** K}", 1)
     a("J = int(pars[2])", 1)
     # one workspace, reused by every group: the ladders alone are ~75 kB a lane, and
     # allocating them per group costs page faults on every group
@@ -708,9 +739,11 @@ def _source(nx: int, K: int, idx: dict[str, int],
     a(f"qbuf = np.zeros(({G}, {K}))", 1)
     a(f"ybuf = np.zeros(({G}, {n}))", 1)
     a(f"qtbuf = np.zeros(({G}, {K}))", 1)
+    a(f"mall = np.empty(({G}, nm, {n}, {n}))", 1)
+    a(f"Qbuf = np.empty(({K}, {n}))", 1)
     a("for g in range(groups):", 1)
-    a("_group(g, S, Mall, W, Cq, lim, oc, od, inv_n, pars, acc, X, cm, sidx, zbuf, lad,", 2)
-    a("       ready, qbuf, ybuf, qtbuf)", 2)
+    a("_group(g, S, A, Bq, W, Cq, lim, oc, od, inv_n, pars, acc, X, cm, sidx, zbuf, lad,", 2)
+    a("       ready, qbuf, ybuf, qtbuf, mall, Qbuf)", 2)
     header = _HEADER.format(nx=nx, K=K, G=G)
     return header + _specialised(n, K) + "\n".join(lines) + "\n"
 
