@@ -45,13 +45,16 @@ def grid(n_total: int):
     return V[:n_total], K[:n_total], F[:n_total], R[:n_total]
 
 
-def peak_gflops(n: int = 3000, repeat: int = 3) -> float:
+def peak_gflops(n: int = 3000, repeat: int = 5) -> float:
+    """The median of ``repeat`` timed n x n float64 products (numpy, all cores) [GFLOP/s]."""
     a, b = np.random.default_rng(0).random((2, n, n))
     a @ b
-    t0 = time.perf_counter()
+    ts = []
     for _ in range(repeat):
+        t0 = time.perf_counter()
         a @ b
-    return 2 * n**3 * repeat / (time.perf_counter() - t0) / 1e9
+        ts.append(time.perf_counter() - t0)
+    return 2 * n**3 / float(np.median(ts)) / 1e9
 
 
 def main() -> None:
@@ -68,9 +71,13 @@ def main() -> None:
         setup, V, cornering_stiffness_front_axle=base.cornering_stiffness_front_axle * F,
         cornering_stiffness_rear_axle=base.cornering_stiffness_rear_axle * R)
     simulate_batch(params.take(slice(0, 64)), kp=K[:64], inner_gain=ka)  # compile / load cache
-    t0 = time.perf_counter()
-    res = simulate_batch(params, kp=K, inner_gain=ka, duration=DURATION, step=STEP)
-    t_batch = time.perf_counter() - t0
+    # the median of three runs: this machine's timings vary by several per cent run to run
+    runs = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        res = simulate_batch(params, kp=K, inner_gain=ka, duration=DURATION, step=STEP)
+        runs.append(time.perf_counter() - t0)
+    t_batch = float(np.median(runs))
 
     rng = np.random.default_rng(1)
     pick = rng.choice(S, size=min(args.sample, S), replace=False)
@@ -118,21 +125,23 @@ def main() -> None:
           f"python-control timed on {len(pick)} of them")
     print(f"{'method':52s} {'time for all':>14s} {'max error [rad]':>16s} {'ratio':>10s} "
           f"{'target':>8s}")
-    print(f"{'headingctl batch engine':52s} {t_batch:12.2f} s {max(err_ours):16.2e} "
-          f"{'1x':>10s} {'':>8s}")
+    print(f"{'headingctl batch engine (median of 3 runs)':52s} {t_batch:12.2f} s "
+          f"{max(err_ours):16.2e} {'1x':>10s} {'':>8s}")
     print(f"{'(a) control.input_output_response (extrapolated)':52s} {io_total:12.0f} s "
           f"{max(err_io):16.2e} {io_total / t_batch:9.0f}x {'>= 1e4x':>8s}")
     print(f"{'(b) control.forced_response, linear (extrapolated)':52s} {fr_total:12.0f} s "
           f"{max(err_fr):16.2e} {fr_total / t_batch:9.0f}x {'>= 100x':>8s}")
     print(f"(c) float64 matmul peak {peak:.1f} GFLOP/s; engine {gf:.1f} GFLOP/s counting "
           f"{flops} flops per scenario-step = {100 * gf / peak:.1f} % of peak (target >= 30 %)")
-    # what the metrics read besides: lateral acceleration (v̇_y + V r reads v_y, r and the
-    # steering angle: 3 products, 2 additions), steering angle and rate from the motor
-    # (2 products), the normalised heading and the error (2), and the error integral (4)
-    full = flops + 5 + 2 + 2 + 4
+    # what the metrics compute per step besides: lateral acceleration (v̇_y + V r reads v_y,
+    # r and the steering angle: 3 products, 2 additions), the normalised heading and the
+    # error (2), and the error integral's sum (1); the peak steering angle and rate are
+    # peaks of motor states, scaled once at the end
+    full = flops + 5 + 2 + 1
     print(f"    counting also the outputs the metrics read ({full} flops): "
           f"{100 * gf * full / flops / peak:.1f} % of peak")
-    print(f"    ({per * 1e6:.1f} us per scenario; stable {np.mean(res.metrics['stable']):.1%}, "
+    print(f"    (runs: {', '.join(f'{r:.2f} s' for r in runs)}; {per * 1e6:.1f} us per scenario; "
+          f"stable {np.mean(res.metrics['stable']):.1%}, "
           f"settled {np.mean(res.metrics['settled']):.1%}; forced_response ignores the "
           "saturations, hence its error)")
 
