@@ -51,7 +51,8 @@ from .kernels import ACC as ACC_INDEX
 
 __all__ = ["GROUP", "kernel_for", "run_kernel"]
 
-#: Scenarios advanced together per thread: one 512-bit register of float64 per quantity.
+#: Scenarios advanced together (a group): one 512-bit (or two 256-bit) registers of float64
+#: per quantity.
 GROUP = 8
 #: Steps per pass in the bulk phases, and sets of the state (see :func:`_source`).
 BLOCK = 2
@@ -720,8 +721,8 @@ def _source(nx: int, K: int, idx: dict[str, int],
     a("", 0)
     a("", 0)
     # one thread runs all of a chunk's groups: the batch engine runs chunks on threads of
-    # its own, so that one thread's Python work (the next chunk's matrices) overlaps the
-    # others' kernels, and a thread that finishes takes the next chunk
+    # its own, so that the assembly of the next chunk (Python) overlaps the kernels, and a
+    # thread that finishes takes the next chunk
     a("@nb.njit(cache=True, nogil=True)", 0)
     a("def run(A, Bq, W, Cq, lim, oc, od, inv_n, pars, acc):", 0)
     a("S = W.shape[0]", 1)
