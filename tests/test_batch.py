@@ -132,6 +132,26 @@ def test_batch_is_deterministic_and_chunking_does_not_matter():
         np.testing.assert_array_equal(a.metrics[k], b.metrics[k])
 
 
+def test_fast_path_is_the_same_on_one_thread_and_on_two():
+    # the fast path cuts a chunk into kernel calls run on numba's number of threads; the
+    # result must not depend on it
+    import numba
+
+    speed, kp, cf, _cr, _ = _cases(600, seed=5)
+    params = LoopParams.from_setup(PAPER, speed, cornering_stiffness_front_axle=cf)
+    before = numba.get_num_threads()
+    runs = []
+    try:
+        for threads in (1, min(2, numba.config.NUMBA_NUM_THREADS)):
+            numba.set_num_threads(threads)
+            runs.append(simulate_batch(params, kp=kp, inner_gain=KA, duration=1.0,
+                                       chunk_size=600))
+    finally:
+        numba.set_num_threads(before)
+    for k in METRIC_NAMES:
+        np.testing.assert_array_equal(runs[0].metrics[k], runs[1].metrics[k])
+
+
 def test_batch_refuses_bad_parameters_naming_the_scenario():
     from headingctl.errors import ParameterError
 

@@ -327,9 +327,9 @@ def simulate_batch(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", CriticalSpeedWarning)  # unstable runs are flagged
         if fast:
-            # the kernel runs without the GIL on numba's number of threads, a chunk each;
-            # this thread assembles the next chunk meanwhile (one chunk ahead of them, so
-            # that a thread that finishes takes it at once) and collects results in order
+            # the kernel runs without the GIL on numba's number of threads, a call each;
+            # this thread assembles the next call meanwhile (one ahead of them, so that a
+            # thread that finishes takes it at once) and collects results in order
             from .fastpath import run_kernel
 
             def kernel(job: tuple[Any, tuple]) -> np.ndarray:
@@ -337,9 +337,14 @@ def simulate_batch(
                 return job[1][-1]
 
             workers = numba.get_num_threads()
+            # kernel calls of a chunk at most, and enough of them to keep every thread busy
+            # to the end (a sweep hands over one chunk at a time): some 4 per thread, of 256
+            # scenarios at least (each call's assembly has a fixed cost)
+            size = min(chunk_size, max(256, -(-S // (4 * workers))))
+            jobs = [slice(lo_, min(S, lo_ + size)) for lo_ in range(0, S, size)]
             pending: deque[tuple[slice, Any]] = deque()
             with ThreadPoolExecutor(max_workers=workers) as pool:
-                for idx in chunks:
+                for idx in jobs:
                     pending.append((idx, pool.submit(kernel, fast_job(idx))))
                     if len(pending) > workers:
                         idx0, f = pending.popleft()
