@@ -174,7 +174,7 @@ ef = e"""),
 # px crossed a level during the pass (nev), and _rise finds the samples for those lanes
 # after the pass (what the selects of the block above would store, without their work on
 # every sample). A pass starts by keeping its previous sample (xq) and px.
-_BULK_FORMS = {"is_step and k > 0": None}
+_PER_PASS = ("is_step and k > 0",)
 _PASS = ("pxi = px\nxq = xp",
          "nev += 1 if fstep & (((pxi < lox) & (px >= lox)) | ((pxi < hix) & (px >= hix))) "
          "else 0")
@@ -402,7 +402,7 @@ def _source(nx: int, K: int, idx: dict[str, int],
     a("", 0)
     a("", 0)
 
-    # -- a lane's 10 % or 90 % crossing, recorded after the lane loop (see _BULK_FORMS) ----
+    # -- a lane's 10 % or 90 % crossing, recorded after the lane loop (see _PER_PASS) ----
     a("@nb.njit(**_JIT)", 0)
     a("def _rise(X, l, km1, m, lox, hix, xscale):", 0)
     a('"""Record lane l\'s crossings at the pass\'s m samples (in state sets 0..m-1) as '
@@ -481,10 +481,8 @@ def _source(nx: int, K: int, idx: dict[str, int],
         lines_: list[str] = [] if phase is None else _PASS[0].split("\n")
         for t in range(m):
             for cond, text in _METRICS:
-                if phase is not None and cond in _BULK_FORMS:
-                    if _BULK_FORMS[cond] is None:
-                        continue
-                    text = _BULK_FORMS[cond]
+                if phase is not None and cond in _PER_PASS:
+                    continue
                 src_ = text.format(th=th, tm=tm, om=om, cu=cu, ay=ay, kv=K - 1)
                 if cond is None:
                     flag = None
@@ -705,7 +703,7 @@ def _source(nx: int, K: int, idx: dict[str, int],
         a(f"if not np.isnan({at(x_, 0, 'l')}):", 3)
         a(f"{at(r_, 0, 'l')} = {at(r_, 0, 'l')} * h + (({lev} - {at(p_, 0, 'l')}) / "
           f"({at(x_, 0, 'l')} - {at(p_, 0, 'l')})) * h", 4)
-    # the figures finished after the run (see _BULK_FORMS)
+    # the figures finished after the run (see _PER_PASS)
     a(f"{at('pd', 0, 'l')} *= {at('N', 0, 'l')}", 3)
     a(f"{at('pr', 0, 'l')} *= {at('N', 0, 'l')}", 3)
     a(f"sae = {at('iae', 0, 'l')}", 3)
