@@ -21,8 +21,8 @@ twice). The state is kept in ``BLOCK`` sets: a step reads one set and writes the
 next, whatever the mode, so a lane that changes mode still has its old state. In the
 bulk phases a pass takes ``BLOCK`` steps and then runs the metrics of its ``BLOCK``
 samples in one lane loop, so each metric accumulator is loaded and stored once per
-pass. A chunk's groups run on one thread (``run`` holds no GIL); the batch engine runs
-chunks on several threads.
+pass. One call of ``run`` advances all its groups on one thread, without the GIL; the
+batch engine cuts a chunk into several calls and runs them on several threads.
 
 Whenever a lane's mode changes during a step, that lane's step is redone by a copy
 of the engine's ``_advance`` (bisection of the switching instant on the ladder; see
