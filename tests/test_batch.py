@@ -137,12 +137,14 @@ def test_fast_path_is_the_same_on_one_thread_and_on_two():
     # result must not depend on it
     import numba
 
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("one thread only on this machine: nothing to compare")
     speed, kp, cf, _cr, _ = _cases(600, seed=5)
     params = LoopParams.from_setup(PAPER, speed, cornering_stiffness_front_axle=cf)
     before = numba.get_num_threads()
     runs = []
     try:
-        for threads in (1, min(2, numba.config.NUMBA_NUM_THREADS)):
+        for threads in (1, 2):
             numba.set_num_threads(threads)
             runs.append(simulate_batch(params, kp=kp, inner_gain=KA, duration=1.0,
                                        chunk_size=600))
@@ -150,6 +152,35 @@ def test_fast_path_is_the_same_on_one_thread_and_on_two():
         numba.set_num_threads(before)
     for k in METRIC_NAMES:
         np.testing.assert_array_equal(runs[0].metrics[k], runs[1].metrics[k])
+
+
+def test_fast_path_mode_matrices_are_the_loops():
+    # The generated kernel builds each lane's mode matrices itself (A + Bq Q per mode, as
+    # LoopModel.mode_matrices does); compiled with contraction its sums may round
+    # differently. Each entry is a sum of K + 1 terms plus the coupling inside Q, every
+    # term at most T = |A| + |Bq| (|W| + |Cq| |W| + lim) in size, so the two agree
+    # within 2 (K + 2) u T. A wrong mode, index or sign fails this.
+    from headingctl.control.loop import assemble
+
+    speed, kp, cf, cr, kr = _cases(5, seed=11)
+    params = LoopParams.from_setup(PAPER, speed, cornering_stiffness_front_axle=cf,
+                                   cornering_stiffness_rear_axle=cr)
+    loop = assemble(params, controller=CascadedP(kp=kp, inner_gain=np.full(5, KA),
+                                                 yaw_rate_gain=kr), warn=False)
+    red = loop.fold_reference(0.3)
+    mod = batch_module._fast_kernel(red)[0]
+    ref = red.mode_matrices()
+    S, nm, n, _ = ref.shape
+    K = red.W.shape[1]
+    u = np.finfo(float).eps / 2
+    for s in range(S):
+        out, Q = np.empty((nm, n, n)), np.empty((K, n))
+        mod._modes(red.A[s], red.Bq[s], red.W[s], np.ascontiguousarray(red.Cq[s]),
+                   np.ascontiguousarray(red.limits[s]), Q, out)
+        qbig = np.abs(red.W[s]) + np.abs(red.Cq[s]) @ np.abs(red.W[s])
+        qbig[:, -1] += red.limits[s]
+        T = np.abs(red.A[s]) + np.abs(red.Bq[s]) @ qbig
+        assert np.all(np.abs(out - ref[s]) <= 2 * (K + 2) * u * T)
 
 
 def test_batch_refuses_bad_parameters_naming_the_scenario():

@@ -108,9 +108,9 @@ def _fast_kernel(red: Any) -> tuple[Any, np.ndarray, np.ndarray]:
     return kernel_for(len(lay.states) - 1, red.W.shape[1], idx, ay_terms), oc, od
 
 
-def _fast_job(loop: Any, *, r0: float, h: float, npts: int, sign: float, scale: float,
-              xf: float, band: float, is_step: bool, acc: np.ndarray) -> tuple[Any, tuple]:
-    """A chunk's call of the generated kernel, on the reduced system u = (states, 1).
+def _fast_call(loop: Any, *, r0: float, h: float, npts: int, sign: float, scale: float,
+               xf: float, band: float, is_step: bool, acc: np.ndarray) -> tuple[Any, tuple]:
+    """A call of the generated kernel on a chunk, on the reduced system u = (states, 1).
 
     Returns the module and its arguments; ``run_kernel(mod, *args)`` fills ``acc``.
     """
@@ -122,6 +122,41 @@ def _fast_job(loop: Any, *, r0: float, h: float, npts: int, sign: float, scale: 
     return mod, (red.A, red.Bq, red.W, np.ascontiguousarray(red.Cq),
                  np.ascontiguousarray(red.limits), oc, od,
                  np.ascontiguousarray(1.0 / lay.gear_ratio), pars, acc)
+
+
+def _slices(S: int, size: int) -> list[slice]:
+    """0..S in consecutive slices of ``size`` (the last one shorter)."""
+    return [slice(lo, min(S, lo + size)) for lo in range(0, S, size)]
+
+
+def _pipelined(calls: list[slice], prepare: Callable[[slice], tuple[Any, tuple, np.ndarray]],
+               collect: Callable[[slice, np.ndarray], None], workers: int) -> None:
+    """Run ``prepare``d kernel calls on ``workers`` threads, ``collect``ing them in order.
+
+    The kernel runs without the GIL; this thread prepares the next call meanwhile (one
+    ahead of the threads, so that a thread that finishes takes it at once).
+    """
+    from .fastpath import run_kernel
+
+    def kernel(job: tuple[Any, tuple, np.ndarray]) -> np.ndarray:
+        mod, args, acc = job
+        run_kernel(mod, *args)
+        return acc
+
+    pending: deque[tuple[slice, Any]] = deque()
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        for idx in calls:
+            pending.append((idx, pool.submit(kernel, prepare(idx))))
+            if len(pending) > workers:
+                collect(*_done(pending))
+        while pending:
+            collect(*_done(pending))
+
+
+def _done(pending: deque[tuple[slice, Any]]) -> tuple[slice, np.ndarray]:
+    """The oldest pending call's slice and accumulators, once it has finished."""
+    idx, f = pending.popleft()
+    return idx, f.result()
 
 
 def _finalize(acc: np.ndarray, *, h: float, nsteps: int, scale: float, band: float,
@@ -305,14 +340,19 @@ def simulate_batch(
     fin = dict(h=h, nsteps=nsteps, scale=scale, band=band, is_step=is_step, xf=xf,
                ref_flat=ref_flat, motor=motor, jumps=jumps)
 
-    def fast_job(idx: slice) -> tuple[Any, tuple]:
-        """A chunk's kernel call on the generated kernel (see :func:`_fast_job`)."""
-        chunk = params.take(idx)
-        loop = assemble(chunk, controller=CascadedP(**{k: v[idx] for k, v in gains.items()}),
+    def assembled(idx: slice) -> Any:
+        """The loop of scenarios idx."""
+        return assemble(params.take(idx),
+                        controller=CascadedP(**{k: v[idx] for k, v in gains.items()}),
                         plant=plant, actuator=actuator, warn=False)
-        return _fast_job(loop, r0=float(r_grid[0]), h=h, npts=nsteps + 1, sign=sign,
-                         scale=scale, xf=xf, band=band, is_step=is_step,
-                         acc=np.empty((len(chunk), bk.NACC)))
+
+    def fast_call(idx: slice) -> tuple[Any, tuple, np.ndarray]:
+        """The generated kernel's call on scenarios idx, and the accumulators it fills."""
+        loop = assembled(idx)
+        acc = np.empty((loop.A.shape[0], bk.NACC))
+        mod, args = _fast_call(loop, r0=float(r_grid[0]), h=h, npts=nsteps + 1, sign=sign,
+                               scale=scale, xf=xf, band=band, is_step=is_step, acc=acc)
+        return mod, args, acc
 
     def collect(idx: slice, acc: np.ndarray) -> None:
         nonlocal done
@@ -323,69 +363,50 @@ def simulate_batch(
         if progress is not None:
             progress(done)
 
-    chunks = [slice(lo_, min(S, lo_ + chunk_size)) for lo_ in range(0, S, chunk_size)]
+    def general_chunk(idx: slice) -> None:
+        """One chunk on the general kernel: assembly, kernel, traces, metrics."""
+        loop = assembled(idx)
+        s_n, n, _ = loop.A.shape
+        K = loop.W.shape[1]
+        lay = loop.layout
+        if digital:
+            big = np.zeros((s_n, n + K, n + K))
+            big[:, :n, :n], big[:, :n, n:] = loop.A, loop.Bq
+            E = expm(big * h)
+            Phi = np.ascontiguousarray(E[:, :n, :n])
+            Gam = np.ascontiguousarray(E[:, :n, n:])
+            Mall = np.zeros((s_n, 1, 1, 1))
+        else:
+            Mall = np.ascontiguousarray(loop.mode_matrices())
+            Phi = Gam = np.zeros((s_n, 1, 1))
+        WA = np.ascontiguousarray(loop.W @ loop.A)
+        WB = np.ascontiguousarray(loop.W @ loop.Bq)
+        oc, od = _outputs(loop)
+        z0 = np.zeros(n)
+        z0[lay.index("one")] = 1.0
+        acc = np.empty((s_n, bk.NACC))
+        tr = np.empty((s_n, ntr, 3)) if ntr else np.empty((s_n, 0, 3))
+        bk.batch_run(Mall, Phi, Gam, loop.W, loop.Cq, loop.limits, WA, WB, oc, od, z0,
+                     r_grid, h, LADDER_DEPTH, nsub, digital, lay.index("reference"),
+                     lay.index("reference_rate"), lay.index("heading"),
+                     MAX_SWITCHES_PER_STEP, scale / sign, xf, band, 0.1, 0.9, is_step,
+                     motor, trace_every, tr, acc)
+        if traces is not None:
+            traces[idx] = tr
+        collect(idx, acc)
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", CriticalSpeedWarning)  # unstable runs are flagged
         if fast:
-            # the kernel runs without the GIL on numba's number of threads, a call each;
-            # this thread assembles the next call meanwhile (one ahead of them, so that a
-            # thread that finishes takes it at once) and collects results in order
-            from .fastpath import run_kernel
-
-            def kernel(job: tuple[Any, tuple]) -> np.ndarray:
-                run_kernel(job[0], *job[1])
-                return job[1][-1]
-
             workers = numba.get_num_threads()
             # kernel calls of a chunk at most, and enough of them to keep every thread busy
             # to the end (a sweep hands over one chunk at a time): some 4 per thread, of 256
             # scenarios at least (each call's assembly has a fixed cost)
             size = min(chunk_size, max(256, -(-S // (4 * workers))))
-            jobs = [slice(lo_, min(S, lo_ + size)) for lo_ in range(0, S, size)]
-            pending: deque[tuple[slice, Any]] = deque()
-            with ThreadPoolExecutor(max_workers=workers) as pool:
-                for idx in jobs:
-                    pending.append((idx, pool.submit(kernel, fast_job(idx))))
-                    if len(pending) > workers:
-                        idx0, f = pending.popleft()
-                        collect(idx0, f.result())
-                while pending:
-                    idx0, f = pending.popleft()
-                    collect(idx0, f.result())
-            chunks = []
-        for idx in chunks:
-            chunk = params.take(idx)
-            g = {k: v[idx] for k, v in gains.items()}
-            loop = assemble(chunk, controller=CascadedP(**g), plant=plant, actuator=actuator,
-                            warn=False)
-            s_n = len(chunk)
-            n, K = loop.A.shape[1], loop.W.shape[1]
-            lay = loop.layout
-            if digital:
-                big = np.zeros((s_n, n + K, n + K))
-                big[:, :n, :n], big[:, :n, n:] = loop.A, loop.Bq
-                E = expm(big * h)
-                Phi = np.ascontiguousarray(E[:, :n, :n])
-                Gam = np.ascontiguousarray(E[:, :n, n:])
-                Mall = np.zeros((s_n, 1, 1, 1))
-            else:
-                Mall = np.ascontiguousarray(loop.mode_matrices())
-                Phi = Gam = np.zeros((s_n, 1, 1))
-            WA = np.ascontiguousarray(loop.W @ loop.A)
-            WB = np.ascontiguousarray(loop.W @ loop.Bq)
-            oc, od = _outputs(loop)
-            z0 = np.zeros(n)
-            z0[lay.index("one")] = 1.0
-            acc = np.empty((s_n, bk.NACC))
-            tr = np.empty((s_n, ntr, 3)) if ntr else np.empty((s_n, 0, 3))
-            bk.batch_run(Mall, Phi, Gam, loop.W, loop.Cq, loop.limits, WA, WB, oc, od, z0,
-                         r_grid, h, LADDER_DEPTH, nsub, digital, lay.index("reference"),
-                         lay.index("reference_rate"), lay.index("heading"),
-                         MAX_SWITCHES_PER_STEP, scale / sign, xf, band, 0.1, 0.9, is_step,
-                         motor, trace_every, tr, acc)
-            if traces is not None:
-                traces[idx] = tr
-            collect(idx, acc)
+            _pipelined(_slices(S, size), fast_call, collect, workers)
+        else:
+            for idx in _slices(S, chunk_size):
+                general_chunk(idx)
     metrics = {k: np.concatenate(v) for k, v in out.items()}
     return BatchResult(metrics=metrics, trace_time=t[::trace_every] if ntr else None,
                        traces=traces, params=params)

@@ -718,9 +718,9 @@ def _source(nx: int, K: int, idx: dict[str, int],
     a(f"acc[s, {ACC_INDEX['nonfinite']}] = 1.0", 4)
     a("", 0)
     a("", 0)
-    # one thread runs all of a chunk's groups: the batch engine runs chunks on threads of
-    # its own, so that the assembly of the next chunk (Python) overlaps the kernels, and a
-    # thread that finishes takes the next chunk
+    # one call runs all its groups on one thread: the batch engine runs several calls on
+    # threads of its own, so that the assembly of the next call (Python) overlaps the
+    # kernels, and a thread that finishes takes the next call
     a("@nb.njit(cache=True, nogil=True)", 0)
     a("def run(A, Bq, W, Cq, lim, oc, od, inv_n, pars, acc):", 0)
     a("S = W.shape[0]", 1)
