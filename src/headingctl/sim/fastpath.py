@@ -516,10 +516,15 @@ def _source(nx: int, K: int, idx: dict[str, int],
     def update_body(rs: int, ws: int) -> list[str]:
         """The step u -> P u and its channels, from state set rs into set ws."""
         body = [f"u_{i} = {at('U', rs * nx + i)}" for i in range(nx)]
-        # sums as balanced trees: the step's chain of dependent operations is log2(n) long
+        # sums as balanced trees: the step's chain of dependent operations is log2(n) long.
+        # The new state goes to set ws whatever the mode: a lane that changes mode keeps
+        # its old state in set rs, and _redo starts from it. Each new state is stored as
+        # soon as it is summed: held until the channels are done, the sums do not fit in
+        # the registers beside them, and LLVM spills them rather than move the stores
+        # above the channels' loads.
         for i in range(nx):
-            body.append(f"t_{i} = " + _tree([f"{at('P', i * n + c)} * u_{c}" for c in range(nx)]
-                                            + [at('P', i * n + nx)]))
+            body.append(f"{at('U', ws * nx + i)} = " + _tree(
+                [f"{at('P', i * n + c)} * u_{c}" for c in range(nx)] + [at('P', i * n + nx)]))
         for j in range(K):
             terms = [f"{at('WP', j * n + c)} * u_{c}" for c in range(nx)] + [at('WP', j * n + nx)]
             coup = "".join(f" + {at('C', j * K + jj)} * qn_{jj}" for jj in range(j))
@@ -528,9 +533,6 @@ def _source(nx: int, K: int, idx: dict[str, int],
                      f"qn_{j} = select(pc > lm, lm, select(pc < -lm, -lm, pc))",
                      f"dn_{j} = select(pc > lm, 2.0, select(pc < -lm, 0.0, 1.0))"]
         body.append("ch = " + " + ".join(f"abs(dn_{j} - {at('DC', j)})" for j in range(K)))
-        # the new state goes to set ws whatever the mode: a lane that changes mode keeps
-        # its old state in set rs, and _redo starts from it
-        body += [f"{at('U', ws * nx + i)} = t_{i}" for i in range(nx)]
         body += [f"{at('QV', ws * K + j)} = qn_{j}" for j in range(K)]
         body += [f"{at('CH')} = ch", "nch += 0 if ch == 0.0 else 1"]
         return body
