@@ -134,9 +134,9 @@ def test_ladder_is_exp_to_rounding_in_every_mode(paper, speed, which):
 
 def test_fast_path_channels_and_products_are_the_engines():
     # The fast path's own matrix-vector product and mode code (sizes literal, written out)
-    # must be the engine's to rounding: compiled into the batch kernel their products may
-    # be fused into FMAs, so each sum is within 2 n u sum|a_i x_i| of the engine's (both
-    # within n u of the exact one); the codes must be the same, as no channel drawn here
+    # must be the engine's to rounding: their sums are balanced trees, and compiled into the
+    # batch kernel their products may be fused into FMAs, so each sum is within
+    # 2 n u sum|a_i x_i| of the engine's (both within n u of the exact one); the codes must be the same, as no channel drawn here
     # is that close to its limit. A wrong index or a missing term fails this.
     from headingctl.sim import kernels
     from headingctl.sim.fastpath import kernel_for
@@ -155,8 +155,9 @@ def test_fast_path_channels_and_products_are_the_engines():
         Cq = np.tril(rng.standard_normal((K, K)), -1)
         lim = np.abs(rng.standard_normal(K)) * 10.0 ** rng.integers(-2, 3, K)
         y1, y2 = np.empty(n), np.empty(n)
-        kernels._matvec(A, z, y1)
-        mod._matvec(A, z, y2)
+        L = np.stack([np.zeros((n, n)), A])[None]  # the product reads L[0, 1] in place
+        kernels._matvec_at(L, 0, 1, z, y1)
+        mod._matvec_at(L, 0, 1, z, y2)
         bound = 2 * n * u * (np.abs(A) @ np.abs(z))
         assert np.array_equal(np.isnan(y1), np.isnan(y2))
         ok = ~np.isnan(y1)

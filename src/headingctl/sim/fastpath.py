@@ -306,15 +306,18 @@ def _matmul_source(n: int) -> str:
 
 
 def _matvec_source(n: int) -> str:
-    """:func:`headingctl.sim.kernels._matvec` for n states, written out.
+    """:func:`headingctl.sim.kernels._matvec_at` for n states, written out.
 
     x is read once into registers: as far as LLVM knows y may alias x, so the loop form
-    reloads x after every store to y, and its rows cannot overlap. The same sums in the
-    same order.
+    reloads x after every store to y, and its rows cannot overlap. Each row is summed as a
+    balanced tree instead of left to right: the bisection of a switching instant is a
+    chain of these products and mode codes, one per level, and the tree shortens each
+    link from n dependent operations to log2(n). Both sums are within n u sum|a_i x_i| of
+    the exact one.
     """
-    s = ["def _matvec(A, x, y):"]
+    s = ["def _matvec_at(L, i, j, x, y):"]
     s += [f"    x{c} = x[{c}]" for c in range(n)]
-    s += [f"    s{r} = 0.0" + "".join(f" + A[{r}, {c}] * x{c}" for c in range(n))
+    s += [f"    s{r} = " + _tree([f"L[i, j, {r}, {c}] * x{c}" for c in range(n)])
           for r in range(n)]
     s += [f"    y[{r}] = s{r}" for r in range(n)]
     return "@nb.njit(cache=True, nogil=True)\n" + "\n".join(s) + "\n"
@@ -324,15 +327,15 @@ def _mode_code_source(n: int, K: int) -> str:
     """:func:`headingctl.sim.kernels.mode_code` for n states and K channels, written out.
 
     The bisection of a switching instant evaluates it at every level; unrolled, with z
-    and the earlier channels in registers. The same sums in the same order and the same
-    comparisons.
+    and the earlier channels in registers. The same comparisons; each channel's sum is a
+    balanced tree (see :func:`_matvec_source`).
     """
     s = ["def mode_code(z, W, Cq, lim, q):",
          f'    """Channels at z into q, and the mode code ({K} channels, {n} states)."""']
     s += [f"    z{i} = z[{i}]" for i in range(n)]
     s += ["    code = 0"]
     for k in range(K):
-        s += ["    p = 0.0" + "".join(f" + W[{k}, {i}] * z{i}" for i in range(n))
+        s += ["    p = " + _tree([f"W[{k}, {i}] * z{i}" for i in range(n)])
               + "".join(f" + Cq[{k}, {j}] * q{j}" for j in range(k)),
               f"    lk = lim[{k}]",
               "    if p > lk:",

@@ -260,12 +260,13 @@ def ladder(M, h, J, out):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True)
-def _matvec(A, x, y):  # pragma: no cover - compiled
+def _matvec_at(L, i, j, x, y):  # pragma: no cover - compiled
+    """y = L[i, j] x, read in place (a view of L would cost its reference counting)."""
     n = x.shape[0]
     for r in range(n):
         s = 0.0
         for c in range(n):
-            s += A[r, c] * x[c]
+            s += L[i, j, r, c] * x[c]
         y[r] = s
 
 
@@ -294,7 +295,7 @@ def _advance(z, code, Mall, lad, ready, W, Cq, lim, h, J, max_events, y, qt):  #
         while (np.int64(1) << b) > rem:
             b -= 1
         j = J - b
-        _matvec(lad[code, j], z, y)
+        _matvec_at(lad, code, j, z, y)
         c2 = mode_code(y, W, Cq, lim, qt)
         if c2 == code or events >= max_events:
             z[:] = y
@@ -303,11 +304,11 @@ def _advance(z, code, Mall, lad, ready, W, Cq, lim, h, J, max_events, y, qt):  #
             continue
         # the mode changes inside this piece: bisect for the switching instant
         for jj in range(j + 1, J + 1):
-            _matvec(lad[code, jj], z, y)
+            _matvec_at(lad, code, jj, z, y)
             if mode_code(y, W, Cq, lim, qt) == code:
                 z[:] = y
                 rem -= np.int64(1) << (J - jj)
-        _matvec(lad[code, J], z, y)  # the last unit, across the switch
+        _matvec_at(lad, code, J, z, y)  # the last unit, across the switch
         z[:] = y
         rem -= 1
         code = mode_code(z, W, Cq, lim, qt)
