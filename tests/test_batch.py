@@ -16,6 +16,7 @@ from headingctl.params import Tires
 from headingctl.sim import Reference, Scenario, simulate
 from headingctl.sim import batch as batch_module
 from headingctl.sim.batch import METRIC_NAMES, simulate_batch
+from headingctl.sim.fastpath import run_kernel
 from headingctl.sim.kernels import ACC
 from headingctl.units import DEG
 
@@ -181,6 +182,35 @@ def test_fast_path_mode_matrices_are_the_loops():
         qbig[:, -1] += red.limits[s]
         T = np.abs(red.A[s]) + np.abs(red.Bq[s]) @ qbig
         assert np.all(np.abs(out - ref[s]) <= 2 * (K + 2) * u * T)
+
+
+def test_fast_path_shared_ladders_change_nothing():
+    # A gain sweep visits the modes with the motor at a voltage limit with the same mode
+    # matrix in scenario after scenario; the kernel builds such a ladder once per call and
+    # copies it to the other lanes (fastpath._lad). The copy is what the lane would have
+    # built, bit for bit: the accumulators must be identical with the table and without it,
+    # and the table must have been used (a key or hash that never matches fails this, and so
+    # does a copy into the wrong mode).
+    from headingctl.control.loop import assemble
+
+    speed = np.repeat([4.0, 10.0, 20.0], 12)
+    kp = np.tile(np.geomspace(0.1, 2.0, 12), 3)
+    params = LoopParams.from_setup(PAPER, speed)
+    loop = assemble(params, controller=CascadedP(kp=kp, inner_gain=np.full(kp.size, KA)),
+                    warn=False)
+    runs = []
+    for share in (0.0, 1.0):
+        acc = np.zeros((kp.size, len(ACC)))
+        mod, args = batch_module._fast_call(loop, r0=0.3, h=1e-3, npts=801, sign=1.0,
+                                            scale=0.3, xf=1.0, band=0.02, is_step=True,
+                                            acc=acc)
+        args[8][12] = share
+        runs.append((run_kernel(mod, *args), acc))
+    (built_alone, copied_alone), acc_alone = runs[0]
+    (built, copied), acc_shared = runs[1]
+    np.testing.assert_array_equal(acc_shared, acc_alone)
+    assert copied_alone == 0 and copied > 0
+    assert built + copied == built_alone
 
 
 def test_batch_refuses_bad_parameters_naming_the_scenario():

@@ -136,8 +136,9 @@ def test_fast_path_channels_and_products_are_the_engines():
     # The fast path's own matrix-vector product and mode code (sizes literal, written out)
     # must be the engine's to rounding: their sums are balanced trees, and compiled into the
     # batch kernel their products may be fused into FMAs, so each sum is within
-    # 2 n u sum|a_i x_i| of the engine's (both within n u of the exact one); the codes must be the same, as no channel drawn here
-    # is that close to its limit. A wrong index or a missing term fails this.
+    # 2 n u sum|a_i x_i| of the engine's (both within n u of the exact one); the codes
+    # must be the same, as no channel drawn here is that close to its limit. A wrong index
+    # or a missing term fails this.
     from headingctl.sim import kernels
     from headingctl.sim.fastpath import kernel_for
 

@@ -118,7 +118,7 @@ def _fast_call(loop: Any, *, r0: float, h: float, npts: int, sign: float, scale:
     lay = red.layout
     mod, oc, od = _fast_kernel(red)
     pars = np.array([npts, h, LADDER_DEPTH, MAX_SWITCHES_PER_STEP, r0, sign, scale, xf, band,
-                     0.1, 0.9, 1.0 if is_step else 0.0])
+                     0.1, 0.9, 1.0 if is_step else 0.0, 1.0])  # last: share ladders
     return mod, (red.A, red.Bq, red.W, np.ascontiguousarray(red.Cq),
                  np.ascontiguousarray(red.limits), oc, od,
                  np.ascontiguousarray(1.0 / lay.gear_ratio), pars, acc)
