@@ -129,6 +129,19 @@ def _slices(S: int, size: int) -> list[slice]:
     return [slice(lo, min(S, lo + size)) for lo in range(0, S, size)]
 
 
+def _tapered(S: int, size: int, workers: int) -> list[slice]:
+    """0..S in slices of ``size``, the last 2 ``workers`` slices' worth cut in quarters.
+
+    The threads take calls as they finish; at the end one may still run a whole call
+    while the others have none left. Short calls at the end shorten that wait.
+    """
+    tail = min(S, 2 * workers * size)
+    small = max(256, size // 4)
+    head = _slices(S - tail, size)
+    return head + [slice(S - tail + lo, min(S, S - tail + lo + small))
+                   for lo in range(0, tail, small)]
+
+
 def _pipelined(calls: list[slice], prepare: Callable[[slice], tuple[Any, tuple, np.ndarray]],
                collect: Callable[[slice, np.ndarray], None], workers: int) -> None:
     """Run ``prepare``d kernel calls on ``workers`` threads, ``collect``ing them in order.
@@ -403,7 +416,7 @@ def simulate_batch(
             # to the end (a sweep hands over one chunk at a time): some 4 per thread, of 256
             # scenarios at least (each call's assembly has a fixed cost)
             size = min(chunk_size, max(256, -(-S // (4 * workers))))
-            _pipelined(_slices(S, size), fast_call, collect, workers)
+            _pipelined(_tapered(S, size, workers), fast_call, collect, workers)
         else:
             for idx in _slices(S, chunk_size):
                 general_chunk(idx)
