@@ -183,9 +183,22 @@ ef = e"""),
 # after the pass (what the selects of the block above would store, without their work on
 # every sample). A pass starts by keeping its previous sample (xq) and px.
 _PER_PASS = ("is_step and k > 0",)
+# Statements a bulk phase leaves out. The largest |e| over all samples (me) is not
+# updated in phase B nor in C: the window maxima mm (k1 <= k < k2: all of B) and lx
+# (k >= k2: all of C) hold those samples' largest |e|, and the maximum of me, mm and lx
+# after the run is me's (a maximum is exact, and its selects skip a NaN the same way in
+# either order). The previous error ep is read by the crossing count in phase C only,
+# after step k2, which sets it: phases A and B need not keep it.
+_DROP = {"A": ("ep",), "B": ("ep", "me"), "C": ("me",)}
+_MERGED_INTO_ME = ("mm", "lx")
+#
+# The bulk phases also compute px and the rise crossings for a reference that is not a
+# step (a branch on is_step in every sample costs more than the work); the run then
+# resets them to their initial values at the end, which is what the general kernel leaves.
 _PASS = ("pxi = px\nxq = xp",
-         "nev += 1 if fstep & (((pxi < lox) & (px >= lox)) | ((pxi < hix) & (px >= hix))) "
-         "else 0")
+         "nev += 1 if ((pxi < lox) & (px >= lox)) | ((pxi < hix) & (px >= hix)) else 0")
+# what the reset after a run that is not a step restores (see _PASS)
+_STEP_ONLY = ("px", "rl", "rh", "rlx", "rlp", "rhx", "rhp")
 
 # The step loop runs in pieces: the first step, the bulk phases A, B, C (their k ranges
 # below, as the generated loops write them), step k2 alone and the last sample. In a
@@ -554,11 +567,13 @@ def _source(nx: int, K: int, idx: dict[str, int],
                 elif phase is None:
                     flag = flags[cond]
                 else:
-                    truth = _phase_truth(cond, phase)
-                    if truth is False:
+                    if _phase_truth(cond, phase) is False:
                         continue
-                    flag = None if truth is True else "fstep"
+                    flag = None  # True, or is_step (see _PASS)
+                drop = () if phase is None else _DROP[phase]
                 for ln in _guarded(src_, flag):
+                    if ln.split(" ", 1)[0] in drop:
+                        continue
                     # sample t reads set t, at step k + t
                     ln = per_sample.sub(rf"\g<1>{t}_\g<2>", ln)
                     lines_.append(step_names.sub(rf"\g<1>{t}", ln))
@@ -681,7 +696,6 @@ def _source(nx: int, K: int, idx: dict[str, int],
     a("init_acc(acc[s])", 2)
     for v in carried:
         a(f"{at(v, 0, 'l')} = {_INIT.get(v, '0.0')}", 2)
-    a("fstep = is_step", 1)
     a("kc = k2 if 1 <= k2 < nsteps else 0", 1)  # step k2 on its own (if it is a step)
 
     def step_names_at(depth: int, m: int) -> None:
@@ -773,6 +787,13 @@ def _source(nx: int, K: int, idx: dict[str, int],
     a(f"for l in range({G}):", 1)
     a("_close(X, l, float(nsteps), k2f)", 2)
     a(f"{at('tn', 0, 'l')} = float(max(0, nsteps - k2 + 1))", 2)  # samples k >= k2
+    # the largest |e| from its parts (see _DROP), and what a run that is not a step keeps
+    for v in _MERGED_INTO_ME:
+        a(f"me_ = {at('me', 0, 'l')}", 2)
+        a(f"{at('me', 0, 'l')} = select({at(v, 0, 'l')} > me_, {at(v, 0, 'l')}, me_)", 2)
+    a("if not is_step:", 2)
+    for v in _STEP_ONLY:
+        a(f"{at(v, 0, 'l')} = {_INIT.get(v, '0.0')}", 3)
     a(f"if gi * {G} + l < S:", 2)
     a("s = sidx[l]", 3)
     for r_, x_, p_, lev in _RISES:
