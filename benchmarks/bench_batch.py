@@ -118,7 +118,11 @@ def main() -> None:
     per = t_batch / S
     io_total, fr_total = np.mean(t_io) * S, np.mean(t_fr) * S
     nx, nch = 6, 2
-    flops = 2 * nx * nx + nx + 2 * nch * nx + nch  # state update + the two channels
+    # a scenario-step as the kernel takes it: each new state is nx products and nx additions
+    # (nx - 1 between the products, one for the constant column); each channel one step
+    # ahead likewise; and each later channel adds its coupling to the earlier ones (a
+    # product and an addition each). A fused multiply-add counts as two.
+    flops = 2 * nx * nx + 2 * nch * nx + nch * (nch - 1)
     gf = flops * S * (t.size - 1) / t_batch / 1e9
     peak = peak_gflops()
     print(f"{S} scenarios × {t.size - 1} steps (dynamic + motor + double loop, 5 s at 1 ms); "

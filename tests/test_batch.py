@@ -184,6 +184,22 @@ def test_fast_path_mode_matrices_are_the_loops():
         assert np.all(np.abs(out - ref[s]) <= 2 * (K + 2) * u * T)
 
 
+@pytest.mark.parametrize("S", [0, 1, 255, 256, 1000, 4097, 100_000])
+@pytest.mark.parametrize("size,workers", [(256, 1), (256, 2), (2048, 2), (2048, 8)])
+def test_tapered_calls_take_every_scenario_once_in_order(S, size, workers):
+    # the fast path's kernel calls: consecutive, every scenario once, none longer than
+    # size, none shorter than 256 but the last, and the last 2 workers calls' worth of
+    # scenarios in calls of a quarter of size (where that is 256 or more)
+    calls = batch_module._tapered(S, size, workers)
+    taken = [i for c in calls for i in range(c.start, c.stop)]
+    assert taken == list(range(S))
+    lengths = [c.stop - c.start for c in calls]
+    assert all(0 < n <= size for n in lengths)
+    assert all(n >= min(256, size) for n in lengths[:-1])
+    if 2 * workers * size <= S and size // 4 >= 256:
+        assert lengths[-(2 * workers * 4):-1] == [size // 4] * (2 * workers * 4 - 1)
+
+
 def test_fast_path_shared_ladders_change_nothing():
     # A gain sweep visits the modes with the motor at a voltage limit with the same mode
     # matrix in scenario after scenario; the kernel builds such a ladder once per call and

@@ -130,16 +130,15 @@ def _slices(S: int, size: int) -> list[slice]:
 
 
 def _tapered(S: int, size: int, workers: int) -> list[slice]:
-    """0..S in slices of ``size``, the last 2 ``workers`` slices' worth cut in quarters.
+    """0..S in slices of ``size``, the last 2 ``workers`` slices' worth (and the rest) in quarters.
 
     The threads take calls as they finish; at the end one may still run a whole call
     while the others have none left. Short calls at the end shorten that wait.
     """
-    tail = min(S, 2 * workers * size)
+    head = max(0, S - 2 * workers * size) // size * size  # whole slices only
     small = max(256, size // 4)
-    head = _slices(S - tail, size)
-    return head + [slice(S - tail + lo, min(S, S - tail + lo + small))
-                   for lo in range(0, tail, small)]
+    return _slices(head, size) + [slice(lo, min(S, lo + small))
+                                  for lo in range(head, S, small)]
 
 
 def _pipelined(calls: list[slice], prepare: Callable[[slice], tuple[Any, tuple, np.ndarray]],
