@@ -479,7 +479,7 @@ def _source(nx: int, K: int, idx: dict[str, int],
     # motor at full voltage after a step, in every scenario that saturates). Its ladder is
     # kept in a table of the call, found by a hash of M's bits, and copied to the
     # next lane whose M has the same bits: the same input to the same compiled code, so
-    # the same ladder, bit for bit, in a tenth of the time.
+    # the same ladder, bit for bit, for a fifth of the time of building it.
     nn = n * n
     a("@nb.njit(**_JIT)", 0)
     a("def _lad(Mall, c, h, J, lad, shr, TK, TL):", 0)
@@ -505,7 +505,11 @@ def _source(nx: int, K: int, idx: dict[str, int],
     a("same = False", 5)
     a("break", 5)
     a("if same:", 3)
-    a("lad[c] = TL[slot]", 4)
+    # element by element: an assignment of the arrays takes twice as long
+    a("for j in range(J + 1):", 4)
+    a(f"for r in range({n}):", 5)
+    a(f"for cc in range({n}):", 6)
+    a("lad[c, j, r, cc] = TL[slot, j, r, cc]", 7)
     a(f"TK[{_TABLE}, 1] += 1", 4)
     a("return", 4)
     a("ladder(Mall[c], h, J, lad[c])", 1)
@@ -516,7 +520,10 @@ def _source(nx: int, K: int, idx: dict[str, int],
     a(f"for e in range({nn}):", 1)
     a("TK[slot, e] = key[e]", 2)
     a(f"TK[slot, {nn}] = 1", 1)
-    a("TL[slot] = lad[c]", 1)
+    a("for j in range(J + 1):", 1)
+    a(f"for r in range({n}):", 2)
+    a(f"for cc in range({n}):", 3)
+    a("TL[slot, j, r, cc] = lad[c, j, r, cc]", 4)
     a("", 0)
     a("", 0)
 
