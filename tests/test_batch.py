@@ -200,33 +200,47 @@ def test_tapered_calls_take_every_scenario_once_in_order(S, size, workers):
         assert lengths[-(2 * workers * 4):-1] == [size // 4] * (2 * workers * 4 - 1)
 
 
-def test_fast_path_shared_ladders_change_nothing():
+@pytest.mark.parametrize("case", ["gain sweep", "full table"])
+def test_fast_path_shared_ladders_change_nothing(case):
     # A gain sweep visits the modes with the motor at a voltage limit with the same mode
-    # matrix in scenario after scenario; the kernel builds such a ladder once per call and
-    # copies it to the other lanes (fastpath._lad). The copy is what the lane would have
-    # built, bit for bit: the accumulators must be identical with the table and without it,
-    # and the table must have been used (a key or hash that never matches fails this, and so
-    # does a copy into the wrong mode).
+    # matrix in scenario after scenario; the kernel builds such a ladder once into its
+    # table and lets every lane with that matrix read it (fastpath._lad). It is what the
+    # lane would have built, bit for bit: the accumulators must be identical with the table
+    # and without it, and the table must have been used (a key or hash that never matches
+    # fails this, and so does a lane pointed at the wrong entry). "full table": vehicles in
+    # pairs of gains, through a table of two entries: the four vehicles of a group of
+    # eight lanes do not fit, so an entry is refused while lanes read it (replacing it then
+    # fails this) and replaced once none does.
     from headingctl.control.loop import assemble
 
-    speed = np.repeat([4.0, 10.0, 20.0], 12)
-    kp = np.tile(np.geomspace(0.1, 2.0, 12), 3)
-    params = LoopParams.from_setup(PAPER, speed)
+    if case == "gain sweep":
+        speed = np.repeat([4.0, 10.0, 20.0], 12)
+        kp = np.tile(np.geomspace(0.1, 2.0, 12), 3)
+        params = LoopParams.from_setup(PAPER, speed)
+        npts = 801
+    else:
+        rng = np.random.default_rng(4)
+        speed = np.repeat(rng.uniform(3.0, 20.0, 40), 2)
+        kp = np.tile([0.3, 1.2], 40)
+        params = LoopParams.from_setup(PAPER, speed)
+        npts = 1501
     loop = assemble(params, controller=CascadedP(kp=kp, inner_gain=np.full(kp.size, KA)),
                     warn=False)
     runs = []
     for share in (0.0, 1.0):
         acc = np.zeros((kp.size, len(ACC)))
-        mod, args = batch_module._fast_call(loop, r0=0.3, h=1e-3, npts=801, sign=1.0,
+        mod, args = batch_module._fast_call(loop, r0=0.3, h=1e-3, npts=npts, sign=1.0,
                                             scale=0.3, xf=1.0, band=0.02, is_step=True,
                                             acc=acc)
         args[8][12] = share
+        if case == "full table":
+            args[8][13] = 2
         runs.append((run_kernel(mod, *args), acc))
-    (built_alone, copied_alone), acc_alone = runs[0]
-    (built, copied), acc_shared = runs[1]
+    (built_alone, shared_alone), acc_alone = runs[0]
+    (built, shared), acc_shared = runs[1]
     np.testing.assert_array_equal(acc_shared, acc_alone)
-    assert copied_alone == 0 and copied > 0
-    assert built + copied == built_alone
+    assert shared_alone == 0 and shared > 0
+    assert built + shared == built_alone
 
 
 def test_batch_refuses_bad_parameters_naming_the_scenario():

@@ -114,11 +114,14 @@ def _fast_call(loop: Any, *, r0: float, h: float, npts: int, sign: float, scale:
 
     Returns the module and its arguments; ``run_kernel(mod, *args)`` fills ``acc``.
     """
+    from .fastpath import TABLE
+
     red = loop.fold_reference(r0)
     lay = red.layout
     mod, oc, od = _fast_kernel(red)
+    # the last two: share ladders, and the entries of the table they are shared through
     pars = np.array([npts, h, LADDER_DEPTH, MAX_SWITCHES_PER_STEP, r0, sign, scale, xf, band,
-                     0.1, 0.9, 1.0 if is_step else 0.0, 1.0])  # last: share ladders
+                     0.1, 0.9, 1.0 if is_step else 0.0, 1.0, TABLE])
     return mod, (red.A, red.Bq, red.W, np.ascontiguousarray(red.Cq),
                  np.ascontiguousarray(red.limits), oc, od,
                  np.ascontiguousarray(1.0 / lay.gear_ratio), pars, acc)
