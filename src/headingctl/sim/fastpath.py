@@ -182,7 +182,10 @@ ef = e"""),
 # 10 % (90 %) at the sample where its peak px first does, so a pass counts the lanes whose
 # px crossed a level during the pass (nev), and _rise finds the samples for those lanes
 # after the pass (what the selects of the block above would store, without their work on
-# every sample). A pass starts by keeping its previous sample (xq) and px.
+# every sample). A pass starts by keeping its previous sample (xq). Which lanes crossed:
+# before a pass, a lane has recorded every level up to its px, so a lane crossed during
+# the pass exactly if its px reached the lowest level it has not recorded (rt: lox, hix,
+# or inf once both are; kept by _rise and after each single step).
 _PER_PASS = ("is_step and k > 0",)
 # Statements a bulk phase leaves out. The largest |e| over all samples (me) is not
 # updated in phase B nor in C: the window maxima mm (k1 <= k < k2: all of B) and lx
@@ -196,8 +199,7 @@ _MERGED_INTO_ME = ("mm", "lx")
 # The bulk phases also compute px and the rise crossings for a reference that is not a
 # step (a branch on is_step in every sample costs more than the work); the run then
 # resets them to their initial values at the end, which is what the general kernel leaves.
-_PASS = ("pxi = px\nxq = xp",
-         "nev += 1 if ((pxi < lox) & (px >= lox)) | ((pxi < hix) & (px >= hix)) else 0")
+_PASS = ("xq = xp", "nev += 1 if px >= rt else 0")
 # what the reset after a run that is not a step restores (see _PASS)
 _STEP_ONLY = ("px", "rl", "rh", "rlx", "rlp", "rhx", "rhp")
 
@@ -265,7 +267,7 @@ def _rows(nx: int, K: int) -> dict[str, int]:
     # U and QV: BLOCK sets of the state and channels (set s at row U + s nx, QV + s K)
     sizes = [("P", nx * n), ("WP", K * n), ("C", K * K), ("L", K), ("O", n + K),
              ("U", nx * BLOCK), ("QV", K * BLOCK), ("DC", K), ("VL", 1), ("SL", 1), ("N", 1),
-             ("CH", 1), (_SCRATCH, 1)]
+             ("CH", 1), ("RT", 1), (_SCRATCH, 1)]
     sizes += [(m, 1) for m in (*_SLOTS, *_CARRIED)]
     rows, r = {}, 0
     for name, count in sizes:
@@ -439,6 +441,13 @@ def _source(nx: int, K: int, idx: dict[str, int],
 
     # -- a lane's 10 % or 90 % crossing, recorded after the lane loop (see _PER_PASS) ----
     a("@nb.njit(**_JIT)", 0)
+    a("def _next_level(X, l, lox, hix):", 0)
+    a('"""The lowest rise level lane l has not recorded (inf once both are)."""', 1)
+    a(f"return lox if {at('rl', 0, 'l')} < 0.0 else hix if {at('rh', 0, 'l')} < 0.0 else "
+      "np.inf", 1)
+    a("", 0)
+    a("", 0)
+    a("@nb.njit(**_JIT)", 0)
     a("def _rise(X, l, km1, m, lox, hix, xscale):", 0)
     a('"""Record lane l\'s crossings at the pass\'s m samples (in state sets 0..m-1) as '
       'update_metrics does (rl: k - 1)."""', 1)
@@ -451,6 +460,7 @@ def _source(nx: int, K: int, idx: dict[str, int],
         a(f"{at(x_, 0, 'l')} = x", 3)
         a(f"{at(p_, 0, 'l')} = prev", 3)
     a("prev = x", 2)
+    a(f"{at('RT', 0, 'l')} = _next_level(X, l, lox, hix)", 1)
     a("", 0)
     a("", 0)
 
@@ -608,7 +618,8 @@ def _source(nx: int, K: int, idx: dict[str, int],
         load += [f"qv{t}_{j} = {at('QV', t * K + j)}" for t in range(m) for j in range(K)
                  if f"qv{t}_{j}" in used]
         # only what the phase touches is loaded, and only what it changes is stored back
-        load += [f"{v} = {at(r)}" for v, r in (("vl", "VL"), ("sl", "SL"), ("N", "N"))
+        load += [f"{v} = {at(r)}" for v, r in (("vl", "VL"), ("sl", "SL"), ("N", "N"),
+                                                ("rt", "RT"))
                  if v in used]
         load += [f"{v} = {at(v)}" for v in carried if v in used]
         store = [f"{at(v)} = {v}" for v in carried if v in written]
@@ -723,6 +734,7 @@ def _source(nx: int, K: int, idx: dict[str, int],
     a("init_acc(acc[s])", 2)
     for v in carried:
         a(f"{at(v, 0, 'l')} = {_INIT.get(v, '0.0')}", 2)
+    a(f"{at('RT', 0, 'l')} = lox", 2)
     a("kc = k2 if 1 <= k2 < nsteps else 0", 1)  # step k2 on its own (if it is a step)
 
     def step_names_at(depth: int, m: int) -> None:
@@ -764,6 +776,9 @@ def _source(nx: int, K: int, idx: dict[str, int],
             a("if nev > 0:", 2)
             a(f"for l in range({G}):", 3)
             a("_rise(X, l, km10, 1, lox, hix, xscale)", 4)
+        else:  # the rise block ran in the lane loop
+            a(f"for l in range({G}):", 2)
+            a(f"{at('RT', 0, 'l')} = _next_level(X, l, lox, hix)", 3)
         a("nch = 0", 2)
         lanes(update_body(0, 1), 2)
         redo(2, "kf", 0, 1)
