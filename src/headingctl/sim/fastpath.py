@@ -73,8 +73,8 @@ Do not edit.
 import numba as nb
 import numpy as np
 
-from headingctl.sim.kernels import (ACC, _TAYLOR_RADIUS, _TAYLOR_TERMS, init_acc, select,
-                                    wide_vectors)
+from headingctl.sim.kernels import (ACC, _NO_RC, _TAYLOR_RADIUS, _TAYLOR_TERMS, init_acc,
+                                    ladder_scratch, select, wide_vectors)
 
 SWITCHES = ACC["switches"]
 
@@ -83,6 +83,8 @@ SWITCHES = ACC["switches"]
 # caught; error_model "numpy" because the selects evaluate both arms, and a discarded arm
 # may divide by zero.
 _JIT = dict(cache=True, nogil=True, fastmath={{"contract"}}, error_model="numpy")
+# the switching path's helpers allocate nothing and count no references (see kernels._NO_RC)
+_JIT_NO_RC = dict(_JIT, _nrt=False)
 
 
 '''
@@ -293,15 +295,18 @@ def _specialised(n: int, K: int) -> str:
 
     subs = {
         kernels._balance: [("n = Y.shape[0]", f"n = {n}")],
-        kernels.ladder: [("n = M.shape[0]", f"n = {n}")],
+        kernels.ladder: [],
+        kernels.ladder_into: [("n = M.shape[0]", f"n = {n}")],
+        kernels._copy: [("range(z.shape[0])", f"range({n})")],
         # the ladders of modes the gains do not act in come from the call's table (_lad)
         # and the ladder of a mode is the pool's entry lmap[code] (see _lad)
         kernels._advance: [
-            ("def _advance(z, code, Mall, lad, ready, W, Cq, lim, h, J, max_events, y, qt):",
-             "def _advance(z, code, Mall, lad, ready, W, Cq, lim, h, J, max_events, y, qt, shr,\n"
-             "             TK, lmap, home):"),
-            ("ladder(Mall[code], h, J, lad[code])",
-             "_lad(Mall, code, h, J, lad, lmap, home, shr, TK)"),
+            ("def _advance(z, code, Mall, lad, ready, W, Cq, lim, h, J, max_events, y, qt,\n"
+             "             scr):",
+             "def _advance(z, code, Mall, lad, ready, W, Cq, lim, h, J, max_events, y, qt,\n"
+             "             scr, shr, TK, lmap, home):"),
+            ("ladder_into(Mall[code], h, J, lad[code], scr)",
+             "_lad(Mall, code, h, J, lad, lmap, home, shr, TK, scr)"),
             ("_matvec_at(lad, code, j, z, y)", "_matvec_at(lad, lmap[code], j, z, y)"),
             ("_matvec_at(lad, code, jj, z, y)", "_matvec_at(lad, lmap[code], jj, z, y)"),
             ("_matvec_at(lad, code, J, z, y)", "_matvec_at(lad, lmap[code], J, z, y)")],
@@ -336,7 +341,7 @@ def _matmul_source(n: int) -> str:
           "            a = A[o + m]"]
     s += [f"            s{c} += a * B[m * {n} + {c}]" for c in range(n)]
     s += [f"        C[o + {c}] = s{c}" for c in range(n)]
-    return "@nb.njit(cache=True, nogil=True)\n" + "\n".join(s) + "\n"
+    return "@nb.njit(**_NO_RC)\n" + "\n".join(s) + "\n"
 
 
 def _matvec_source(n: int) -> str:
@@ -354,7 +359,7 @@ def _matvec_source(n: int) -> str:
     s += [f"    s{r} = " + _tree([f"L[i, j, {r}, {c}] * x{c}" for c in range(n)])
           for r in range(n)]
     s += [f"    y[{r}] = s{r}" for r in range(n)]
-    return "@nb.njit(cache=True, nogil=True)\n" + "\n".join(s) + "\n"
+    return "@nb.njit(**_NO_RC)\n" + "\n".join(s) + "\n"
 
 
 def _mode_code_source(n: int, K: int) -> str:
@@ -382,7 +387,7 @@ def _mode_code_source(n: int, K: int) -> str:
               f"        code += {3 ** k}",
               f"    q[{k}] = q{k}"]
     s += ["    return code"]
-    return "@nb.njit(cache=True, nogil=True)\n" + "\n".join(s) + "\n"
+    return "@nb.njit(**_NO_RC)\n" + "\n".join(s) + "\n"
 
 
 def _source(nx: int, K: int, idx: dict[str, int],
@@ -410,7 +415,7 @@ def _source(nx: int, K: int, idx: dict[str, int],
         lines.append("    " * depth + text)
 
     # -- entering a mode (rare): the lane's step matrix, channels, flags and state -----------
-    a("@nb.njit(**_JIT)", 0)
+    a("@nb.njit(**_JIT_NO_RC)", 0)
     a("def _enter(X, l, c, lad, lmap, z, q, W, Cq, lim, ws):", 0)
     a('"""Lane l enters mode c (its ladder ready, lad[lmap[c]]) at state z, written to state '
       'set ws; return the mode of z."""', 1)
@@ -440,14 +445,14 @@ def _source(nx: int, K: int, idx: dict[str, int],
     a("", 0)
 
     # -- a lane's 10 % or 90 % crossing, recorded after the lane loop (see _PER_PASS) ----
-    a("@nb.njit(**_JIT)", 0)
+    a("@nb.njit(**_JIT_NO_RC)", 0)
     a("def _next_level(X, l, lox, hix):", 0)
     a('"""The lowest rise level lane l has not recorded (inf once both are)."""', 1)
     a(f"return lox if {at('rl', 0, 'l')} < 0.0 else hix if {at('rh', 0, 'l')} < 0.0 else "
       "np.inf", 1)
     a("", 0)
     a("", 0)
-    a("@nb.njit(**_JIT)", 0)
+    a("@nb.njit(**_JIT_NO_RC)", 0)
     a("def _rise(X, l, km1, m, lox, hix, xscale):", 0)
     a('"""Record lane l\'s crossings at the pass\'s m samples (in state sets 0..m-1) as '
       'update_metrics does (rl: k - 1)."""', 1)
@@ -469,7 +474,7 @@ def _source(nx: int, K: int, idx: dict[str, int],
     # its limit" and the voltage's sign at a limit are constant, so update_metrics' per-sample
     # counts over samples ks..k of one visit are products; its flip count can only change at
     # the visit's first sample in the tail (later ones repeat the sign).
-    a("@nb.njit(**_JIT)", 0)
+    a("@nb.njit(**_JIT_NO_RC)", 0)
     a("def _close(X, l, k, k2):", 0)
     a('"""Add lane l\'s samples ks..k (floats), all in its current mode, to its counts."""', 1)
     a(f"ks = {at('ks', 0, 'l')}", 1)
@@ -515,8 +520,8 @@ def _source(nx: int, K: int, idx: dict[str, int],
     a("out[code] = ok", 2)
     a("", 0)
     a("", 0)
-    a("@nb.njit(**_JIT)", 0)
-    a("def _lad(Mall, c, h, J, lad, lmap, home, shr, TK):", 0)
+    a("@nb.njit(**_JIT_NO_RC)", 0)
+    a("def _lad(Mall, c, h, J, lad, lmap, home, shr, TK, scr):", 0)
     a('"""Make lad[lmap[c]] the ladder of Mall[c]: from the table TK where shr[c] holds, '
       'else lad[home + c]."""', 1)
     a("ntab = TK.shape[0] - 1", 1)  # its last row holds the counts
@@ -554,25 +559,30 @@ def _source(nx: int, K: int, idx: dict[str, int],
     a("TK[slot, e] = key[e]", 4)
     a(f"TK[slot, {nn}] = 2", 3)
     a(f"dst = home + c if slot < 0 else {P0} + slot", 1)
-    a("ladder(Mall[c], h, J, lad[dst])", 1)
+    a("ladder_into(Mall[c], h, J, lad[dst], scr)", 1)
     a("lmap[c] = dst", 1)
     a("TK[ntab, 0] += 1", 1)
     a("", 0)
     a("", 0)
 
     # -- a lane whose mode changes during the step: the general kernel redoes it ---------
-    a("@nb.njit(**_JIT)", 0)
-    a("def _redo(X, l, c, Mall, lad, ready, W, Cq, lim, h, J, max_events, z, y, qt, q, rs, "
-      "ws, shr, TK, lmap, home):", 0)
-    a('"""Redo lane l\'s step from its state in set rs, with the switch bisected, into set '
-      'ws."""', 1)
+    a("@nb.njit(**_JIT_NO_RC)", 0)
+    # it takes the group's arrays whole and indexes them itself: a view made by the caller
+    # (which counts references) would cost two atomic operations per array and call
+    a("def _redo(X, l, s, c, mall, lad, ready_, W_, Cq_, lim_, h, J, max_events, zbuf, ybuf, "
+      "qtbuf, qbuf, rs, ws, shr_, TK, lmap_, scr):", 0)
+    a('"""Redo lane l\'s (scenario s\'s) step from its state in set rs, with the switch '
+      'bisected, into set ws."""', 1)
+    a("Mall, ready, W, Cq, lim = mall[l], ready_[l], W_[s], Cq_[s], lim_[s]", 1)
+    a(f"z, y, qt, q, shr, lmap, home = zbuf[l], ybuf[l], qtbuf[l], qbuf[l], shr_[l], lmap_[l], "
+      f"l * {3 ** K}", 1)
     a(f"for i in range({nx}):", 1)
     a(f"z[i] = {at_row('U', f'rs * {nx} + i')}", 2)
     a(f"z[{nx}] = 1.0", 1)
-    a("c, ev = _advance(z, c, Mall, lad, ready, W, Cq, lim, h, J, max_events, y, qt, shr, TK, "
-      "lmap, home)", 1)
+    a("c, ev = _advance(z, c, Mall, lad, ready, W, Cq, lim, h, J, max_events, y, qt, scr, shr, "
+      "TK, lmap, home)", 1)
     a("if not ready[c]:", 1)
-    a("_lad(Mall, c, h, J, lad, lmap, home, shr, TK)", 2)
+    a("_lad(Mall, c, h, J, lad, lmap, home, shr, TK, scr)", 2)
     a("ready[c] = True", 2)
     a("return _enter(X, l, c, lad, lmap, z, q, W, Cq, lim, ws), ev", 1)
     a("", 0)
@@ -691,7 +701,7 @@ def _source(nx: int, K: int, idx: dict[str, int],
     a("@nb.njit(**_JIT)", 0)
     a("def _group(gi, S, A, Bq, W, Cq, lim, oc, od, inv_n, pars, acc, X, cm, sidx, zbuf, lad,",
       0)
-    a("           ready, qbuf, ybuf, qtbuf, mall, Qbuf, shr, TK, lmap):", 0)
+    a("           ready, qbuf, ybuf, qtbuf, mall, Qbuf, shr, TK, lmap, scr):", 0)
     a("wide_vectors()", 1)
     a("npts = int(pars[0])", 1)
     a("h, J, max_events, r0, sign, size, xf, band, lo, hi = (pars[1], int(pars[2]), "
@@ -728,7 +738,7 @@ def _source(nx: int, K: int, idx: dict[str, int],
     a(f"TK[lmap[l, cc] - {P0}, {nn}] -= 1", 4)
     a(f"lmap[l, cc] = l * {3 ** K} + cc", 3)
     a("_shared(Bq[s], share, shr[l])", 2)  # the modes whose ladders are shared (see _lad)
-    a(f"_lad(mall[l], c, h, J, lad, lmap[l], l * {3 ** K}, shr[l], TK)", 2)
+    a(f"_lad(mall[l], c, h, J, lad, lmap[l], l * {3 ** K}, shr[l], TK, scr)", 2)
     a("ready[l, c] = True", 2)
     a("cm[l] = _enter(X, l, c, lad, lmap[l], z, qbuf[l], W[s], Cq[s], lim[s], 0)", 2)
     a("init_acc(acc[s])", 2)
@@ -755,10 +765,10 @@ def _source(nx: int, K: int, idx: dict[str, int],
         a(f"if {at('CH', 0, 'l')} != 0.0:", depth + 2)
         a("s = sidx[l]", depth + 3)
         a(f"_close(X, l, {k}, k2f)", depth + 3)  # samples up to k were in the old mode
-        a("cm[l], ev = _redo(X, l, cm[l], mall[l], lad, ready[l], W[s], Cq[s], lim[s], h, "
-          "J,", depth + 3)
-        a(f"                  max_events, zbuf[l], ybuf[l], qtbuf[l], qbuf[l], {rs}, {ws}, "
-          f"shr[l], TK, lmap[l], l * {3 ** K})", depth + 3)
+        a("cm[l], ev = _redo(X, l, s, cm[l], mall, lad, ready, W, Cq, lim, h, J, max_events,",
+          depth + 3)
+        a(f"                  zbuf, ybuf, qtbuf, qbuf, {rs}, {ws}, shr, TK, lmap, scr)",
+          depth + 3)
         a(f"if gi * {G} + l < S:", depth + 3)
         a("acc[s, SWITCHES] += ev", depth + 4)
 
@@ -888,9 +898,10 @@ def _source(nx: int, K: int, idx: dict[str, int],
     # the number of lanes reading it) and, in the last row, the counts of ladders built
     # and shared
     a(f"TK = np.zeros((ntab + 1, {nn + 1}), dtype=np.int64)", 1)
+    a(f"scr = ladder_scratch({n})", 1)
     a("for g in range(groups):", 1)
     a("_group(g, S, A, Bq, W, Cq, lim, oc, od, inv_n, pars, acc, X, cm, sidx, zbuf, lad,", 2)
-    a("       ready, qbuf, ybuf, qtbuf, mall, Qbuf, shr, TK, lmap)", 2)
+    a("       ready, qbuf, ybuf, qtbuf, mall, Qbuf, shr, TK, lmap, scr)", 2)
     a("return TK[ntab, 0], TK[ntab, 1]", 1)
     header = _HEADER.format(nx=nx, K=K, G=G)
     return header + _specialised(n, K) + "\n".join(lines) + "\n"

@@ -108,8 +108,14 @@ def wide_vectors(typingctx):  # type: ignore[no-untyped-def]  # pragma: no cover
 _TAYLOR_TERMS = 7
 _TAYLOR_RADIUS = 1.0 / 32.0
 
+# The switching path (mode codes, ladders, the bisection) allocates nothing, and is compiled
+# without reference counting: a compiled function counts a reference to each array argument
+# on entry and releases it on exit, two atomic operations per array per call, and these are
+# called a few times for every switch of every scenario.
+_NO_RC = dict(cache=True, nogil=True, _nrt=False)
 
-@nb.njit(cache=True, nogil=True)
+
+@nb.njit(**_NO_RC)
 def mode_code(z, W, Cq, lim, q):  # pragma: no cover - compiled
     """Evaluate the channels at z into q; return the mode code Σ s_k 3^k.
 
@@ -136,7 +142,7 @@ def mode_code(z, W, Cq, lim, q):  # pragma: no cover - compiled
     return code
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(**_NO_RC)
 def _balance(Y, d):  # pragma: no cover - compiled
     """Balance Y in place: Y <- D^-1 Y D with D = diag(d), d powers of two.
 
@@ -180,7 +186,7 @@ def _balance(Y, d):  # pragma: no cover - compiled
                     Y[k, i] *= f
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(**_NO_RC)
 def _matmul_into(C, A, B, n):  # pragma: no cover - compiled
     """C = A B for flat n x n rows (C must not be A or B)."""
     # each entry summed in a register: C may alias A or B as far as LLVM knows, so an
@@ -194,15 +200,32 @@ def _matmul_into(C, A, B, n):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True)
+def ladder_scratch(n):  # pragma: no cover - compiled
+    """Work space of :func:`ladder_into` for n states."""
+    return np.empty(n + (_TAYLOR_TERMS + 3) * n * n)
+
+
+@nb.njit(cache=True, nogil=True)
 def ladder(M, h, J, out):  # pragma: no cover - compiled
+    """Fill out[j] = exp(M h 2^-j) for j = 0..J (see :func:`ladder_into`)."""
+    ladder_into(M, h, J, out, ladder_scratch(M.shape[0]))
+
+
+@nb.njit(**_NO_RC)
+def ladder_into(M, h, J, out, scr):  # pragma: no cover - compiled
     """Fill out[j] = exp(M h 2^-j) for j = 0..J (scaling and squaring, Taylor series).
 
     The series and the squarings run on the balanced matrix D^-1 M h D (see
-    :func:`_balance`); out[j] = D exp(.) D^-1 is exact in the scaling.
+    :func:`_balance`); out[j] = D exp(.) D^-1 is exact in the scaling. ``scr``: work
+    space (:func:`ladder_scratch`), so that a ladder allocates nothing.
     """
     n = M.shape[0]
-    Y = M * h
-    d = np.empty(n)
+    nn = n * n
+    Y = scr[:nn].reshape((n, n))
+    for r in range(n):
+        for c in range(n):
+            Y[r, c] = M[r, c] * h
+    d = scr[nn:nn + n]
     _balance(Y, d)
     norm = 0.0
     for c in range(n):
@@ -216,8 +239,8 @@ def ladder(M, h, J, out):  # pragma: no cover - compiled
     # powers P[k] = Y^k / k!, written out (no temporaries: this runs once per visited mode),
     # on flat rows
     T = _TAYLOR_TERMS
-    nn = n * n
-    P = np.zeros((T + 1, nn))
+    P = scr[nn + n:nn + n + (T + 1) * nn].reshape((T + 1, nn))
+    P[0, :] = 0.0  # P[1:] are written whole below
     Yf = Y.reshape(nn)
     of = out.reshape((J + 1, nn))
     for i in range(n):
@@ -249,7 +272,7 @@ def ladder(M, h, J, out):  # pragma: no cover - compiled
     for j in range(js - 1, -1, -1):
         _matmul_into(of[j], of[j + 1], of[j + 1], n)
     # back to the loop's coordinates: exp(M h 2^-j) = D exp(D^-1 M h D 2^-j) D^-1
-    F = np.empty(nn)
+    F = scr[nn + n + (T + 1) * nn:]
     for r in range(n):
         for c in range(n):
             F[r * n + c] = d[r] / d[c]
@@ -259,7 +282,7 @@ def ladder(M, h, J, out):  # pragma: no cover - compiled
             row[e] *= F[e]
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(**_NO_RC)
 def _matvec_at(L, i, j, x, y):  # pragma: no cover - compiled
     """y = L[i, j] x, read in place (a view of L would cost its reference counting)."""
     n = x.shape[0]
@@ -278,19 +301,28 @@ def _set_reference(z, r_grid, k, h, i_ref, i_rate):  # pragma: no cover - compil
         z[i_rate] = (r_grid[k + 1] - r_grid[k]) / h
 
 
-@nb.njit(cache=True, nogil=True)
-def _advance(z, code, Mall, lad, ready, W, Cq, lim, h, J, max_events, y, qt):  # pragma: no cover
+@nb.njit(**_NO_RC)
+def _copy(z, y):  # pragma: no cover - compiled
+    """z[:] = y, without the slice (a view, and its reference counting)."""
+    for i in range(z.shape[0]):
+        z[i] = y[i]
+
+
+@nb.njit(**_NO_RC)
+def _advance(z, code, Mall, lad, ready, W, Cq, lim, h, J, max_events, y, qt,
+             scr):  # pragma: no cover - compiled
     """Carry z (in mode ``code``) across one step of h in place; return (mode, switches).
 
     The step is taken in binary pieces of the ladder: whole while the mode
-    holds, bisected where it changes (see the module docstring).
+    holds, bisected where it changes (see the module docstring). ``scr``: the ladders'
+    work space (:func:`ladder_scratch`).
     """
     rem = np.int64(1) << J
     events = 0
     b = J  # the highest bit of rem: rem only falls, so b only falls
     while rem > 0:
         if not ready[code]:
-            ladder(Mall[code], h, J, lad[code])
+            ladder_into(Mall[code], h, J, lad[code], scr)
             ready[code] = True
         while (np.int64(1) << b) > rem:
             b -= 1
@@ -298,7 +330,7 @@ def _advance(z, code, Mall, lad, ready, W, Cq, lim, h, J, max_events, y, qt):  #
         _matvec_at(lad, code, j, z, y)
         c2 = mode_code(y, W, Cq, lim, qt)
         if c2 == code or events >= max_events:
-            z[:] = y
+            _copy(z, y)
             rem -= np.int64(1) << b
             code = c2
             continue
@@ -306,10 +338,10 @@ def _advance(z, code, Mall, lad, ready, W, Cq, lim, h, J, max_events, y, qt):  #
         for jj in range(j + 1, J + 1):
             _matvec_at(lad, code, jj, z, y)
             if mode_code(y, W, Cq, lim, qt) == code:
-                z[:] = y
+                _copy(z, y)
                 rem -= np.int64(1) << (J - jj)
         _matvec_at(lad, code, J, z, y)  # the last unit, across the switch
-        z[:] = y
+        _copy(z, y)
         rem -= 1
         code = mode_code(z, W, Cq, lim, qt)
         events += 1
@@ -344,6 +376,7 @@ def run_continuous(Mall, W, Cq, lim, z0, r_grid, h, J, i_ref, i_rate, max_events
     y = np.empty(n)
     q = np.empty(K)
     qt = np.empty(K)
+    scr = ladder_scratch(n)
     total_events = 0
     for k in range(nsteps + 1):
         _set_reference(z, r_grid, k, h, i_ref, i_rate)
@@ -353,7 +386,8 @@ def run_continuous(Mall, W, Cq, lim, z0, r_grid, h, J, i_ref, i_rate, max_events
         codes[k] = code
         if k == nsteps:
             break
-        code, events = _advance(z, code, Mall, lad, ready, W, Cq, lim, h, J, max_events, y, qt)
+        code, events = _advance(z, code, Mall, lad, ready, W, Cq, lim, h, J, max_events, y, qt,
+                                scr)
         total_events += events
     return total_events
 
@@ -527,6 +561,7 @@ def _one(s, Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, 
     qd = np.zeros(K)
     lad = np.empty((1, 1, 1, 1)) if digital else np.empty((nm, J + 1, n, n))
     ready = np.zeros(nm, dtype=np.bool_)
+    scr = ladder_scratch(n)
     a = acc[s]
     init_acc(a)
     x_prev = 0.0
@@ -588,7 +623,8 @@ def _one(s, Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, 
                 y[r] = acc_r
             z[:] = y
         else:
-            code, ev = _advance(z, code, Ms, lad, ready, Ws, Cqs, lims, h, J, max_events, y, qt)
+            code, ev = _advance(z, code, Ms, lad, ready, Ws, Cqs, lims, h, J, max_events, y, qt,
+                                scr)
             a[_SWITCHES] += ev
     a[_IAE] = iae
     if not is_step:
