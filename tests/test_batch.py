@@ -267,3 +267,43 @@ def test_generated_fast_path_equals_the_general_kernel(monkeypatch):
     fast = _assert_same_runs(monkeypatch, params, kp=kp, inner_gain=KA, yaw_rate_gain=kr,
                              duration=6.0, chunk_size=16)
     assert not fast.metrics["stable"][:2].any()
+
+
+def test_reasons_are_the_single_runs_word_for_word():
+    # one run of each kind the texts tell apart: diverging (above the critical speed),
+    # unstable (growing), an actuator limit cycle, not settled within a short horizon, and
+    # settled; the batch builds its texts a kind at a time, the single run one by one
+    c0 = PAPER.bicycle().cornering_stiffness_front_axle
+    cases = [(35.0, 0.01, KA, 6.0), (20.0, 2.0, KA, 6.0), (4.0, 0.8, 200.0, 5.0),
+             (10.0, 0.05, KA, 1.0), (10.0, 0.5, KA, 6.0)]
+    texts = []
+    for speed, kp, ka, duration in cases:
+        params = LoopParams.from_setup(PAPER, np.array([speed, speed]),
+                                       cornering_stiffness_front_axle=c0,
+                                       cornering_stiffness_rear_axle=c0)
+        b = simulate_batch(params, kp=kp, inner_gain=ka, duration=duration)
+        setup = replace(PAPER, tires=Tires(method="given", front_axle=c0, rear_axle=c0))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            r = simulate(Scenario(setup=setup, speed=speed, duration=duration,
+                                  controller=CascadedP(kp=kp, inner_gain=ka)))
+        single = step_metrics(r).as_dict()["reason"]
+        assert list(b.metrics["reason"]) == [single, single], (speed, kp)
+        texts.append(single)
+    kinds = ("diverged: the heading error", "unstable: the heading error grows",
+             "actuator limit cycle", "not settled within the 1 s horizon", "")
+    for text, kind in zip(texts, kinds, strict=True):
+        assert text.startswith(kind) and (kind or not text), (kind, text)
+
+
+def test_take_keeps_the_scenarios_read_only_and_refuses_a_2d_index():
+    params = LoopParams.from_setup(PAPER, np.array([4.0, 10.0, 20.0]))
+    for index, want in ((slice(1, 3), [10.0, 20.0]), (np.array([2, 0]), [20.0, 4.0]),
+                        (1, [10.0])):
+        sub = params.take(index)
+        np.testing.assert_array_equal(sub.speed, want)
+        assert all(not getattr(sub, f).flags.writeable for f in ("speed", "mass"))
+    from headingctl.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="index"):
+        params.take(np.array([[0, 1]]))

@@ -174,8 +174,17 @@ class LoopParams:
 
     def take(self, index: Any) -> LoopParams:
         """The scenarios at ``index`` (an int, slice or index array)."""
-        return LoopParams(**{f.name: np.atleast_1d(getattr(self, f.name)[index])
-                             for f in fields(self)})
+        # entries of validated arrays: valid, so not checked again (the batch engine takes
+        # a slice for every kernel call)
+        out = object.__new__(LoopParams)
+        for f in fields(self):
+            a = np.atleast_1d(getattr(self, f.name)[index])
+            if a.flags.writeable:  # a new array (a slice is a view, read-only already)
+                a.setflags(write=False)
+            object.__setattr__(out, f.name, a)
+        if out.speed.ndim != 1:
+            raise ParameterError("index", index, "an int, a slice or a 1-d index array")
+        return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -307,18 +316,23 @@ class LoopModel:
         """
         lay = self.layout
         one, ref = lay.index("one"), lay.index("reference")
-        idx = [i for i, s in enumerate(lay.states) if s not in ("one", "reference",
-                                                                 "reference_rate")] + [one]
-        A = self.A[:, idx][:, :, idx]
-        A[:, :, -1] += reference * self.A[:, idx, ref]
-        W = self.W[:, :, idx]
+        idx = np.array([i for i, s in enumerate(lay.states) if s not in (
+            "one", "reference", "reference_rate")] + [one])
+        # np.take, which writes its result in order (a fancy index after a slice returns a
+        # transposed array, and making that contiguous costs ten times the gather)
+        S, n, _ = self.A.shape
+        m = idx.size
+        A = np.take(self.A.reshape(S, n * n), (idx[:, None] * n + idx).ravel(),
+                    axis=1).reshape(S, m, m)
+        A[:, :, -1] += reference * np.take(self.A[:, :, ref], idx, axis=1)
+        W = np.take(self.W, idx, axis=2)
         W[:, :, -1] += reference * self.W[:, :, ref]
         layout = Layout(states=tuple(lay.states[i] for i in idx), plant=lay.plant,
                         actuator=lay.actuator, speed=lay.speed, wheelbase=lay.wheelbase,
                         gear_ratio=lay.gear_ratio, steering_limit=lay.steering_limit,
                         voltage_limit=lay.voltage_limit)
         return LoopModel(layout=layout, A=np.ascontiguousarray(A),
-                         Bq=np.ascontiguousarray(self.Bq[:, idx]),
+                         Bq=np.take(self.Bq, idx, axis=1),
                          W=np.ascontiguousarray(W), Cq=self.Cq, limits=self.limits,
                          channel_names=self.channel_names)
 

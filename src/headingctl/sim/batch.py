@@ -174,6 +174,43 @@ def _done(pending: deque[tuple[slice, Any]]) -> tuple[slice, np.ndarray]:
     return idx, f.result()
 
 
+def _texts(fmt: str, *cols: np.ndarray) -> list[str]:
+    """``fmt`` formatted with the columns' values, row by row."""
+    return [fmt.format(*row) for row in zip(*(c.tolist() for c in cols), strict=True)]
+
+
+def _reasons(unstable: np.ndarray, diverged: np.ndarray, growing: np.ndarray,
+             out_at_end: np.ndarray, oscillating: np.ndarray, chatter: np.ndarray, *,
+             mid: np.ndarray, last: np.ndarray, final: np.ndarray, frac: np.ndarray,
+             horizon: float, band: float) -> np.ndarray:
+    """The ``reason`` texts of :func:`~headingctl.analysis.metrics.step_metrics`, per scenario.
+
+    Built a category at a time (a sweep may have tens of thousands of unsettled runs):
+    the first of diverged, growing and not settled that holds, an oscillation or an
+    actuator limit cycle said before it, "" for a run that settled.
+    """
+    out = np.full(unstable.shape, "", dtype=object)
+    div = diverged & ~unstable
+    grow = growing & ~unstable & ~diverged
+    rest = ~(unstable | diverged | growing)
+    out[unstable] = "diverged: a signal became non-finite"
+    out[div] = (f"diverged: the heading error exceeded {DIVERGENCE_FACTOR:g} × the "
+                "reference's size")
+    out[grow] = _texts("unstable: the heading error grows over the last third of the run "
+                       "({:.3g} → {:.3g} of the step)", mid[grow], last[grow])
+    late = rest & out_at_end
+    out[late] = _texts(f"not settled within the {horizon:g} s horizon: final error "
+                       f"{{:.3g}} % of the step (band {band * 100:g} %)", final[late])
+    osc = late & oscillating
+    out[osc] = "sustained oscillation (limit cycle): " + out[osc]
+    lc = rest & chatter
+    text = ("actuator limit cycle: the motor voltage keeps switching between its limits "
+            "(at a limit {:.0%} of the last third of the run)")
+    out[lc] = [text.format(f) + ("; " + t if t else "")
+               for f, t in zip(frac[lc].tolist(), out[lc].tolist(), strict=True)]
+    return out
+
+
 def _finalize(acc: np.ndarray, *, h: float, nsteps: int, scale: float, band: float,
               is_step: bool, xf: float, ref_flat: bool, motor: bool, jumps: bool
               ) -> dict[str, np.ndarray]:
@@ -198,48 +235,17 @@ def _finalize(acc: np.ndarray, *, h: float, nsteps: int, scale: float, band: flo
         settling = np.where(never_out, 0.0, last_out * h + e0 / (e0 - e1) * h)
     settled = ~out_at_end
     oscillating = ~settled & (A["crossings"] >= 4) & (A["last_max"] > band * scale)
-    chatter = np.zeros(S, bool)
-    if motor:
-        with np.errstate(invalid="ignore", divide="ignore"):
-            chatter = (A["tail_lim"] / A["tail_n"] > 0.5) & (A["flips"] >= 4)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        frac = A["tail_lim"] / A["tail_n"]  # the share of the tail at a voltage limit
+    chatter = (frac > 0.5) & (A["flips"] >= 4) if motor else np.zeros(S, bool)
     settled &= ~chatter
     rise = np.where((A["rise_lo"] >= 0) & (A["rise_hi"] >= 0), A["rise_hi"] - A["rise_lo"],
                     np.nan) if is_step else nan.copy()
     overshoot = np.maximum(0.0, A["peak_x"] - xf) * 100.0 if is_step else nan.copy()
-    reason = np.full(S, "", dtype=object)
     final_pct = np.abs(A["e_final"]) / scale * 100
-    bad = np.flatnonzero(~settled | ~stable)
-    # plain Python values for the few fields the texts read: indexing numpy arrays one
-    # element at a time costs more than the formatting (half a sweep may be unsettled)
-    cols = {name: x[bad].tolist() for name, x in (
-        ("unstable", unstable), ("diverged", diverged), ("growing", growing),
-        ("out_at_end", out_at_end), ("oscillating", oscillating), ("chatter", chatter),
-        ("mid", A["mid_max"] / scale), ("last", A["last_max"] / scale),
-        ("final", final_pct), ("tail_lim", A["tail_lim"]), ("tail_n", A["tail_n"]))}
-    texts = []
-    for i in range(bad.size):
-        if cols["unstable"][i]:
-            texts.append("diverged: a signal became non-finite")
-        elif cols["diverged"][i]:
-            texts.append(f"diverged: the heading error exceeded {DIVERGENCE_FACTOR:g} × the "
-                         "reference's size")
-        elif cols["growing"][i]:
-            texts.append("unstable: the heading error grows over the last third of the run "
-                         f"({cols['mid'][i]:.3g} → {cols['last'][i]:.3g} of the step)")
-        else:
-            text = ""
-            if cols["out_at_end"][i]:
-                text = (f"not settled within the {nsteps * h:g} s horizon: final error "
-                        f"{cols['final'][i]:.3g} % of the step (band {band * 100:g} %)")
-                if cols["oscillating"][i]:
-                    text = "sustained oscillation (limit cycle): " + text
-            if cols["chatter"][i]:
-                frac = cols["tail_lim"][i] / cols["tail_n"][i]
-                text = ("actuator limit cycle: the motor voltage keeps switching between its "
-                        f"limits (at a limit {frac:.0%} of the last third of the run)"
-                        + ("; " + text if text else ""))
-            texts.append(text)
-    reason[bad] = np.array(texts, dtype=object)
+    reason = _reasons(unstable, diverged, growing, out_at_end, oscillating, chatter,
+                      mid=A["mid_max"] / scale, last=A["last_max"] / scale, final=final_pct,
+                      frac=frac, horizon=nsteps * h, band=band)
     ok = stable
     good = ok & settled
 
