@@ -73,8 +73,8 @@ Do not edit.
 import numba as nb
 import numpy as np
 
-from headingctl.sim.kernels import (ACC, _NO_RC, _TAYLOR_RADIUS, _TAYLOR_TERMS, init_acc,
-                                    ladder_scratch, select, wide_vectors)
+from headingctl.sim.kernels import (ACC, _NO_RC, _NO_RC_FMA, _TAYLOR_RADIUS, _TAYLOR_TERMS,
+                                    init_acc, ladder_scratch, select, wide_vectors)
 
 SWITCHES = ACC["switches"]
 
@@ -341,7 +341,7 @@ def _matmul_source(n: int) -> str:
           "            a = A[o + m]"]
     s += [f"            s{c} += a * B[m * {n} + {c}]" for c in range(n)]
     s += [f"        C[o + {c}] = s{c}" for c in range(n)]
-    return "@nb.njit(**_NO_RC)\n" + "\n".join(s) + "\n"
+    return "@nb.njit(**_NO_RC_FMA)\n" + "\n".join(s) + "\n"
 
 
 def _matvec_source(n: int) -> str:

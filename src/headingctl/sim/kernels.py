@@ -113,6 +113,8 @@ _TAYLOR_RADIUS = 1.0 / 32.0
 # on entry and releases it on exit, two atomic operations per array per call, and these are
 # called a few times for every switch of every scenario.
 _NO_RC = dict(cache=True, nogil=True, _nrt=False)
+# the ladder's matrix products fuse into FMAs (each rounds once instead of twice)
+_NO_RC_FMA = dict(_NO_RC, fastmath={"contract"})
 
 
 @nb.njit(**_NO_RC)
@@ -186,7 +188,7 @@ def _balance(Y, d):  # pragma: no cover - compiled
                     Y[k, i] *= f
 
 
-@nb.njit(**_NO_RC)
+@nb.njit(**_NO_RC_FMA)
 def _matmul_into(C, A, B, n):  # pragma: no cover - compiled
     """C = A B for flat n x n rows (C must not be A or B)."""
     # each entry summed in a register: C may alias A or B as far as LLVM knows, so an
@@ -215,9 +217,9 @@ def ladder(M, h, J, out):  # pragma: no cover - compiled
 def ladder_into(M, h, J, out, scr):  # pragma: no cover - compiled
     """Fill out[j] = exp(M h 2^-j) for j = 0..J (scaling and squaring, Taylor series).
 
-    The series and the squarings run on the balanced matrix D^-1 M h D (see
-    :func:`_balance`); out[j] = D exp(.) D^-1 is exact in the scaling. ``scr``: work
-    space (:func:`ladder_scratch`), so that a ladder allocates nothing.
+    The series and the squarings are those of the balanced matrix D^-1 M h D (see
+    :func:`_balance`), scaled back by D (.) D^-1, which is exact. ``scr``: work space
+    (:func:`ladder_scratch`), so that a ladder allocates nothing.
     """
     n = M.shape[0]
     nn = n * n
@@ -247,8 +249,21 @@ def ladder_into(M, h, J, out, scr):  # pragma: no cover - compiled
         P[0, i * n + i] = 1.0
     for k in range(1, T + 1):
         _matmul_into(P[k], P[k - 1], Yf, n)
+        rk = 1.0 / k  # a product per entry instead of a division (within one rounding)
         for e in range(nn):
-            P[k, e] /= k
+            P[k, e] *= rk
+    # back to the loop's coordinates, on the powers rather than on every level:
+    # exp(M h 2^-j) = D exp(D^-1 M h D 2^-j) D^-1, and D (.) D^-1 scales entry (r, c) by
+    # d_r / d_c, a power of two, so it is exact and commutes with every rounding of the
+    # sums and squarings below; scaling the T powers gives the same bits as scaling the
+    # J + 1 levels
+    F = scr[nn + n + (T + 1) * nn:]
+    for r in range(n):
+        for c in range(n):
+            F[r * n + c] = d[r] / d[c]
+    for k in range(1, T + 1):
+        for e in range(nn):
+            P[k, e] *= F[e]
     for j in range(js, J + 1):
         c = 2.0 ** (-j)
         # the finer the level, the fewer terms matter: term k is at most (norm c)^k / k!,
@@ -271,15 +286,6 @@ def ladder_into(M, h, J, out, scr):  # pragma: no cover - compiled
             ck *= c
     for j in range(js - 1, -1, -1):
         _matmul_into(of[j], of[j + 1], of[j + 1], n)
-    # back to the loop's coordinates: exp(M h 2^-j) = D exp(D^-1 M h D 2^-j) D^-1
-    F = scr[nn + n + (T + 1) * nn:]
-    for r in range(n):
-        for c in range(n):
-            F[r * n + c] = d[r] / d[c]
-    for j in range(J + 1):
-        row = of[j]
-        for e in range(nn):
-            row[e] *= F[e]
 
 
 @nb.njit(**_NO_RC)
