@@ -176,8 +176,9 @@ def test_fast_path_mode_matrices_are_the_loops():
     u = np.finfo(float).eps / 2
     for s in range(S):
         out, Q = np.empty((nm, n, n)), np.empty((K, n))
-        mod._modes(red.A[s], red.Bq[s], red.W[s], np.ascontiguousarray(red.Cq[s]),
-                   np.ascontiguousarray(red.limits[s]), Q, out)
+        for code in range(nm):
+            mod._mode(red.A[s], red.Bq[s], red.W[s], np.ascontiguousarray(red.Cq[s]),
+                      np.ascontiguousarray(red.limits[s]), Q, out, code)
         qbig = np.abs(red.W[s]) + np.abs(red.Cq[s]) @ np.abs(red.W[s])
         qbig[:, -1] += red.limits[s]
         T = np.abs(red.A[s]) + np.abs(red.Bq[s]) @ qbig

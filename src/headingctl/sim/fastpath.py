@@ -304,9 +304,9 @@ def _specialised(n: int, K: int) -> str:
             ("def _advance(z, code, Mall, lad, ready, W, Cq, lim, h, J, max_events, y, qt,\n"
              "             scr):",
              "def _advance(z, code, Mall, lad, ready, W, Cq, lim, h, J, max_events, y, qt,\n"
-             "             scr, shr, TK, lmap, home):"),
+             "             scr, shr, TK, lmap, home, A, Bq, Q):"),
             ("ladder_into(Mall[code], h, J, lad[code], scr)",
-             "_lad(Mall, code, h, J, lad, lmap, home, shr, TK, scr)"),
+             "_lad(Mall, code, h, J, lad, lmap, home, shr, TK, scr, A, Bq, W, Cq, lim, Q)"),
             ("_matvec_at(lad, code, j, z, y)", "_matvec_at(lad, lmap[code], j, z, y)"),
             ("_matvec_at(lad, code, jj, z, y)", "_matvec_at(lad, lmap[code], jj, z, y)"),
             ("_matvec_at(lad, code, J, z, y)", "_matvec_at(lad, lmap[code], J, z, y)")],
@@ -521,9 +521,12 @@ def _source(nx: int, K: int, idx: dict[str, int],
     a("", 0)
     a("", 0)
     a("@nb.njit(**_JIT_NO_RC)", 0)
-    a("def _lad(Mall, c, h, J, lad, lmap, home, shr, TK, scr):", 0)
-    a('"""Make lad[lmap[c]] the ladder of Mall[c]: from the table TK where shr[c] holds, '
-      'else lad[home + c]."""', 1)
+    a("def _lad(Mall, c, h, J, lad, lmap, home, shr, TK, scr, A, Bq, W, Cq, lim, Q):", 0)
+    a('"""Make lad[lmap[c]] the ladder of Mall[c] (built first, from the lane\'s loop): from '
+      'the table TK where shr[c] holds, else lad[home + c]."""', 1)
+    # a mode's matrix is needed only for its ladder: built when a lane first visits the
+    # mode (some two of the nine in a run), not for every mode when the lane starts
+    a("_mode(A, Bq, W, Cq, lim, Q, Mall, c)", 1)
     a("ntab = TK.shape[0] - 1", 1)  # its last row holds the counts
     a("slot = -1", 1)  # the table entry the ladder is built into, if any
     a("if shr[c]:", 1)
@@ -570,19 +573,20 @@ def _source(nx: int, K: int, idx: dict[str, int],
     # it takes the group's arrays whole and indexes them itself: a view made by the caller
     # (which counts references) would cost two atomic operations per array and call
     a("def _redo(X, l, s, c, mall, lad, ready_, W_, Cq_, lim_, h, J, max_events, zbuf, ybuf, "
-      "qtbuf, qbuf, rs, ws, shr_, TK, lmap_, scr):", 0)
+      "qtbuf, qbuf, rs, ws, shr_, TK, lmap_, scr, A_, Bq_, Q):", 0)
     a('"""Redo lane l\'s (scenario s\'s) step from its state in set rs, with the switch '
       'bisected, into set ws."""', 1)
-    a("Mall, ready, W, Cq, lim = mall[l], ready_[l], W_[s], Cq_[s], lim_[s]", 1)
+    a("Mall, ready, W, Cq, lim, A, Bq = mall[l], ready_[l], W_[s], Cq_[s], lim_[s], A_[s], "
+      "Bq_[s]", 1)
     a(f"z, y, qt, q, shr, lmap, home = zbuf[l], ybuf[l], qtbuf[l], qbuf[l], shr_[l], lmap_[l], "
       f"l * {3 ** K}", 1)
     a(f"for i in range({nx}):", 1)
     a(f"z[i] = {at_row('U', f'rs * {nx} + i')}", 2)
     a(f"z[{nx}] = 1.0", 1)
     a("c, ev = _advance(z, c, Mall, lad, ready, W, Cq, lim, h, J, max_events, y, qt, scr, shr, "
-      "TK, lmap, home)", 1)
+      "TK, lmap, home, A, Bq, Q)", 1)
     a("if not ready[c]:", 1)
-    a("_lad(Mall, c, h, J, lad, lmap, home, shr, TK, scr)", 2)
+    a("_lad(Mall, c, h, J, lad, lmap, home, shr, TK, scr, A, Bq, W, Cq, lim, Q)", 2)
     a("ready[c] = True", 2)
     a("return _enter(X, l, c, lad, lmap, z, q, W, Cq, lim, ws), ev", 1)
     a("", 0)
@@ -672,28 +676,27 @@ def _source(nx: int, K: int, idx: dict[str, int],
     # as LoopModel.mode_matrices computes them (the same sums, in the same order, but
     # contracted into FMAs): built here, per lane, they cost a fraction of a microsecond of
     # the kernel's threads instead of a chunk's assembly on the thread that feeds them
-    a("@nb.njit(**_JIT)", 0)
-    a("def _modes(A, Bq, W, Cq, lim, Q, out):", 0)
+    a("@nb.njit(**_JIT_NO_RC)", 0)
+    a("def _mode(A, Bq, W, Cq, lim, Q, out, code):", 0)
     a('"""out[code] = A + Bq Q(code): dz/dt = out[code] z in mode code (see mode_code)."""', 1)
-    a(f"for code in range({3 ** K}):", 1)
     for k in range(K):
-        a(f"sgn = (code // {3 ** k}) % 3 - 1", 2)
-        a("if sgn != 0:", 2)
-        a(f"for c in range({n}):", 3)
-        a(f"Q[{k}, c] = 0.0", 4)
-        a(f"Q[{k}, {nx}] = sgn * lim[{k}]", 3)
-        a("else:", 2)
-        a(f"for c in range({n}):", 3)
-        a(f"v = W[{k}, c]", 4)
+        a(f"sgn = (code // {3 ** k}) % 3 - 1", 1)
+        a("if sgn != 0:", 1)
+        a(f"for c in range({n}):", 2)
+        a(f"Q[{k}, c] = 0.0", 3)
+        a(f"Q[{k}, {nx}] = sgn * lim[{k}]", 2)
+        a("else:", 1)
+        a(f"for c in range({n}):", 2)
+        a(f"v = W[{k}, c]", 3)
         for j in range(k):
-            a(f"v += Cq[{k}, {j}] * Q[{j}, c]", 4)
-        a(f"Q[{k}, c] = v", 4)
-    a(f"for i in range({n}):", 2)
-    a(f"for c in range({n}):", 3)
-    a("v = 0.0", 4)
+            a(f"v += Cq[{k}, {j}] * Q[{j}, c]", 3)
+        a(f"Q[{k}, c] = v", 3)
+    a(f"for i in range({n}):", 1)
+    a(f"for c in range({n}):", 2)
+    a("v = 0.0", 3)
     for k in range(K):
-        a(f"v += Bq[i, {k}] * Q[{k}, c]", 4)
-    a("out[code, i, c] = A[i, c] + v", 4)
+        a(f"v += Bq[i, {k}] * Q[{k}, c]", 3)
+    a("out[code, i, c] = A[i, c] + v", 3)
     a("", 0)
     a("", 0)
 
@@ -730,7 +733,6 @@ def _source(nx: int, K: int, idx: dict[str, int],
         for jj in range(j):
             a(f"{at('C', j * K + jj, 'l')} = Cq[s, {j}, {jj}]", 2)
     a("c = mode_code(z, W[s], Cq[s], lim[s], qbuf[l])", 2)
-    a("_modes(A[s], Bq[s], W[s], Cq[s], lim[s], Qbuf, mall[l])", 2)
     a("ready[l, :] = False", 2)
     # the lane's previous scenario no longer reads the table; its modes start at home
     a(f"for cc in range({3 ** K}):", 2)
@@ -738,7 +740,8 @@ def _source(nx: int, K: int, idx: dict[str, int],
     a(f"TK[lmap[l, cc] - {P0}, {nn}] -= 1", 4)
     a(f"lmap[l, cc] = l * {3 ** K} + cc", 3)
     a("_shared(Bq[s], share, shr[l])", 2)  # the modes whose ladders are shared (see _lad)
-    a(f"_lad(mall[l], c, h, J, lad, lmap[l], l * {3 ** K}, shr[l], TK, scr)", 2)
+    a(f"_lad(mall[l], c, h, J, lad, lmap[l], l * {3 ** K}, shr[l], TK, scr, A[s], Bq[s], W[s], "
+      "Cq[s], lim[s], Qbuf)", 2)
     a("ready[l, c] = True", 2)
     a("cm[l] = _enter(X, l, c, lad, lmap[l], z, qbuf[l], W[s], Cq[s], lim[s], 0)", 2)
     a("init_acc(acc[s])", 2)
@@ -767,8 +770,8 @@ def _source(nx: int, K: int, idx: dict[str, int],
         a(f"_close(X, l, {k}, k2f)", depth + 3)  # samples up to k were in the old mode
         a("cm[l], ev = _redo(X, l, s, cm[l], mall, lad, ready, W, Cq, lim, h, J, max_events,",
           depth + 3)
-        a(f"                  zbuf, ybuf, qtbuf, qbuf, {rs}, {ws}, shr, TK, lmap, scr)",
-          depth + 3)
+        a(f"                  zbuf, ybuf, qtbuf, qbuf, {rs}, {ws}, shr, TK, lmap, scr, A, Bq, "
+          "Qbuf)", depth + 3)
         a(f"if gi * {G} + l < S:", depth + 3)
         a("acc[s, SWITCHES] += ev", depth + 4)
 
