@@ -71,12 +71,15 @@ def main() -> None:
         setup, V, cornering_stiffness_front_axle=base.cornering_stiffness_front_axle * F,
         cornering_stiffness_rear_axle=base.cornering_stiffness_rear_axle * R)
     simulate_batch(params.take(slice(0, 64)), kp=K[:64], inner_gain=ka)  # compile / load cache
-    # the median of three runs: this machine's timings vary by several per cent run to run
-    runs = []
+    # the median of three runs: this machine's timings vary by several per cent run to run.
+    # The peak is measured before, between and after them, and the largest taken: a share
+    # of a peak measured while the machine was slow would flatter the engine
+    runs, peaks = [], [peak_gflops()]
     for _ in range(3):
         t0 = time.perf_counter()
         res = simulate_batch(params, kp=K, inner_gain=ka, duration=DURATION, step=STEP)
         runs.append(time.perf_counter() - t0)
+        peaks.append(peak_gflops())
     t_batch = float(np.median(runs))
 
     rng = np.random.default_rng(1)
@@ -124,7 +127,7 @@ def main() -> None:
     # product and an addition each). A fused multiply-add counts as two.
     flops = 2 * nx * nx + 2 * nch * nx + nch * (nch - 1)
     gf = flops * S * (t.size - 1) / t_batch / 1e9
-    peak = peak_gflops()
+    peak = max(peaks)
     print(f"{S} scenarios × {t.size - 1} steps (dynamic + motor + double loop, 5 s at 1 ms); "
           f"python-control timed on {len(pick)} of them")
     print(f"{'method':52s} {'time for all':>14s} {'max error [rad]':>16s} {'ratio':>10s} "
@@ -135,7 +138,8 @@ def main() -> None:
           f"{max(err_io):16.2e} {io_total / t_batch:9.0f}x {'>= 1e4x':>8s}")
     print(f"{'(b) control.forced_response, linear (extrapolated)':52s} {fr_total:12.0f} s "
           f"{max(err_fr):16.2e} {fr_total / t_batch:9.0f}x {'>= 100x':>8s}")
-    print(f"(c) float64 matmul peak {peak:.1f} GFLOP/s; engine {gf:.1f} GFLOP/s counting "
+    print(f"(c) float64 matmul peak {peak:.1f} GFLOP/s (the largest of "
+          f"{', '.join(f'{p:.1f}' for p in peaks)}); engine {gf:.1f} GFLOP/s counting "
           f"{flops} flops per scenario-step = {100 * gf / peak:.1f} % of peak (target >= 30 %)")
     # what the metrics compute per step besides: lateral acceleration (v̇_y + V r reads v_y,
     # r and the steering angle: 3 products, 2 additions), the normalised heading and the
