@@ -54,6 +54,7 @@ def peak_gflops(n: int = 3000, repeat: int = 5) -> float:
         t0 = time.perf_counter()
         a @ b
         ts.append(time.perf_counter() - t0)
+    time.sleep(1.0)  # the product's threads idle again before anything else is timed
     return 2 * n**3 / float(np.median(ts)) / 1e9
 
 
