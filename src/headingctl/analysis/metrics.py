@@ -37,6 +37,19 @@ Convention = Literal["target", "matlab"]
 #: A heading beyond this many step sizes counts as divergence.
 DIVERGENCE_FACTOR = 10.0
 
+# The reason texts, for one run here and for many at once in the batch engine's
+# finalisation (headingctl.sim.batch), which formats the same templates.
+NONFINITE_TEXT = "diverged: a signal became non-finite"
+DIVERGED_TEXT = (f"diverged: the heading error exceeded {DIVERGENCE_FACTOR:g} × the "
+                 "reference's size")
+GROWING_TEXT = ("unstable: the heading error grows over the last third of the run "
+                "({:.3g} → {:.3g} of the step)")  # mid, last (of the step)
+NOT_SETTLED_TEXT = ("not settled within the {:g} s horizon: final error {:.3g} % of the step "
+                    "(band {:g} %)")  # horizon [s], final error [%], band [%]
+OSCILLATION_PREFIX = "sustained oscillation (limit cycle): "
+LIMIT_CYCLE_TEXT = ("actuator limit cycle: the motor voltage keeps switching between its "
+                    "limits (at a limit {:.0%} of the last third of the run)")  # share
+
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class StepCharacteristics:
@@ -137,8 +150,7 @@ def step_characteristics(
         settled, reason = True, ""
     elif outside[-1] == x.size - 1:
         settling, settled = None, False
-        reason = (f"not settled within the {t[-1] - t[0]:g} s horizon: final error "
-                  f"{abs(x[-1] - xf) * 100:.3g} % of the step (band {band * 100:g} %)")
+        reason = NOT_SETTLED_TEXT.format(t[-1] - t[0], abs(x[-1] - xf) * 100, band * 100)
     else:
         k = int(outside[-1])
         e0, e1 = abs(x[k] - xf) - band, abs(x[k + 1] - xf) - band  # e0 > 0 ≥ e1
@@ -215,17 +227,15 @@ def _stability(ref: np.ndarray, e: np.ndarray, scale: float, band: float,
     """Judge divergence from the signals alone."""
     for s in signals:
         if not np.all(np.isfinite(s)):
-            return False, "diverged: a signal became non-finite"
+            return False, NONFINITE_TEXT
     if np.max(np.abs(e)) > DIVERGENCE_FACTOR * scale:
-        return False, (f"diverged: the heading error exceeded {DIVERGENCE_FACTOR:g} × the "
-                       "reference's size")
+        return False, DIVERGED_TEXT
     n = e.size
     if n >= 30 and np.ptp(ref[n // 3 :]) == 0:
         mid = np.max(np.abs(e[n // 3 : 2 * n // 3]))
         last = np.max(np.abs(e[2 * n // 3 :]))
         if last > GROWTH_FACTOR * mid and last > band * scale:
-            return False, ("unstable: the heading error grows over the last third of the run "
-                           f"({mid / scale:.3g} → {last / scale:.3g} of the step)")
+            return False, GROWING_TEXT.format(mid / scale, last / scale)
     return True, ""
 
 
@@ -239,8 +249,7 @@ def _actuator_limit_cycle(result: SimulationResult) -> str:
     v = result.motor_voltage[tail]
     flips = np.count_nonzero(np.diff(np.sign(v[limited])) != 0) if limited.any() else 0
     if limited.mean() > 0.5 and flips >= 4:
-        return ("actuator limit cycle: the motor voltage keeps switching between its limits "
-                f"(at a limit {limited.mean():.0%} of the last third of the run)")
+        return LIMIT_CYCLE_TEXT.format(limited.mean())
     return ""
 
 
@@ -284,7 +293,7 @@ def step_metrics(result: SimulationResult, *, band: float = 0.02,
     reason = c.reason
     settled = c.settled
     if not settled and _oscillating(e, scale, band):
-        reason = "sustained oscillation (limit cycle): " + reason
+        reason = OSCILLATION_PREFIX + reason
     chatter = _actuator_limit_cycle(result)
     if chatter:
         settled, reason = False, chatter + ("; " + reason if reason else "")

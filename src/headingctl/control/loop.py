@@ -331,9 +331,8 @@ class LoopModel:
                         actuator=lay.actuator, speed=lay.speed, wheelbase=lay.wheelbase,
                         gear_ratio=lay.gear_ratio, steering_limit=lay.steering_limit,
                         voltage_limit=lay.voltage_limit)
-        return LoopModel(layout=layout, A=np.ascontiguousarray(A),
-                         Bq=np.take(self.Bq, idx, axis=1),
-                         W=np.ascontiguousarray(W), Cq=self.Cq, limits=self.limits,
+        return LoopModel(layout=layout, A=A, Bq=np.take(self.Bq, idx, axis=1), W=W,
+                         Cq=self.Cq, limits=self.limits,
                          channel_names=self.channel_names)
 
     def mode_matrices(self) -> np.ndarray:

@@ -23,7 +23,16 @@ import numba
 import numpy as np
 from scipy.linalg import expm
 
-from ..analysis.metrics import DIVERGENCE_FACTOR, GROWTH_FACTOR
+from ..analysis.metrics import (
+    DIVERGED_TEXT,
+    DIVERGENCE_FACTOR,
+    GROWING_TEXT,
+    GROWTH_FACTOR,
+    LIMIT_CYCLE_TEXT,
+    NONFINITE_TEXT,
+    NOT_SETTLED_TEXT,
+    OSCILLATION_PREFIX,
+)
 from ..control.controllers import CascadedP
 from ..control.loop import LoopParams, assemble
 from ..errors import CriticalSpeedWarning, ParameterError
@@ -174,39 +183,30 @@ def _done(pending: deque[tuple[slice, Any]]) -> tuple[slice, np.ndarray]:
     return idx, f.result()
 
 
-def _texts(fmt: str, *cols: np.ndarray) -> list[str]:
-    """``fmt`` formatted with the columns' values, row by row."""
-    return [fmt.format(*row) for row in zip(*(c.tolist() for c in cols), strict=True)]
-
-
 def _reasons(unstable: np.ndarray, diverged: np.ndarray, growing: np.ndarray,
              out_at_end: np.ndarray, oscillating: np.ndarray, chatter: np.ndarray, *,
              mid: np.ndarray, last: np.ndarray, final: np.ndarray, frac: np.ndarray,
              horizon: float, band: float) -> np.ndarray:
     """The ``reason`` texts of :func:`~headingctl.analysis.metrics.step_metrics`, per scenario.
 
-    Built a category at a time (a sweep may have tens of thousands of unsettled runs):
-    the first of diverged, growing and not settled that holds, an oscillation or an
-    actuator limit cycle said before it, "" for a run that settled.
+    Built a kind at a time from the same templates (a sweep may have tens of thousands of
+    unsettled runs): the first of diverged, growing and not settled that holds, an
+    oscillation or an actuator limit cycle said before it, "" for a run that settled.
     """
     out = np.full(unstable.shape, "", dtype=object)
     div = diverged & ~unstable
     grow = growing & ~unstable & ~diverged
     rest = ~(unstable | diverged | growing)
-    out[unstable] = "diverged: a signal became non-finite"
-    out[div] = (f"diverged: the heading error exceeded {DIVERGENCE_FACTOR:g} × the "
-                "reference's size")
-    out[grow] = _texts("unstable: the heading error grows over the last third of the run "
-                       "({:.3g} → {:.3g} of the step)", mid[grow], last[grow])
+    out[unstable] = NONFINITE_TEXT
+    out[div] = DIVERGED_TEXT
+    out[grow] = [GROWING_TEXT.format(a, b)
+                 for a, b in zip(mid[grow].tolist(), last[grow].tolist(), strict=True)]
     late = rest & out_at_end
-    out[late] = _texts(f"not settled within the {horizon:g} s horizon: final error "
-                       f"{{:.3g}} % of the step (band {band * 100:g} %)", final[late])
+    out[late] = [NOT_SETTLED_TEXT.format(horizon, f, band * 100) for f in final[late].tolist()]
     osc = late & oscillating
-    out[osc] = "sustained oscillation (limit cycle): " + out[osc]
+    out[osc] = OSCILLATION_PREFIX + out[osc]
     lc = rest & chatter
-    text = ("actuator limit cycle: the motor voltage keeps switching between its limits "
-            "(at a limit {:.0%} of the last third of the run)")
-    out[lc] = [text.format(f) + ("; " + t if t else "")
+    out[lc] = [LIMIT_CYCLE_TEXT.format(f) + ("; " + t if t else "")
                for f, t in zip(frac[lc].tolist(), out[lc].tolist(), strict=True)]
     return out
 
