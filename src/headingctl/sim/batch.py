@@ -202,7 +202,12 @@ def _reasons(unstable: np.ndarray, diverged: np.ndarray, growing: np.ndarray,
     out[grow] = [GROWING_TEXT.format(a, b)
                  for a, b in zip(mid[grow].tolist(), last[grow].tolist(), strict=True)]
     late = rest & out_at_end
-    out[late] = [NOT_SETTLED_TEXT.format(horizon, f, band * 100) for f in final[late].tolist()]
+    # the final error is the one field that differs between runs: the template's other
+    # fields are formatted once, and each text is one f-string (a third of str.format's
+    # time; the same characters, as format(x, ".3g") is what both call)
+    pre, post = NOT_SETTLED_TEXT.split("{:.3g}")
+    pre, post = pre.format(horizon), post.format(band * 100)
+    out[late] = [f"{pre}{f:.3g}{post}" for f in final[late].tolist()]
     osc = late & oscillating
     out[osc] = OSCILLATION_PREFIX + out[osc]
     lc = rest & chatter
