@@ -267,7 +267,7 @@ def _rows(nx: int, K: int) -> dict[str, int]:
     """First row of each quantity in the workspace (a row holds one value per lane)."""
     n = nx + 1
     # U and QV: BLOCK sets of the state and channels (set s at row U + s nx, QV + s K)
-    sizes = [("P", nx * n), ("WP", K * n), ("C", K * K), ("L", K), ("O", n + K),
+    sizes = [("P", nx * n), ("WP", K * n), ("L", K), ("LO", K), ("HI", K), ("O", n + K),
              ("U", nx * BLOCK), ("QV", K * BLOCK), ("DC", K), ("VL", 1), ("SL", 1), ("N", 1),
              ("CH", 1), ("RT", 1), (_SCRATCH, 1)]
     sizes += [(m, 1) for m in (*_SLOTS, *_CARRIED)]
@@ -422,20 +422,41 @@ def _source(nx: int, K: int, idx: dict[str, int],
     a(f"for i in range({nx}):", 1)
     a(f"for cc in range({n}):", 2)
     a(f"{at_row('P', f'i * {n} + cc')} = lad[lmap[c], 0, i, cc]", 3)
-    # the channels one step ahead straight from u: (W P) u, so that they need not wait
-    # for the new state (a shorter chain of dependent operations per step)
+    a("m = c", 1)
+    a("c = mode_code(z, W, Cq, lim, q)", 1)
+    # The channels one step ahead straight from u, so that they need not wait for the new
+    # state (a shorter chain of dependent operations per step): channel j is
+    # W_j P u + sum Cq[j, jj] q_jj over the earlier channels, and while those stay in
+    # the modes of c, q_jj = a_jj p_jj + b_jj (a = 1, b = 0 when linear; a = 0, b = the
+    # limit at a limit). Folded in, channel j is one row times u and waits for none of
+    # the others: row_j = W_j P + sum Cq[j, jj] (a_jj row_jj + b_jj e_1). A channel
+    # that leaves its mode is caught (below) whatever the later ones' values.
     a(f"for j in range({K}):", 1)
     a(f"for cc in range({n}):", 2)
     a("v = 0.0", 3)
     a(f"for i in range({nx}):", 3)
-    a("v += W[j, i] * lad[lmap[c], 0, i, cc]", 4)
+    a("v += W[j, i] * lad[lmap[m], 0, i, cc]", 4)
     a(f"if cc == {nx}:", 3)
     a(f"v += W[j, {nx}]", 4)
+    a("for jj in range(j):", 3)
+    a("sj = (c // 3 ** jj) % 3", 4)
+    a("if sj == 1:", 4)
+    a(f"v += Cq[j, jj] * {at_row('WP', f'jj * {n} + cc')}", 5)
+    a(f"elif cc == {nx}:", 4)
+    a("v += Cq[j, jj] * (lim[jj] if sj == 2 else -lim[jj])", 5)
     a(f"{at_row('WP', f'j * {n} + cc')} = v", 3)
-    a("c = mode_code(z, W, Cq, lim, q)", 1)
+    # the mode holds while each channel stays in [LO, HI]: |p| <= lim when linear, p > lim
+    # at the upper limit, p < -lim at the lower one (mode_code's comparisons); a NaN is
+    # in no interval, and its step is redone by the engine's _advance
     for j in range(K):
         a(f"{at_row('QV', f'ws * {K} + {j}')} = q[{j}]", 1)
         a(f"{at('DC', j, 'l')} = float((c // {3 ** j}) % 3)", 1)
+        a(f"sj = (c // {3 ** j}) % 3", 1)
+        a(f"lk = lim[{j}]", 1)
+        a(f"{at('LO', j, 'l')} = -lk if sj == 1 else np.nextafter(lk, np.inf) if sj == 2 "
+          "else -np.inf", 1)
+        a(f"{at('HI', j, 'l')} = lk if sj == 1 else np.inf if sj == 2 else "
+          "np.nextafter(-lk, -np.inf)", 1)
     a(f"{at('VL', 0, 'l')} = 1.0 if {at('DC', K - 1, 'l')} != 1.0 else 0.0", 1)
     a(f"{at('SL', 0, 'l')} = 1.0 if {at('DC', 0, 'l')} != 1.0 else 0.0", 1)
     a(f"for i in range({nx}):", 1)
@@ -599,6 +620,9 @@ def _source(nx: int, K: int, idx: dict[str, int],
     ay = " + ".join(
         f"{at('O', i)} * u_{i}" if i < nx else at("O", i) if i == nx else
         f"{at('O', i)} * qv_{i - n}" for i in terms) or "0.0"
+    # the channels whose values the metrics read (the voltage, and any in a_y): only
+    # these are clamped and kept by the step
+    read = sorted({K - 1} | {i - n for i in terms if i > nx})
     flags = {cond: f"f{i}" for i, (cond, _) in enumerate(_METRICS) if cond is not None}
     carried = (*_SLOTS, *_CARRIED)
     per_sample = re.compile(r"\b(u|qv)_(\d+)\b")
@@ -662,13 +686,19 @@ def _source(nx: int, K: int, idx: dict[str, int],
                 [f"{at('P', i * n + c)} * u_{c}" for c in range(nx)] + [at('P', i * n + nx)]))
         for j in range(K):
             terms = [f"{at('WP', j * n + c)} * u_{c}" for c in range(nx)] + [at('WP', j * n + nx)]
-            coup = "".join(f" + {at('C', j * K + jj)} * qn_{jj}" for jj in range(j))
-            body += [f"pc = {_tree(terms)}{coup}",
-                     f"lm = {at('L', j)}",
-                     f"qn_{j} = select(pc > lm, lm, select(pc < -lm, -lm, pc))",
-                     f"dn_{j} = select(pc > lm, 2.0, select(pc < -lm, 0.0, 1.0))"]
-        body.append("ch = " + " + ".join(f"abs(dn_{j} - {at('DC', j)})" for j in range(K)))
-        body += [f"{at('QV', ws * K + j)} = qn_{j}" for j in range(K)]
+            body += [f"pc = {_tree(terms)}"]
+            if j in read:
+                body += [f"lm = {at('L', j)}",
+                         f"qn_{j} = select(pc > lm, lm, select(pc < -lm, -lm, pc))"]
+            body += [f"lo_{j} = pc >= {at('LO', j)}",
+                     f"hi_{j} = pc <= {at('HI', j)}"]
+        # 0.0 if every channel is in its interval, else 1.0: nested selects, as a vector
+        # of booleans combined with & costs LLVM a round of packing and unpacking
+        ch = "0.0"
+        for j in reversed(range(K)):
+            ch = f"select(lo_{j}, select(hi_{j}, {ch}, 1.0), 1.0)"
+        body.append(f"ch = {ch}")
+        body += [f"{at('QV', ws * K + j)} = qn_{j}" for j in read]
         body += [f"{at('CH')} = ch", "nch += 0 if ch == 0.0 else 1"]
         return body
 
@@ -730,8 +760,6 @@ def _source(nx: int, K: int, idx: dict[str, int],
     for j in range(K):
         a(f"{at('O', n + j, 'l')} = od[s, 2, {j}]", 2)
         a(f"{at('L', j, 'l')} = lim[s, {j}]", 2)
-        for jj in range(j):
-            a(f"{at('C', j * K + jj, 'l')} = Cq[s, {j}, {jj}]", 2)
     a("c = mode_code(z, W[s], Cq[s], lim[s], qbuf[l])", 2)
     a("ready[l, :] = False", 2)
     # the lane's previous scenario no longer reads the table; its modes start at home
@@ -796,7 +824,7 @@ def _source(nx: int, K: int, idx: dict[str, int],
         lanes(update_body(0, 1), 2)
         redo(2, "kf", 0, 1)
         lanes([f"{at('U', i)} = {at('U', nx + i)}" for i in range(nx)]
-              + [f"{at('QV', j)} = {at('QV', K + j)}" for j in range(K)], 2)
+              + [f"{at('QV', j)} = {at('QV', K + j)}" for j in read], 2)
 
     def bulk(phase: str) -> None:
         """A bulk phase: passes of BLOCK steps, the rest of the phase one step at a time.
