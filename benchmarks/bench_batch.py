@@ -124,9 +124,9 @@ def main() -> None:
     nx, nch = 6, 2
     # a scenario-step as the kernel takes it: each new state is nx products and nx additions
     # (nx - 1 between the products, one for the constant column); each channel one step
-    # ahead likewise; and each later channel adds its coupling to the earlier ones (a
-    # product and an addition each). A fused multiply-add counts as two.
-    flops = 2 * nx * nx + 2 * nch * nx + nch * (nch - 1)
+    # ahead likewise (its coupling to the earlier channels is folded into its row once per
+    # mode, not computed per step). A fused multiply-add counts as two.
+    flops = 2 * nx * nx + 2 * nch * nx
     gf = flops * S * (t.size - 1) / t_batch / 1e9
     peak = max(peaks)
     print(f"{S} scenarios × {t.size - 1} steps (dynamic + motor + double loop, 5 s at 1 ms); "
