@@ -10,7 +10,7 @@ carries from step to step — its state, its step matrix, channel weights, outpu
 rows and metric accumulators — is a row of one workspace ``X``, lane-minor
 (``X[row * GROUP + lane]``), so each step is a loop over the lanes whose body is
 straight-line code without branches: LLVM's loop vectoriser turns it into vector
-instructions, up to eight lanes per instruction (see
+instructions, a group's lanes in one register (eight on AVX-512, four elsewhere; see
 :func:`~headingctl.sim.kernels.wide_vectors`). All rows live in the one array at
 constant offsets, which is what lets LLVM prove that the lanes' loads and stores
 do not overlap.
@@ -57,9 +57,22 @@ from .kernels import ACC as ACC_INDEX
 
 __all__ = ["GROUP", "kernel_for", "run_kernel"]
 
-#: Scenarios advanced together (a group): one 512-bit (or two 256-bit) registers of float64
-#: per quantity.
-GROUP = 8
+
+
+def _lanes() -> int:
+    """Scenarios per group: 8 where the CPU has AVX-512 (a 512-bit register of float64), else 4.
+
+    With 256-bit registers a group of eight holds each quantity in two of them and each lane
+    loop runs twice; on a Zen 3 core (AVX2) that kernel was 4-7 % slower than the kernel of
+    groups of four, whose results are the same bit for bit.
+    """
+    import llvmlite.binding as llvm
+
+    return 8 if llvm.get_host_cpu_features().get("avx512f", False) else 4
+
+
+#: Scenarios advanced together (a group): one vector register of float64 per quantity.
+GROUP = _lanes()
 #: Steps per pass in the bulk phases, and sets of the state (see :func:`_source`).
 BLOCK = 2
 #: Entries of a call's table of shared ladders (an even power of two; about 8 kB each at 7
