@@ -112,7 +112,7 @@ def _assert_same_runs(monkeypatch, params, **kw):
 def test_fast_path_covers_every_step_for_short_runs(monkeypatch, nsteps, n):
     # The fast path splits its step loop where the metric windows change (k1 = npts // 3,
     # k2 = 2 npts // 3); for short runs those pieces are empty or one step long, and the
-    # group of eight lanes is partly empty. A 0.5 deg step with Kp 0.5 takes every lane off
+    # last group of lanes is partly filled. A 0.5 deg step with Kp 0.5 takes every lane off
     # its voltage limit within the first steps, so lanes are redone at k = 0, at k2 and at
     # the last step too.
     speed, _, cf, cr, kr = _cases(n, seed=5)
@@ -209,8 +209,8 @@ def test_fast_path_shared_ladders_change_nothing(case):
     # lane would have built, bit for bit: the accumulators must be identical with the table
     # and without it, and the table must have been used (a key or hash that never matches
     # fails this, and so does a lane pointed at the wrong entry). "full table": vehicles in
-    # pairs of gains, through a table of two entries: the four vehicles of a group of
-    # eight lanes do not fit, so an entry is refused while lanes read it (replacing it then
+    # pairs of gains, through a table of two entries: the saturated modes of a group's
+    # vehicles do not fit, so an entry is refused while lanes read it (replacing it then
     # fails this) and replaced once none does.
     from headingctl.control.loop import assemble
 
@@ -268,6 +268,32 @@ def test_generated_fast_path_equals_the_general_kernel(monkeypatch):
     fast = _assert_same_runs(monkeypatch, params, kp=kp, inner_gain=KA, yaw_rate_gain=kr,
                              duration=6.0, chunk_size=16)
     assert not fast.metrics["stable"][:2].any()
+
+
+def test_groups_of_four_and_of_eight_lanes_give_the_same_runs(monkeypatch):
+    # The kernel's group is a vector register's worth of lanes (eight with AVX-512, four
+    # elsewhere); each lane's arithmetic is the same in either, so the accumulators must be
+    # the same bit for bit on whichever machine this runs. 37 scenarios fill neither size
+    # of group; the first three diverge, are unstable, and chatter at the voltage limit.
+    from headingctl.sim import fastpath
+
+    speed, kp, cf, cr, kr = _cases(37, seed=3)
+    speed[:3] = [35.0, 20.0, 4.0]
+    kp[:3] = [0.01, 2.0, 20.0]
+    kr[:3] = 0.0
+    cf[:3] = cr[:3] = PAPER.bicycle().cornering_stiffness_front_axle
+    params = LoopParams.from_setup(PAPER, speed, cornering_stiffness_front_axle=cf,
+                                   cornering_stiffness_rear_axle=cr)
+    runs = []
+    for lanes in (4, 8):
+        monkeypatch.setattr(fastpath, "GROUP", lanes)
+        runs.append(_accumulators(monkeypatch, params, kp=kp, inner_gain=KA, yaw_rate_gain=kr,
+                                  duration=6.0, chunk_size=16))
+    (a4, r4), (a8, r8) = runs
+    np.testing.assert_array_equal(a4, a8)
+    assert r4.metrics["switches"].sum() > 37  # lanes were redone at their switches
+    for k in METRIC_NAMES:
+        np.testing.assert_array_equal(r4.metrics[k], r8.metrics[k], err_msg=k)
 
 
 def test_reasons_are_the_single_runs_word_for_word():

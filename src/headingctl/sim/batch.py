@@ -136,6 +136,28 @@ def _fast_call(loop: Any, *, r0: float, h: float, npts: int, sign: float, scale:
                  np.ascontiguousarray(1.0 / lay.gear_ratio), pars, acc)
 
 
+def _plants_together(args: tuple) -> tuple[tuple, np.ndarray]:
+    """A kernel call's arguments with scenarios of the same plant next to each other.
+
+    The modes the gains do not act in have one ladder per plant and actuator (A, Bq and
+    the limits), shared through the call's table (see :mod:`headingctl.sim.fastpath`).
+    Run one after another, the scenarios of a plant read it while it is still in the
+    core's caches; in the grid's order a gain sweep may return to a plant only after
+    hundreds of others, which evicts it (and, from a table of limited size, makes it be
+    built again). Each scenario's run is its own, so the order changes no result.
+    Returns the permuted arguments (a new accumulator array last) and the order: the
+    call's row i is scenario order[i].
+    """
+    A, Bq, W, Cq, lim, oc, od, inv_n, pars, acc = args
+    S = A.shape[0]
+    # equal plants give equal keys; a key shared by different plants only interleaves them
+    key = np.concatenate([A.reshape(S, -1), Bq.reshape(S, -1), lim], axis=1)
+    weights = np.random.default_rng(0).uniform(0.5, 1.5, key.shape[1])
+    order = np.argsort(np.nan_to_num(key) @ weights, kind="stable")
+    out = tuple(np.take(a, order, axis=0) for a in (A, Bq, W, Cq, lim, oc, od, inv_n))
+    return (*out, pars, np.empty_like(acc)), order
+
+
 def _slices(S: int, size: int) -> list[slice]:
     """0..S in consecutive slices of ``size`` (the last one shorter)."""
     return [slice(lo, min(S, lo + size)) for lo in range(0, S, size)]
@@ -153,19 +175,21 @@ def _tapered(S: int, size: int, workers: int) -> list[slice]:
                                   for lo in range(head, S, small)]
 
 
-def _pipelined(calls: list[slice], prepare: Callable[[slice], tuple[Any, tuple, np.ndarray]],
-               collect: Callable[[slice, np.ndarray], None], workers: int) -> None:
+def _pipelined(calls: list[slice], prepare: Callable[[slice], tuple[Any, tuple, Any]],
+               collect: Callable[[slice, Any], None], workers: int) -> None:
     """Run ``prepare``d kernel calls on ``workers`` threads, ``collect``ing them in order.
 
-    The kernel runs without the GIL; this thread prepares the next call meanwhile (one
-    ahead of the threads, so that a thread that finishes takes it at once).
+    ``prepare(idx)`` gives (module, arguments, what the call fills), and ``collect`` gets
+    the last once the call has run. The kernel runs without the GIL; this thread prepares
+    the next call meanwhile (one ahead of the threads, so that a thread that finishes takes
+    it at once).
     """
     from .fastpath import run_kernel
 
-    def kernel(job: tuple[Any, tuple, np.ndarray]) -> np.ndarray:
-        mod, args, acc = job
+    def kernel(job: tuple[Any, tuple, Any]) -> Any:
+        mod, args, filled = job
         run_kernel(mod, *args)
-        return acc
+        return filled
 
     pending: deque[tuple[slice, Any]] = deque()
     with ThreadPoolExecutor(max_workers=workers) as pool:
@@ -177,8 +201,8 @@ def _pipelined(calls: list[slice], prepare: Callable[[slice], tuple[Any, tuple, 
             collect(*_done(pending))
 
 
-def _done(pending: deque[tuple[slice, Any]]) -> tuple[slice, np.ndarray]:
-    """The oldest pending call's slice and accumulators, once it has finished."""
+def _done(pending: deque[tuple[slice, Any]]) -> tuple[slice, Any]:
+    """The oldest pending call's slice and what it filled, once it has finished."""
     idx, f = pending.popleft()
     return idx, f.result()
 
@@ -372,13 +396,20 @@ def simulate_batch(
                         controller=CascadedP(**{k: v[idx] for k, v in gains.items()}),
                         plant=plant, actuator=actuator, warn=False)
 
-    def fast_call(idx: slice) -> tuple[Any, tuple, np.ndarray]:
-        """The generated kernel's call on scenarios idx, and the accumulators it fills."""
+    def fast_call(idx: slice) -> tuple[Any, tuple, tuple[np.ndarray, np.ndarray]]:
+        """The generated kernel's call on scenarios idx, the accumulators it fills, their order."""
         loop = assembled(idx)
         acc = np.empty((loop.A.shape[0], bk.NACC))
         mod, args = _fast_call(loop, r0=float(r_grid[0]), h=h, npts=nsteps + 1, sign=sign,
                                scale=scale, xf=xf, band=band, is_step=is_step, acc=acc)
-        return mod, args, acc
+        args, order = _plants_together(args)
+        return mod, args, (args[-1], order)
+
+    def collect_fast(idx: slice, filled: tuple[np.ndarray, np.ndarray]) -> None:
+        acc_p, order = filled
+        acc = np.empty_like(acc_p)
+        acc[order] = acc_p  # back in the scenarios' order
+        collect(idx, acc)
 
     def collect(idx: slice, acc: np.ndarray) -> None:
         nonlocal done
@@ -429,7 +460,7 @@ def simulate_batch(
             # to the end (a sweep hands over one chunk at a time): some 4 per thread, of 256
             # scenarios at least (each call's assembly has a fixed cost)
             size = min(chunk_size, max(256, -(-S // (4 * workers))))
-            _pipelined(_tapered(S, size, workers), fast_call, collect, workers)
+            _pipelined(_tapered(S, size, workers), fast_call, collect_fast, workers)
         else:
             for idx in _slices(S, chunk_size):
                 general_chunk(idx)

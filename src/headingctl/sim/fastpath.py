@@ -969,7 +969,7 @@ def kernel_for(nx: int, K: int, idx: dict[str, int],
     ``idx`` gives the positions of heading, motor angle, speed and current in u;
     ``ay_terms`` the non-zero entries of the lateral-acceleration row (see :func:`_source`).
     """
-    key = (nx, K, tuple(sorted(idx.items())), ay_terms)
+    key = (nx, K, tuple(sorted(idx.items())), ay_terms, GROUP)
     if key in _FAMILIES:
         return _FAMILIES[key]
     src = _source(nx, K, idx, ay_terms)
