@@ -442,8 +442,9 @@ def _source(nx: int, K: int, idx: dict[str, int],
     # W_j P u + sum Cq[j, jj] q_jj over the earlier channels, and while those stay in
     # the modes of c, q_jj = a_jj p_jj + b_jj (a = 1, b = 0 when linear; a = 0, b = the
     # limit at a limit). Folded in, channel j is one row times u and waits for none of
-    # the others: row_j = W_j P + sum Cq[j, jj] (a_jj row_jj + b_jj e_1). A channel
-    # that leaves its mode is caught (below) whatever the later ones' values.
+    # the others: row_j = W_j P + sum Cq[j, jj] (a_jj row_jj + b_jj e), e the unit row of
+    # the constant column. A channel that leaves its mode is caught (below) whatever the
+    # later ones' values.
     a(f"for j in range({K}):", 1)
     a(f"for cc in range({n}):", 2)
     a("v = 0.0", 3)
