@@ -296,6 +296,27 @@ def test_groups_of_four_and_of_eight_lanes_give_the_same_runs(monkeypatch):
         np.testing.assert_array_equal(r4.metrics[k], r8.metrics[k], err_msg=k)
 
 
+def test_running_the_scenarios_plant_by_plant_changes_no_result(monkeypatch):
+    # The batch engine runs the scenarios of one plant one after another (their shared
+    # ladders stay cached) and puts the metrics back in the caller's order. A gain sweep
+    # whose fastest axis is the speed: the order is not the given one, and every metric
+    # must be the same, scenario by scenario, as when they run in the given order.
+    speed = np.tile([4.0, 10.0, 20.0, 35.0], 10)
+    kp = np.repeat(np.geomspace(0.1, 2.0, 10), 4)
+    params = LoopParams.from_setup(PAPER, speed)
+    order = batch_module._by_plant(params)
+    assert order is not None
+    assert np.count_nonzero(np.diff(speed[order])) == 3  # each plant's ten in a row
+    # no two scenarios of the same plant: nothing to group, the given order is kept
+    distinct = LoopParams.from_setup(PAPER, speed + 0.01 * np.arange(40))
+    assert batch_module._by_plant(distinct) is None
+    grouped = simulate_batch(params, kp=kp, inner_gain=KA, duration=3.0)
+    monkeypatch.setattr(batch_module, "_by_plant", lambda p: None)
+    given = simulate_batch(params, kp=kp, inner_gain=KA, duration=3.0)
+    for k in METRIC_NAMES:
+        np.testing.assert_array_equal(grouped.metrics[k], given.metrics[k], err_msg=k)
+
+
 def test_reasons_are_the_single_runs_word_for_word():
     # one run of each kind the texts tell apart: diverging (above the critical speed),
     # unstable (growing), an actuator limit cycle, not settled within a short horizon, and

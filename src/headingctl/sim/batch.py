@@ -16,7 +16,7 @@ import warnings
 from collections import deque
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numba
@@ -136,26 +136,25 @@ def _fast_call(loop: Any, *, r0: float, h: float, npts: int, sign: float, scale:
                  np.ascontiguousarray(1.0 / lay.gear_ratio), pars, acc)
 
 
-def _plants_together(args: tuple) -> tuple[tuple, np.ndarray]:
-    """A kernel call's arguments with scenarios of the same plant next to each other.
+def _by_plant(params: LoopParams) -> np.ndarray | None:
+    """An order of the scenarios that puts those of one plant next to each other, or None.
 
-    The modes the gains do not act in have one ladder per plant and actuator (A, Bq and
-    the limits), shared through the call's table (see :mod:`headingctl.sim.fastpath`).
-    Run one after another, the scenarios of a plant read it while it is still in the
-    core's caches; in the grid's order a gain sweep may return to a plant only after
-    hundreds of others, which evicts it (and, from a table of limited size, makes it be
-    built again). Each scenario's run is its own, so the order changes no result.
-    Returns the permuted arguments (a new accumulator array last) and the order: the
-    call's row i is scenario order[i].
+    The modes the gains do not act in have one ladder per plant and actuator (every
+    parameter but the gains), which a kernel call builds once and shares through its
+    table (see :mod:`headingctl.sim.fastpath`). Run one after another, the scenarios of a
+    plant read it while it is still in the core's caches; in a grid whose fastest axes
+    are not the gains, a plant comes back only after many others, by which time its
+    ladder has been evicted (and, from a table of limited size, is built again). Each
+    scenario's run is its own, so the order changes no result. None when no two
+    scenarios share a plant (nothing to gain).
     """
-    A, Bq, W, Cq, lim, oc, od, inv_n, pars, acc = args
-    S = A.shape[0]
+    cols = np.stack([np.asarray(getattr(params, f.name), float) for f in fields(params)], axis=1)
     # equal plants give equal keys; a key shared by different plants only interleaves them
-    key = np.concatenate([A.reshape(S, -1), Bq.reshape(S, -1), lim], axis=1)
-    weights = np.random.default_rng(0).uniform(0.5, 1.5, key.shape[1])
-    order = np.argsort(np.nan_to_num(key) @ weights, kind="stable")
-    out = tuple(np.take(a, order, axis=0) for a in (A, Bq, W, Cq, lim, oc, od, inv_n))
-    return (*out, pars, np.empty_like(acc)), order
+    key = cols @ np.random.default_rng(0).uniform(0.5, 1.5, cols.shape[1])
+    order = np.argsort(key, kind="stable")
+    if np.count_nonzero(np.diff(key[order])) + 1 == key.size:
+        return None
+    return order
 
 
 def _slices(S: int, size: int) -> list[slice]:
@@ -392,24 +391,17 @@ def simulate_batch(
 
     def assembled(idx: slice) -> Any:
         """The loop of scenarios idx."""
-        return assemble(params.take(idx),
+        return assemble(run.take(idx),
                         controller=CascadedP(**{k: v[idx] for k, v in gains.items()}),
                         plant=plant, actuator=actuator, warn=False)
 
-    def fast_call(idx: slice) -> tuple[Any, tuple, tuple[np.ndarray, np.ndarray]]:
-        """The generated kernel's call on scenarios idx, the accumulators it fills, their order."""
+    def fast_call(idx: slice) -> tuple[Any, tuple, np.ndarray]:
+        """The generated kernel's call on scenarios idx, and the accumulators it fills."""
         loop = assembled(idx)
         acc = np.empty((loop.A.shape[0], bk.NACC))
         mod, args = _fast_call(loop, r0=float(r_grid[0]), h=h, npts=nsteps + 1, sign=sign,
                                scale=scale, xf=xf, band=band, is_step=is_step, acc=acc)
-        args, order = _plants_together(args)
-        return mod, args, (args[-1], order)
-
-    def collect_fast(idx: slice, filled: tuple[np.ndarray, np.ndarray]) -> None:
-        acc_p, order = filled
-        acc = np.empty_like(acc_p)
-        acc[order] = acc_p  # back in the scenarios' order
-        collect(idx, acc)
+        return mod, args, acc
 
     def collect(idx: slice, acc: np.ndarray) -> None:
         nonlocal done
@@ -452,18 +444,28 @@ def simulate_batch(
             traces[idx] = tr
         collect(idx, acc)
 
+    run, order = params, None  # the scenarios in the order they are run
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", CriticalSpeedWarning)  # unstable runs are flagged
         if fast:
+            order = _by_plant(params)
+            if order is not None:
+                run = params.take(order)
+                gains = {k: v[order] for k, v in gains.items()}
             workers = numba.get_num_threads()
             # kernel calls of a chunk at most, and enough of them to keep every thread busy
             # to the end (a sweep hands over one chunk at a time): some 4 per thread, of 256
             # scenarios at least (each call's assembly has a fixed cost)
             size = min(chunk_size, max(256, -(-S // (4 * workers))))
-            _pipelined(_tapered(S, size, workers), fast_call, collect_fast, workers)
+            _pipelined(_tapered(S, size, workers), fast_call, collect, workers)
         else:
             for idx in _slices(S, chunk_size):
                 general_chunk(idx)
     metrics = {k: np.concatenate(v) for k, v in out.items()}
+    if order is not None:  # back in the scenarios' order
+        for k, v in metrics.items():
+            back = np.empty_like(v)
+            back[order] = v
+            metrics[k] = back
     return BatchResult(metrics=metrics, trace_time=t[::trace_every] if ntr else None,
                        traces=traces, params=params)
