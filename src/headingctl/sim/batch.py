@@ -145,12 +145,16 @@ def _by_plant(params: LoopParams) -> np.ndarray | None:
     plant read it while it is still in the core's caches; in a grid whose fastest axes
     are not the gains, a plant comes back only after many others, by which time its
     ladder has been evicted (and, from a table of limited size, is built again). Each
-    scenario's run is its own, so the order changes no result. None when no two
-    scenarios share a plant (nothing to gain).
+    scenario's run is its own, so the order changes no result. None when there is nothing
+    to gain: one plant for all, or none shared by two scenarios.
     """
-    cols = np.stack([np.asarray(getattr(params, f.name), float) for f in fields(params)], axis=1)
+    # the parameters that differ between scenarios (most are one value broadcast to all)
+    varied = [a for a in (np.asarray(getattr(params, f.name), float) for f in fields(params))
+              if a.size and a.strides != (0,) and a.min() != a.max()]
+    if not varied:
+        return None
     # equal plants give equal keys; a key shared by different plants only interleaves them
-    key = cols @ np.random.default_rng(0).uniform(0.5, 1.5, cols.shape[1])
+    key = np.stack(varied, axis=1) @ np.random.default_rng(0).uniform(0.5, 1.5, len(varied))
     order = np.argsort(key, kind="stable")
     if np.count_nonzero(np.diff(key[order])) + 1 == key.size:
         return None
@@ -174,21 +178,19 @@ def _tapered(S: int, size: int, workers: int) -> list[slice]:
                                   for lo in range(head, S, small)]
 
 
-def _pipelined(calls: list[slice], prepare: Callable[[slice], tuple[Any, tuple, Any]],
-               collect: Callable[[slice, Any], None], workers: int) -> None:
+def _pipelined(calls: list[slice], prepare: Callable[[slice], tuple[Any, tuple, np.ndarray]],
+               collect: Callable[[slice, np.ndarray], None], workers: int) -> None:
     """Run ``prepare``d kernel calls on ``workers`` threads, ``collect``ing them in order.
 
-    ``prepare(idx)`` gives (module, arguments, what the call fills), and ``collect`` gets
-    the last once the call has run. The kernel runs without the GIL; this thread prepares
-    the next call meanwhile (one ahead of the threads, so that a thread that finishes takes
-    it at once).
+    The kernel runs without the GIL; this thread prepares the next call meanwhile (one
+    ahead of the threads, so that a thread that finishes takes it at once).
     """
     from .fastpath import run_kernel
 
-    def kernel(job: tuple[Any, tuple, Any]) -> Any:
-        mod, args, filled = job
+    def kernel(job: tuple[Any, tuple, np.ndarray]) -> np.ndarray:
+        mod, args, acc = job
         run_kernel(mod, *args)
-        return filled
+        return acc
 
     pending: deque[tuple[slice, Any]] = deque()
     with ThreadPoolExecutor(max_workers=workers) as pool:
@@ -200,8 +202,8 @@ def _pipelined(calls: list[slice], prepare: Callable[[slice], tuple[Any, tuple, 
             collect(*_done(pending))
 
 
-def _done(pending: deque[tuple[slice, Any]]) -> tuple[slice, Any]:
-    """The oldest pending call's slice and what it filled, once it has finished."""
+def _done(pending: deque[tuple[slice, Any]]) -> tuple[slice, np.ndarray]:
+    """The oldest pending call's slice and accumulators, once it has finished."""
     idx, f = pending.popleft()
     return idx, f.result()
 
