@@ -58,7 +58,6 @@ from .kernels import ACC as ACC_INDEX
 __all__ = ["GROUP", "kernel_for", "run_kernel"]
 
 
-
 def _lanes() -> int:
     """Scenarios per group: 8 where the CPU has AVX-512 (a 512-bit register of float64), else 4.
 
@@ -464,8 +463,8 @@ def _source(nx: int, K: int, idx: dict[str, int],
     # in no interval, and its step is redone by the engine's _advance
     for j in range(K):
         a(f"{at_row('QV', f'ws * {K} + {j}')} = q[{j}]", 1)
-        a(f"{at('DC', j, 'l')} = float((c // {3 ** j}) % 3)", 1)
         a(f"sj = (c // {3 ** j}) % 3", 1)
+        a(f"{at('DC', j, 'l')} = float(sj)", 1)
         a(f"lk = lim[{j}]", 1)
         a(f"{at('LO', j, 'l')} = -lk if sj == 1 else np.nextafter(lk, np.inf) if sj == 2 "
           "else -np.inf", 1)
