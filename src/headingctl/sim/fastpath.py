@@ -86,7 +86,8 @@ import numba as nb
 import numpy as np
 
 from headingctl.sim.kernels import (ACC, _NO_RC, _NO_RC_FMA, _TAYLOR_RADIUS, _TAYLOR_TERMS,
-                                    init_acc, ladder_scratch, select, wide_vectors)
+                                    aligned_frame, init_acc, ladder_scratch, select,
+                                    wide_vectors)
 
 SWITCHES = ACC["switches"]
 
@@ -917,6 +918,8 @@ def _source(nx: int, K: int, idx: dict[str, int],
     # kernels, and a thread that finishes takes the next call
     a("@nb.njit(cache=True, nogil=True)", 0)
     a("def run(A, Bq, W, Cq, lim, oc, od, inv_n, pars, acc):", 0)
+    # _group is inlined here, so this frame holds the lane loops' spills (see aligned_frame)
+    a("aligned_frame()", 1)
     a("S = W.shape[0]", 1)
     a(f"groups = (S + {G - 1}) // {G}", 1)
     a(f"nm = {3 ** K}", 1)

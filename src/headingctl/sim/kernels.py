@@ -105,6 +105,35 @@ def wide_vectors(typingctx):  # type: ignore[no-untyped-def]  # pragma: no cover
     return sig, codegen
 
 
+@intrinsic
+def aligned_frame(typingctx):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Align the calling function's stack frame to 64 bytes (one cache line).
+
+    The caller's stack pointer is only 16-byte aligned, and where it falls within a
+    cache line depends on the chain of calls above (one more Python frame moves it).
+    The fast path spills 4-lane vectors (32 bytes) to its frame in the lane loops; at
+    half of the possible positions some of them straddle two cache lines, and the
+    kernel ran 13 % slower on a Zen 3 core from the batch engine's worker threads
+    than from the same threads through one more Python call (35.3 against 31.2 µs
+    per scenario). A 64-byte-aligned slot makes LLVM realign the frame on entry, so
+    every spill slot sits at the same place in its line whoever calls. The slot's
+    address goes to an empty inline ``asm``, which keeps it from being optimised
+    away; it emits no instruction in the loops.
+    """
+    sig = _nbt.none()
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        from llvmlite import ir
+
+        slot = builder.alloca(ir.IntType(8))
+        slot.align = 64
+        builder.asm(ir.FunctionType(ir.VoidType(), [slot.type]), "", "r", [slot],
+                    side_effect=True)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
 _TAYLOR_TERMS = 7
 _TAYLOR_RADIUS = 1.0 / 32.0
 
