@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import platform
+import re
 import warnings
 from dataclasses import replace
 
@@ -268,6 +270,33 @@ def test_generated_fast_path_equals_the_general_kernel(monkeypatch):
     fast = _assert_same_runs(monkeypatch, params, kp=kp, inner_gain=KA, yaw_rate_gain=kr,
                              duration=6.0, chunk_size=16)
     assert not fast.metrics["stable"][:2].any()
+
+
+@pytest.mark.skipif(platform.machine().lower() not in ("x86_64", "amd64"),
+                    reason="reads x86-64 assembly")
+def test_aligned_frame_makes_the_kernel_realign_its_stack():
+    # The fast path's speed must not depend on where its caller's stack pointer falls
+    # in a cache line (kernels.aligned_frame): the compiled function's prologue rounds
+    # the stack pointer down to 64 bytes, and does not without the call.
+    import numba
+
+    from headingctl.sim.kernels import aligned_frame
+
+    @numba.njit
+    def with_it(x):
+        aligned_frame()
+        return x + 1.0
+
+    @numba.njit
+    def without(x):
+        return x + 1.0
+
+    def realigns(f):
+        f(1.0)
+        asm = next(iter(f.inspect_asm().values()))
+        return re.search(r"and\w*\s+\$-64,\s*%rsp", asm) is not None
+
+    assert realigns(with_it) and not realigns(without)
 
 
 def test_groups_of_four_and_of_eight_lanes_give_the_same_runs(monkeypatch):
