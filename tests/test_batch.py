@@ -384,3 +384,22 @@ def test_take_keeps_the_scenarios_read_only_and_refuses_a_2d_index():
 
     with pytest.raises(ParameterError, match="index"):
         params.take(np.array([[0, 1]]))
+
+
+def test_take_gives_every_field_as_fancy_indexing_would():
+    # a field with one value for all is taken as a view of its first entries (no gather);
+    # whatever the index (a permutation, a mask, repeats, more entries than scenarios),
+    # every field must equal numpy's indexing of it, and an index out of range still fails
+    from dataclasses import fields
+
+    params = LoopParams.from_setup(PAPER, np.array([4.0, 10.0, 20.0, 25.0]),
+                                   mass=np.array([300.0, 310.0, 320.0, 330.0]))
+    for index in (np.array([3, 1, 0, 2]), np.array([True, False, True, True]),
+                  np.array([2, 2, 2, 2, 2, 2]), np.array([], dtype=int), np.array([-1, 0])):
+        sub = params.take(index)
+        for f in fields(params):
+            got, want = getattr(sub, f.name), getattr(params, f.name)[index]
+            np.testing.assert_array_equal(got, want, err_msg=f"{f.name} {index}")
+            assert got.shape == want.shape and not got.flags.writeable
+    with pytest.raises(IndexError):
+        params.take(np.array([0, 4]))

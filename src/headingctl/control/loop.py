@@ -177,13 +177,25 @@ class LoopParams:
         # entries of validated arrays: valid, so not checked again (the batch engine takes
         # a slice for every kernel call)
         out = object.__new__(LoopParams)
+        speed = np.atleast_1d(self.speed[index])  # an index out of range raises here
+        if speed.ndim != 1:
+            raise ParameterError("index", index, "an int, a slice or a 1-d index array")
+        n = speed.shape[0]
         for f in fields(self):
-            a = np.atleast_1d(getattr(self, f.name)[index])
+            src = getattr(self, f.name)
+            if f.name == "speed":
+                a = speed
+            elif (isinstance(index, np.ndarray) and 0 < n <= src.shape[0]
+                  and src[0] == src[-1] and not np.any(src != src[0])):
+                # one value for all (most fields of a sweep): any n entries are the first
+                # n, and a view of them costs no gather (the batch engine takes the whole
+                # batch in another order before it runs it)
+                a = src[:n]
+            else:
+                a = np.atleast_1d(src[index])
             if a.flags.writeable:  # a new array (a slice is a view, read-only already)
                 a.setflags(write=False)
             object.__setattr__(out, f.name, a)
-        if out.speed.ndim != 1:
-            raise ParameterError("index", index, "an int, a slice or a 1-d index array")
         return out
 
 
