@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
+from llvmlite import ir as _llvm_ir
 from llvmlite.ir import instructions as _llvm_ins
 from numba.core import types as _nbt
 from numba.extending import intrinsic
@@ -111,8 +112,8 @@ def aligned_frame(typingctx):  # type: ignore[no-untyped-def]  # pragma: no cove
 
     The caller's stack pointer is only 16-byte aligned, and where it falls within a
     cache line depends on the chain of calls above: one more Python frame moves it.
-    The fast path's lane loops spill 4-lane vectors (32 bytes) to the frame, and
-    their speed depended on that position. From the batch engine's worker threads the
+    The fast path's lane loops spill 4-lane vectors (32 bytes; 64 with AVX-512) to
+    the frame, and their speed depended on that position. From the batch engine's worker threads the
     kernel ran 19 % slower than from the same threads through one more Python call
     (37.0 against 31.0-31.4 µs per scenario on a Zen 3 core); a spill slot straddling
     two cache lines is the likely cause. A 64-byte-aligned slot makes LLVM realign
@@ -124,11 +125,9 @@ def aligned_frame(typingctx):  # type: ignore[no-untyped-def]  # pragma: no cove
     sig = _nbt.none()
 
     def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
-        from llvmlite import ir
-
-        slot = builder.alloca(ir.IntType(8))
+        slot = builder.alloca(_llvm_ir.IntType(8))
         slot.align = 64
-        builder.asm(ir.FunctionType(ir.VoidType(), [slot.type]), "", "r", [slot],
+        builder.asm(_llvm_ir.FunctionType(_llvm_ir.VoidType(), [slot.type]), "", "r", [slot],
                     side_effect=True)
         return context.get_dummy_value()
 
