@@ -256,17 +256,24 @@ def test_batch_refuses_bad_parameters_naming_the_scenario():
                        kp=np.array([0.5, 0.0]), inner_gain=KA)
 
 
-def test_generated_fast_path_equals_the_general_kernel(monkeypatch):
-    # Step reference, motor, continuous: the generated kernel runs; it must agree with the
-    # general one (and so with single runs) to rounding (tests/tolerances.py), unstable and
-    # unsettled runs included.
-    speed, kp, cf, cr, kr = _cases(37, seed=3)  # not a multiple of the lane count
+def _hard_cases():
+    """37 scenarios (a multiple of neither lane count) whose first three diverge above the
+    critical speed, are unstable, and make an actuator limit cycle: params, kp, kr."""
+    speed, kp, cf, cr, kr = _cases(37, seed=3)
     speed[:3] = [35.0, 20.0, 4.0]
-    kp[:3] = [0.01, 2.0, 20.0]  # diverging above the critical speed; unstable; limit cycle
+    kp[:3] = [0.01, 2.0, 20.0]
     kr[:3] = 0.0
     cf[:3] = cr[:3] = PAPER.bicycle().cornering_stiffness_front_axle  # the oversteering vehicle
     params = LoopParams.from_setup(PAPER, speed, cornering_stiffness_front_axle=cf,
                                    cornering_stiffness_rear_axle=cr)
+    return params, kp, kr
+
+
+def test_generated_fast_path_equals_the_general_kernel(monkeypatch):
+    # Step reference, motor, continuous: the generated kernel runs; it must agree with the
+    # general one (and so with single runs) to rounding (tests/tolerances.py), unstable and
+    # unsettled runs included.
+    params, kp, kr = _hard_cases()
     fast = _assert_same_runs(monkeypatch, params, kp=kp, inner_gain=KA, yaw_rate_gain=kr,
                              duration=6.0, chunk_size=16)
     assert not fast.metrics["stable"][:2].any()
@@ -306,13 +313,7 @@ def test_groups_of_four_and_of_eight_lanes_give_the_same_runs(monkeypatch):
     # of group; the first three diverge, are unstable, and chatter at the voltage limit.
     from headingctl.sim import fastpath
 
-    speed, kp, cf, cr, kr = _cases(37, seed=3)
-    speed[:3] = [35.0, 20.0, 4.0]
-    kp[:3] = [0.01, 2.0, 20.0]
-    kr[:3] = 0.0
-    cf[:3] = cr[:3] = PAPER.bicycle().cornering_stiffness_front_axle
-    params = LoopParams.from_setup(PAPER, speed, cornering_stiffness_front_axle=cf,
-                                   cornering_stiffness_rear_axle=cr)
+    params, kp, kr = _hard_cases()
     runs = []
     for lanes in (4, 8):
         monkeypatch.setattr(fastpath, "GROUP", lanes)
@@ -401,5 +402,8 @@ def test_take_gives_every_field_as_fancy_indexing_would():
             got, want = getattr(sub, f.name), getattr(params, f.name)[index]
             np.testing.assert_array_equal(got, want, err_msg=f"{f.name} {index}")
             assert got.shape == want.shape and not got.flags.writeable
+        if 0 < len(sub) <= len(params):  # one value: a view, not gathered; varied: gathered
+            assert np.shares_memory(sub.resistance, params.resistance)
+            assert not np.shares_memory(sub.mass, params.mass)
     with pytest.raises(IndexError):
         params.take(np.array([0, 4]))

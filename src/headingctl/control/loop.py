@@ -172,6 +172,11 @@ class LoopParams:
             vc2 = np.where(num > 0, cf * cr * self.wheelbase**2 / (self.mass * num), np.inf)
         return self.speed**2 >= vc2
 
+    def fields_with_one_value(self) -> list[str]:
+        """Names of the fields whose entries are all equal (every field when S = 0)."""
+        return [f.name for f in fields(self)
+                if not np.any((a := getattr(self, f.name)) != a[:1])]
+
     def take(self, index: Any) -> LoopParams:
         """The scenarios at ``index`` (an int, slice or index array)."""
         # entries of validated arrays: valid, so not checked again (the batch engine takes
@@ -181,12 +186,12 @@ class LoopParams:
         if speed.ndim != 1:
             raise ParameterError("index", index, "an int, a slice or a 1-d index array")
         n = speed.shape[0]
+        same = set() if not isinstance(index, np.ndarray) else set(self.fields_with_one_value())
         for f in fields(self):
             src = getattr(self, f.name)
             if f.name == "speed":
                 a = speed
-            elif (isinstance(index, np.ndarray) and 0 < n <= src.shape[0]
-                  and src[0] == src[-1] and not np.any(src != src[0])):
+            elif isinstance(index, np.ndarray) and 0 < n <= src.shape[0] and f.name in same:
                 # one value for all (most fields of a sweep): any n entries are the first
                 # n, and a view of them costs no gather (the batch engine takes the whole
                 # batch in another order before it runs it)

@@ -148,9 +148,9 @@ def _by_plant(params: LoopParams) -> np.ndarray | None:
     scenario's run is its own, so the order changes no result. None when there is nothing
     to gain: one plant for all, or none shared by two scenarios.
     """
-    # the parameters that differ between scenarios (most are one value broadcast to all)
-    varied = [a for a in (np.asarray(getattr(params, f.name), float) for f in fields(params))
-              if a.size and a.strides != (0,) and a.min() != a.max()]
+    # the parameters that differ between scenarios (most are one value for all)
+    same = set(params.fields_with_one_value())
+    varied = [getattr(params, f.name) for f in fields(params) if f.name not in same]
     if not varied:
         return None
     # equal plants give equal keys; a key shared by different plants only interleaves them

@@ -113,14 +113,14 @@ def aligned_frame(typingctx):  # type: ignore[no-untyped-def]  # pragma: no cove
     The caller's stack pointer is only 16-byte aligned, and where it falls within a
     cache line depends on the chain of calls above: one more Python frame moves it.
     The fast path's lane loops spill 4-lane vectors (32 bytes; 64 with AVX-512) to
-    the frame, and their speed depended on that position. From the batch engine's worker threads the
-    kernel ran 19 % slower than from the same threads through one more Python call
-    (37.0 against 31.0-31.4 µs per scenario on a Zen 3 core); a spill slot straddling
-    two cache lines is the likely cause. A 64-byte-aligned slot makes LLVM realign
-    the frame on entry, so every spill slot sits at the same place in its line
-    whoever calls (31.5-31.7 µs on every path measured). The slot's address goes to
-    an empty inline ``asm``, which keeps it from being optimised away; no instruction
-    is added to the loops.
+    the frame, and their speed depended on that position. From the batch engine's
+    worker threads the kernel ran 19 % slower than from the same threads through one
+    more Python call (37.0 against 30.8-31.4 µs per scenario on a Zen 3 core); a
+    spill slot straddling two cache lines is the likely cause. A 64-byte-aligned slot
+    makes LLVM realign the frame on entry, so every spill slot sits at the same place
+    in its line whoever calls (31.5-31.7 µs on every path measured). The slot's
+    address goes to an empty inline ``asm``, which keeps it from being optimised away;
+    no instruction is added to the loops.
     """
     sig = _nbt.none()
 
