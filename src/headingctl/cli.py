@@ -251,7 +251,21 @@ class _Needs:
         return f"{_flag(ctx, self.option)} applies only with {need}: {self.why}"
 
 
-def _option_rules(*rules: _Excludes | _OneOf | _Needs) -> Callable[[Any], Any]:
+@dataclass(frozen=True, slots=True)
+class _Unavailable:
+    """``options`` are understood but not available in this command, for the reason ``why``."""
+
+    options: tuple[str, ...]
+    why: str
+
+    def violation(self, ctx: Any) -> str | None:
+        given = [_flag(ctx, o) for o in self.options if _given(ctx, o)]
+        if given:
+            return f"{' and '.join(given)}: {self.why}"
+        return None
+
+
+def _option_rules(*rules: _Excludes | _OneOf | _Needs | _Unavailable) -> Callable[[Any], Any]:
     """Refuse, before the command runs, options that contradict each other or mean nothing.
 
     Each command declares its rules here, so that no option the user gave is silently
@@ -538,12 +552,52 @@ def _check_output(path: Path | None, overwrite: bool, suffixes: tuple[str, ...] 
             check_output_file(path, overwrite=overwrite, option=option, suffixes=suffixes)
 
 
+#: The digital controller as deployed (headingctl.control.deployment): its options.
+DelaySamplesOpt = Annotated[int | None, typer.Option(
+    "--delay-samples", help="Computation delay of the digital controller, whole samples: "
+    "the command of a sample acts N samples later (needs --sample-rate).",
+    show_default=False)]
+QuantizeMotorAngleOpt = Annotated[float | None, typer.Option(
+    "--quantize-motor-angle", help="Motor encoder step at the motor shaft, rad (2π/4096 = "
+    "0.001534 for 12 bits) (needs --sample-rate).", show_default=False)]
+QuantizeHeadingOpt = Annotated[float | None, typer.Option(
+    "--quantize-heading", help="Heading sensor step, rad (needs --sample-rate).",
+    show_default=False)]
+NoiseHeadingOpt = Annotated[float | None, typer.Option(
+    "--noise-heading", help="Heading sensor noise, rad rms, white Gaussian (needs "
+    "--sample-rate).", show_default=False)]
+NoiseYawRateOpt = Annotated[float | None, typer.Option(
+    "--noise-yaw-rate", help="Gyro noise, rad/s rms, white Gaussian (needs --sample-rate).",
+    show_default=False)]
+NoiseSeedOpt = Annotated[int | None, typer.Option(
+    "--seed", help="Seed of the sensor noise (default 0).", show_default=False)]
+#: The same options where a command refuses them (hidden from its help).
+_ELSEWHERE = "Not available here: see headingctl simulate."
+RefusedDelayOpt = Annotated[int | None, typer.Option(
+    "--delay-samples", help=_ELSEWHERE, hidden=True, show_default=False)]
+RefusedQuantizeMotorAngleOpt = Annotated[float | None, typer.Option(
+    "--quantize-motor-angle", help=_ELSEWHERE, hidden=True, show_default=False)]
+RefusedQuantizeHeadingOpt = Annotated[float | None, typer.Option(
+    "--quantize-heading", help=_ELSEWHERE, hidden=True, show_default=False)]
+RefusedNoiseHeadingOpt = Annotated[float | None, typer.Option(
+    "--noise-heading", help=_ELSEWHERE, hidden=True, show_default=False)]
+RefusedNoiseYawRateOpt = Annotated[float | None, typer.Option(
+    "--noise-yaw-rate", help=_ELSEWHERE, hidden=True, show_default=False)]
+#: The deployment's effects, as parameter names (each is also a Deployment field).
+_DEPLOYMENT = ("delay_samples", "quantize_motor_angle", "quantize_heading", "noise_heading",
+               "noise_yaw_rate")
+_DEPLOYMENT_FLAGS = {name: "--" + name.replace("_", "-") for name in _DEPLOYMENT}
+#: What sweep and design answer to them.
+_DEPLOYMENT_ELSEWHERE = (
+    "simulate a deployed controller (delay, quantisation, noise) one scenario at a time, "
+    "with headingctl simulate --sample-rate HZ and these options")
+
 #: Library field names → the simulate command's options, for error messages.
 _SIMULATE_OPTIONS = {"speed": "--speed", "duration": "--duration", "step": "--step",
                      "sample_rate": "--sample-rate", "target": "--target-deg",
                      "ramp_time": "--ramp-time", "ramp rise time": "--ramp-time",
                      "kp": "--kp", "inner_gain": "--inner-gain",
-                     "yaw_rate_gain": "--yaw-rate-gain"}
+                     "yaw_rate_gain": "--yaw-rate-gain", **_DEPLOYMENT_FLAGS, "seed": "--seed"}
 
 
 def _csv_paths(path: Path, combos: list[tuple[str, str]]) -> list[Path]:
@@ -562,6 +616,13 @@ def _csv_paths(path: Path, combos: list[tuple[str, str]]) -> list[Path]:
     _Excludes("compare", ("plant", "actuator"), "--compare runs every plant with every actuator"),
     _Needs("inner_gain", ("actuator",), "the ideal actuator has no inner loop", value="motor"),
     _Needs("overwrite", ("csv_out", "plot"), "it lets them replace a file"),
+    *(_Needs(o, ("sample_rate",), "a computation delay and quantised or noisy samples "
+             "belong to a digital controller") for o in (*_DEPLOYMENT, "seed")),
+    _Needs("seed", ("noise_heading", "noise_yaw_rate"), "the seed draws the sensor noise"),
+    _Excludes("compare", _DEPLOYMENT, "the deployed controller drives the motor, and "
+              "--compare runs the ideal actuator too"),
+    *(_Needs(o, ("actuator",), "the deployed controller drives the motor's voltage and "
+             "reads its angle", value="motor") for o in _DEPLOYMENT),
 )
 def simulate_cmd(
     speed: Annotated[float, typer.Option("--speed", help="Longitudinal speed, m/s.")],
@@ -606,8 +667,17 @@ def simulate_cmd(
         "--plot", help="Write a figure (PNG, SVG or PDF by suffix).", show_default=False)] = None,
     overwrite: Annotated[bool, typer.Option(
         "--overwrite", help="Allow --csv/--plot to replace existing files.")] = False,
+    delay_samples: DelaySamplesOpt = None,
+    quantize_motor_angle: QuantizeMotorAngleOpt = None,
+    quantize_heading: QuantizeHeadingOpt = None,
+    noise_heading: NoiseHeadingOpt = None,
+    noise_yaw_rate: NoiseYawRateOpt = None,
+    seed: NoiseSeedOpt = None,
 ) -> None:
     """Simulate the double-loop heading controller and report step metrics."""
+    given = {"delay_samples": delay_samples, "quantize_motor_angle": quantize_motor_angle,
+             "quantize_heading": quantize_heading, "noise_heading": noise_heading,
+             "noise_yaw_rate": noise_yaw_rate, "seed": seed}
     combos = list(PAPER_RUNS) if compare else [(plant.value, actuator.value)]
     csv_paths = _csv_paths(csv_out, combos) if csv_out is not None else []
     for p in csv_paths:
@@ -633,6 +703,11 @@ def simulate_cmd(
         yaw_rate_gain = 0.0 if yaw_rate_gain is None else yaw_rate_gain
         ka = inner_gain_critical(setup.actuator) if inner_gain is None else inner_gain
         ctrl = CascadedP(kp=kp, inner_gain=ka, yaw_rate_gain=yaw_rate_gain)
+        deployment = None
+        if any(v is not None for v in given.values()):
+            from .control.deployment import Deployment
+
+            deployment = Deployment(**{k: v for k, v in given.items() if v is not None})
         scenarios = [Scenario(setup=setup, speed=speed, controller=ctrl, plant=p, actuator=a,
                               reference=ref, duration=duration, step=step,
                               sample_rate=sample_rate) for p, a in combos]
@@ -640,7 +715,12 @@ def simulate_cmd(
         if any(ACTUATORS[a].position is not None for _, a in combos):  # an inner loop
             warn_inner_loop(setup.actuator, ka, step=step, sample_rate=sample_rate)
         check_memory(scenarios)  # the results are kept together: refuse before the first
-        results = [simulate(sc) for sc in scenarios]
+        if deployment is None:
+            results = [simulate(sc) for sc in scenarios]
+        else:
+            from .sim.deployed import simulate_deployed
+
+            results = [simulate_deployed(sc, deployment) for sc in scenarios]
         metrics = [step_metrics(r, convention=settling.value) for r in results]
         for r, p in zip(results, csv_paths, strict=False):
             r.to_csv(p, overwrite=True)
@@ -650,7 +730,9 @@ def simulate_cmd(
             title = (f"{target_deg:g}° heading step, {speed:g} m/s, Kp = {gain(kp)}"
                      + (f", Kr = {gain(yaw_rate_gain)} s" if yaw_rate_gain else "")
                      + (", continuous" if sample_rate is None
-                        else f", digital, {sample_rate:g} Hz"))
+                        else f", digital, {sample_rate:g} Hz")
+                     + ("" if deployment is None or deployment.ideal
+                        else "\n" + "; ".join(deployment.effects())))
             save_figure(plot_responses(results, title=title), plot, overwrite=True)
     inputs = {
         "vehicle": setup.source, "speed": speed, "controller": ctrl.describe(),
@@ -659,7 +741,9 @@ def simulate_cmd(
         "gains": gain_source,
         "reference": {"kind": ref.kind, "final_value": ref.final_value, "source": ref.source},
         "duration": duration, "step": results[0].step,
-        "sample_rate": sample_rate, "settling_convention": settling.value,
+        "sample_rate": sample_rate,
+        "deployment": None if deployment is None else deployment.describe(),
+        "settling_convention": settling.value,
         "version": __version__,
     }
     if json_out:
@@ -673,6 +757,8 @@ def simulate_cmd(
            + (f"; from {gain_source}" if schedule is not None else ""))
     sem = ("continuous controller" if sample_rate is None
            else f"digital controller at {sample_rate:g} Hz (zero-order hold)")
+    if deployment is not None:
+        sem += "; deployed: " + ("; ".join(deployment.effects()) or "ideal (no effect on)")
     typer.echo(f"vehicle: {setup.source}; {speed:g} m/s; {sem}\ncontroller: {ctl}\n"
                f"reference: {ref.kind} to {ref.final_value / DEG:g} deg; {duration:g} s at "
                f"{results[0].step * 1e3:.4g} ms\n")
@@ -729,6 +815,8 @@ def reproduce(
 
 
 @app.command()
+@_option_rules(_Unavailable(_DEPLOYMENT, "sweep runs the batch engine, which simulates the "
+                            "ideal sampled controller only; " + _DEPLOYMENT_ELSEWHERE))
 def sweep(
     config: Annotated[
         Path,
@@ -788,6 +876,11 @@ def sweep(
             show_default=False,
         ),
     ] = None,
+    delay_samples: RefusedDelayOpt = None,
+    quantize_motor_angle: RefusedQuantizeMotorAngleOpt = None,
+    quantize_heading: RefusedQuantizeHeadingOpt = None,
+    noise_heading: RefusedNoiseHeadingOpt = None,
+    noise_yaw_rate: RefusedNoiseYawRateOpt = None,
 ) -> None:
     """Sweep the loop over a grid and/or Monte Carlo draws; one row of metrics per scenario."""
     import shlex
@@ -1012,7 +1105,10 @@ DurationOpt = Annotated[float, typer.Option(
 
 @app.command("design")
 @_option_rules(_INNER_GAIN_RULE,
-               _Needs("overwrite", ("out",), "it lets --out replace a page's files"))
+               _Needs("overwrite", ("out",), "it lets --out replace a page's files"),
+               _Unavailable(_DEPLOYMENT, "design (and --robust) searches the gains of the "
+                            "continuous controller on the batch engine, which has no computation "
+                            "delay or sensors; " + _DEPLOYMENT_ELSEWHERE))
 def design_cmd(
     speeds: Annotated[list[float], typer.Option(
         "--speeds", help="Speeds to design for, m/s (e.g. --speeds 4 10 20).")],
@@ -1034,6 +1130,11 @@ def design_cmd(
         "--out", help="Folder for the plots and a short HTML page.", show_default=False)] = None,
     overwrite: Annotated[bool, typer.Option(
         "--overwrite", help="Replace files of the same names in --out.")] = False,
+    delay_samples: RefusedDelayOpt = None,
+    quantize_motor_angle: RefusedQuantizeMotorAngleOpt = None,
+    quantize_heading: RefusedQuantizeHeadingOpt = None,
+    noise_heading: RefusedNoiseHeadingOpt = None,
+    noise_yaw_rate: RefusedNoiseYawRateOpt = None,
 ) -> None:
     """Design the controller to a spec at each speed; report it against the time-optimal bound."""
     from .control.inner import inner_loop_report

@@ -728,3 +728,19 @@ SAMPLE_RATE = Range("Hz", ge=1.0, le=1e6)
 TARGET = Range("deg", gt=0.0, le=180.0, scale=DEG, magnitude=True)
 #: Any heading of a reference series: ten turns either way.
 HEADING = Range("deg", le=3600.0, scale=DEG, magnitude=True)
+
+# -- the controller as deployed (headingctl.control.deployment) ----------------------
+# A computation delay of whole samples, up to ten thousand (100 s at 100 Hz: far longer
+# than any loop the package designs survives). Sensor resolutions and noise levels, 0 for
+# none: a motor encoder with at least one count per turn (2π rad at the motor shaft; a
+# 12-bit encoder is 2π/4096); a heading sensor resolving 10° or better (a magnetic compass
+# reads to 1-2°, a dual-antenna GNSS heading to 0.1-0.3°); heading noise up to 10° rms; gyro
+# noise up to 1 rad/s rms (MEMS gyros: 0.005-0.1 °/s/√Hz, so about 0.05-3 °/s rms over a
+# 100 Hz-1 kHz bandwidth, a margin of 20 above the noisiest).
+DELAY_SAMPLES = Range("samples", ge=0, le=10_000, integer=True)
+QUANTIZE_MOTOR_ANGLE = Range("rad", ge=0.0, le=2.0 * math.pi)
+QUANTIZE_HEADING = Range("rad", ge=0.0, le=math.radians(10.0))
+NOISE_HEADING = Range("rad", ge=0.0, le=math.radians(10.0))
+NOISE_YAW_RATE = Range("rad/s", ge=0.0, le=1.0)
+#: A seed of numpy's random generator.
+SEED = Range("-", ge=0, le=2**63 - 1, integer=True)

@@ -15,10 +15,12 @@ channel is the motor voltage held at a commanded value; each sample the runner
 This is the sampled-data loop ``simulate(Scenario(..., sample_rate=f))`` simulates with
 the controller inside, so the two agree to rounding (tested to 1e-9 rad).
 
-A deployment's departures from the ideal sampled controller each have one place here:
-sensor effects (encoder quantisation, noise) act in step 1 on the
-:class:`Measurements` (``_measure``), and a computation delay of N samples in step 3
-on the command (``_apply``, a first-in first-out queue of N held commands).
+A deployment's departures from the ideal sampled controller
+(:class:`~headingctl.control.deployment.Deployment`) each have one place here: sensor
+effects (noise, encoder and heading quantisation) act in step 1 on the
+:class:`Measurements` the controller is given, and a computation delay of N samples in
+step 3 on its command (a first-in first-out queue of N commands), both through the
+run's :class:`~headingctl.control.deployment.DeployedChannel`.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..control.controllers.held import HeldInput
+from ..control.deployment import Deployment
 from ..control.streaming import Command, Measurements
 from ..errors import ParameterError
 from ..ranges import HEADING
@@ -50,13 +53,21 @@ class InLoopRun:
     motor_angle : ndarray [rad]
     steering_angle : ndarray [rad]
     motor_voltage : ndarray [V]
-        The held voltage at each grid point.
+        The held voltage at each grid point (the command acting there: with a
+        delay, the one computed ``delay_samples`` samples before).
+    steering_command : ndarray [rad]
+        The steering command of the same command.
     sample_time : ndarray [s]
         The sample instants.
     measurements : tuple of Measurements
-        What the controller was given at each sample.
+        What the controller was given at each sample (after the deployment's sensors).
     commands : tuple of Command
         What it returned.
+    states : ndarray
+        The loop's augmented state at each grid point (T, n); its reference entries
+        hold the commanded voltage (the held-input loop's reference).
+    loop : LoopModel
+        The held-input loop the states belong to.
     """
 
     time: np.ndarray
@@ -65,9 +76,12 @@ class InLoopRun:
     motor_angle: np.ndarray
     steering_angle: np.ndarray
     motor_voltage: np.ndarray
+    steering_command: np.ndarray
     sample_time: np.ndarray
     measurements: tuple[Measurements, ...] = field(repr=False)
     commands: tuple[Command, ...] = field(repr=False)
+    states: np.ndarray = field(repr=False)
+    loop: object = field(repr=False)
 
     @property
     def statuses(self) -> np.ndarray:
@@ -84,7 +98,11 @@ def _hold_scale(limit: float) -> float:
     return s
 
 
-def run_in_loop(update: Callable[[Measurements], Command], scenario: object) -> InLoopRun:
+def run_in_loop(
+    update: Callable[[Measurements], Command],
+    scenario: object,
+    deployment: Deployment | None = None,
+) -> InLoopRun:
     """Run ``scenario`` with ``update`` as its digital controller, one sample at a time.
 
     Parameters
@@ -95,6 +113,9 @@ def run_in_loop(update: Callable[[Measurements], Command], scenario: object) -> 
         With ``sample_rate`` set and the motor actuator; its ``controller`` is
         replaced by ``update``. The reference is sampled at each sample instant, as
         the simulated digital controller samples it.
+    deployment : Deployment, optional
+        The sensors between the loop and ``update`` and the delay between ``update``
+        and the motor (default: none, the ideal sampled controller).
 
     Returns
     -------
@@ -121,25 +142,29 @@ def run_in_loop(update: Callable[[Measurements], Command], scenario: object) -> 
             raise ParameterError("plant", name, "a signal that does not follow the input at once")
         rows[name] = r.c[0]
 
+    channel = (Deployment() if deployment is None else deployment).channel()
+
     def _measure(z: np.ndarray, t: float) -> Measurements:
-        # the signals at the sample instant (sensor models would act here)
-        return Measurements(
-            heading=float(z @ rows["heading"]),
-            yaw_rate=float(z @ rows["yaw_rate"]),
-            motor_angle=float(z @ rows["motor_angle"]),
-            speed=float(sc.speed),
-            reference=float(sc.reference.sample(np.array([t]))[0]),
+        # the signals at the sample instant, as the deployment's sensors read them
+        return channel.measure(
+            Measurements(
+                heading=float(z @ rows["heading"]),
+                yaw_rate=float(z @ rows["yaw_rate"]),
+                motor_angle=float(z @ rows["motor_angle"]),
+                speed=float(sc.speed),
+                reference=float(sc.reference.sample(np.array([t]))[0]),
+            )
         )
 
-    def _apply(cmd: Command) -> float:
-        # the voltage held from this sample on (a computation delay would queue it here)
+    def _apply(cmd: Command) -> Command:
+        # the command acting from this sample on (after the deployment's delay)
         if not isinstance(cmd, Command):
             raise ParameterError("update", type(cmd).__name__, "a function returning a Command")
-        return float(cmd.motor_voltage)
+        return channel.apply(cmd)
 
-    Z, meas, cmds, ts, volts = [], [], [], [], []
+    Z, meas, cmds, ts, volts, steers = [], [], [], [], [], []
 
-    def sample(t: float) -> float:
+    def sample(t: float) -> Command:
         m = _measure(np.asarray(state.z), t)
         c = update(m)
         meas.append(m)
@@ -150,15 +175,20 @@ def run_in_loop(update: Callable[[Measurements], Command], scenario: object) -> 
     done = 0
     while done < nsteps:
         steps = min(nsub, nsteps - done)
-        v = sample(done * h)  # at the engine's grid point (k0 + k) h
+        c = sample(done * h)  # at the engine's grid point (k0 + k) h
+        v = float(c.motor_voltage)
         state, piece = advance(state, reference=v / scale, duration=steps * h)
         Z.append(piece.Z[:-1])  # the last point is the next piece's first
         volts.append(np.full(steps, v))
+        steers.append(np.full(steps, float(c.steering_command)))
         done += steps
     # the last grid point, with the command the controller gives there if it is a sample
     # instant (as the engine samples it), else the one still held
     Z.append(np.asarray(state.z)[None, :])
-    volts.append(np.array([sample(nsteps * h) if nsteps % nsub == 0 else v]))
+    if nsteps % nsub == 0:
+        c = sample(nsteps * h)
+    volts.append(np.array([float(c.motor_voltage)]))
+    steers.append(np.array([float(c.steering_command)]))
     Zs = np.concatenate(Z)
     return InLoopRun(
         time=np.arange(nsteps + 1) * h,
@@ -167,7 +197,10 @@ def run_in_loop(update: Callable[[Measurements], Command], scenario: object) -> 
         motor_angle=Zs @ rows["motor_angle"],
         steering_angle=Zs @ rows["steering_angle"],
         motor_voltage=np.concatenate(volts),
+        steering_command=np.concatenate(steers),
         sample_time=np.array(ts),
         measurements=tuple(meas),
         commands=tuple(cmds),
+        states=Zs,
+        loop=loop,
     )
