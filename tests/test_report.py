@@ -218,3 +218,38 @@ def test_report_renders_in_headless_chromium_without_console_errors(built, tmp_p
         capture_output=True, text=True, timeout=120, check=False)
     assert shot.exists() and shot.stat().st_size > 10_000
     assert not re.search(r"CONSOLE.*(error|uncaught)", proc.stderr, re.IGNORECASE), proc.stderr
+
+
+def test_the_report_states_each_deployment_effects_size_on_the_papers_cases(rep, built):
+    # the section and its numbers come from simulate_deployed on the paper's cases at 100 Hz
+    from headingctl.analysis.metrics import step_metrics
+    from headingctl.control import CascadedP
+    from headingctl.control.deployment import Deployment
+    from headingctl.paper import PAPER_SPEEDS
+    from headingctl.report.deployed import EFFECTS, RATE
+    from headingctl.report.reproduce import HORIZON
+    from headingctl.sim import Scenario
+    from headingctl.sim.deployed import simulate_deployed
+
+    doc = json.loads((built / "results.json").read_text())["deployment"]
+    assert [(e["speed"], e["effect"]) for e in doc] == [
+        (v, label) for v, _ in PAPER_SPEEDS for label in EFFECTS
+    ]
+    by = {(e["speed"], e["effect"]): e for e in doc}
+    # one sample of delay at 10 m/s, recomputed here
+    e = by[(10.0, "1 sample of delay")]
+    sc = Scenario(setup=paper_setup(), speed=10.0, duration=HORIZON[10.0], sample_rate=RATE,
+                  controller=CascadedP(kp=e["kp"], inner_gain=rep.inner_gain))
+    ideal = step_metrics(simulate_deployed(sc, Deployment()))
+    late = step_metrics(simulate_deployed(sc, Deployment(delay_samples=1)))
+    assert e["settling_time"] == late.settling_time
+    assert e["settling_change"] == late.settling_time - ideal.settling_time != 0.0
+    # the paper's P reads no yaw rate: gyro noise changes nothing; heading noise does
+    for v, _ in PAPER_SPEEDS:
+        assert by[(v, "gyro noise 0.1 °/s rms")]["max_heading_difference"] == 0.0
+        assert by[(v, "heading noise 0.1° rms")]["max_heading_difference"] > 0.0
+        assert 0.0 < by[(v, "12-bit motor encoder")]["max_heading_difference"] < 1e-5
+    page = (built / "report.html").read_text()
+    assert "9. The controller as deployed" in page
+    assert "1 sample of delay: overshoot changes by at most" in page
+    assert "gyro noise 0.1 °/s rms: no change at all" in page

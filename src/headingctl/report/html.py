@@ -80,6 +80,7 @@ def results_document(rep: Reproduction) -> dict[str, Any]:
                     "location": c.location, "tolerance": c.tolerance,
                     "depends_on": list(c.depends_on)} for c in rep.claims],
         "claims_summary": summary(rep),
+        "deployment": list(rep.deployment),
     })
 
 
@@ -417,6 +418,70 @@ def _claims_section(rep: Reproduction) -> str:
             f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>")
 
 
+def _deployment_section(rep: Reproduction) -> str:
+    """The paper's cases with the digital controller as deployed (report/deployed.py)."""
+    from .deployed import ENCODER_12_BIT, RATE
+
+    TARGET = math.radians(20.0)  # the step the heading differences are read against
+
+    if not rep.deployment:
+        return ""
+    n = rep.setup.actuator.gear_ratio
+
+    def pp(x: float | None, fmt: str) -> str | None:
+        return None if x is None else format(x, fmt)
+
+    def change(x: float | None, scale: float) -> str | None:
+        # below 1e-6 of what it is read against, a change prints as 0 (numfmt.number)
+        if x is None:
+            return None
+        text = number(x, 2, scale=scale)
+        return text if text == "0" or text.startswith("-") else "+" + text
+
+    rows = [(f"{e.speed:g}", gain(e.kp), e.effect, pp(e.overshoot_percent, ".3f"),
+             "" if e.effect == "ideal digital" else change(e.overshoot_change, 100.0),
+             pp(e.settling_time, ".3f") if e.settled else "not settled",
+             "" if e.effect == "ideal digital" or e.settling_change is None
+             else change(e.settling_change * 1e3, (e.settling_time or 0.0) * 1e3),
+             "" if e.effect == "ideal digital"
+             else number(e.max_heading_difference * 1e6, 4, scale=1e6 * TARGET),
+             pp(e.voltage_saturated_fraction, ".0%")) for e in rep.deployment]
+    sizes = []
+    for label in dict.fromkeys(e.effect for e in rep.deployment if e.effect != "ideal digital"):
+        es = [e for e in rep.deployment if e.effect == label]
+        if not all(e.settled for e in es):
+            sizes.append(f"<li>{_e(label)}: some case no longer settles</li>")
+            continue
+        dos = max(abs(e.overshoot_change or 0.0) for e in es)
+        dts = max(abs(e.settling_change or 0.0) for e in es)
+        dth = max(e.max_heading_difference for e in es)
+        if dos == dts == dth == 0.0:
+            sizes.append(f"<li>{_e(label)}: no change at all</li>")
+            continue
+        sizes.append(f"<li>{_e(label)}: overshoot changes by at most "
+                     f"{number(dos, 2, scale=100.0)} points, settling by at most "
+                     f"{number(dts * 1e3, 2)} ms, the heading by at most "
+                     f"{number(dth * 1e6, 4)} µrad ({number(math.degrees(dth), 2)}°)</li>")
+    return (f"<h2 id='deployment'>9. The controller as deployed (beyond the paper)</h2>"
+            "<p>The paper's controller is continuous. On a vehicle it runs at a sample rate, "
+            "a computation delay, a quantised motor encoder and sensor noise come with it. "
+            f"Here the paper's three cases (dynamic plant, motor, 20° step) run with the "
+            f"digital controller at {RATE:g} Hz (zero-order hold), ideal and with each effect "
+            "alone, as <code>headingctl simulate --sample-rate 100 --delay-samples 1</code> "
+            "(<code>--quantize-motor-angle</code>, <code>--noise-yaw-rate</code>, "
+            "<code>--noise-heading</code>, <code>--seed 0</code>) runs them; the changes are "
+            "against the ideal digital controller. One sample of delay is "
+            f"{1e3 / RATE:g} ms; a 12-bit encoder resolves {ENCODER_12_BIT:.3g} rad at the "
+            f"motor, {ENCODER_12_BIT / n:.2g} rad at the wheel, which K_a turns into "
+            f"{rep.inner_gain * ENCODER_12_BIT / 2 * 1e3:.2g} mV at most; the paper's P reads "
+            "no yaw rate, so gyro noise cannot act on it. At 100 Hz the inner loop is "
+            "sampled below 20 × its bandwidth (<code>simulate</code> warns), so the ideal "
+            "digital controller already differs from the continuous one of section 7.</p>"
+            + "<p>Each effect's size over the three cases:</p><ul>" + "".join(sizes) + "</ul>"
+            + _table(["V [m/s]", "K_p", "effect", "overshoot [%]", "Δ [points]",
+                      "settling [s]", "Δ [ms]", "max |Δθ| [µrad]", "at ±20 V"], rows))
+
+
 def _findings(rep: Reproduction) -> str:
     """The claims that differ, one line each, at the top of the report."""
     items = []
@@ -450,7 +515,7 @@ def render_html(rep: Reproduction, pngs: dict[str, bytes]) -> str:
         _findings(rep),
         _params_section(rep), _ident_section(rep), _tire_section(rep), _model_section(rep),
         _design_section(rep), _kinematic_section(rep), _sim_section(rep, pngs),
-        _claims_section(rep),
+        _claims_section(rep), _deployment_section(rep),
         f"<h2>Inputs and versions</h2><p class='small'>{_e(versions)}. All numbers are in "
         "<code>results.json</code>; the simulated signals in <code>traces/</code>.</p>",
     ]

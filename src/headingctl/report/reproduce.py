@@ -191,6 +191,8 @@ class Reproduction:
     claims: tuple[Claim, ...]
     versions: dict[str, str]
     differs_from_paper: tuple[str, ...] = ()
+    #: The paper's cases with the digital controller as deployed (report/deployed.py).
+    deployment: tuple[Any, ...] = ()
 
     def run(self, speed: float, plant: str, actuator: str) -> PaperRun:
         for r in self.runs:
@@ -273,6 +275,10 @@ def reproduce(setup: Setup, *, progress: Callable[[str], None] | None = None) ->
                                  metrics_5pct=step_metrics(res, band=0.05)))
     say("gain scan")
     scan = tuple(gain_scan_row(setup, speed, kp, ka) for speed, kp in PAPER_SPEEDS)
+    say("deployment")
+    from .deployed import deployment_effects
+
+    deployed = deployment_effects(setup, PAPER_SPEEDS, inner_gain=ka, horizon=HORIZON)
     g4 = heading_tf(setup.bicycle, 4.0)
     kp4 = PAPER_SPEEDS[0][1]
     char4 = np.polyadd(g4.den, kp4 * g4.num)
@@ -283,7 +289,7 @@ def reproduce(setup: Setup, *, progress: Callable[[str], None] | None = None) ->
         actuator_full=motor_tf_full(a), actuator_reduced=motor_tf_reduced(a), inner_gain=ka,
         inner_gain_limit=inner_gain_stability_limit(a), runs=tuple(runs), gain_scan=scan,
         closed_loop_poles_4=poles4[np.argsort(-poles4.real)], claims=(), versions=_versions(),
-        differs_from_paper=other)
+        differs_from_paper=other, deployment=deployed)
     say("claims")
     return replace(rep, claims=tuple(_claims(rep)))
 
