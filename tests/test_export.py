@@ -382,6 +382,7 @@ def test_the_command_writes_the_four_files_and_prints_the_footprint(tmp_path, ca
     assert "operations per update (worst case): 7 multiplications" in out
     assert "constant data: 632 bytes of tables" in out
     assert ("object code, host (cc -O2): text" in out) == (find_compiler("cc") is not None)
+    assert ("object code, host (clang -O2): text" in out) == (find_compiler("clang") is not None)
     assert "wrote 4 files to" in out
     names = sorted(p.name for p in (tmp_path / "fw").iterdir())
     assert names == ["README.md", "steer.c", "steer.h", "steer_vectors.csv"]

@@ -70,6 +70,7 @@ TARGETS = (
         ("-O2", "-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"),
         "arm-none-eabi-size",
     ),
+    Target("host (clang -O2)", "clang", ("-O2",), "size"),
 )
 
 
