@@ -165,6 +165,8 @@ class DeployedChannel:
     def measure(self, m: Measurements) -> Measurements:
         """What the sensors read at a sample instant whose true signals are ``m``."""
         d = self.deployment
+        if not (d.noisy or d.quantize_heading or d.quantize_motor_angle):
+            return m  # exact sensors
         heading, yaw_rate = m.heading, m.yaw_rate
         if d.noisy:
             # both draws every sample, so each sensor's sequence is the same whichever
