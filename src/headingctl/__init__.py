@@ -15,8 +15,9 @@ The public API, in the order a user meets it:
 - the controller on the vehicle: :class:`Controller` (the streaming controller, one
   :class:`Measurements` in and one :class:`Command` out per sample, with its
   :class:`ControllerStatus`), written as C by ``headingctl export``
-  (:mod:`headingctl.export`). The protocol every controller of the loop follows is
-  :class:`headingctl.control.law.Controller`.
+  (:mod:`headingctl.export`); simulated as deployed (a computation delay, quantised and
+  noisy sensors) by :func:`simulate_deployed` with a :class:`Deployment`. The protocol
+  every controller of the loop follows is :class:`headingctl.control.law.Controller`.
 
 The core (parameters, identification, models, registries) imports only numpy and scipy;
 the simulation engine (numba), design and analysis load when first used, and plotting,
@@ -65,6 +66,8 @@ except PackageNotFoundError:  # running from a source tree without installation
 #: where the module's name for it differs).
 _LAZY = {
     "Controller": "headingctl.control.streaming:StreamingController",
+    "Deployment": "headingctl.control.deployment",
+    "simulate_deployed": "headingctl.sim.deployed",
     "Measurements": "headingctl.control.streaming",
     "Command": "headingctl.control.streaming",
     "ControllerStatus": "headingctl.control.streaming",
@@ -118,6 +121,7 @@ __all__ = [
     "ControllerStatus",
     "CornerMasses",
     "CriticalSpeedWarning",
+    "Deployment",
     "DesignSpec",
     "GainSchedule",
     "HeadingctlError",
@@ -147,6 +151,7 @@ __all__ = [
     "setup_time_optimal_bound",
     "simulate",
     "simulate_batch",
+    "simulate_deployed",
     "start",
     "step_metrics",
 ]

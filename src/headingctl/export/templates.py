@@ -232,7 +232,10 @@ Call `${prefix}_init(&state)` once, then `${prefix}_update(&state, &in, &out)` e
 **$period s ($rate Hz)** with the measurements of that instant, and apply
 `out.motor_voltage` to the motor at once, held until the next call (zero-order hold).
 That is the digital controller `headingctl simulate --sample-rate $rate` simulates; it
-assumes no computation delay between the sample and the voltage.
+assumes no computation delay between the sample and the voltage. If the voltage reaches
+the motor a sample later, or the encoder or sensors are coarse or noisy, simulate that
+first: `headingctl simulate --sample-rate $rate --delay-samples 1` (and
+`--quantize-motor-angle`, `--quantize-heading`, `--noise-heading`, `--noise-yaw-rate`).
 
 | input (`${prefix}_input`) | symbol | unit | sign | read |
 |---|---|---|---|---|
