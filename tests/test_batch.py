@@ -15,11 +15,11 @@ from headingctl.control import CascadedP, inner_gain_critical
 from headingctl.control.loop import LoopParams
 from headingctl.paper import paper_setup
 from headingctl.params import Tires
-from headingctl.sim import Reference, Scenario, simulate
+from headingctl.sim import Reference, Scenario, backends, simulate
 from headingctl.sim import batch as batch_module
+from headingctl.sim.accumulators import INDEX as ACC
+from headingctl.sim.backends import fast
 from headingctl.sim.batch import METRIC_NAMES, simulate_batch
-from headingctl.sim.fastpath import run_kernel
-from headingctl.sim.kernels import ACC
 from headingctl.units import DEG
 
 from .tolerances import OVERSHOOT_ATOL, RTOL
@@ -31,9 +31,13 @@ KA = inner_gain_critical(PAPER.actuator)
 def _cases(n, seed):
     rng = np.random.default_rng(seed)
     c0 = PAPER.bicycle().cornering_stiffness_front_axle
-    return (rng.uniform(2.0, 25.0, n), np.exp(rng.uniform(np.log(0.03), np.log(2.0), n)),
-            c0 * rng.uniform(0.7, 1.3, n), c0 * rng.uniform(0.7, 1.3, n),
-            rng.uniform(0.0, 0.1, n))
+    return (
+        rng.uniform(2.0, 25.0, n),
+        np.exp(rng.uniform(np.log(0.03), np.log(2.0), n)),
+        c0 * rng.uniform(0.7, 1.3, n),
+        c0 * rng.uniform(0.7, 1.3, n),
+        rng.uniform(0.0, 0.1, n),
+    )
 
 
 @pytest.mark.parametrize("plant", ["dynamic", "kinematic"])
@@ -43,20 +47,40 @@ def test_batch_equals_a_loop_of_single_runs(plant, actuator, sample_rate):
     speed, kp, cf, cr, kr = _cases(12, seed=1)
     if plant == "kinematic" and actuator == "ideal":
         kr = np.zeros_like(kr)  # yaw rate is not a state there
-    params = LoopParams.from_setup(PAPER, speed, cornering_stiffness_front_axle=cf,
-                                   cornering_stiffness_rear_axle=cr)
-    b = simulate_batch(params, kp=kp, inner_gain=KA, yaw_rate_gain=kr, plant=plant,
-                       actuator=actuator, sample_rate=sample_rate, duration=3.0, trace_every=1,
-                       chunk_size=5)  # several chunks, one partial
+    params = LoopParams.from_setup(
+        PAPER, speed, cornering_stiffness_front_axle=cf, cornering_stiffness_rear_axle=cr
+    )
+    b = simulate_batch(
+        params,
+        kp=kp,
+        inner_gain=KA,
+        yaw_rate_gain=kr,
+        plant=plant,
+        actuator=actuator,
+        sample_rate=sample_rate,
+        duration=3.0,
+        trace_every=1,
+        chunk_size=5,
+    )  # several chunks, one partial
     for i in range(len(speed)):
-        setup = replace(PAPER, tires=Tires(method="given", front_axle=float(cf[i]),
-                                           rear_axle=float(cr[i])))
+        setup = replace(
+            PAPER, tires=Tires(method="given", front_axle=float(cf[i]), rear_axle=float(cr[i]))
+        )
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            r = simulate(Scenario(setup=setup, speed=float(speed[i]), plant=plant,
-                                  actuator=actuator, sample_rate=sample_rate, duration=3.0,
-                                  controller=CascadedP(kp=float(kp[i]), inner_gain=KA,
-                                                       yaw_rate_gain=float(kr[i]))))
+            r = simulate(
+                Scenario(
+                    setup=setup,
+                    speed=float(speed[i]),
+                    plant=plant,
+                    actuator=actuator,
+                    sample_rate=sample_rate,
+                    duration=3.0,
+                    controller=CascadedP(
+                        kp=float(kp[i]), inner_gain=KA, yaw_rate_gain=float(kr[i])
+                    ),
+                )
+            )
         np.testing.assert_allclose(b.traces[i, :, 0], r.heading, rtol=0, atol=1e-9)
         m = step_metrics(r).as_dict()
         for k in METRIC_NAMES:
@@ -74,18 +98,21 @@ def test_batch_equals_a_loop_of_single_runs(plant, actuator, sample_rate):
 
 
 def _accumulators(monkeypatch, params, **kw):
-    """The raw accumulator rows the engine hands to its finalisation, and the result."""
-    seen = []
-    real = batch_module._finalize
+    """The accumulator rows the engine hands to its finalisation (in the scenarios' order),
+    and the result."""
+    rows = np.full((len(params), len(ACC)), np.nan)
+    real = backends.run
 
-    def spy(acc, **k):
-        seen.append(acc.copy())
-        return real(acc, **k)
+    def spy(job, chosen=None):
+        for where, acc, tr in real(job, chosen):
+            rows[where] = acc
+            yield where, acc, tr
 
     with monkeypatch.context() as m:
-        m.setattr(batch_module, "_finalize", spy)
+        m.setattr(backends, "run", spy)
         res = simulate_batch(params, **kw)
-    return np.concatenate(seen), res
+    assert not np.isnan(rows).all(axis=1).any()  # every scenario once
+    return rows, res
 
 
 def _assert_same_runs(monkeypatch, params, **kw):
@@ -118,10 +145,18 @@ def test_fast_path_covers_every_step_for_short_runs(monkeypatch, nsteps, n):
     # its voltage limit within the first steps, so lanes are redone at k = 0, at k2 and at
     # the last step too.
     speed, _, cf, cr, kr = _cases(n, seed=5)
-    params = LoopParams.from_setup(PAPER, speed, cornering_stiffness_front_axle=cf,
-                                   cornering_stiffness_rear_axle=cr)
-    fast = _assert_same_runs(monkeypatch, params, kp=0.5, inner_gain=KA, yaw_rate_gain=kr,
-                             reference=Reference.step(0.5 * DEG), duration=nsteps * 1e-3)
+    params = LoopParams.from_setup(
+        PAPER, speed, cornering_stiffness_front_axle=cf, cornering_stiffness_rear_axle=cr
+    )
+    fast = _assert_same_runs(
+        monkeypatch,
+        params,
+        kp=0.5,
+        inner_gain=KA,
+        yaw_rate_gain=kr,
+        reference=Reference.step(0.5 * DEG),
+        duration=nsteps * 1e-3,
+    )
     if nsteps >= 13:
         assert np.all(fast.metrics["switches"] > 0)
 
@@ -149,8 +184,7 @@ def test_fast_path_is_the_same_on_one_thread_and_on_two():
     try:
         for threads in (1, 2):
             numba.set_num_threads(threads)
-            runs.append(simulate_batch(params, kp=kp, inner_gain=KA, duration=1.0,
-                                       chunk_size=600))
+            runs.append(simulate_batch(params, kp=kp, inner_gain=KA, duration=1.0, chunk_size=600))
     finally:
         numba.set_num_threads(before)
     for k in METRIC_NAMES:
@@ -166,21 +200,37 @@ def test_fast_path_mode_matrices_are_the_loops():
     from headingctl.control.loop import assemble
 
     speed, kp, cf, cr, kr = _cases(5, seed=11)
-    params = LoopParams.from_setup(PAPER, speed, cornering_stiffness_front_axle=cf,
-                                   cornering_stiffness_rear_axle=cr)
-    loop = assemble(params, controller=CascadedP(kp=kp, inner_gain=np.full(5, KA),
-                                                 yaw_rate_gain=kr), warn=False)
+    params = LoopParams.from_setup(
+        PAPER, speed, cornering_stiffness_front_axle=cf, cornering_stiffness_rear_axle=cr
+    )
+    loop = assemble(
+        params, controller=CascadedP(kp=kp, inner_gain=np.full(5, KA), yaw_rate_gain=kr), warn=False
+    )
+    import numba
+
     red = loop.fold_reference(0.3)
-    mod = batch_module._fast_kernel(red)[0]
     ref = red.mode_matrices()
     S, nm, n, _ = ref.shape
     K = red.W.shape[1]
+
+    @numba.njit
+    def modes(A, Bq, W, Cq, lim, Q, out):  # compiled as the fast kernel compiles it
+        for code in range(out.shape[0]):
+            fast._mode(A, Bq, W, Cq, lim, Q, out, code, 7, 2)
+
+    assert (n, K) == (7, 2)
     u = np.finfo(float).eps / 2
     for s in range(S):
         out, Q = np.empty((nm, n, n)), np.empty((K, n))
-        for code in range(nm):
-            mod._mode(red.A[s], red.Bq[s], red.W[s], np.ascontiguousarray(red.Cq[s]),
-                      np.ascontiguousarray(red.limits[s]), Q, out, code)
+        modes(
+            red.A[s],
+            red.Bq[s],
+            red.W[s],
+            np.ascontiguousarray(red.Cq[s]),
+            np.ascontiguousarray(red.limits[s]),
+            Q,
+            out,
+        )
         qbig = np.abs(red.W[s]) + np.abs(red.Cq[s]) @ np.abs(red.W[s])
         qbig[:, -1] += red.limits[s]
         T = np.abs(red.A[s]) + np.abs(red.Bq[s]) @ qbig
@@ -193,14 +243,14 @@ def test_tapered_calls_take_every_scenario_once_in_order(S, size, workers):
     # the fast path's kernel calls: consecutive, every scenario once, none longer than
     # size, none shorter than 256 but the last, and the last 2 workers calls' worth of
     # scenarios in calls of a quarter of size (where that is 256 or more)
-    calls = batch_module._tapered(S, size, workers)
+    calls = backends.tapered(S, size, workers)
     taken = [i for c in calls for i in range(c.start, c.stop)]
     assert taken == list(range(S))
     lengths = [c.stop - c.start for c in calls]
     assert all(0 < n <= size for n in lengths)
     assert all(n >= min(256, size) for n in lengths[:-1])
     if 2 * workers * size <= S and size // 4 >= 256:
-        assert lengths[-(2 * workers * 4):-1] == [size // 4] * (2 * workers * 4 - 1)
+        assert lengths[-(2 * workers * 4) : -1] == [size // 4] * (2 * workers * 4 - 1)
 
 
 @pytest.mark.parametrize("case", ["gain sweep", "full table"])
@@ -214,8 +264,6 @@ def test_fast_path_shared_ladders_change_nothing(case):
     # pairs of gains, through a table of two entries: the saturated modes of a group's
     # vehicles do not fit, so an entry is refused while lanes read it (replacing it then
     # fails this) and replaced once none does.
-    from headingctl.control.loop import assemble
-
     if case == "gain sweep":
         speed = np.repeat([4.0, 10.0, 20.0], 12)
         kp = np.tile(np.geomspace(0.1, 2.0, 12), 3)
@@ -227,18 +275,17 @@ def test_fast_path_shared_ladders_change_nothing(case):
         kp = np.tile([0.3, 1.2], 40)
         params = LoopParams.from_setup(PAPER, speed)
         npts = 1501
-    loop = assemble(params, controller=CascadedP(kp=kp, inner_gain=np.full(kp.size, KA)),
-                    warn=False)
+    job, _ = batch_module.plan(
+        params, kp=kp, inner_gain=KA, reference=Reference.step(0.3), duration=(npts - 1) * 1e-3
+    )
+    loop = job.loops(slice(0, len(params)))
     runs = []
-    for share in (0.0, 1.0):
+    for share in (False, True):
         acc = np.zeros((kp.size, len(ACC)))
-        mod, args = batch_module._fast_call(loop, r0=0.3, h=1e-3, npts=npts, sign=1.0,
-                                            scale=0.3, xf=1.0, band=0.02, is_step=True,
-                                            acc=acc)
-        args[8][12] = share
-        if case == "full table":
-            args[8][13] = 2
-        runs.append((run_kernel(mod, *args), acc))
+        family, args = fast.call_args(
+            job, loop, acc, share=share, table=2 if case == "full table" else fast.TABLE
+        )
+        runs.append((fast._ready(family, args)(*args), acc))
     (built_alone, shared_alone), acc_alone = runs[0]
     (built, shared), acc_shared = runs[1]
     np.testing.assert_array_equal(acc_shared, acc_alone)
@@ -252,8 +299,11 @@ def test_batch_refuses_bad_parameters_naming_the_scenario():
     with pytest.raises(ParameterError, match=r"speed\[2\]"):
         LoopParams.from_setup(PAPER, np.array([4.0, 5.0, -1.0]))
     with pytest.raises(ParameterError, match="kp"):
-        simulate_batch(LoopParams.from_setup(PAPER, np.array([4.0, 5.0])),
-                       kp=np.array([0.5, 0.0]), inner_gain=KA)
+        simulate_batch(
+            LoopParams.from_setup(PAPER, np.array([4.0, 5.0])),
+            kp=np.array([0.5, 0.0]),
+            inner_gain=KA,
+        )
 
 
 def _hard_cases():
@@ -264,8 +314,9 @@ def _hard_cases():
     kp[:3] = [0.01, 2.0, 20.0]
     kr[:3] = 0.0
     cf[:3] = cr[:3] = PAPER.bicycle().cornering_stiffness_front_axle  # the oversteering vehicle
-    params = LoopParams.from_setup(PAPER, speed, cornering_stiffness_front_axle=cf,
-                                   cornering_stiffness_rear_axle=cr)
+    params = LoopParams.from_setup(
+        PAPER, speed, cornering_stiffness_front_axle=cf, cornering_stiffness_rear_axle=cr
+    )
     return params, kp, kr
 
 
@@ -274,24 +325,26 @@ def test_generated_fast_path_equals_the_general_kernel(monkeypatch):
     # general one (and so with single runs) to rounding (tests/tolerances.py), unstable and
     # unsettled runs included.
     params, kp, kr = _hard_cases()
-    fast = _assert_same_runs(monkeypatch, params, kp=kp, inner_gain=KA, yaw_rate_gain=kr,
-                             duration=6.0, chunk_size=16)
+    fast = _assert_same_runs(
+        monkeypatch, params, kp=kp, inner_gain=KA, yaw_rate_gain=kr, duration=6.0, chunk_size=16
+    )
     assert not fast.metrics["stable"][:2].any()
 
 
-@pytest.mark.skipif(platform.machine().lower() not in ("x86_64", "amd64"),
-                    reason="reads x86-64 assembly")
-def test_aligned_frame_makes_the_kernel_realign_its_stack():
-    # The fast path's speed must not depend on where its caller's stack pointer falls
-    # in a cache line (kernels.aligned_frame): the compiled function's prologue rounds
-    # the stack pointer down to 64 bytes, and does not without the call.
+@pytest.mark.skipif(
+    platform.machine().lower() not in ("x86_64", "amd64"), reason="reads x86-64 assembly"
+)
+def test_aligned_frame_realigns_the_stack_only_as_a_trick_in_use():
+    # backends.llvm.aligned_frame: a compiled function that calls it rounds its stack
+    # pointer down to 64 bytes in its prologue when the trick is in use, and emits nothing
+    # otherwise (the function without the call never does)
     import numba
 
-    from headingctl.sim.kernels import aligned_frame
+    from headingctl.sim.backends import llvm
 
     @numba.njit
     def with_it(x):
-        aligned_frame()
+        llvm.aligned_frame()
         return x + 1.0
 
     @numba.njit
@@ -303,7 +356,8 @@ def test_aligned_frame_makes_the_kernel_realign_its_stack():
         asm = next(iter(f.inspect_asm().values()))
         return re.search(r"and\w*\s+\$-64,\s*%rsp", asm) is not None
 
-    assert realigns(with_it) and not realigns(without)
+    assert realigns(with_it) == ("aligned_frame" in llvm.TRICKS)
+    assert not realigns(without)
 
 
 def test_groups_of_four_and_of_eight_lanes_give_the_same_runs(monkeypatch):
@@ -311,14 +365,21 @@ def test_groups_of_four_and_of_eight_lanes_give_the_same_runs(monkeypatch):
     # elsewhere); each lane's arithmetic is the same in either, so the accumulators must be
     # the same bit for bit on whichever machine this runs. 37 scenarios fill neither size
     # of group; the first three diverge, are unstable, and chatter at the voltage limit.
-    from headingctl.sim import fastpath
-
     params, kp, kr = _hard_cases()
     runs = []
     for lanes in (4, 8):
-        monkeypatch.setattr(fastpath, "GROUP", lanes)
-        runs.append(_accumulators(monkeypatch, params, kp=kp, inner_gain=KA, yaw_rate_gain=kr,
-                                  duration=6.0, chunk_size=16))
+        monkeypatch.setattr(fast, "GROUP", lanes)
+        runs.append(
+            _accumulators(
+                monkeypatch,
+                params,
+                kp=kp,
+                inner_gain=KA,
+                yaw_rate_gain=kr,
+                duration=6.0,
+                chunk_size=16,
+            )
+        )
     (a4, r4), (a8, r8) = runs
     np.testing.assert_array_equal(a4, a8)
     assert r4.metrics["switches"].sum() > 37  # lanes were redone at their switches
@@ -334,14 +395,14 @@ def test_running_the_scenarios_plant_by_plant_changes_no_result(monkeypatch):
     speed = np.tile([4.0, 10.0, 20.0, 35.0], 10)
     kp = np.repeat(np.geomspace(0.1, 2.0, 10), 4)
     params = LoopParams.from_setup(PAPER, speed)
-    order = batch_module._by_plant(params)
+    order = fast._by_plant(params)
     assert order is not None
     assert np.count_nonzero(np.diff(speed[order])) == 3  # each plant's ten in a row
     # no two scenarios of the same plant: nothing to group, the given order is kept
     distinct = LoopParams.from_setup(PAPER, speed + 0.01 * np.arange(40))
-    assert batch_module._by_plant(distinct) is None
+    assert fast._by_plant(distinct) is None
     grouped = simulate_batch(params, kp=kp, inner_gain=KA, duration=3.0)
-    monkeypatch.setattr(batch_module, "_by_plant", lambda p: None)
+    monkeypatch.setattr(fast, "_by_plant", lambda p: None)
     given = simulate_batch(params, kp=kp, inner_gain=KA, duration=3.0)
     for k in METRIC_NAMES:
         np.testing.assert_array_equal(grouped.metrics[k], given.metrics[k], err_msg=k)
@@ -352,32 +413,50 @@ def test_reasons_are_the_single_runs_word_for_word():
     # unstable (growing), an actuator limit cycle, not settled within a short horizon, and
     # settled; the batch builds its texts a kind at a time, the single run one by one
     c0 = PAPER.bicycle().cornering_stiffness_front_axle
-    cases = [(35.0, 0.01, KA, 6.0), (20.0, 2.0, KA, 6.0), (4.0, 0.8, 200.0, 5.0),
-             (10.0, 0.05, KA, 1.0), (10.0, 0.5, KA, 6.0)]
+    cases = [
+        (35.0, 0.01, KA, 6.0),
+        (20.0, 2.0, KA, 6.0),
+        (4.0, 0.8, 200.0, 5.0),
+        (10.0, 0.05, KA, 1.0),
+        (10.0, 0.5, KA, 6.0),
+    ]
     texts = []
     for speed, kp, ka, duration in cases:
-        params = LoopParams.from_setup(PAPER, np.array([speed, speed]),
-                                       cornering_stiffness_front_axle=c0,
-                                       cornering_stiffness_rear_axle=c0)
+        params = LoopParams.from_setup(
+            PAPER,
+            np.array([speed, speed]),
+            cornering_stiffness_front_axle=c0,
+            cornering_stiffness_rear_axle=c0,
+        )
         b = simulate_batch(params, kp=kp, inner_gain=ka, duration=duration)
         setup = replace(PAPER, tires=Tires(method="given", front_axle=c0, rear_axle=c0))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            r = simulate(Scenario(setup=setup, speed=speed, duration=duration,
-                                  controller=CascadedP(kp=kp, inner_gain=ka)))
+            r = simulate(
+                Scenario(
+                    setup=setup,
+                    speed=speed,
+                    duration=duration,
+                    controller=CascadedP(kp=kp, inner_gain=ka),
+                )
+            )
         single = step_metrics(r).as_dict()["reason"]
         assert list(b.metrics["reason"]) == [single, single], (speed, kp)
         texts.append(single)
-    kinds = ("diverged: the heading error", "unstable: the heading error grows",
-             "actuator limit cycle", "not settled within the 1 s horizon", "")
+    kinds = (
+        "diverged: the heading error",
+        "unstable: the heading error grows",
+        "actuator limit cycle",
+        "not settled within the 1 s horizon",
+        "",
+    )
     for text, kind in zip(texts, kinds, strict=True):
         assert text.startswith(kind) and (kind or not text), (kind, text)
 
 
 def test_take_keeps_the_scenarios_read_only_and_refuses_a_2d_index():
     params = LoopParams.from_setup(PAPER, np.array([4.0, 10.0, 20.0]))
-    for index, want in ((slice(1, 3), [10.0, 20.0]), (np.array([2, 0]), [20.0, 4.0]),
-                        (1, [10.0])):
+    for index, want in ((slice(1, 3), [10.0, 20.0]), (np.array([2, 0]), [20.0, 4.0]), (1, [10.0])):
         sub = params.take(index)
         np.testing.assert_array_equal(sub.speed, want)
         assert all(not getattr(sub, f).flags.writeable for f in ("speed", "mass"))
@@ -393,10 +472,16 @@ def test_take_gives_every_field_as_fancy_indexing_would():
     # every field must equal numpy's indexing of it, and an index out of range still fails
     from dataclasses import fields
 
-    params = LoopParams.from_setup(PAPER, np.array([4.0, 10.0, 20.0, 25.0]),
-                                   mass=np.array([300.0, 310.0, 320.0, 330.0]))
-    for index in (np.array([3, 1, 0, 2]), np.array([True, False, True, True]),
-                  np.array([2, 2, 2, 2, 2, 2]), np.array([], dtype=int), np.array([-1, 0])):
+    params = LoopParams.from_setup(
+        PAPER, np.array([4.0, 10.0, 20.0, 25.0]), mass=np.array([300.0, 310.0, 320.0, 330.0])
+    )
+    for index in (
+        np.array([3, 1, 0, 2]),
+        np.array([True, False, True, True]),
+        np.array([2, 2, 2, 2, 2, 2]),
+        np.array([], dtype=int),
+        np.array([-1, 0]),
+    ):
         sub = params.take(index)
         for f in fields(params):
             got, want = getattr(sub, f.name), getattr(params, f.name)[index]

@@ -103,21 +103,22 @@ def test_ladder_is_exp_to_rounding_in_every_mode(paper, speed, which):
     # something for every state: in the balanced coordinates of scipy's own gebal. The
     # fast path carries its own copy (state size a literal, compiled with the batch
     # kernel's vectoriser settings), on the reduced loop: it must be as good.
+    import numba
     from scipy.linalg import expm, matrix_balance
 
     from headingctl.control.loop import LoopParams, assemble
-    from headingctl.sim.batch import _fast_kernel, simulate_batch
     from headingctl.sim.engine import LADDER_DEPTH
-    from headingctl.sim.kernels import ladder
+    from headingctl.sim.kernels import ladder, ladder_into, ladder_scratch
 
     params = LoopParams.from_setup(paper, np.array([speed]))
     loop = assemble(params, controller=CascadedP(kp=0.8, inner_gain=inner_gain_critical(
         paper.actuator), yaw_rate_gain=0.05), warn=False)
     if which == "fast path":
-        simulate_batch(params, kp=0.8, inner_gain=inner_gain_critical(paper.actuator),
-                       duration=0.01)  # compiled as the batch engine compiles it
         loop = loop.fold_reference(0.3)
-        ladder = _fast_kernel(loop)[0].ladder  # the very module that run used
+
+        @numba.njit
+        def ladder(M, h, J, out):  # the state size a constant, as the fast kernel has it
+            ladder_into(M, h, J, out, ladder_scratch(7), 7)
     h, J = 1e-3, LADDER_DEPTH
     for M in loop.mode_matrices()[0]:
         n = M.shape[0]
@@ -133,18 +134,28 @@ def test_ladder_is_exp_to_rounding_in_every_mode(paper, speed, which):
 
 
 def test_fast_path_channels_and_products_are_the_engines():
-    # The fast path's own matrix-vector product and mode code (sizes literal, written out)
-    # must be the engine's to rounding: their sums are balanced trees, and compiled into the
-    # batch kernel their products may be fused into FMAs, so each sum is within
-    # 2 n u sum|a_i x_i| of the engine's (both within n u of the exact one); the codes
+    # The fast path's matrix-vector product and mode code (compiled for constant sizes, x
+    # held in registers) must be the engine's to rounding: their sums are balanced trees,
+    # and compiled into the batch kernel their products may be fused into FMAs, so each sum
+    # is within 2 n u sum|a_i x_i| of the engine's (both within n u of the exact one); the codes
     # must be the same, as no channel drawn here is that close to its limit. A wrong index
     # or a missing term fails this.
+    import numba
+
     from headingctl.sim import kernels
-    from headingctl.sim.fastpath import kernel_for
 
     n, K = 7, 2
-    mod = kernel_for(n - 1, K, {"heading": 2, "motor_angle": 5, "motor_speed": 4,
-                                "motor_current": 3})
+
+    @numba.njit
+    def engine(L, z, W, Cq, lim, y, q):  # sizes read off the arrays, as the engine has them
+        kernels._matvec_at(L, 0, 1, z, y, z.shape[0])
+        return kernels.mode_code(z, W, Cq, lim, q, z.shape[0], W.shape[0])
+
+    @numba.njit
+    def constant(L, z, W, Cq, lim, y, q):  # sizes constants, as the fast kernel has them
+        kernels._matvec_at(L, 0, 1, z, y, 7)
+        return kernels.mode_code(z, W, Cq, lim, q, 7, 2)
+
     u = np.finfo(float).eps / 2
     rng = np.random.default_rng(7)
     for trial in range(200):
@@ -157,14 +168,13 @@ def test_fast_path_channels_and_products_are_the_engines():
         lim = np.abs(rng.standard_normal(K)) * 10.0 ** rng.integers(-2, 3, K)
         y1, y2 = np.empty(n), np.empty(n)
         L = np.stack([np.zeros((n, n)), A])[None]  # the product reads L[0, 1] in place
-        kernels._matvec_at(L, 0, 1, z, y1)
-        mod._matvec_at(L, 0, 1, z, y2)
+        q1, q2 = np.empty(K), np.empty(K)
+        codes = engine(L, z, W, Cq, lim, y1, q1), constant(L, z, W, Cq, lim, y2, q2)
         bound = 2 * n * u * (np.abs(A) @ np.abs(z))
         assert np.array_equal(np.isnan(y1), np.isnan(y2))
         ok = ~np.isnan(y1)
         assert np.all(np.abs(y1 - y2)[ok] <= bound[ok])
-        q1, q2 = np.empty(K), np.empty(K)
-        assert kernels.mode_code(z, W, Cq, lim, q1) == mod.mode_code(z, W, Cq, lim, q2)
+        assert codes[0] == codes[1]
         qb = 2 * (n + K) * u * (np.abs(W) @ np.abs(z) + np.abs(Cq) @ np.abs(q1))
         assert np.array_equal(np.isnan(q1), np.isnan(q2))
         ok = ~np.isnan(q1)

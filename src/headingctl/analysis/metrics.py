@@ -17,6 +17,10 @@ Conventions
 Crossing instants are interpolated linearly between samples (as MATLAB
 does); python-control's ``step_info`` takes the sample at or after the
 crossing, so the two agree to one step.
+
+Every figure is defined once, in :mod:`headingctl.sim.accumulators`: this module
+computes a run's accumulators from its signals (:func:`~headingctl.sim.accumulators.evaluate`)
+and finalises them as the batch engine does (:func:`~headingctl.sim.accumulators.finalise`).
 """
 
 from __future__ import annotations
@@ -28,27 +32,20 @@ from typing import Literal
 import numpy as np
 
 from ..errors import ParameterError
+from ..sim.accumulators import (
+    NOT_SETTLED_TEXT,
+    evaluate,
+    finalise,
+    step_figures,
+)
 from ..sim.engine import SimulationResult
 
 __all__ = ["StepCharacteristics", "StepMetrics", "step_characteristics", "step_metrics"]
 
 Convention = Literal["target", "matlab"]
 
-#: A heading beyond this many step sizes counts as divergence.
-DIVERGENCE_FACTOR = 10.0
-
-# The reason texts, for one run here and for many at once in the batch engine's
-# finalisation (headingctl.sim.batch), which formats the same templates.
-NONFINITE_TEXT = "diverged: a signal became non-finite"
-DIVERGED_TEXT = (f"diverged: the heading error exceeded {DIVERGENCE_FACTOR:g} × the "
-                 "reference's size")
-GROWING_TEXT = ("unstable: the heading error grows over the last third of the run "
-                "({:.3g} → {:.3g} of the step)")  # mid, last (of the step)
-NOT_SETTLED_TEXT = ("not settled within the {:g} s horizon: final error {:.3g} % of the step "
-                    "(band {:g} %)")  # horizon [s], final error [%], band [%]
-OSCILLATION_PREFIX = "sustained oscillation (limit cycle): "
-LIMIT_CYCLE_TEXT = ("actuator limit cycle: the motor voltage keeps switching between its "
-                    "limits (at a limit {:.0%} of the last third of the run)")  # share
+# the accumulators of the fraction x alone (rise, settling, overshoot)
+_STEP_ACCUMULATORS = ("rise_lo", "rise_hi", "peak_x", "last_out", "x_out", "x_next")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -80,16 +77,23 @@ class StepCharacteristics:
     reason: str
 
 
-def _first_crossing(t: np.ndarray, x: np.ndarray, level: float) -> float | None:
-    """First instant x rises through ``level`` (x increasing in the step's direction)."""
-    idx = np.flatnonzero(x >= level)
-    if idx.size == 0:
-        return None
-    k = int(idx[0])
-    if k == 0:
-        return float(t[0])
-    x0, x1 = x[k - 1], x[k]
-    return float(t[k - 1] + (level - x0) / (x1 - x0) * (t[k] - t[k - 1]))
+def _number(x: float) -> float | None:
+    """A figure as a float, or None where it does not apply (NaN)."""
+    return None if math.isnan(x) else float(x)
+
+
+def _normalised(
+    y: np.ndarray, *, final_value: float, initial_value: float, scale: float | None
+) -> tuple[np.ndarray, float, bool]:
+    """(x, x_f, is_step): y as a fraction of the step's size, in its direction."""
+    step = final_value - initial_value
+    size = abs(step) if scale is None else scale
+    if not (math.isfinite(step) and math.isfinite(size)) or size <= 0:
+        raise ParameterError("step size", size, "finite and non-zero")
+    is_step = abs(step) > 1e-9 * size
+    sign = 1.0 if step >= 0 else -1.0
+    x = sign * (np.asarray(y, dtype=float) - initial_value) / size  # a step: 0 → |step|/size
+    return x, sign * step / size, is_step
 
 
 def step_characteristics(
@@ -128,38 +132,36 @@ def step_characteristics(
     """
     if not 0 < band < 1:
         raise ParameterError("band", band, "a fraction in (0, 1)")
-    step = final_value - initial_value
-    size = abs(step) if scale is None else scale
-    if not (math.isfinite(step) and math.isfinite(size)) or size <= 0:
-        raise ParameterError("step size", size, "finite and non-zero")
-    is_step = abs(step) > 1e-9 * size
-    sign = 1.0 if step >= 0 else -1.0
+    t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
-    x = sign * (y - initial_value) / size  # a step: 0 → |step|/size (1 by default)
-    xf = sign * step / size
-    rise: float | None = None
-    if is_step:
-        lo, hi = rise_limits
-        t_lo, t_hi = _first_crossing(t, x, lo * xf), _first_crossing(t, x, hi * xf)
-        rise = None if t_lo is None or t_hi is None else t_hi - t_lo
+    x, xf, is_step = _normalised(
+        y, final_value=final_value, initial_value=initial_value, scale=scale
+    )
+    acc = evaluate(
+        {"fraction": x, "outside_band": np.abs(x - xf) > band},
+        time=t,
+        xf=xf,
+        is_step=is_step,
+        names=_STEP_ACCUMULATORS,
+        levels={"low": rise_limits[0], "high": rise_limits[1]},
+    )
+    rise, settling, overshoot = step_figures(
+        {k: np.array([v]) for k, v in acc.items()}, h=0.0, xf=xf, band=band, is_step=is_step, time=t
+    )
     k_peak = int(np.argmax(x)) if is_step else int(np.argmax(np.abs(x - xf)))
-    overshoot = max(0.0, float(x[k_peak] - xf)) * 100.0 if is_step else None
-    outside = np.flatnonzero(np.abs(x - xf) > band)
-    if outside.size == 0:
-        settling: float | None = float(t[0])
-        settled, reason = True, ""
-    elif outside[-1] == x.size - 1:
-        settling, settled = None, False
-        reason = NOT_SETTLED_TEXT.format(t[-1] - t[0], abs(x[-1] - xf) * 100, band * 100)
-    else:
-        k = int(outside[-1])
-        e0, e1 = abs(x[k] - xf) - band, abs(x[k + 1] - xf) - band  # e0 > 0 ≥ e1
-        settling = float(t[k] + e0 / (e0 - e1) * (t[k + 1] - t[k]))
-        settled, reason = True, ""
+    settled = acc["last_out"] != x.size - 1
+    reason = (
+        "" if settled else NOT_SETTLED_TEXT.format(t[-1] - t[0], abs(x[-1] - xf) * 100, band * 100)
+    )
     return StepCharacteristics(
-        rise_time=rise, settling_time=settling, overshoot_percent=overshoot,
-        peak=float(y[k_peak]), peak_time=float(t[k_peak]), final_value=float(final_value),
-        settled=settled, reason=reason,
+        rise_time=_number(rise[0]),
+        settling_time=_number(settling[0]) if settled else None,
+        overshoot_percent=_number(overshoot[0]),
+        peak=float(y[k_peak]),
+        peak_time=float(t[k_peak]),
+        final_value=float(final_value),
+        settled=bool(settled),
+        reason=reason,
     )
 
 
@@ -217,44 +219,9 @@ class StepMetrics:
         return asdict(self)
 
 
-#: Growth of the largest heading error from the middle to the last third of a run
-#: (reference constant meanwhile) that counts as instability rather than a limit cycle.
-GROWTH_FACTOR = 1.5
-
-
-def _stability(ref: np.ndarray, e: np.ndarray, scale: float, band: float,
-               signals: list[np.ndarray]) -> tuple[bool, str]:
-    """Judge divergence from the signals alone."""
-    for s in signals:
-        if not np.all(np.isfinite(s)):
-            return False, NONFINITE_TEXT
-    if np.max(np.abs(e)) > DIVERGENCE_FACTOR * scale:
-        return False, DIVERGED_TEXT
-    n = e.size
-    if n >= 30 and np.ptp(ref[n // 3 :]) == 0:
-        mid = np.max(np.abs(e[n // 3 : 2 * n // 3]))
-        last = np.max(np.abs(e[2 * n // 3 :]))
-        if last > GROWTH_FACTOR * mid and last > band * scale:
-            return False, GROWING_TEXT.format(mid / scale, last / scale)
-    return True, ""
-
-
-def _actuator_limit_cycle(result: SimulationResult) -> str:
-    """A reason if the motor voltage keeps switching between its limits at the end of the run."""
-    if result.motor_voltage is None or result.voltage_limited is None:
-        return ""
-    n = result.time.size
-    tail = slice(2 * n // 3, None)
-    limited = result.voltage_limited[tail]
-    v = result.motor_voltage[tail]
-    flips = np.count_nonzero(np.diff(np.sign(v[limited])) != 0) if limited.any() else 0
-    if limited.mean() > 0.5 and flips >= 4:
-        return LIMIT_CYCLE_TEXT.format(limited.mean())
-    return ""
-
-
-def step_metrics(result: SimulationResult, *, band: float = 0.02,
-                 convention: Convention = "target") -> StepMetrics:
+def step_metrics(
+    result: SimulationResult, *, band: float = 0.02, convention: Convention = "target"
+) -> StepMetrics:
     """Step metrics of a heading response.
 
     Parameters
@@ -272,52 +239,85 @@ def step_metrics(result: SimulationResult, *, band: float = 0.02,
     """
     if convention not in ("target", "matlab"):
         raise ParameterError("convention", convention, 'one of "target", "matlab"')
+    if not 0 < band < 1:
+        raise ParameterError("band", band, "a fraction in (0, 1)")
     t, y, ref = result.time, result.heading, result.reference
     y0 = float(y[0])
-    target = float(ref[-1])
     scale = float(np.max(np.abs(ref - y0)))  # > 0: a reference is never all zero
-    e = ref - y
-    signals = [y, result.steering_angle, result.steering_rate]
-    stable, why = _stability(ref, e, scale, band, signals)
-    if not stable:
-        return StepMetrics(
-            rise_time=None, settling_time=None, overshoot_percent=None,
-            steady_state_error=None, peak_steering_angle=None, peak_steering_rate=None,
-            peak_voltage=None, voltage_saturated_fraction=None,
-            steering_saturated_fraction=None, peak_current=None,
-            peak_lateral_acceleration=None, iae=None, stable=False, settled=False,
-            reason=why, convention=convention, band=band)
-    yf = target if convention == "target" else float(y[-1])
-    c = step_characteristics(t, y, final_value=yf, initial_value=y0, band=band,
-                             scale=scale if convention == "target" else None)
-    reason = c.reason
-    settled = c.settled
-    if not settled and _oscillating(e, scale, band):
-        reason = OSCILLATION_PREFIX + reason
-    chatter = _actuator_limit_cycle(result)
-    if chatter:
-        settled, reason = False, chatter + ("; " + reason if reason else "")
     motor = result.motor_voltage is not None
+    signals = {
+        "error": ref - y,
+        "heading": y,
+        "steering_angle": result.steering_angle,
+        "steering_rate": result.steering_rate,
+        "lateral_acceleration": result.lateral_acceleration,
+        "steering_limited": result.steering_limited,
+    }
+    if motor:
+        signals.update(
+            motor_voltage=result.motor_voltage,
+            motor_current=result.motor_current,
+            voltage_limited=result.voltage_limited,
+        )
+
+    def accumulators(final_value: float, size: float | None) -> tuple[dict, float, float, bool]:
+        x, xf, is_step = _normalised(y, final_value=final_value, initial_value=y0, scale=size)
+        # a diverging run's signals overflow; its figures are not reported
+        with np.errstate(invalid="ignore", over="ignore"):
+            acc = evaluate(
+                {**signals, "fraction": x, "outside_band": np.abs(x - xf) > band},
+                time=t,
+                xf=xf,
+                is_step=is_step,
+                switches=result.switches,
+            )
+        return acc, xf, abs(float(x[-1]) - xf), is_step
+
+    acc, xf, final, is_step = accumulators(float(ref[-1]), scale)
+
+    def figures() -> dict[str, np.ndarray]:
+        n = t.size
+        return finalise(
+            {k: np.array([v]) for k, v in acc.items()},
+            npts=n,
+            h=result.step,
+            scale=scale,
+            band=band,
+            xf=xf,
+            is_step=is_step,
+            ref_flat=bool(np.ptp(ref[n // 3 :]) == 0),
+            motor=motor,
+            jumps=result.steering_jumps,
+            time=t,
+            final_fraction=np.array([final]),
+        )
+
+    m = figures()
+    if convention == "matlab" and m["stable"][0]:
+        # the step's figures around the last sample (the rest is the same in both)
+        acc, xf, final, is_step = accumulators(float(y[-1]), None)
+        m = figures()
     return StepMetrics(
-        rise_time=c.rise_time,
-        settling_time=c.settling_time if settled else None,
-        overshoot_percent=c.overshoot_percent,
-        steady_state_error=float(e[-1]) if settled else None,
-        peak_steering_angle=float(np.max(np.abs(result.steering_angle))),
-        peak_steering_rate=None if result.steering_jumps
-        else float(np.max(np.abs(result.steering_rate))),
-        peak_voltage=float(np.max(np.abs(result.motor_voltage))) if motor else None,
-        voltage_saturated_fraction=float(np.mean(result.voltage_limited)) if motor else None,
-        steering_saturated_fraction=float(np.mean(result.steering_limited)),
-        peak_current=float(np.max(np.abs(result.motor_current))) if motor else None,
-        peak_lateral_acceleration=float(np.max(np.abs(result.lateral_acceleration))),
-        iae=float(np.trapezoid(np.abs(e), t)),
-        stable=True, settled=settled, reason=reason, convention=convention, band=band,
+        **{
+            k: _number(m[k][0])
+            for k in (
+                "rise_time",
+                "settling_time",
+                "overshoot_percent",
+                "steady_state_error",
+                "peak_steering_angle",
+                "peak_steering_rate",
+                "peak_voltage",
+                "voltage_saturated_fraction",
+                "steering_saturated_fraction",
+                "peak_current",
+                "peak_lateral_acceleration",
+                "iae",
+            )
+        },
+        stable=bool(m["stable"][0]),
+        settled=bool(m["settled"][0]),
+        reason=str(m["reason"][0]),
+        convention=convention,
+        band=band,
     )
-
-
-def _oscillating(e: np.ndarray, step: float, band: float) -> bool:
-    """The error keeps changing sign with an amplitude above the band over the last third."""
-    tail = e[2 * e.size // 3 :]
-    crossings = np.count_nonzero(np.diff(np.sign(tail)) != 0)
-    return crossings >= 4 and np.max(np.abs(tail)) > band * abs(step)

@@ -37,101 +37,43 @@ in the ninth digit.
 
 from __future__ import annotations
 
+import hashlib
+import inspect
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, NamedTuple
+
 import numba as nb
 import numpy as np
-from llvmlite import ir as _llvm_ir
-from llvmlite.ir import instructions as _llvm_ins
-from numba.core import types as _nbt
-from numba.extending import intrinsic
+from numba.extending import overload
 
-__all__ = ["ACC", "NACC", "batch_run", "init_acc", "ladder", "mode_code", "run_continuous",
-           "run_digital", "select", "update_metrics", "wide_vectors"]
+from .accumulators import (
+    ACCUMULATORS,
+    INDEX,
+    MOTOR_SIGNALS,
+    RISE_LEVELS,
+    SIGNALS,
+    initial_row,
+)
 
-
-class _Freeze(_llvm_ins.Instruction):
-    """LLVM's ``freeze``, which llvmlite's IR builder does not offer."""
-
-    def descr(self, buf):  # type: ignore[no-untyped-def]  # pragma: no cover - codegen
-        (v,) = self.operands
-        buf.append(f"freeze {v.type} {v.get_reference()}\n")
-
-
-@intrinsic
-def select(typingctx, cond, a, b):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """``a if cond else b`` for float64 as one LLVM ``select`` (no branch).
-
-    numba lowers a conditional expression to a branch; a select keeps the generated
-    fast path free of control flow, which lets LLVM pack lanes into SIMD registers.
-    Both arms are evaluated.
-
-    The result is frozen (``freeze`` is the identity on any defined value, which all
-    of ours are). Without it, LLVM's code generator turns "store (select c, x,
-    (load p)), p" — every accumulator update of the lane loop — into a masked
-    store, which AMD's Zen cores execute as dozens of micro-operations: the fast
-    path ran 1.7 times slower on a Zen 3 core. The freeze hides the load from that
-    fold and costs no instruction.
-    """
-    sig = _nbt.float64(_nbt.boolean, _nbt.float64, _nbt.float64)
-
-    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
-        c, x, y = args
-        s = builder.select(c, x, y)
-        fr = _Freeze(builder.block, s.type, "freeze", [s])
-        builder._insert(fr)
-        return fr
-
-    return sig, codegen
-
-
-@intrinsic
-def wide_vectors(typingctx):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Let LLVM use 512-bit vectors in the calling function (emits no code).
-
-    On AVX-512 machines LLVM prefers 256-bit vectors by default (the wider ones
-    once cost clock speed); for the batch fast path's lane loops the 512-bit
-    registers hold twice the lanes. The attributes are those clang sets for
-    ``-mprefer-vector-width=512`` and apply to this one function only; on a
-    machine without AVX-512 they change nothing.
-    """
-    sig = _nbt.none()
-
-    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
-        attrs = builder.function.attributes
-        # llvmlite's attribute set only accepts its known keywords; string attributes
-        # are written verbatim into the function definition
-        set.add(attrs, '"prefer-vector-width"="512"')
-        set.add(attrs, '"min-legal-vector-width"="512"')
-        return context.get_dummy_value()
-
-    return sig, codegen
-
-
-@intrinsic
-def aligned_frame(typingctx):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Align the calling function's stack frame to 64 bytes (one cache line).
-
-    The caller's stack pointer is only 16-byte aligned, and where it falls within a
-    cache line depends on the chain of calls above: one more Python frame moves it.
-    The fast path's lane loops spill 4-lane vectors (32 bytes; 64 with AVX-512) to
-    the frame, and their speed depended on that position. From the batch engine's
-    worker threads the kernel ran 19 % slower than from the same threads through one
-    more Python call (37.0 against 30.8-31.4 µs per scenario on a Zen 3 core); a
-    spill slot straddling two cache lines is the likely cause. A 64-byte-aligned slot
-    makes LLVM realign the frame on entry, so every spill slot sits at the same place
-    in its line whoever calls (31.5-31.7 µs on every path measured). The slot's
-    address goes to an empty inline ``asm``, which keeps it from being optimised away;
-    no instruction is added to the loops.
-    """
-    sig = _nbt.none()
-
-    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
-        slot = builder.alloca(_llvm_ir.IntType(8))
-        slot.align = 64
-        builder.asm(_llvm_ir.FunctionType(_llvm_ir.VoidType(), [slot.type]), "", "r", [slot],
-                    side_effect=True)
-        return context.get_dummy_value()
-
-    return sig, codegen
+__all__ = [
+    "ACC",
+    "NACC",
+    "BatchArrays",
+    "BatchConfig",
+    "MetricRun",
+    "ModeLadders",
+    "batch_run",
+    "ladder",
+    "ladder_into",
+    "ladder_scratch",
+    "ladder_slot",
+    "metric_run",
+    "mode_code",
+    "run_continuous",
+    "run_digital",
+    "specialised",
+]
 
 
 _TAYLOR_TERMS = 7
@@ -146,13 +88,115 @@ _NO_RC = dict(cache=True, nogil=True, _nrt=False)
 _NO_RC_FMA = dict(_NO_RC, fastmath={"contract"})
 
 
-@nb.njit(**_NO_RC)
-def mode_code(z, W, Cq, lim, q):  # pragma: no cover - compiled
-    """Evaluate the channels at z into q; return the mode code Σ s_k 3^k.
+def specialised(
+    unrolled: Callable[..., Any] | None = None, sizes: tuple[str, ...] = (), **options: Any
+) -> Callable[[Any], Any]:
+    """Compile a helper of the kernels once for each set of constants it is called with.
 
-    s_k = 0: at the lower limit, 1: linear, 2: at the upper limit.
+    The helper stays a Python function; compiled code that calls it gets a version
+    compiled for the types of its arguments and, where an argument is a constant of the
+    caller (the state size of the fast path's family, a workspace row), for its value:
+    loops over it unroll and offsets fold, as if written out for it. The general engine
+    passes sizes read from its arrays, and gets one version for all.
+
+    ``unrolled``, ``sizes``: where the arguments named in ``sizes`` are all constants,
+    ``unrolled(*their values)`` gives the implementation instead (one that keeps values in
+    registers, which a loop over an array cannot); it must compute the same figures, to
+    rounding. ``options``: numba's compiler options (not ``cache``: a helper is compiled
+    into, and cached with, its callers; ``inline="always"`` inlines it into them).
     """
-    K, n = W.shape
+    options.pop("cache", None)
+    inline = options.pop("inline", "never")
+
+    def wrap(fn: Any) -> Any:
+        params = list(inspect.signature(fn).parameters)
+        at = [params.index(name) for name in sizes]
+
+        def typer(*args: Any, **kwargs: Any) -> Any:
+            if unrolled is not None and all(
+                isinstance(args[i], nb.types.IntegerLiteral) for i in at
+            ):
+                return unrolled(*(args[i].literal_value for i in at))
+            return fn
+
+        overload(fn, jit_options=options, prefer_literal=True, strict=False, inline=inline)(typer)
+        return fn
+
+    return wrap
+
+
+def _left(count: int) -> int:
+    """The left part of a balanced sum of ``count`` terms: the largest power of two below
+    it (so terms pair, then pairs pair, as written out level by level)."""
+    half = 1
+    while 2 * half < count:
+        half *= 2
+    return half
+
+
+def _tuple_of(x, lo, hi):  # pragma: no cover - resolved by numba
+    """(x[lo], …, x[hi − 1]) as a tuple (lo, hi constants): values held in registers."""
+    raise NotImplementedError("compiled only")
+
+
+@overload(_tuple_of, prefer_literal=True, jit_options=dict(_nrt=False))
+def _ol_tuple_of(x, lo, hi):  # type: ignore[no-untyped-def]
+    LO, HI = lo.literal_value, hi.literal_value
+    if HI - LO == 1:
+        return lambda x, lo, hi: (x[LO],)
+    MID = LO + _left(HI - LO)
+    return lambda x, lo, hi: _tuple_of(x, LO, MID) + _tuple_of(x, MID, HI)
+
+
+def _dot_tree(row, xs, lo, hi):  # pragma: no cover - resolved by numba
+    """Σ_{c in [lo, hi)} row[c] xs[c] as a balanced tree (lo, hi constants)."""
+    raise NotImplementedError("compiled only")
+
+
+@overload(_dot_tree, prefer_literal=True, jit_options=dict(_nrt=False))
+def _ol_dot_tree(row, xs, lo, hi):  # type: ignore[no-untyped-def]
+    LO, HI = lo.literal_value, hi.literal_value
+    if HI - LO == 1:
+        return lambda row, xs, lo, hi: row[LO] * xs[LO]
+    MID = LO + _left(HI - LO)
+    return lambda row, xs, lo, hi: _dot_tree(row, xs, LO, MID) + _dot_tree(row, xs, MID, HI)
+
+
+def _mode_code_unrolled(n: int, K: int) -> Callable[..., int]:
+    """:func:`mode_code` for constant sizes: z in registers, each channel's sum a balanced
+    tree (the bisection of a switching instant evaluates it at every level: its chain of
+    dependent operations is log2(n) long instead of n)."""
+    N, KK = n, K
+
+    def impl(z, W, Cq, lim, q, n, K):  # pragma: no cover - compiled
+        zs = _tuple_of(z, 0, N)
+        code = 0
+        p3 = 1
+        for k in range(KK):
+            p = _dot_tree(W[k], zs, 0, N)
+            for j in range(k):
+                p += Cq[k, j] * q[j]
+            if p > lim[k]:
+                q[k] = lim[k]
+                code += 2 * p3
+            elif p < -lim[k]:
+                q[k] = -lim[k]
+            else:
+                q[k] = p
+                code += p3
+            p3 *= 3
+        return code
+
+    return impl
+
+
+@specialised(_mode_code_unrolled, ("n", "K"), **_NO_RC)
+def mode_code(z, W, Cq, lim, q, n, K):  # pragma: no cover - compiled
+    """Evaluate the K channels at z (n states) into q; return the mode code Σ s_k 3^k.
+
+    s_k = 0: at the lower limit, 1: linear, 2: at the upper limit. For constant sizes
+    each sum is a balanced tree (:func:`_mode_code_unrolled`).
+    """
     code = 0
     p3 = 1
     for k in range(K):
@@ -173,9 +217,9 @@ def mode_code(z, W, Cq, lim, q):  # pragma: no cover - compiled
     return code
 
 
-@nb.njit(**_NO_RC)
-def _balance(Y, d):  # pragma: no cover - compiled
-    """Balance Y in place: Y <- D^-1 Y D with D = diag(d), d powers of two.
+@specialised(**_NO_RC)
+def _balance(Y, d, n):  # pragma: no cover - compiled
+    """Balance the n x n matrix Y in place: Y <- D^-1 Y D with D = diag(d), d powers of two.
 
     Parlett-Reinsch (as LAPACK's gebal without permutation): each row and
     column pair is scaled by 2^k until their off-diagonal 1-norms are within a
@@ -186,7 +230,6 @@ def _balance(Y, d):  # pragma: no cover - compiled
     make the scaling exact. Written here because the ladder is built inside
     compiled code, where LAPACK's gebal is not reachable.
     """
-    n = Y.shape[0]
     for i in range(n):
         d[i] = 1.0
     done = False
@@ -217,9 +260,47 @@ def _balance(Y, d):  # pragma: no cover - compiled
                     Y[k, i] *= f
 
 
-@nb.njit(**_NO_RC_FMA)
+def _row_sums(A, B, o, n, lo, hi):  # pragma: no cover - resolved by numba
+    """(Σ_m A[o + m] B[m n + c] for c in [lo, hi)) as a tuple (n, lo, hi constants)."""
+    raise NotImplementedError("compiled only")
+
+
+@overload(_row_sums, prefer_literal=True, jit_options=dict(_nrt=False, fastmath={"contract"}))
+def _ol_row_sums(A, B, o, n, lo, hi):  # type: ignore[no-untyped-def]
+    N, LO, HI = n.literal_value, lo.literal_value, hi.literal_value
+    if HI - LO == 1:
+
+        def one(A, B, o, n, lo, hi):  # pragma: no cover - compiled
+            s = 0.0 + A[o] * B[LO]
+            for m in range(1, N):
+                s += A[o + m] * B[m * N + LO]
+            return (s,)
+
+        return one
+    MID = LO + _left(HI - LO)
+    return lambda A, B, o, n, lo, hi: (
+        _row_sums(A, B, o, N, LO, MID) + _row_sums(A, B, o, N, MID, HI)
+    )
+
+
+def _matmul_unrolled(n: int) -> Callable[..., None]:
+    """:func:`_matmul_into` for a constant n: a row's n sums held in registers, so that the
+    additions of different entries overlap (each entry is still 0.0 + A[r,0] B[0,c] + …
+    in the same order)."""
+    N = n
+
+    def impl(C, A, B, n):  # pragma: no cover - compiled
+        for r in range(N):
+            row = _row_sums(A, B, r * N, N, 0, N)
+            for c in range(N):
+                C[r * N + c] = row[c]
+
+    return impl
+
+
+@specialised(_matmul_unrolled, ("n",), **_NO_RC_FMA)
 def _matmul_into(C, A, B, n):  # pragma: no cover - compiled
-    """C = A B for flat n x n rows (C must not be A or B)."""
+    """C = A B for flat n x n rows (C must not be A or B; see :func:`_matmul_unrolled`)."""
     # each entry summed in a register: C may alias A or B as far as LLVM knows, so an
     # update in place would go through memory on every product
     for r in range(n):
@@ -239,25 +320,24 @@ def ladder_scratch(n):  # pragma: no cover - compiled
 @nb.njit(cache=True, nogil=True)
 def ladder(M, h, J, out):  # pragma: no cover - compiled
     """Fill out[j] = exp(M h 2^-j) for j = 0..J (see :func:`ladder_into`)."""
-    ladder_into(M, h, J, out, ladder_scratch(M.shape[0]))
+    ladder_into(M, h, J, out, ladder_scratch(M.shape[0]), M.shape[0])
 
 
-@nb.njit(**_NO_RC)
-def ladder_into(M, h, J, out, scr):  # pragma: no cover - compiled
-    """Fill out[j] = exp(M h 2^-j) for j = 0..J (scaling and squaring, Taylor series).
+@specialised(**_NO_RC)
+def ladder_into(M, h, J, out, scr, n):  # pragma: no cover - compiled
+    """Fill out[j] = exp(M h 2^-j) for j = 0..J, M n x n (scaling and squaring, Taylor series).
 
     The series and the squarings are those of the balanced matrix D^-1 M h D (see
     :func:`_balance`), scaled back by D (.) D^-1, which is exact. ``scr``: work space
     (:func:`ladder_scratch`), so that a ladder allocates nothing.
     """
-    n = M.shape[0]
     nn = n * n
     Y = scr[:nn].reshape((n, n))
     for r in range(n):
         for c in range(n):
             Y[r, c] = M[r, c] * h
-    d = scr[nn:nn + n]
-    _balance(Y, d)
+    d = scr[nn : nn + n]
+    _balance(Y, d, n)
     norm = 0.0
     for c in range(n):
         s = 0.0
@@ -270,7 +350,7 @@ def ladder_into(M, h, J, out, scr):  # pragma: no cover - compiled
     # powers P[k] = Y^k / k!, written out (no temporaries: this runs once per visited mode),
     # on flat rows
     T = _TAYLOR_TERMS
-    P = scr[nn + n:nn + n + (T + 1) * nn].reshape((T + 1, nn))
+    P = scr[nn + n : nn + n + (T + 1) * nn].reshape((T + 1, nn))
     P[0, :] = 0.0  # P[1:] are written whole below
     Yf = Y.reshape(nn)
     of = out.reshape((J + 1, nn))
@@ -286,7 +366,7 @@ def ladder_into(M, h, J, out, scr):  # pragma: no cover - compiled
     # d_r / d_c, a power of two, so it is exact and commutes with every rounding of the
     # sums and squarings below; scaling the T powers gives the same bits as scaling the
     # J + 1 levels
-    F = scr[nn + n + (T + 1) * nn:]
+    F = scr[nn + n + (T + 1) * nn :]
     for r in range(n):
         for c in range(n):
             F[r * n + c] = d[r] / d[c]
@@ -317,10 +397,41 @@ def ladder_into(M, h, J, out, scr):  # pragma: no cover - compiled
         _matmul_into(of[j], of[j + 1], of[j + 1], n)
 
 
-@nb.njit(**_NO_RC)
-def _matvec_at(L, i, j, x, y):  # pragma: no cover - compiled
-    """y = L[i, j] x, read in place (a view of L would cost its reference counting)."""
-    n = x.shape[0]
+def _matvec_rows(L, i, j, xs, lo, hi):  # pragma: no cover - resolved by numba
+    """(L[i, j, r] · xs for r in [lo, hi)) as a tuple of balanced sums (lo, hi constants)."""
+    raise NotImplementedError("compiled only")
+
+
+@overload(_matvec_rows, prefer_literal=True, jit_options=dict(_nrt=False))
+def _ol_matvec_rows(L, i, j, xs, lo, hi):  # type: ignore[no-untyped-def]
+    LO, HI, N = lo.literal_value, hi.literal_value, xs.count
+    if HI - LO == 1:
+        return lambda L, i, j, xs, lo, hi: (_dot_tree(L[i, j, LO], xs, 0, N),)
+    MID = LO + _left(HI - LO)
+    return lambda L, i, j, xs, lo, hi: (
+        _matvec_rows(L, i, j, xs, LO, MID) + _matvec_rows(L, i, j, xs, MID, HI)
+    )
+
+
+def _matvec_unrolled(n: int) -> Callable[..., None]:
+    """:func:`_matvec_at` for a constant n: x read once into registers (as far as LLVM
+    knows y may alias x, so a loop reloads x after every store to y) and each row a
+    balanced tree (the bisection is a chain of these products, one per level). Both sums
+    are within n u Σ|a_i x_i| of the exact one."""
+    N = n
+
+    def impl(L, i, j, x, y, n):  # pragma: no cover - compiled
+        rows = _matvec_rows(L, i, j, _tuple_of(x, 0, N), 0, N)
+        for r in range(N):
+            y[r] = rows[r]
+
+    return impl
+
+
+@specialised(_matvec_unrolled, ("n",), **_NO_RC)
+def _matvec_at(L, i, j, x, y, n):  # pragma: no cover - compiled
+    """y = L[i, j] x for n states, read in place (a view of L would cost its reference
+    counting; see :func:`_matvec_unrolled`)."""
     for r in range(n):
         s = 0.0
         for c in range(n):
@@ -336,56 +447,91 @@ def _set_reference(z, r_grid, k, h, i_ref, i_rate):  # pragma: no cover - compil
         z[i_rate] = (r_grid[k + 1] - r_grid[k]) / h
 
 
-@nb.njit(**_NO_RC)
-def _copy(z, y):  # pragma: no cover - compiled
-    """z[:] = y, without the slice (a view, and its reference counting)."""
-    for i in range(z.shape[0]):
+@specialised(**_NO_RC)
+def _copy(z, y, n):  # pragma: no cover - compiled
+    """z[:n] = y[:n], without the slice (a view, and its reference counting)."""
+    for i in range(n):
         z[i] = y[i]
 
 
-@nb.njit(**_NO_RC)
-def _advance(z, code, Mall, lad, ready, W, Cq, lim, h, J, max_events, y, qt,
-             scr):  # pragma: no cover - compiled
-    """Carry z (in mode ``code``) across one step of h in place; return (mode, switches).
+class ModeLadders(NamedTuple):
+    """The ladders of one scenario's modes, built when a mode is first visited.
+
+    ``Mall`` (3^K, n, n): the mode matrices; ``lad`` (3^K, J + 1, n, n): their ladders;
+    ``ready`` (3^K,): which are built; ``scr``: the work space of :func:`ladder_into`.
+    """
+
+    Mall: np.ndarray
+    lad: np.ndarray
+    ready: np.ndarray
+    scr: np.ndarray
+
+
+def ladder_slot(pool, code, h, J, n):  # pragma: no cover - resolved by numba
+    """The entry of ``pool.lad`` that holds the ladder of mode ``code``, built if needed.
+
+    Compiled for the type of ``pool``: :class:`ModeLadders` here; the fast path's pool of
+    shared ladders has its own (:mod:`headingctl.sim.backends.fast`).
+    """
+    raise NotImplementedError("compiled only")
+
+
+@overload(ladder_slot, prefer_literal=True, jit_options=dict(_nrt=False))
+def _ladder_slot_own(pool, code, h, J, n):  # type: ignore[no-untyped-def]
+    if not (isinstance(pool, nb.types.NamedTuple) and pool.instance_class is ModeLadders):
+        return None
+
+    def impl(pool, code, h, J, n):  # pragma: no cover - compiled
+        if not pool.ready[code]:
+            ladder_into(pool.Mall[code], h, J, pool.lad[code], pool.scr, n)
+            pool.ready[code] = True
+        return code
+
+    return impl
+
+
+@specialised(**_NO_RC)
+def _advance(z, code, pool, W, Cq, lim, h, J, max_events, y, qt, n, K):  # pragma: no cover
+    """Carry z (n states, in mode ``code``) across one step of h in place; return (mode,
+    switches).
 
     The step is taken in binary pieces of the ladder: whole while the mode
-    holds, bisected where it changes (see the module docstring). ``scr``: the ladders'
-    work space (:func:`ladder_scratch`).
+    holds, bisected where it changes (see the module docstring). ``pool``: the ladders
+    (see :func:`ladder_slot`).
     """
     rem = np.int64(1) << J
     events = 0
     b = J  # the highest bit of rem: rem only falls, so b only falls
     while rem > 0:
-        if not ready[code]:
-            ladder_into(Mall[code], h, J, lad[code], scr)
-            ready[code] = True
+        slot = ladder_slot(pool, code, h, J, n)
         while (np.int64(1) << b) > rem:
             b -= 1
         j = J - b
-        _matvec_at(lad, code, j, z, y)
-        c2 = mode_code(y, W, Cq, lim, qt)
+        _matvec_at(pool.lad, slot, j, z, y, n)
+        c2 = mode_code(y, W, Cq, lim, qt, n, K)
         if c2 == code or events >= max_events:
-            _copy(z, y)
+            _copy(z, y, n)
             rem -= np.int64(1) << b
             code = c2
             continue
         # the mode changes inside this piece: bisect for the switching instant
         for jj in range(j + 1, J + 1):
-            _matvec_at(lad, code, jj, z, y)
-            if mode_code(y, W, Cq, lim, qt) == code:
-                _copy(z, y)
+            _matvec_at(pool.lad, slot, jj, z, y, n)
+            if mode_code(y, W, Cq, lim, qt, n, K) == code:
+                _copy(z, y, n)
                 rem -= np.int64(1) << (J - jj)
-        _matvec_at(lad, code, J, z, y)  # the last unit, across the switch
-        _copy(z, y)
+        _matvec_at(pool.lad, slot, J, z, y, n)  # the last unit, across the switch
+        _copy(z, y, n)
         rem -= 1
-        code = mode_code(z, W, Cq, lim, qt)
+        code = mode_code(z, W, Cq, lim, qt, n, K)
         events += 1
     return code, events
 
 
 @nb.njit(cache=True, nogil=True)
-def run_continuous(Mall, W, Cq, lim, z0, r_grid, h, J, i_ref, i_rate, max_events,
-                   Z, Q, codes):  # pragma: no cover - compiled
+def run_continuous(
+    Mall, W, Cq, lim, z0, r_grid, h, J, i_ref, i_rate, max_events, Z, Q, codes
+):  # pragma: no cover - compiled
     """Advance the continuous-controller loop over len(r_grid) - 1 steps of h.
 
     Parameters
@@ -405,31 +551,38 @@ def run_continuous(Mall, W, Cq, lim, z0, r_grid, h, J, i_ref, i_rate, max_events
     nm, n, _ = Mall.shape
     K = W.shape[0]
     nsteps = r_grid.shape[0] - 1
-    lad = np.empty((nm, J + 1, n, n))
-    ready = np.zeros(nm, dtype=np.bool_)
+    pool = ModeLadders(
+        Mall=Mall,
+        lad=np.empty((nm, J + 1, n, n)),
+        ready=np.zeros(nm, dtype=np.bool_),
+        scr=ladder_scratch(n),
+    )
     z = z0.copy()
     y = np.empty(n)
     q = np.empty(K)
     qt = np.empty(K)
-    scr = ladder_scratch(n)
     total_events = 0
     for k in range(nsteps + 1):
         _set_reference(z, r_grid, k, h, i_ref, i_rate)
-        code = mode_code(z, W, Cq, lim, q)
-        Z[k] = z
-        Q[k] = q
+        code = mode_code(z, W, Cq, lim, q, n, K)
+        # element by element: a slice assigned from an array compiles numba's formatting
+        # of its shape-mismatch message, a few seconds of the first run
+        for i in range(n):
+            Z[k, i] = z[i]
+        for i in range(K):
+            Q[k, i] = q[i]
         codes[k] = code
         if k == nsteps:
             break
-        code, events = _advance(z, code, Mall, lad, ready, W, Cq, lim, h, J, max_events, y, qt,
-                                scr)
+        code, events = _advance(z, code, pool, W, Cq, lim, h, J, max_events, y, qt, n, K)
         total_events += events
     return total_events
 
 
 @nb.njit(cache=True, nogil=True)
-def run_digital(Phi, Gam, W, Cq, lim, z0, r_grid, h, nsub, i_ref, i_rate,
-                Z, Q, codes):  # pragma: no cover - compiled
+def run_digital(
+    Phi, Gam, W, Cq, lim, z0, r_grid, h, nsub, i_ref, i_rate, Z, Q, codes
+):  # pragma: no cover - compiled
     """Advance the sampled-data loop: the controller samples every nsub steps, output held.
 
     Phi, Gam : (n, n), (n, K) exact one-step (h) transition and input matrices.
@@ -446,9 +599,11 @@ def run_digital(Phi, Gam, W, Cq, lim, z0, r_grid, h, nsub, i_ref, i_rate,
     for k in range(nsteps + 1):
         _set_reference(z, r_grid, k, h, i_ref, i_rate)
         if k % nsub == 0:
-            code = mode_code(z, W, Cq, lim, q)
-        Z[k] = z
-        Q[k] = q
+            code = mode_code(z, W, Cq, lim, q, n, K)
+        for i in range(n):
+            Z[k, i] = z[i]
+        for i in range(K):
+            Q[k, i] = q[i]
         codes[k] = code
         if k == nsteps:
             break
@@ -459,7 +614,7 @@ def run_digital(Phi, Gam, W, Cq, lim, z0, r_grid, h, nsub, i_ref, i_rate,
             for c in range(K):
                 s += Gam[r, c] * q[c]
             y[r] = s
-        z[:] = y
+        _copy(z, y, n)
     return 0
 
 
@@ -467,26 +622,218 @@ def run_digital(Phi, Gam, W, Cq, lim, z0, r_grid, h, nsub, i_ref, i_rate,
 # Batch kernel: S scenarios of one loop family, in parallel, metrics on the fly.
 #
 # Each scenario is stepped exactly as run_continuous (or run_digital) steps it — the same
-# _advance and mode_code — while the step metrics of headingctl.analysis.metrics.step_metrics
-# are accumulated as the run goes, so nothing of size (S × steps) is stored unless decimated
-# traces are asked for. headingctl.sim.batch turns the accumulators into the metrics. (These
-# live in this file, not a module of their own, because numba's on-disk cache only notices
-# changes to the file a compiled function is defined in.)
+# _advance and mode_code — while the accumulators of headingctl.sim.accumulators fold its
+# samples as the run goes, so nothing of size (S × steps) is stored unless decimated traces
+# are asked for; headingctl.sim.accumulators.finalise turns them into the metrics.
+#
+# The per-sample update is compiled from the description ACCUMULATORS: each kind's update
+# is written once below, as a loop over a table of that kind's accumulators (their
+# columns, signals, windows and conditions). The tables are global arrays, which numba
+# compiles in as constants, so LLVM unrolls the loops and folds the tables away.
 
-#: Accumulator slots, one row per scenario.
-ACC = {name: k for k, name in enumerate((
-    "rise_lo", "rise_hi", "peak_x", "last_out", "x_out", "x_next", "iae", "max_e", "mid_max",
-    "last_max", "crossings", "peak_delta", "peak_rate", "peak_v", "peak_i", "peak_ay",
-    "n_vlim", "n_slim", "tail_lim", "flips", "e_final", "nonfinite", "switches", "tail_n",
-))}
-NACC = len(ACC)
-_RISE_LO, _RISE_HI, _PEAK_X, _LAST_OUT, _X_OUT, _X_NEXT, _IAE, _MAX_E, _MID_MAX, _LAST_MAX, \
-    _CROSS, _PEAK_D, _PEAK_DR, _PEAK_V, _PEAK_I, _PEAK_AY, _N_VLIM, _N_SLIM, _TAIL_LIM, _FLIPS, \
-    _E_FINAL, _NONFINITE, _SWITCHES, _TAIL_N = range(NACC)
+#: Column of each accumulator in a row (see :data:`headingctl.sim.accumulators.INDEX`).
+ACC = INDEX
+NACC = len(ACCUMULATORS)
+#: A row before the first sample.
+_INITIAL = initial_row()
+_SIG = {name: k for k, name in enumerate(SIGNALS)}
+_WINDOW = {"all": 0, "middle": 1, "tail": 2}
+_SWITCHES = INDEX["switches"]
+
+
+def _table(kind: str) -> np.ndarray:
+    """The accumulators of one kind: rows of (column, signal, condition, window, absolute,
+    step only, needs the motor, level); −1 for a signal or condition it does not have."""
+    rows = []
+    for i, a in enumerate(ACCUMULATORS):
+        if a.kind != kind:
+            continue
+        sig = _SIG[a.signal] if isinstance(a.signal, str) else -1
+        rows.append(
+            (
+                i,
+                sig,
+                _SIG[a.where] if a.where else -1,
+                _WINDOW[a.window],
+                int(a.absolute),
+                int(a.step_only),
+                int(any(s in MOTOR_SIGNALS for s in a.signals)),
+                {"low": 0, "high": 1}.get(a.level or "", -1),
+            )
+        )
+    return np.array(rows, dtype=np.int64).reshape(len(rows), 8)
+
+
+_PEAK, _FIRST, _LAST, _AT_LAST, _AFTER_LAST, _SIGN_CHANGES, _COUNT, _TRAPEZOID, _FINAL = (
+    _table(k)
+    for k in (
+        "peak",
+        "first_at_least",
+        "last_where",
+        "value_at_last",
+        "value_after_last",
+        "sign_changes",
+        "count",
+        "trapezoid",
+        "final",
+    )
+)
+#: nonfinite: (column, signal) for each signal it watches
+_NONFINITE = np.array(
+    [(i, _SIG[s]) for i, a in enumerate(ACCUMULATORS) if a.kind == "nonfinite" for s in a.signal],
+    dtype=np.int64,
+).reshape(-1, 2)
+# every kind has its table above (engine: counted by the kernel)
+assert {a.kind for a in ACCUMULATORS} <= {
+    "peak",
+    "first_at_least",
+    "last_where",
+    "value_at_last",
+    "value_after_last",
+    "sign_changes",
+    "count",
+    "trapezoid",
+    "final",
+    "nonfinite",
+    "engine",
+}
+#: the sign-changes accumulators keep two values between samples: the last sign seen, and
+#: whether there was one
+NCARRIED = max(1, 2 * _SIGN_CHANGES.shape[0])
+
+
+class MetricRun(NamedTuple):
+    """What the compiled accumulator updates need to know of a run (one for all scenarios)."""
+
+    npts: int  #: samples
+    k1: int  #: first sample of the middle third
+    k2: int  #: first sample of the last third
+    h: float  #: step [s]
+    sign: float  #: the step's direction (+1 or -1)
+    scale: float  #: the reference's size [rad]
+    xscale: float  #: fraction per radian of heading: sign / scale [1/rad]
+    xf: float  #: where the fraction ends
+    band: float  #: settling band (fraction of the step)
+    lo: float  #: rise levels (fractions of xf)
+    hi: float
+    is_step: bool  #: the reference steps
+    motor: bool  #: the motor's signals exist
+
+
+def metric_run(
+    *,
+    npts: int,
+    h: float,
+    sign: float,
+    scale: float,
+    xf: float,
+    band: float,
+    is_step: bool,
+    motor: bool,
+) -> MetricRun:
+    """The :class:`MetricRun` of a run of ``npts`` samples."""
+    return MetricRun(
+        npts=npts,
+        k1=npts // 3,
+        k2=2 * npts // 3,
+        h=h,
+        sign=sign,
+        scale=scale,
+        xscale=sign / scale,
+        xf=xf,
+        band=band,
+        lo=RISE_LEVELS["low"],
+        hi=RISE_LEVELS["high"],
+        is_step=is_step,
+        motor=motor,
+    )
+
+
+@nb.njit(cache=True, nogil=True)
+def _applies(T, j, run, k):  # pragma: no cover - compiled
+    """Row j of table T applies to sample k of the run (its window, step and motor)."""
+    if T[j, 5] and not run.is_step:
+        return False
+    if T[j, 6] and not run.motor:
+        return False
+    w = T[j, 3]
+    if w == 1:
+        return run.k1 <= k < run.k2
+    if w == 2:
+        return k >= run.k2
+    return True
+
+
+@nb.njit(cache=True, nogil=True)
+def _sign(x):  # pragma: no cover - compiled
+    return 1.0 if x > 0 else (-1.0 if x < 0 else 0.0)
+
+
+@nb.njit(cache=True, nogil=True)
+def update_metrics(a, carry, k, sig, prev, run):  # pragma: no cover - compiled
+    """Fold sample k into the accumulator row ``a`` (see :mod:`headingctl.sim.accumulators`).
+
+    ``sig``, ``prev``: the signals of samples k and k − 1 (conditions as 1.0 / 0.0), in the
+    order of :data:`~headingctl.sim.accumulators.SIGNALS`; ``carry``: the values the
+    sign-changes accumulators keep between samples.
+    """
+    T = _PEAK
+    for j in range(T.shape[0]):
+        if _applies(T, j, run, k):
+            v = abs(sig[T[j, 1]]) if T[j, 4] else sig[T[j, 1]]
+            if v > a[T[j, 0]]:
+                a[T[j, 0]] = v
+    T = _FIRST
+    for j in range(T.shape[0]):
+        if _applies(T, j, run, k):
+            x = sig[T[j, 1]]
+            lev = (run.lo if T[j, 7] == 0 else run.hi) * run.xf
+            if a[T[j, 0]] < 0 and x >= lev:
+                xp = prev[T[j, 1]]
+                a[T[j, 0]] = 0.0 if k == 0 else (k - 1) * run.h + (lev - xp) / (x - xp) * run.h
+    T = _LAST
+    for j in range(T.shape[0]):
+        if _applies(T, j, run, k) and sig[T[j, 2]] != 0.0:
+            a[T[j, 0]] = k
+    T = _AT_LAST
+    for j in range(T.shape[0]):
+        if _applies(T, j, run, k) and sig[T[j, 2]] != 0.0:
+            a[T[j, 0]] = sig[T[j, 1]]
+    T = _AFTER_LAST
+    for j in range(T.shape[0]):
+        if k > 0 and _applies(T, j, run, k - 1) and prev[T[j, 2]] != 0.0:
+            a[T[j, 0]] = sig[T[j, 1]]
+    T = _SIGN_CHANGES
+    for j in range(T.shape[0]):
+        if _applies(T, j, run, k) and (T[j, 2] < 0 or sig[T[j, 2]] != 0.0):
+            sg = _sign(sig[T[j, 1]])
+            if carry[2 * j + 1] > 0.0 and sg != carry[2 * j]:
+                a[T[j, 0]] += 1.0
+            carry[2 * j] = sg
+            carry[2 * j + 1] = 1.0
+    T = _COUNT
+    for j in range(T.shape[0]):
+        if _applies(T, j, run, k) and (T[j, 2] < 0 or sig[T[j, 2]] != 0.0):
+            a[T[j, 0]] += 1.0
+    T = _TRAPEZOID
+    for j in range(T.shape[0]):
+        if k > 0 and _applies(T, j, run, k):
+            v, vp = sig[T[j, 1]], prev[T[j, 1]]
+            if T[j, 4]:
+                v, vp = abs(v), abs(vp)
+            a[T[j, 0]] += 0.5 * (v + vp) * run.h
+    T = _FINAL
+    for j in range(T.shape[0]):
+        if k == run.npts - 1 and _applies(T, j, run, k):
+            a[T[j, 0]] = sig[T[j, 1]]
+    for j in range(_NONFINITE.shape[0]):
+        if not np.isfinite(sig[_NONFINITE[j, 1]]):
+            a[_NONFINITE[j, 0]] = 1.0
 
 
 @nb.njit(cache=True, nogil=True)
 def _dot(c, z, d, q):  # pragma: no cover - compiled
+    """c·z + d·q."""
     s = 0.0
     for i in range(z.shape[0]):
         s += c[i] * z[i]
@@ -495,184 +842,205 @@ def _dot(c, z, d, q):  # pragma: no cover - compiled
     return s
 
 
-@nb.njit(cache=True, nogil=True)
-def _sign(x):  # pragma: no cover - compiled
-    return 1.0 if x > 0 else (-1.0 if x < 0 else 0.0)
+def _source_digest(*names: str, extra: str = "") -> int:
+    """A hash of these modules' files (under this one's folder) and ``extra``, for numba's
+    cache key.
 
-
-@nb.njit(cache=True, nogil=True, inline="always")
-def update_metrics(a, k, npts, ref, theta, delta, rate, ay, volt, cur, slim, vlim, motor, h,
-                   xscale, xf, band, lo, hi, is_step, x_prev, e_prev, abs_e_prev,
-                   last_vsign, iae):  # pragma: no cover - compiled
-    """Fold the signals at step k into the accumulator row ``a``; return the carried values.
-
-    The same definitions as :func:`headingctl.analysis.metrics.step_metrics`
-    (target convention), computed as the run goes. ``slim`` and ``vlim``: the
-    steering command and the voltage are at a limit.
+    numba's on-disk cache watches only the file a compiled function is defined in; a
+    kernel built from other modules (the accumulators' description) carries their hash as
+    a closure constant, which is part of the key, so a change there is compiled afresh.
     """
-    k1 = npts // 3  # loop-invariant: hoisted once inlined
-    k2 = 2 * npts // 3
-    e = ref - theta
-    x = theta * xscale  # xscale = sign of the step / its size
-    if is_step:
-        if a[_RISE_LO] < 0 and x >= lo * xf:
-            a[_RISE_LO] = 0.0 if k == 0 else (k - 1) * h + (lo * xf - x_prev) / (x - x_prev) * h
-        if a[_RISE_HI] < 0 and x >= hi * xf:
-            a[_RISE_HI] = 0.0 if k == 0 else (k - 1) * h + (hi * xf - x_prev) / (x - x_prev) * h
-        if x > a[_PEAK_X]:
-            a[_PEAK_X] = x
-    if a[_LAST_OUT] == k - 1 and k > 0:
-        a[_X_NEXT] = x
-    if abs(x - xf) > band:
-        a[_LAST_OUT] = k
-        a[_X_OUT] = x
-    ae = abs(e)
-    if k > 0:
-        iae += 0.5 * (ae + abs_e_prev) * h
-    if ae > a[_MAX_E]:
-        a[_MAX_E] = ae
-    if k1 <= k < k2 and ae > a[_MID_MAX]:
-        a[_MID_MAX] = ae
-    if k >= k2:
-        if ae > a[_LAST_MAX]:
-            a[_LAST_MAX] = ae
-        if k > k2 and _sign(e) != _sign(e_prev):
-            a[_CROSS] += 1.0
-    if not (np.isfinite(theta) and np.isfinite(delta) and np.isfinite(rate)):
-        a[_NONFINITE] = 1.0
-    if abs(delta) > a[_PEAK_D]:
-        a[_PEAK_D] = abs(delta)
-    if abs(rate) > a[_PEAK_DR]:
-        a[_PEAK_DR] = abs(rate)
-    if abs(ay) > a[_PEAK_AY]:
-        a[_PEAK_AY] = abs(ay)
-    if slim:
-        a[_N_SLIM] += 1.0
-    if motor:
-        if abs(volt) > a[_PEAK_V]:
-            a[_PEAK_V] = abs(volt)
-        if abs(cur) > a[_PEAK_I]:
-            a[_PEAK_I] = abs(cur)
-        if vlim:
-            a[_N_VLIM] += 1.0
-        if k >= k2:
-            a[_TAIL_N] += 1.0
-            if vlim:
-                a[_TAIL_LIM] += 1.0
-                vs = _sign(volt)
-                if a[_TAIL_LIM] > 1.0 and vs != last_vsign:
-                    a[_FLIPS] += 1.0
-                last_vsign = vs
-    if k == npts - 1:
-        a[_E_FINAL] = e
-    return x, e, ae, last_vsign, iae
+    h = hashlib.blake2b(extra.encode(), digest_size=7)
+    for name in names:
+        h.update((Path(__file__).parent / name).read_bytes())
+    return int.from_bytes(h.digest(), "little")
 
 
-def init_acc(a):  # pragma: no cover - compiled
-    """Reset one accumulator row."""
-    a[:] = 0.0
-    a[_RISE_LO] = -1.0
-    a[_RISE_HI] = -1.0
-    a[_PEAK_X] = -np.inf
-    a[_LAST_OUT] = -1.0
+# the general kernel writes its signals in this order
+assert SIGNALS == (
+    "fraction",
+    "error",
+    "heading",
+    "steering_angle",
+    "steering_rate",
+    "lateral_acceleration",
+    "motor_voltage",
+    "motor_current",
+    "outside_band",
+    "steering_limited",
+    "voltage_limited",
+)
+_NO_SIGNALS = (0.0,) * len(SIGNALS)  # "the sample before the first"
 
 
-init_acc = nb.njit(cache=True, nogil=True)(init_acc)
+# The kernels below are built by factories so that the sources' digest is a closure
+# constant (see _source_digest); they call each other through module globals, as a
+# dispatcher held in a closure cell would make the cache key differ in every process.
 
 
-@nb.njit(cache=True, nogil=True)
-def _one(s, Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, nsub, digital,
-         i_ref, i_rate, i_head, max_events, signed_size, xf, band, lo, hi, is_step, motor,
-         trace_every, traces, acc):  # pragma: no cover - compiled
-    n = z0.shape[0]
-    K = W.shape[1]
-    nm = Mall.shape[1]
-    nsteps = r_grid.shape[0] - 1
-    npts = nsteps + 1
-    z = z0.copy()
-    y = np.empty(n)
-    q = np.zeros(K)
-    qt = np.empty(K)
-    qd = np.zeros(K)
-    lad = np.empty((1, 1, 1, 1)) if digital else np.empty((nm, J + 1, n, n))
-    ready = np.zeros(nm, dtype=np.bool_)
-    scr = ladder_scratch(n)
-    a = acc[s]
-    init_acc(a)
-    x_prev = 0.0
-    e_prev = 0.0
-    abs_e_prev = 0.0
-    last_vsign = 0.0
-    code = 0
-    iae = 0.0
-    ntr = 0
-    Ms, Ws, Cqs, lims = Mall[s], W[s], Cq[s], lim[s]
-    vdiv = 3 ** (K - 1)
-    for k in range(npts):
-        _set_reference(z, r_grid, k, h, i_ref, i_rate)
-        if not digital or k % nsub == 0:
-            code = mode_code(z, Ws, Cqs, lims, q)
-        # ---- signals at t_k
-        theta = z[i_head]
-        delta = _dot(out_c[s, 0], z, out_d[s, 0], q)
-        ay = _dot(out_c[s, 2], z, out_d[s, 2], q)
-        if motor:
-            rate = _dot(out_c[s, 1], z, out_d[s, 1], q)
-            volt = q[K - 1]
-            cur = _dot(out_c[s, 3], z, out_d[s, 3], q)
-        else:
-            volt = 0.0
-            cur = 0.0
-            rate = 0.0
-            if not digital:
-                c = code
-                for kk in range(K):
-                    lin = (c % 3) == 1
-                    c //= 3
-                    v = _dot(WA[s, kk], z, WB[s, kk], q)
-                    for j in range(kk):
-                        v += Cqs[kk, j] * qd[j]
-                    qd[kk] = v if lin else 0.0
-                rate = qd[K - 1]
-        slim = (code % 3) != 1
-        vlim = ((code // vdiv) % 3) != 1
-        x_prev, e_prev, abs_e_prev, last_vsign, iae = update_metrics(
-            a, k, npts, z[i_ref], theta, delta, rate, ay, volt, cur, slim, vlim, motor, h,
-            1.0 / signed_size, xf, band, lo, hi, is_step, x_prev, e_prev, abs_e_prev,
-            last_vsign, iae)
-        if trace_every > 0 and k % trace_every == 0 and ntr < traces.shape[1]:
-            traces[s, ntr, 0] = theta
-            traces[s, ntr, 1] = delta
-            traces[s, ntr, 2] = volt if motor else np.nan
-            ntr += 1
-        if k == nsteps:
-            break
-        # ---- advance one step
-        if digital:
-            for r in range(n):
-                acc_r = 0.0
-                for c2 in range(n):
-                    acc_r += Phi[s, r, c2] * z[c2]
-                for c2 in range(K):
-                    acc_r += Gam[s, r, c2] * q[c2]
-                y[r] = acc_r
-            z[:] = y
-        else:
-            code, ev = _advance(z, code, Ms, lad, ready, Ws, Cqs, lims, h, J, max_events, y, qt,
-                                scr)
-            a[_SWITCHES] += ev
-    a[_IAE] = iae
-    if not is_step:
-        a[_PEAK_X] = 0.0
+def _make_one(digest: int) -> Any:
+    """The general batch kernel's run of one scenario."""
+
+    @nb.njit(cache=True, nogil=True)
+    def one(s, arr, cfg, run, traces, acc):  # pragma: no cover - compiled
+        """Scenario s of the chunk (see :func:`batch_run`)."""
+        _ = digest  # in the cache key (see _source_digest)
+        z0, r_grid = arr.z0, arr.r_grid
+        n = z0.shape[0]
+        K = arr.W.shape[1]
+        nm = arr.Mall.shape[1]
+        nsteps = r_grid.shape[0] - 1
+        npts = nsteps + 1
+        digital = cfg.digital
+        h = run.h
+        z = z0.copy()
+        y = np.empty(n)
+        q = np.zeros(K)
+        qt = np.empty(K)
+        qd = np.zeros(K)
+        pool = ModeLadders(
+            Mall=arr.Mall[s],
+            lad=np.empty((1, 1, 1, 1)) if digital else np.empty((nm, cfg.J + 1, n, n)),
+            ready=np.zeros(nm, dtype=np.bool_),
+            scr=ladder_scratch(n),
+        )
+        carry = np.zeros(NCARRIED)
+        a = acc[s]
+        for j in range(NACC):
+            a[j] = _INITIAL[j]
+        code = 0
+        ntr = 0
+        Ws, Cqs, lims = arr.W[s], arr.Cq[s], arr.lim[s]
+        oc, od = arr.out_c[s], arr.out_d[s]
+        vdiv = 3 ** (K - 1)
+        prev = _NO_SIGNALS
+        for k in range(npts):
+            _set_reference(z, r_grid, k, h, cfg.i_ref, cfg.i_rate)
+            if not digital or k % cfg.nsub == 0:
+                code = mode_code(z, Ws, Cqs, lims, q, n, K)
+            # ---- signals at t_k, in the order of accumulators.SIGNALS
+            theta = z[cfg.i_head]
+            delta = _dot(oc[0], z, od[0], q)
+            ay = _dot(oc[2], z, od[2], q)
+            if cfg.motor:
+                rate = _dot(oc[1], z, od[1], q)
+                volt = q[K - 1]
+                cur = _dot(oc[3], z, od[3], q)
+            else:
+                volt = 0.0
+                cur = 0.0
+                rate = 0.0
+                if not digital:
+                    c = code
+                    for kk in range(K):
+                        lin = (c % 3) == 1
+                        c //= 3
+                        v = _dot(arr.WA[s, kk], z, arr.WB[s, kk], q)
+                        for j in range(kk):
+                            v += Cqs[kk, j] * qd[j]
+                        qd[kk] = v if lin else 0.0
+                    rate = qd[K - 1]
+            x = theta * run.xscale
+            sig = (
+                x,
+                z[cfg.i_ref] - theta,
+                theta,
+                delta,
+                rate,
+                ay,
+                volt,
+                cur,
+                1.0 if abs(x - run.xf) > run.band else 0.0,
+                1.0 if (code % 3) != 1 else 0.0,
+                1.0 if ((code // vdiv) % 3) != 1 else 0.0,
+            )
+            update_metrics(a, carry, k, sig, prev, run)
+            prev = sig
+            if cfg.trace_every > 0 and k % cfg.trace_every == 0 and ntr < traces.shape[1]:
+                traces[s, ntr, 0] = theta
+                traces[s, ntr, 1] = delta
+                traces[s, ntr, 2] = volt if cfg.motor else np.nan
+                ntr += 1
+            if k == nsteps:
+                break
+            # ---- advance one step
+            if digital:
+                for r in range(n):
+                    acc_r = 0.0
+                    for c2 in range(n):
+                        acc_r += arr.Phi[s, r, c2] * z[c2]
+                    for c2 in range(K):
+                        acc_r += arr.Gam[s, r, c2] * q[c2]
+                    y[r] = acc_r
+                _copy(z, y, n)
+            else:
+                code, ev = _advance(
+                    z, code, pool, Ws, Cqs, lims, h, cfg.J, cfg.max_events, y, qt, n, K
+                )
+                a[_SWITCHES] += ev
+
+    return one
 
 
-@nb.njit(parallel=True, cache=True)
-def batch_run(Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, nsub,
-              digital, i_ref, i_rate, i_head, max_events, signed_size, xf, band, lo, hi, is_step,
-              motor, trace_every, traces, acc):  # pragma: no cover - compiled
-    """Run every scenario of a chunk; fill ``acc`` (S, NACC) and, if asked, ``traces``."""
-    S = W.shape[0]
-    for s in nb.prange(S):
-        _one(s, Mall, Phi, Gam, W, Cq, lim, WA, WB, out_c, out_d, z0, r_grid, h, J, nsub,
-             digital, i_ref, i_rate, i_head, max_events, signed_size, xf, band, lo, hi, is_step,
-             motor, trace_every, traces, acc)
+def _make_run_all(digest: int) -> Any:
+    """The general batch kernel: every scenario of a chunk, one after another.
+
+    It runs without the GIL: the batch engine runs several calls at once on threads of
+    its own (numba's ``parallel`` would compile the scenario's run twice, for a signed
+    and an unsigned index, and add the parallel loop's own compilation).
+    """
+
+    @nb.njit(cache=True, nogil=True)
+    def run_all(arr, cfg, run, traces, acc):  # pragma: no cover - compiled
+        _ = digest  # in the cache key (see _source_digest)
+        for s in range(arr.W.shape[0]):
+            _one(s, arr, cfg, run, traces, acc)
+
+    return run_all
+
+
+_DIGEST = _source_digest("kernels.py", "accumulators.py")
+_one = _make_one(_DIGEST)
+_batch_run = _make_run_all(_DIGEST)
+
+
+class BatchArrays(NamedTuple):
+    """A chunk's loops, as the general batch kernel reads them (leading axis: scenarios)."""
+
+    Mall: np.ndarray  #: (S, 3^K, n, n) mode matrices (continuous), else a placeholder
+    Phi: np.ndarray  #: (S, n, n) one-step transition (digital), else a placeholder
+    Gam: np.ndarray  #: (S, n, K) one-step input matrix (digital)
+    W: np.ndarray  #: (S, K, n) channel weights
+    Cq: np.ndarray  #: (S, K, K) channel couplings
+    lim: np.ndarray  #: (S, K) channel limits
+    WA: np.ndarray  #: (S, K, n) W A, for the channels' rates (ideal actuator)
+    WB: np.ndarray  #: (S, K, K) W B_q
+    out_c: np.ndarray  #: (S, 4, n) output rows (steering angle, rate, a_y, current) on z
+    out_d: np.ndarray  #: (S, 4, K) and on the channels
+    z0: np.ndarray  #: (n,) initial state
+    r_grid: np.ndarray  #: (npts,) the reference at the grid points
+
+
+class BatchConfig(NamedTuple):
+    """The loop family's numbers for the general batch kernel."""
+
+    J: int  #: ladder depth
+    nsub: int  #: steps per controller sample (digital)
+    digital: bool
+    motor: bool
+    i_ref: int  #: positions of reference, its rate and the heading in z
+    i_rate: int
+    i_head: int
+    max_events: int  #: switches resolved per step
+    trace_every: int  #: steps between trace samples (0: none)
+
+
+def batch_run(
+    arr: BatchArrays, cfg: BatchConfig, run: MetricRun, traces: np.ndarray, acc: np.ndarray
+) -> None:
+    """Run every scenario of a chunk; fill ``acc`` (S, NACC) and, if asked, ``traces``.
+
+    ``traces`` (S, T, 3): heading, steering angle and voltage every ``cfg.trace_every``
+    steps (T = 0 for none).
+    """
+    _batch_run(arr, cfg, run, traces, acc)

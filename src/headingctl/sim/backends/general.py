@@ -1,0 +1,96 @@
+"""The general backend: the reference kernel, for every loop family.
+
+Each scenario is stepped by :func:`headingctl.sim.kernels.batch_run` exactly as the
+single-scenario engine steps it (the same mode codes, ladders and bisection of every
+switch; the sampled-data step for a digital controller), while its accumulators fold the
+samples. The scenarios go in calls of up to ``chunk_size``, run on numba's number of
+threads (the kernel releases the GIL), while this thread assembles the next call.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+import numba
+import numpy as np
+from scipy.linalg import expm
+
+from .. import kernels as bk
+from ..engine import LADDER_DEPTH, MAX_SWITCHES_PER_STEP
+from . import Family, Job, Piece, pipelined, tapered
+
+__all__ = ["GeneralBackend"]
+
+
+class GeneralBackend:
+    """The reference: :func:`headingctl.sim.kernels.batch_run`, any family, traces too."""
+
+    name = "general"
+
+    def supports(self, family: Family) -> str | None:
+        """Every family."""
+        return None
+
+    def run(self, job: Job) -> Iterator[Piece]:
+        """Run the job's scenarios in calls; yield each call's rows as it finishes."""
+        S = len(job)
+        workers = numba.get_num_threads()
+        # calls of a chunk at most, and enough of them to keep every thread busy to the end
+        size = min(job.chunk_size, max(1, -(-S // (4 * workers))))
+        calls = tapered(S, size, workers, small=1)
+        for idx, (acc, tr) in pipelined(calls, lambda idx: _prepare(job, idx), workers):
+            yield np.arange(idx.start, idx.stop), acc, tr
+
+
+def _prepare(job: Job, idx: slice) -> tuple[Any, tuple[np.ndarray, np.ndarray | None]]:
+    """The kernel call on scenarios idx, and the rows (and traces) it fills."""
+    loop = job.loops(idx)
+    s_n, n, _ = loop.A.shape
+    K = loop.W.shape[1]
+    lay = loop.layout
+    digital = job.family.digital
+    h = job.metric.h
+    if digital:
+        big = np.zeros((s_n, n + K, n + K))
+        big[:, :n, :n], big[:, :n, n:] = loop.A, loop.Bq
+        E = expm(big * h)
+        Phi = np.ascontiguousarray(E[:, :n, :n])
+        Gam = np.ascontiguousarray(E[:, :n, n:])
+        Mall = np.zeros((s_n, 1, 1, 1))
+    else:
+        Mall = np.ascontiguousarray(loop.mode_matrices())
+        Phi = Gam = np.zeros((s_n, 1, 1))
+    oc, od = job.outputs(loop)
+    z0 = np.zeros(n)
+    z0[lay.index("one")] = 1.0
+    arr = bk.BatchArrays(
+        Mall=Mall,
+        Phi=Phi,
+        Gam=Gam,
+        W=loop.W,
+        Cq=loop.Cq,
+        lim=loop.limits,
+        WA=np.ascontiguousarray(loop.W @ loop.A),
+        WB=np.ascontiguousarray(loop.W @ loop.Bq),
+        out_c=oc,
+        out_d=od,
+        z0=z0,
+        r_grid=job.r_grid,
+    )
+    te = job.trace_every
+    ntr = (job.metric.npts - 1) // te + 1 if te > 0 else 0
+    cfg = bk.BatchConfig(
+        J=LADDER_DEPTH,
+        nsub=job.nsub,
+        digital=digital,
+        motor=job.family.actuator == "motor",
+        i_ref=lay.index("reference"),
+        i_rate=lay.index("reference_rate"),
+        i_head=lay.index("heading"),
+        max_events=MAX_SWITCHES_PER_STEP,
+        trace_every=te,
+    )
+    acc = np.empty((s_n, bk.NACC))
+    traces = np.full((s_n, ntr, 3), np.nan)
+    return (lambda: bk.batch_run(arr, cfg, job.metric, traces, acc)), (acc, traces if ntr else None)
