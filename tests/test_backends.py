@@ -12,7 +12,7 @@ import pytest
 
 from headingctl.analysis import StepMetrics, step_metrics
 from headingctl.control import CascadedP, inner_gain_critical
-from headingctl.control.loop import LoopParams
+from headingctl.params import LoopParams
 from headingctl.paper import paper_setup
 from headingctl.params import Tires
 from headingctl.sim import Reference, Scenario, backends, simulate
@@ -137,13 +137,14 @@ def test_compiled_accumulators_are_the_descriptions_numpy_evaluation(
 
 
 def test_the_fast_path_lowers_every_accumulator_and_declines_what_it_cannot():
-    motor_step = backends.Family(
-        plant="dynamic", actuator="motor", digital=False, constant_reference=True, traces=False
+    motor_step = backends.Family.of(
+        "dynamic", "motor", digital=False, constant_reference=True, traces=False
     )
     assert fast.FastBackend().supports(motor_step) is None
     for family, why in (
         (replace(motor_step, digital=True), "digital"),
-        (replace(motor_step, actuator="ideal"), "ideal"),
+        (backends.Family.of("dynamic", "ideal", digital=False, constant_reference=True,
+                            traces=False), "ideal"),
         (replace(motor_step, constant_reference=False), "reference"),
         (replace(motor_step, traces=True), "traces"),
     ):
@@ -194,9 +195,9 @@ def test_a_backend_is_chosen_by_capability_in_order_of_preference():
     general = backends.BACKENDS[-1]
     for digital in (False, True):
         for actuator in ("motor", "ideal"):
-            fam = backends.Family(
-                plant="kinematic",
-                actuator=actuator,
+            fam = backends.Family.of(
+                "kinematic",
+                actuator,
                 digital=digital,
                 constant_reference=False,
                 traces=True,

@@ -12,9 +12,8 @@ import pytest
 
 from headingctl.analysis import step_metrics
 from headingctl.control import CascadedP, inner_gain_critical
-from headingctl.control.loop import LoopParams
 from headingctl.paper import paper_setup
-from headingctl.params import Tires
+from headingctl.params import LoopParams, Tires
 from headingctl.sim import Reference, Scenario, backends, simulate
 from headingctl.sim import batch as batch_module
 from headingctl.sim.accumulators import INDEX as ACC
@@ -30,7 +29,7 @@ KA = inner_gain_critical(PAPER.actuator)
 
 def _cases(n, seed):
     rng = np.random.default_rng(seed)
-    c0 = PAPER.bicycle().cornering_stiffness_front_axle
+    c0 = PAPER.bicycle.cornering_stiffness_front_axle
     return (
         rng.uniform(2.0, 25.0, n),
         np.exp(rng.uniform(np.log(0.03), np.log(2.0), n)),
@@ -136,7 +135,7 @@ def _assert_same_runs(monkeypatch, params, **kw):
     return fast
 
 
-@pytest.mark.parametrize("nsteps", [1, 2, 3, 4, 5, 7, 13])
+@pytest.mark.parametrize("nsteps", [10, 11, 13])  # a run has at least ten steps
 @pytest.mark.parametrize("n", [1, 9])
 def test_fast_path_covers_every_step_for_short_runs(monkeypatch, nsteps, n):
     # The fast path splits its step loop where the metric windows change (k1 = npts // 3,
@@ -257,7 +256,7 @@ def test_tapered_calls_take_every_scenario_once_in_order(S, size, workers):
 def test_fast_path_shared_ladders_change_nothing(case):
     # A gain sweep visits the modes with the motor at a voltage limit with the same mode
     # matrix in scenario after scenario; the kernel builds such a ladder once into its
-    # table and lets every lane with that matrix read it (fastpath._lad). It is what the
+    # table and lets every lane with that matrix read it (backends.fast._lad). It is what the
     # lane would have built, bit for bit: the accumulators must be identical with the table
     # and without it, and the table must have been used (a key or hash that never matches
     # fails this, and so does a lane pointed at the wrong entry). "full table": vehicles in
@@ -313,7 +312,7 @@ def _hard_cases():
     speed[:3] = [35.0, 20.0, 4.0]
     kp[:3] = [0.01, 2.0, 20.0]
     kr[:3] = 0.0
-    cf[:3] = cr[:3] = PAPER.bicycle().cornering_stiffness_front_axle  # the oversteering vehicle
+    cf[:3] = cr[:3] = PAPER.bicycle.cornering_stiffness_front_axle  # the oversteering vehicle
     params = LoopParams.from_setup(
         PAPER, speed, cornering_stiffness_front_axle=cf, cornering_stiffness_rear_axle=cr
     )
@@ -412,7 +411,7 @@ def test_reasons_are_the_single_runs_word_for_word():
     # one run of each kind the texts tell apart: diverging (above the critical speed),
     # unstable (growing), an actuator limit cycle, not settled within a short horizon, and
     # settled; the batch builds its texts a kind at a time, the single run one by one
-    c0 = PAPER.bicycle().cornering_stiffness_front_axle
+    c0 = PAPER.bicycle.cornering_stiffness_front_axle
     cases = [
         (35.0, 0.01, KA, 6.0),
         (20.0, 2.0, KA, 6.0),
@@ -473,7 +472,7 @@ def test_take_gives_every_field_as_fancy_indexing_would():
     from dataclasses import fields
 
     params = LoopParams.from_setup(
-        PAPER, np.array([4.0, 10.0, 20.0, 25.0]), mass=np.array([300.0, 310.0, 320.0, 330.0])
+        PAPER, np.array([4.0, 10.0, 20.0, 25.0]), mass=np.array([900.0, 910.0, 920.0, 930.0])
     )
     for index in (
         np.array([3, 1, 0, 2]),

@@ -43,7 +43,7 @@ def test_kinematic_ideal_is_first_order_closed_form(paper, speed, kp):
 def test_dynamic_ideal_matches_python_control_feedback_loop(paper, speed, kp):
     # Reference: python-control's response of feedback(Kp G_θ, 1) to the step (exact for LTI).
     r = simulate(scenario(paper, speed=speed, kp=kp, actuator="ideal"))
-    g = heading_tf(paper.bicycle(), speed).to_control()
+    g = heading_tf(paper.bicycle, speed).to_control()
     loop = control.feedback(kp * g, 1)
     ref = control.forced_response(loop, T=r.time, U=np.full_like(r.time, TARGET))
     np.testing.assert_allclose(r.heading, ref.outputs, rtol=0, atol=1e-6)
@@ -54,7 +54,7 @@ def test_dynamic_ideal_matches_python_control_feedback_loop(paper, speed, kp):
 
 def _reference_ode(paper, speed, kp, ka, kr=0.0):
     """The loop written out from the paper's equations, for scipy's implicit solver."""
-    p, a = paper.bicycle(), paper.actuator
+    p, a = paper.bicycle, paper.actuator
     m, iz, lf, lr = p.mass, p.yaw_inertia, p.lf, p.lr
     cf, cr = p.cornering_stiffness_front_axle, p.cornering_stiffness_rear_axle
     N, V = a.gear_ratio, speed
@@ -106,9 +106,10 @@ def test_ladder_is_exp_to_rounding_in_every_mode(paper, speed, which):
     import numba
     from scipy.linalg import expm, matrix_balance
 
-    from headingctl.control.loop import LoopParams, assemble
-    from headingctl.sim.engine import LADDER_DEPTH
+    from headingctl.control.loop import assemble
+    from headingctl.params import LoopParams
     from headingctl.sim.kernels import ladder, ladder_into, ladder_scratch
+    from headingctl.sim.stepping import LADDER_DEPTH
 
     params = LoopParams.from_setup(paper, np.array([speed]))
     loop = assemble(params, controller=CascadedP(kp=0.8, inner_gain=inner_gain_critical(
@@ -223,7 +224,7 @@ def test_digital_is_exact_for_the_sampled_data_system(paper):
     speed, kp, rate = 4.0, 0.8, 50.0
     ka = inner_gain_critical(paper.actuator)
     a = paper.actuator
-    Av, Bv = dynamic_matrices(paper.bicycle(), speed)
+    Av, Bv = dynamic_matrices(paper.bicycle, speed)
     ms = motor_state_space(a)
     A = np.zeros((6, 6))
     A[:2, :2] = Av
@@ -301,7 +302,8 @@ def test_zero_target_is_refused():
         Reference.step(0.0)
 
 
-def test_kinematic_plant_accepts_zero_speed(paper):
-    r = simulate(scenario(paper, speed=0.0, plant="kinematic", duration=0.5))
-    assert np.all(r.heading == 0.0)
-    assert math.isfinite(float(r.steering_angle.max()))
+@pytest.mark.parametrize("plant", ["dynamic", "kinematic"])
+def test_zero_speed_is_refused_for_both_plants(paper, plant):
+    # at rest the heading cannot follow any command: 'stable' with 100 % final error
+    with pytest.raises(ParameterError, match=r"speed = 0.0: must be .* in \[0.1, 100\]"):
+        scenario(paper, speed=0.0, plant=plant, duration=0.5)

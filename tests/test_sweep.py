@@ -61,7 +61,7 @@ def test_plan_is_the_grid_times_the_draws_with_unique_ids(config):
     pl = plan(config)
     assert len(pl) == 3 * 4 * 3
     assert len(set(pl.ids)) == len(pl)
-    c0 = config.setup.bicycle().cornering_stiffness_front_axle
+    c0 = config.setup.bicycle.cornering_stiffness_front_axle
     scales = pl.columns["cornering_stiffness_front_axle"] / c0
     assert np.all((scales >= 0.7) & (scales <= 1.3))
     # the same three draws at every grid point
@@ -144,7 +144,7 @@ def test_existing_results_are_not_overwritten_without_asking(config, tmp_path):
 @pytest.mark.parametrize(("edit", "fragment"), [
     (("speed = [", "sped = ["), "[grid] sped: unknown parameter; did you mean 'speed'?"),
     (("duration = 2.0", "duration = -1"), "[loop] duration = -1"),
-    (("num = 4 }", "num = 0 }"), "[grid] kp: needs num"),
+    (("num = 4 }", "num = 0 }"), "[grid] kp = {geomspace = [0.05, 1.0], num = 0}: needs num"),
     (("uniform = [0.7, 1.3]", "gamma = [1, 2]"), "[monte_carlo.distributions]"),
     (('mode = "x"\n', ""), None),
 ])

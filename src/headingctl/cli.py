@@ -1,23 +1,40 @@
 """Command-line edge: parses arguments, calls the library, prints the result.
 
-No model logic lives here. Input errors print one line on stderr and exit
-with status 2.
+No model logic lives here. Input errors, options that contradict each other and
+files that cannot be read or written print one line on stderr and exit with
+status 2; Ctrl-C prints "interrupted" and exits with 130; any other exception is
+reported on one line as a bug in headingctl, exit 1 (``--debug`` shows the
+traceback).
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import math
+import shlex
 import sys
+import traceback
 import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
 
 import numpy as np
 import typer
+from typer.core import TyperGroup
+
+try:  # typer >= 0.20 carries its own copy of click
+    from typer._click import exceptions as cx
+    from typer._click.core import ParameterSource
+    from typer._click.globals import get_current_context
+except ImportError:  # pragma: no cover - older typer on the system click
+    from click import exceptions as cx  # type: ignore[no-redef]
+    from click import get_current_context  # type: ignore[no-redef]
+    from click.core import ParameterSource  # type: ignore[no-redef]
 
 from . import __version__
 from .analysis.metrics import StepMetrics, step_metrics
@@ -33,13 +50,91 @@ from .models import (
     motor_tf_reduced,
     yaw_rate_tf,
 )
-from .paper import paper_setup
+from .models.actuators import ACTUATORS
+from .models.plants import PLANTS
+from .numfmt import gain
+from .paper import PAPER_RUNS, paper_setup
 from .paramfile import load_setup, template
 from .params import Setup
 from .sim import Reference, Scenario, simulate
+from .sim.engine import check_memory
 from .units import DEG, GRAVITY
 
+#: ``ctx.meta`` keys: the command line as given, and whether --debug was given.
+_ARGV, _DEBUG = "headingctl.argv", "headingctl.debug"
+
+
+def _report_to() -> str:
+    """Where bugs are reported: the package's issue-tracker URL, if its metadata has one."""
+    try:
+        from importlib.metadata import metadata
+
+        for entry in metadata("headingctl").get_all("Project-URL") or []:
+            label, _, url = entry.partition(",")
+            if label.strip().lower() in {"issues", "bug tracker", "bugs", "tracker"}:
+                return url.strip()
+    except Exception:  # the guard itself must not fail
+        pass
+    return "the headingctl issue tracker"
+
+
+def _last_guard(exc: BaseException, argv: list[str] | None, debug: bool) -> int:
+    """One line on stderr for an exception no command handled; the exit status.
+
+    Ctrl-C: "interrupted", 130. An input error or an OS error (a file that cannot be
+    read or written): ``error: ...``, 2. Anything else is a bug in headingctl: one line
+    saying so, with what to report and where, 1. ``--debug`` prints the traceback first.
+    """
+    if debug:
+        traceback.print_exception(exc, file=sys.stderr)
+    if isinstance(exc, KeyboardInterrupt):
+        typer.echo("interrupted", err=True)
+        return 130
+    if isinstance(exc, HeadingctlError):
+        typer.echo(f"error: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}",
+                   err=True)
+        return 2
+    if isinstance(exc, OSError):
+        reason = exc.strerror or type(exc).__name__
+        typer.echo(f"error: {exc.filename}: {reason}" if exc.filename is not None
+                   else f"error: {reason}", err=True)
+        return 2
+    what = f"{type(exc).__name__}: {str(exc).splitlines()[0]}" if str(exc) \
+        else type(exc).__name__
+    line = " ".join(shlex.quote(a) for a in ["headingctl", *(argv or [])])
+    typer.echo(f"error: internal error, a bug in headingctl {__version__} ({what}); please "
+               f"report it to {_report_to()} with the command line ({line}), the version and "
+               "this message" + ("" if debug else "; --debug before the command shows the "
+                                 "traceback"), err=True)
+    return 1
+
+
+class _Commands(TyperGroup):
+    """The command group: whatever a command leaves unhandled ends in :func:`_last_guard`.
+
+    Here, not only in :func:`main`, because typer turns Ctrl-C into a silent exit 130
+    before ``main`` could say anything.
+    """
+
+    def make_context(self, info_name: str | None, args: list[str],
+                     parent: Any = None, **extra: Any) -> Any:
+        argv = list(args)  # parsing consumes the list
+        ctx = super().make_context(info_name, args, parent=parent, **extra)
+        ctx.meta[_ARGV] = argv
+        return ctx
+
+    def invoke(self, ctx: Any) -> Any:
+        try:
+            return super().invoke(ctx)
+        except (typer.Exit, typer.Abort, cx.ClickException):
+            raise  # click's own flow: exits, usage errors
+        except (Exception, KeyboardInterrupt) as e:
+            raise typer.Exit(_last_guard(e, ctx.meta.get(_ARGV), ctx.meta.get(_DEBUG, False))
+                             ) from None
+
+
 app = typer.Typer(
+    cls=_Commands,
     help="headingctl: from workshop measurements to a verified heading-angle controller.",
     no_args_is_help=True,
     add_completion=False,
@@ -83,6 +178,103 @@ def _user_errors(options: dict[str, str] | None = None) -> Iterator[None]:
                 if text not in seen:
                     seen.add(text)
                     typer.echo(f"warning: {text}", err=True)
+
+
+def _given(ctx: Any, name: str) -> bool:
+    """Whether the user gave option ``name`` (not its default)."""
+    src = ctx.get_parameter_source(name)
+    return src is not None and src not in (ParameterSource.DEFAULT, ParameterSource.DEFAULT_MAP)
+
+
+def _flag(ctx: Any, name: str) -> str:
+    """The option of parameter ``name`` as the user types it (``--reference-csv``)."""
+    for p in ctx.command.params:
+        if p.name == name:
+            return max(p.opts, key=len)
+    return name  # pragma: no cover - a rule naming no parameter is a bug in a table below
+
+
+@dataclass(frozen=True, slots=True)
+class _Excludes:
+    """``option`` contradicts each of ``others``: the user may give it or them, not both."""
+
+    option: str
+    others: tuple[str, ...]
+    why: str
+
+    def violation(self, ctx: Any) -> str | None:
+        if _given(ctx, self.option):
+            for o in self.others:
+                if _given(ctx, o):
+                    return (f"{_flag(ctx, self.option)} and {_flag(ctx, o)} cannot be used "
+                            f"together: {self.why}")
+        return None
+
+
+@dataclass(frozen=True, slots=True)
+class _OneOf:
+    """At most one of ``options`` may be given."""
+
+    options: tuple[str, ...]
+    why: str
+
+    def violation(self, ctx: Any) -> str | None:
+        given = [_flag(ctx, o) for o in self.options if _given(ctx, o)]
+        if len(given) > 1:
+            return (f"give at most one of {', '.join(_flag(ctx, o) for o in self.options)} "
+                    f"(given: {' and '.join(given)}): {self.why}")
+        return None
+
+
+@dataclass(frozen=True, slots=True)
+class _Needs:
+    """``option`` means something only with one of ``others`` (which must have ``value``,
+    given or by default, when that is set)."""
+
+    option: str
+    others: tuple[str, ...]
+    why: str
+    value: str | None = None
+
+    def violation(self, ctx: Any) -> str | None:
+        if not _given(ctx, self.option):
+            return None
+        if self.value is None:
+            if any(_given(ctx, o) for o in self.others):
+                return None
+            need = " or ".join(_flag(ctx, o) for o in self.others)
+        else:
+            (other,) = self.others
+            if str(ctx.params.get(other)) == self.value:
+                return None
+            need = f"{_flag(ctx, other)} {self.value}"
+        return f"{_flag(ctx, self.option)} applies only with {need}: {self.why}"
+
+
+def _option_rules(*rules: _Excludes | _OneOf | _Needs) -> Callable[[Any], Any]:
+    """Refuse, before the command runs, options that contradict each other or mean nothing.
+
+    Each command declares its rules here, so that no option the user gave is silently
+    ignored; whether an option was given (not defaulted) comes from click's
+    ``Context.get_parameter_source``.
+    """
+    def decorate(command: Callable[..., Any]) -> Callable[..., Any]:
+        @functools.wraps(command)
+        def checked(*args: Any, **kwargs: Any) -> Any:
+            ctx = get_current_context()
+            for rule in rules:
+                message = rule.violation(ctx)
+                if message is not None:
+                    _fail(message)
+            return command(*args, **kwargs)
+
+        return checked
+
+    return decorate
+
+
+_INNER_GAIN_RULE = _OneOf(("inner_gain", "inner_damping", "inner_bandwidth"),
+                          "each of them sets the inner gain")
 
 
 def _load(vehicle: Path | None) -> Setup:
@@ -137,14 +329,21 @@ def _roots(r: np.ndarray) -> str:
 
 @app.callback(invoke_without_command=True)
 def _main(
+    ctx: typer.Context,
     version: Annotated[bool, typer.Option("--version", help="Print the version and exit.")] = False,
+    debug: Annotated[bool, typer.Option(
+        "--debug", help="On an unexpected error, show the traceback (for a bug report).")
+    ] = False,
 ) -> None:
+    ctx.meta[_DEBUG] = debug
     if version:
         typer.echo(f"headingctl {__version__}")
         raise typer.Exit()
 
 
 @app.command()
+@_option_rules(_Excludes("template_out", ("vehicle", "json_out"),
+                         "--template prints a template and reads no vehicle"))
 def identify(
     vehicle: VehicleOpt = None,
     json_out: JsonOpt = False,
@@ -175,6 +374,8 @@ def identify(
         ("wheelbase", f"{i.wheelbase:.4f}", "m"),
         ("yaw inertia Iz", f"{i.yaw_inertia:.1f}", "kg m^2"),
     ]
+    rows += [(label, f"{x:.4f}", "m") for label, x in (
+        ("CG height", i.cg_height), ("track width", i.width)) if x is not None]
     typer.echo(_table(f"Body ({how})", rows) + "\n")
     rows = [
         ("method used", i.stiffness_method, ""),
@@ -190,6 +391,21 @@ def identify(
          "N/rad"),
     ]
     typer.echo(_table("Tires", rows) + "\n")
+    tire = setup.tires.model
+    shape = ", ".join(f"{k} {getattr(tire, k):g}" for k in type(tire).parameters())
+    if not math.isfinite(tire.peak_force(i.friction, 1.0)):  # a model without a peak
+        shape = "no grip limit in the model: mu Fz below is where it stops being valid"
+    rows = [
+        ("tire model", i.tire_model, f"({shape})" if shape else ""),
+        ("friction coefficient mu", f"{i.friction:.3g}", ""),
+        ("grip-limited lateral acceleration mu g", f"{i.max_lateral_acceleration:.3f}",
+         f"m/s^2  ({i.friction:.3g} g)"),
+        ("peak lateral force mu Fz, front axle", f"{i.peak_lateral_force_front_axle:.0f}",
+         "N  (static axle load)"),
+        ("peak lateral force mu Fz, rear axle", f"{i.peak_lateral_force_rear_axle:.0f}",
+         "N  (static axle load)"),
+    ]
+    typer.echo(_table("Grip", rows) + "\n")
 
     def grad(k: float | None) -> str:
         return "n/a" if k is None else f"{k:.4g} rad/(m/s^2) = {k * GRAVITY / DEG:.3f} deg/g"
@@ -223,9 +439,9 @@ def model(
     json_out: JsonOpt = False,
 ) -> None:
     """State space and transfer functions of the plant and actuator at one speed."""
-    with _user_errors():
+    with _user_errors({"speed": "--speed"}):
         setup = _load(vehicle)
-        p = setup.bicycle()
+        p = setup.bicycle
         ss = dynamic_state_space(p, speed)
         g_r = yaw_rate_tf(p, speed)
         g_th = heading_tf(p, speed)
@@ -270,14 +486,11 @@ def model(
                f"max steering rate {a.max_steering_rate / DEG:.3f} deg/s")
 
 
-class PlantChoice(StrEnum):
-    dynamic = "dynamic"
-    kinematic = "kinematic"
-
-
-class ActuatorChoice(StrEnum):
-    motor = "motor"
-    ideal = "ideal"
+#: The command line's --plant and --actuator: the registered blocks' names.
+PlantChoice = StrEnum("PlantChoice", [(n, n) for n in PLANTS.names()])  # type: ignore[misc]
+ActuatorChoice = StrEnum("ActuatorChoice",  # type: ignore[misc]
+                         [(n, n) for n in ACTUATORS.names()])
+_DYNAMIC, _MOTOR = PlantChoice("dynamic"), ActuatorChoice("motor")  # the defaults
 
 
 class ReferenceChoice(StrEnum):
@@ -315,17 +528,22 @@ def _metric_rows(m: StepMetrics, max_rate: float | None) -> list[tuple[str, str,
     ]
 
 
-def _check_output(path: Path | None, overwrite: bool, suffixes: tuple[str, ...] = ()) -> None:
+def _check_output(path: Path | None, overwrite: bool, suffixes: tuple[str, ...] = (),
+                  option: str = "") -> None:
     """Refuse, before any work, an output file that cannot or may not be written."""
-    if path is None:
-        return
-    if suffixes and path.suffix.lower() not in suffixes:
-        _fail(f"{path}: unsupported file type {path.suffix or '(none)'!r}; use one of "
-              + ", ".join(suffixes))
-    if not path.parent.is_dir():
-        _fail(f"{path}: folder {path.parent} does not exist")
-    if path.exists() and not overwrite:
-        _fail(f"{path}: exists; not overwritten (choose another name or pass --overwrite)")
+    from .fileio import check_output_file
+
+    if path is not None:
+        with _user_errors():
+            check_output_file(path, overwrite=overwrite, option=option, suffixes=suffixes)
+
+
+#: Library field names → the simulate command's options, for error messages.
+_SIMULATE_OPTIONS = {"speed": "--speed", "duration": "--duration", "step": "--step",
+                     "sample_rate": "--sample-rate", "target": "--target-deg",
+                     "ramp_time": "--ramp-time", "ramp rise time": "--ramp-time",
+                     "kp": "--kp", "inner_gain": "--inner-gain",
+                     "yaw_rate_gain": "--yaw-rate-gain"}
 
 
 def _csv_paths(path: Path, combos: list[tuple[str, str]]) -> list[Path]:
@@ -336,6 +554,15 @@ def _csv_paths(path: Path, combos: list[tuple[str, str]]) -> list[Path]:
 
 
 @app.command("simulate")
+@_option_rules(
+    _Excludes("reference_csv", ("reference", "target_deg", "ramp_time"),
+              "the CSV file gives the whole reference"),
+    _Needs("ramp_time", ("reference",), "a step has no ramp", value="ramp"),
+    _Excludes("schedule", ("kp", "yaw_rate_gain"), "the schedule gives the gains"),
+    _Excludes("compare", ("plant", "actuator"), "--compare runs every plant with every actuator"),
+    _Needs("inner_gain", ("actuator",), "the ideal actuator has no inner loop", value="motor"),
+    _Needs("overwrite", ("csv_out", "plot"), "it lets them replace a file"),
+)
 def simulate_cmd(
     speed: Annotated[float, typer.Option("--speed", help="Longitudinal speed, m/s.")],
     kp: Annotated[float | None, typer.Option(
@@ -344,10 +571,10 @@ def simulate_cmd(
     schedule: Annotated[Path | None, typer.Option(
         "--schedule", help="Take Kp, Kr and Ka at --speed from a gain schedule (TOML, from "
         "headingctl schedule).", readable=False, show_default=False)] = None,
-    plant: Annotated[PlantChoice, typer.Option(help="Vehicle model.")] = PlantChoice.dynamic,
+    plant: Annotated[PlantChoice, typer.Option(help="Vehicle model.")] = _DYNAMIC,
     actuator: Annotated[ActuatorChoice, typer.Option(
         help="motor: DC motor with inductance; ideal: the wheel follows the command at once."
-    )] = ActuatorChoice.motor,
+    )] = _MOTOR,
     inner_gain: Annotated[float | None, typer.Option(
         "--inner-gain", help="Inner gain Ka, V per rad of motor angle "
         "(default: critical damping of the inner loop).", show_default=False)] = None,
@@ -381,13 +608,12 @@ def simulate_cmd(
         "--overwrite", help="Allow --csv/--plot to replace existing files.")] = False,
 ) -> None:
     """Simulate the double-loop heading controller and report step metrics."""
-    combos = ([(p, a) for a in ("ideal", "motor") for p in ("dynamic", "kinematic")]
-              if compare else [(plant.value, actuator.value)])
+    combos = list(PAPER_RUNS) if compare else [(plant.value, actuator.value)]
     csv_paths = _csv_paths(csv_out, combos) if csv_out is not None else []
     for p in csv_paths:
-        _check_output(p, overwrite)
-    _check_output(plot, overwrite, (".png", ".svg", ".pdf"))
-    with _user_errors():
+        _check_output(p, overwrite, option="--csv")
+    _check_output(plot, overwrite, (".png", ".svg", ".pdf"), option="--plot")
+    with _user_errors(_SIMULATE_OPTIONS):
         setup = _load(vehicle)
         if reference_csv is not None:
             ref = Reference.from_csv(reference_csv)
@@ -399,41 +625,21 @@ def simulate_cmd(
         if schedule is not None:
             from .design import load_schedule
 
-            if kp is not None or yaw_rate_gain is not None:
-                raise HeadingctlError("give either --schedule or --kp/--yaw-rate-gain, not both")
             sched = load_schedule(schedule)
-            kp, yaw_rate_gain = sched.gains_at(speed)
-            if inner_gain is None:
-                inner_gain = sched.inner_gain
-            elif inner_gain != sched.inner_gain:
-                warnings.warn(f"--inner-gain {inner_gain:g} V/rad replaces the schedule's "
-                              f"Ka = {sched.inner_gain:.4g} V/rad", stacklevel=1)
-            made_for = sched.info.get("vehicle")
-            if made_for is not None and made_for != setup.source:
-                warnings.warn(f"the schedule was designed for {made_for}, not {setup.source}",
-                              stacklevel=1)
-            unmet = sched.unmet_near(speed)
-            if unmet:
-                warnings.warn("the schedule's design at " + ", ".join(f"{v:g}" for v in unmet)
-                              + " m/s did not meet its spec", stacklevel=1)
+            kp, yaw_rate_gain, inner_gain = sched.gains_for(speed, setup, inner_gain=inner_gain)
             gain_source = f"schedule {schedule}"
-            vc = sched.critical_speed
-            if vc is not None and speed >= vc:
-                from .errors import CriticalSpeedWarning
-
-                warnings.warn(CriticalSpeedWarning(
-                    f"{speed:g} m/s is at or above the critical speed {vc:.2f} m/s of the "
-                    "vehicle the schedule was designed for"), stacklevel=1)
         elif kp is None:
             raise HeadingctlError("give the outer gain: --kp VALUE, or --schedule FILE")
         yaw_rate_gain = 0.0 if yaw_rate_gain is None else yaw_rate_gain
         ka = inner_gain_critical(setup.actuator) if inner_gain is None else inner_gain
         ctrl = CascadedP(kp=kp, inner_gain=ka, yaw_rate_gain=yaw_rate_gain)
-        if any(a == "motor" for _, a in combos):
-            warn_inner_loop(setup.actuator, ka, step=step)
         scenarios = [Scenario(setup=setup, speed=speed, controller=ctrl, plant=p, actuator=a,
                               reference=ref, duration=duration, step=step,
                               sample_rate=sample_rate) for p, a in combos]
+        # warnings about the inputs only once the inputs are known to be valid
+        if any(ACTUATORS[a].position is not None for _, a in combos):  # an inner loop
+            warn_inner_loop(setup.actuator, ka, step=step, sample_rate=sample_rate)
+        check_memory(scenarios)  # the results are kept together: refuse before the first
         results = [simulate(sc) for sc in scenarios]
         metrics = [step_metrics(r, convention=settling.value) for r in results]
         for r, p in zip(results, csv_paths, strict=False):
@@ -441,7 +647,10 @@ def simulate_cmd(
         if plot is not None:
             from .plots import plot_responses, save_figure
 
-            title = f"{target_deg:g}° heading step, {speed:g} m/s, Kp = {kp:g}"
+            title = (f"{target_deg:g}° heading step, {speed:g} m/s, Kp = {gain(kp)}"
+                     + (f", Kr = {gain(yaw_rate_gain)} s" if yaw_rate_gain else "")
+                     + (", continuous" if sample_rate is None
+                        else f", digital, {sample_rate:g} Hz"))
             save_figure(plot_responses(results, title=title), plot, overwrite=True)
     inputs = {
         "vehicle": setup.source, "speed": speed, "controller": ctrl.describe(),
@@ -468,7 +677,8 @@ def simulate_cmd(
                f"reference: {ref.kind} to {ref.final_value / DEG:g} deg; {duration:g} s at "
                f"{results[0].step * 1e3:.4g} ms\n")
     for r, m in zip(results, metrics, strict=True):
-        lim = setup.actuator.max_steering_rate if r.scenario.actuator == "motor" else None
+        # the motor's steering-rate limit, where the steering angle is the motor's
+        lim = setup.actuator.max_steering_rate if r.motor_voltage is not None else None
         typer.echo(_table(f"{r.scenario.plant} plant, {r.scenario.actuator} actuator",
                           _metric_rows(m, lim)) + "\n")
     for path in [*csv_paths, plot]:
@@ -487,15 +697,17 @@ def reproduce(
     """Reproduce the paper end to end: report.html, figures, results.json and traces."""
     from tqdm import tqdm
 
-    from .report.html import write_reproduction
+    from .report.html import check_reproduction_out, write_reproduction
     from .report.reproduce import reproduce as run_reproduction
 
     stages = ["identification", "models", "simulations", "gain scan", "claims", "figures",
               "report"]
     with _user_errors():
         setup = _load(vehicle)
+        check_reproduction_out(out, overwrite=overwrite)  # before the stages, not after
+        # on a terminal only (disable=None), as every command's progress bar
         with tqdm(total=len(stages), file=sys.stderr, desc="reproduce", unit="stage",
-                  bar_format="{desc}: {n}/{total} {bar} {postfix}") as bar:
+                  bar_format="{desc}: {n}/{total} {bar} {postfix}", disable=None) as bar:
             def step(name: str) -> None:
                 if bar.n < bar.total and name in stages and stages.index(name) > 0:
                     bar.update(1)
@@ -505,9 +717,12 @@ def reproduce(
             written = write_reproduction(rep, out, overwrite=overwrite, progress=step)
             bar.update(bar.total - bar.n)
     counts = {v: sum(c.verdict == v for c in rep.claims) for v in ("agrees", "differs",
-                                                                   "cannot check")}
+                                                                   "cannot check",
+                                                                   "not applicable")}
     typer.echo(f"{len(rep.claims)} claims: {counts['agrees']} agree, {counts['differs']} differ, "
-               f"{counts['cannot check']} cannot be checked")
+               f"{counts['cannot check']} cannot be checked"
+               + (f", {counts['not applicable']} not applicable to {setup.source} (not the "
+                  "paper's vehicle)" if counts["not applicable"] else ""))
     typer.echo(f"wrote {len(written)} files to {out}/; open {out / 'report.html'}")
 
 
@@ -515,52 +730,148 @@ def reproduce(
 
 @app.command()
 def sweep(
-    config: Annotated[Path, typer.Option("--config", help="Sweep config (TOML); see "
-                                         "examples/sweep.toml.", readable=False)],
-    out: Annotated[Path, typer.Option("--out", help="Result table (Parquet).")],
-    workers: Annotated[int | None, typer.Option(
-        "--workers", help="Run on a local Dask cluster with N worker processes.",
-        show_default=False)] = None,
-    scheduler: Annotated[str | None, typer.Option(
-        "--scheduler", help="Run on an existing Dask cluster (tcp://HOST:PORT).",
-        show_default=False)] = None,
-    resume: Annotated[bool, typer.Option(
-        "--resume", help="Complete an interrupted run: compute only the missing chunks.")] = False,
-    overwrite: Annotated[bool, typer.Option(
-        "--overwrite", help="Replace an existing result table.")] = False,
-    plot: Annotated[Path | None, typer.Option(
-        "--plot", help="Also draw settling-time and overshoot maps (PNG, SVG or PDF).",
-        show_default=False)] = None,
-    axes: Annotated[str | None, typer.Option(
-        "--axes", help="Two swept inputs for the maps, e.g. speed,kp (default: the first two "
-        "grid axes).", show_default=False)] = None,
+    config: Annotated[
+        Path,
+        typer.Option(
+            "--config", help="Sweep config (TOML); see examples/sweep.toml.", readable=False
+        ),
+    ],
+    out: Annotated[Path, typer.Option("--out", help="Result table (.parquet).")],
+    workers: Annotated[
+        int | None,
+        typer.Option(
+            "--workers",
+            help="Run on a local Dask cluster with N worker processes.",
+            show_default=False,
+        ),
+    ] = None,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(
+            "--scheduler",
+            help="Run on an existing Dask cluster (tcp://HOST:PORT).",
+            show_default=False,
+        ),
+    ] = None,
+    resume: Annotated[
+        bool,
+        typer.Option(
+            "--resume",
+            help="Complete an interrupted run of the same inputs: compute only the missing chunks.",
+        ),
+    ] = False,
+    overwrite: Annotated[
+        bool,
+        typer.Option(
+            "--overwrite",
+            help="Replace an existing result table (and --plot file), and discard "
+            "the chunks of an unfinished run.",
+        ),
+    ] = False,
+    force: Annotated[
+        bool,
+        typer.Option("--force", help="Run a sweep above the size cap (10^6 scenarios or 2 GiB)."),
+    ] = False,
+    plot: Annotated[
+        Path | None,
+        typer.Option(
+            "--plot",
+            help="Also draw settling-time and overshoot maps (PNG, SVG or PDF).",
+            show_default=False,
+        ),
+    ] = None,
+    axes: Annotated[
+        str | None,
+        typer.Option(
+            "--axes",
+            help="Two grid axes for the maps, e.g. speed,kp (default: the first two grid axes).",
+            show_default=False,
+        ),
+    ] = None,
 ) -> None:
     """Sweep the loop over a grid and/or Monte Carlo draws; one row of metrics per scenario."""
+    import shlex
+
     from tqdm import tqdm
 
-    from .sweep import load_config, run_sweep
+    from .fileio import check_output_file
+    from .sweep import SweepInterrupted, check_output, load_config, plan, run_sweep
 
     if workers is not None and workers < 1:
         _fail(f"--workers = {workers}: must be a whole number >= 1")
     if workers is not None and scheduler is not None:
         _fail("give either --workers or --scheduler, not both")
-    _check_output(plot, overwrite, (".png", ".svg", ".pdf"))
-    with _user_errors():
-        cfg = load_config(config)
-        names = _plot_axes(cfg, axes) if plot is not None else None
-        with tqdm(total=1, file=sys.stderr, desc="sweep", unit="scenario") as bar:
-            def progress(done: int, total: int) -> None:
-                bar.total = total
-                bar.n = done
-                bar.refresh()
+    if axes is not None and plot is None:
+        _fail("--axes chooses the axes of --plot; give --plot too")
+    if plot is not None and plot.resolve() == out.resolve():
+        _fail(f"--plot {plot}: is the --out table; give another name")
 
-            path = run_sweep(cfg, out, workers=workers, scheduler=scheduler, resume=resume,
-                             overwrite=overwrite, progress=progress)
+    def again(with_resume: bool) -> str:
+        cmd = ["headingctl", "sweep", "--config", str(config), "--out", str(out)]
+        cmd += ["--workers", str(workers)] if workers is not None else []
+        cmd += ["--scheduler", scheduler] if scheduler is not None else []
+        cmd += ["--plot", str(plot)] if plot is not None else []
+        cmd += ["--axes", axes] if axes is not None else []
+        cmd += ["--force"] if force else []
+        cmd += ["--overwrite"] if overwrite else []
+        cmd += ["--resume"] if with_resume else []
+        return shlex.join(cmd)
+
+    with _user_errors():
+        try:
+            check_output(out, overwrite=overwrite)
+            if plot is not None:
+                check_output_file(
+                    plot, overwrite=overwrite, option="--plot", suffixes=(".png", ".svg", ".pdf")
+                )
+            cfg = load_config(config, force=force)
+            names = _plot_axes(cfg, axes) if plot is not None else None
+            scenarios = plan(cfg)
+            bars: list[Any] = []  # the bar starts with the work, after every check
+
+            def progress(done: int, total: int) -> None:
+                if not bars:
+                    bars.append(tqdm(total=total, file=sys.stderr, desc="sweep", unit="scenario",
+                                     disable=None))  # on a terminal only
+                bars[0].n = done
+                bars[0].refresh()
+
+            try:
+                path = run_sweep(
+                    scenarios,
+                    out,
+                    workers=workers,
+                    scheduler=scheduler,
+                    resume=resume,
+                    overwrite=overwrite,
+                    progress=progress,
+                )
+            finally:
+                for bar in bars:
+                    bar.close()
+        except SweepInterrupted as e:
+            if e.chunks_kept:
+                typer.echo(
+                    f"interrupted: {e.chunks_kept} of {e.chunks_total} chunks "
+                    f"({e.scenarios_kept} of {e.scenarios_total} scenarios) are kept in "
+                    f"{e.parts}; to complete the run: {again(True)}",
+                    err=True,
+                )
+            else:
+                typer.echo(
+                    "interrupted: no chunk was finished, nothing was kept; to run "
+                    f"again: {again(False)}",
+                    err=True,
+                )
+            raise typer.Exit(130) from None
+        except KeyboardInterrupt:
+            typer.echo("interrupted before the sweep started; nothing was written", err=True)
+            raise typer.Exit(130) from None
         if plot is not None:
-            from .plots import save_figure, sweep_maps
+            from .plots import write_sweep_maps
 
             assert names is not None
-            save_figure(sweep_maps(path, *names), plot, overwrite=True)
+            write_sweep_maps(path, *names, plot)
     typer.echo(f"wrote {path}" + (f" and {plot}" if plot is not None else ""))
 
 
@@ -627,6 +938,8 @@ DurationOpt = Annotated[float, typer.Option(
 
 
 @app.command("design")
+@_option_rules(_INNER_GAIN_RULE,
+               _Needs("overwrite", ("out",), "it lets --out replace a page's files"))
 def design_cmd(
     speeds: Annotated[list[float], typer.Option(
         "--speeds", help="Speeds to design for, m/s (e.g. --speeds 4 10 20).")],
@@ -641,7 +954,7 @@ def design_cmd(
     duration: DurationOpt = 5.0,
     plant: Annotated[PlantChoice, typer.Option(
         help="Vehicle model the design is verified on (always with the motor).")
-    ] = PlantChoice.dynamic,
+    ] = _DYNAMIC,
     vehicle: VehicleOpt = None,
     json_out: JsonOpt = False,
     out: Annotated[Path | None, typer.Option(
@@ -652,6 +965,7 @@ def design_cmd(
     """Design the controller to a spec at each speed; report it against the time-optimal bound."""
     from .control.inner import inner_loop_report
     from .design import Cases, DesignSpec, design_at, resolve_inner_gain
+    from .design.search import combined_robustness_note
 
     with _user_errors(_DESIGN_OPTIONS):
         setup = _load(vehicle)
@@ -663,10 +977,15 @@ def design_cmd(
         if out is not None:
             from .report.design_page import check_design_out
 
-            check_design_out(out, overwrite=overwrite)
+            check_design_out(out, overwrite=overwrite, speeds=speeds)
         inner = inner_loop_report(setup.actuator, ka)
-        designs = [design_at(setup, v, structure=structure.value, spec=spec, inner_gain=ka,
-                             robust=robust, robust_cases=cases) for v in speeds]
+        designs = []
+        with _progress(len(speeds), "design", "speed", json_out=json_out) as bar:
+            for v in speeds:
+                bar.set_postfix_str(f"{v:g} m/s")
+                designs.append(design_at(setup, v, structure=structure.value, spec=spec,
+                                         inner_gain=ka, robust=robust, robust_cases=cases))
+                bar.update(1)
         inputs = _design_inputs(setup, spec, cases, ka, structure.value, robust,
                                 _inner_rule(inner_gain, inner_damping, inner_bandwidth))
         written: list[Path] = []
@@ -696,7 +1015,7 @@ def design_cmd(
     for d in designs:
         r = d.robust
         rd = r.as_dict() if r is not None else {}
-        typer.echo(f"{d.speed:6.3g} {d.kp:8.4g} {d.yaw_rate_gain:7.3g}"
+        typer.echo(f"{d.speed:6.3g} {gain(d.kp):>8} {gain(d.yaw_rate_gain):>7}"
                    f" {_g(d.settling_time, '7.3f')} {_g(d.overshoot_percent, '6.2f')}"
                    f" {_g(_deg(d.peak_steering_angle), '8.2f')}"
                    f" {_g(_deg(d.peak_steering_rate), '10.2f')} {d.time_optimal_bound:8.3f}"
@@ -716,8 +1035,25 @@ def design_cmd(
         if d.robust is not None and d.robust.above_critical_speed:
             typer.echo(f"note: at {d.speed:g} m/s, {d.robust.above_critical_speed} of the "
                        f"{d.robust.cases} cases are at or above their critical speed")
+    rnote = combined_robustness_note(designs)
+    if rnote:
+        typer.echo(f"note: {rnote}")
     for pth in written[:1]:
         typer.echo(f"\nwrote {len(written)} files to {out}/; open {pth}")
+
+
+def _progress(total: int, desc: str, unit: str, *, json_out: bool = False) -> Any:
+    """The progress bar of design and schedule, on stderr (reproduce's and sweep's follow the
+    same rule).
+
+    Shown only when stderr is a terminal (``disable=None``), so logs and pipes get no
+    control characters, and never with ``--json``, whose reader wants the document
+    alone. ``leave=False``: the bar is wiped when done and the results stand alone.
+    """
+    from tqdm import tqdm
+
+    return tqdm(total=total, file=sys.stderr, desc=desc, unit=unit, leave=False,
+                disable=True if json_out else None)
 
 
 def _deg(x: float | None) -> float | None:
@@ -735,6 +1071,7 @@ def _speed_range(text: str) -> tuple[float, float]:
 
 
 @app.command("schedule")
+@_option_rules(_INNER_GAIN_RULE)
 def schedule_cmd(
     speed_range: Annotated[str, typer.Option(
         "--speed-range", help="LOW:HIGH, m/s.")] = "2:25",
@@ -748,53 +1085,84 @@ def schedule_cmd(
     inner_damping: InnerDampingOpt = None,
     inner_bandwidth: InnerBandwidthOpt = None,
     vehicle: VehicleOpt = None,
-    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace --out.")] = False,
+    plot: Annotated[Path | None, typer.Option(
+        "--plot", help="Also draw the gains, settling times and midpoint checks against speed "
+        "(PNG, SVG or PDF).", show_default=False)] = None,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace --out "
+                                            "(and --plot).")] = False,
 ) -> None:
     """Design at speeds over a range and save the gain schedule (TOML) for simulate --schedule."""
-    from tqdm import tqdm
-
     from .design import DesignSpec, build_schedule, resolve_inner_gain
 
     with _user_errors(_DESIGN_OPTIONS):
         lo, hi = _speed_range(speed_range)
         if points < 2 or points > 1000:
             raise HeadingctlError(f"--points = {points}: must be a whole number in [2, 1000]")
-        _check_output(out, overwrite, (".toml",))
+        _check_output(out, overwrite, (".toml",), option="--out")
+        _check_output(plot, overwrite, (".png", ".svg", ".pdf"), option="--plot")
         setup = _load(vehicle)
         ka = resolve_inner_gain(setup, inner_gain=inner_gain, inner_damping=inner_damping,
                                 inner_bandwidth=inner_bandwidth)
         spec = DesignSpec(overshoot_percent=overshoot)
         speeds = np.linspace(lo, hi, points)
-        with tqdm(total=points, file=sys.stderr, desc="schedule", unit="design",
-                  disable=None) as bar:  # no bar when stderr is not a terminal
+        with _progress(points, "schedule", "design") as bar:
+            def progress(done: int, total: int) -> None:
+                bar.total = max(total, done)
+                bar.n = done
+                bar.refresh()
+
             sched, designs = build_schedule(setup, speeds, structure=structure.value,
                                             spec=spec, inner_gain=ka, robust=robust,
-                                            progress=lambda: bar.update(1))
+                                            progress=progress)
         sched.save(out, overwrite=True)
+        if plot is not None:
+            from .plots import save_figure, schedule_figure
+
+            save_figure(schedule_figure(sched), plot, overwrite=True)
     bad = [d.speed for d in designs if not d.meets_spec]
     added = int(sched.info.get("added_design_speeds", 0))
     typer.echo(f"{len(designs)} designs ({points} asked for"
                + (f", {added} added where the interpolated gains missed the spec" if added
                   else "") + f"), {lo:g}-{hi:g} m/s, structure {structure.value}; "
-               f"Kp {sched.kp.min():.3g}-{sched.kp.max():.3g}, Kr "
-               f"{sched.yaw_rate_gain.min():.3g}-{sched.yaw_rate_gain.max():.3g} s")
+               f"Kp {gain(sched.kp.min())}-{gain(sched.kp.max())}, Kr "
+               f"{gain(sched.yaw_rate_gain.min())}-{gain(sched.yaw_rate_gain.max())} s\n")
+    asked = {round(float(v), 9) for v in speeds}
+    typer.echo(f"{'V m/s':>7} {'Kp':>7} {'Kr s':>7} {'Ts s':>6} {'OS %':>5} {'bound s':>7}"
+               f" {'spec':>4}")
+    for i, v in enumerate(sched.speeds):
+        ts, os_, tb = (float(a[i]) for a in (sched.settling_time, sched.overshoot_percent,
+                                              sched.time_optimal_bound))
+        typer.echo(f"{v:7.4g} {gain(sched.kp[i]):>7} {gain(sched.yaw_rate_gain[i]):>7}"
+                   f" {_g(ts if math.isfinite(ts) else None, '6.3f')}"
+                   f" {_g(os_ if math.isfinite(os_) else None, '5.2f')} {tb:7.3f}"
+                   f" {'met' if sched.meets_spec[i] else 'NOT':>4}"
+                   + ("" if round(float(v), 9) in asked else "  (added)"))
     if bad:
         typer.echo("note: the spec is not met at " + ", ".join(f"{v:.3g}" for v in bad) + " m/s")
-    typer.echo(f"wrote {out}")
+    typer.echo(f"wrote {out}" + (f" and {plot}" if plot is not None else ""))
 
 
 def _plot_axes(cfg: Any, axes: str | None) -> tuple[str, str]:
+    """The two grid axes of the maps: ``--axes X,Y`` or the config's first two."""
     from .errors import HeadingctlError
 
     grid = list(cfg.grid)
     names = tuple(a.strip() for a in axes.split(",")) if axes else tuple(grid[:2])
     if len(names) != 2:
-        raise HeadingctlError(f"--axes {axes!r}: give two swept inputs, e.g. speed,kp"
-                              if axes else "the maps need two grid axes in the config")
+        raise HeadingctlError(
+            f"--axes {axes!r}: give two grid axes, e.g. speed,kp"
+            if axes
+            else f"--plot: the maps need two grid axes; {cfg.source} has "
+            f"{len(grid)} ({', '.join(grid) or 'none'})"
+        )
+    if names[0] == names[1]:
+        raise HeadingctlError(f"--axes {axes!r}: give two different grid axes")
     for a in names:
         if a not in grid:
-            raise HeadingctlError(f"--axes: {a!r} is not a grid axis of {cfg.source} "
-                                  f"(grid axes: {', '.join(grid) or 'none'})")
+            raise HeadingctlError(
+                f"--axes {axes!r}: {a!r} is not a grid axis of {cfg.source} "
+                f"(grid axes: {', '.join(grid) or 'none'})"
+            )
     return names[0], names[1]
 
 
@@ -819,16 +1187,17 @@ def _expand_multi(args: list[str], names: tuple[str, ...]) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Console entry point: usage errors, too, are one line on stderr with status 2."""
-    try:  # typer >= 0.20 carries its own copy of click
-        from typer._click import exceptions as cx
-    except ImportError:  # pragma: no cover - older typer on the system click
-        import click.exceptions as cx  # type: ignore[no-redef]
+    """Console entry point: every error is one line on stderr, never a bare traceback.
 
-    args = _expand_multi(list(argv if argv is not None else sys.argv[1:]), ("--speeds",))
+    Usage and input errors, and files that cannot be read or written: exit 2. Ctrl-C:
+    "interrupted", exit 130. Anything else is a bug in headingctl: one line saying what
+    to report and where, exit 1 (``headingctl --debug ...`` shows the traceback).
+    """
+    given = list(argv if argv is not None else sys.argv[1:])
     run: Callable[..., Any] = app
     try:
-        code = run(args=args, prog_name="headingctl", standalone_mode=False)
+        code = run(args=_expand_multi(given, ("--speeds",)), prog_name="headingctl",
+                   standalone_mode=False)
     except cx.NoArgsIsHelpError as e:
         typer.echo(e.ctx.get_help() if e.ctx is not None else "", err=True)
         return 2
@@ -839,4 +1208,6 @@ def main(argv: list[str] | None = None) -> int:
     except typer.Abort:
         typer.echo("aborted", err=True)
         return 1
+    except (Exception, KeyboardInterrupt) as e:  # the backstop: outside any command
+        return _last_guard(e, given, "--debug" in given[:1])
     return code if isinstance(code, int) else 0

@@ -19,7 +19,10 @@ from .units import DEG, G_CM2, MH, MNM
 
 __all__ = [
     "CORNER_MASSES",
+    "PAPER_RUNS",
     "PAPER_SPEEDS",
+    "REFERENCE_CG_HEIGHT",
+    "REFERENCE_TRACK_WIDTH",
     "VISCOUS_FRICTION",
     "paper_actuator",
     "paper_corner_mass_setup",
@@ -39,8 +42,21 @@ WHEELBASE = 1.93
 #: b = (9.164e-4 − 0.0302·0.0301) / 0.317 = 2.33e-5 N m s/rad.
 VISCOUS_FRICTION = 2.33e-5
 
+#: CG height and track width, m: *not in the paper*, which gives neither (nor a friction
+#: coefficient: its tires are linear, and the set-up takes the records' default μ 0.9, dry
+#: asphalt). :func:`paper_setup` leaves both out (no load transfer); these, a small car's,
+#: are only the reference against which an error in a parameter file weighs which key to
+#: blame for a figure of the CG height or the width (:func:`headingctl.ranges.blame`).
+REFERENCE_CG_HEIGHT = 0.55
+REFERENCE_TRACK_WIDTH = 1.3
+
 #: Speeds and outer gains of the paper's section VII (m/s, rad/rad).
 PAPER_SPEEDS: tuple[tuple[float, float], ...] = ((4.0, 0.8), (10.0, 0.1), (20.0, 0.08))
+#: The paper's runs at each speed (section VII, Figs. 6-11): the dynamic and the kinematic
+#: plant, without ("ideal") and with ("motor") the steering actuator, as (plant, actuator)
+#: names of the registries, in the order the report and ``simulate --compare`` show them.
+PAPER_RUNS: tuple[tuple[str, str], ...] = tuple(
+    (p, a) for a in ("ideal", "motor") for p in ("dynamic", "kinematic"))
 
 
 def paper_vehicle() -> Vehicle:

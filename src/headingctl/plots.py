@@ -6,6 +6,7 @@ the first call, with the non-interactive Agg backend.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -13,6 +14,10 @@ from typing import Any
 import numpy as np
 
 from .errors import HeadingctlError
+from .models.actuators import run_label
+from .models.blocks import PlantInputs
+from .models.plants import PLANTS
+from .numfmt import gain
 from .sim.engine import SimulationResult
 from .units import DEG
 
@@ -25,7 +30,9 @@ __all__ = [
     "pyplot",
     "root_locus_figure",
     "save_figure",
+    "schedule_figure",
     "sweep_maps",
+    "write_sweep_maps",
 ]
 
 
@@ -43,7 +50,7 @@ def pyplot() -> Any:
 
 def _label(r: SimulationResult) -> str:
     s = r.scenario
-    return f"{s.plant}, {'with' if s.actuator == 'motor' else 'without'} actuator"
+    return run_label(s.plant, s.actuator)
 
 
 _PANELS = {
@@ -107,64 +114,196 @@ def figure_png(fig: Any) -> bytes:
     return buf.getvalue()
 
 
+def _cell_edges(u: np.ndarray, log: bool) -> np.ndarray:
+    """Edges of cells centred on the sorted values ``u`` (geometric midpoints on a log axis)."""
+    v = np.log(u) if log else u.astype(float)
+    if v.size == 1:
+        mid = np.array([v[0] - 0.5, v[0] + 0.5]) if not log else v[0] + np.array([-0.2, 0.2])
+    else:
+        inner = 0.5 * (v[1:] + v[:-1])
+        mid = np.concatenate([[v[0] - (inner[0] - v[0])], inner, [v[-1] + (v[-1] - inner[-1])]])
+    return np.exp(mid) if log else mid
+
+
+def _axis_label(name: str, units: dict[str, str]) -> str:
+    if name.endswith("_scale"):
+        return f"{name} [-]\n(factor on the vehicle's {name.removesuffix('_scale')})"
+    unit = units.get(name, "")
+    return f"{name} [{unit}]" if unit else name
+
+
+def _meta(table: Any, key: str, default: Any) -> Any:
+    import json
+
+    raw = (table.schema.metadata or {}).get(f"headingctl.{key}".encode())
+    return default if raw is None else json.loads(raw.decode())
+
+
 def sweep_maps(table_path: str | Path, x: str, y: str) -> Any:
     """Settling-time and overshoot maps of a sweep over two of its grid axes.
 
-    Where the table holds several scenarios per (x, y) cell (other axes,
-    Monte Carlo draws), each cell shows the worst of them; cells with any
-    unstable or unsettled scenario are hatched and labelled.
+    Where the table holds several scenarios per (x, y) cell (other grid axes,
+    Monte Carlo draws), each cell shows the worst of them, and the title says
+    over what. A cell where any scenario is unstable, or does not settle within
+    the run, shows no value: it is grey and hatched (dark, crossed: unstable;
+    light, striped: not settled), so that no colour stands for a case that did
+    not settle.
 
     Parameters
     ----------
     table_path : path
         A table written by ``headingctl sweep``.
     x, y : str
-        Grid axes (column names; ``*_scale`` axes map to their field).
+        Grid axes as written in the config (columns of the table).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     import pyarrow.parquet as pq
 
     plt = pyplot()
-    t = pq.read_table(table_path).to_pydict()
-    col = {k: np.asarray(v) for k, v in t.items()}
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    table = pq.read_table(table_path)
+    col = {k: np.asarray(v) for k, v in table.to_pydict().items()}
+    units = _meta(table, "units", {})
+    grid_axes = _meta(table, "grid_axes", [x, y])
+    dists = _meta(table, "distributions", {})
+    samples = int(_meta(table, "samples", 0))
+    duration = _meta(table, "duration", None)
 
     def axis(name: str) -> np.ndarray:
-        return col[name] if name in col else col[name.removesuffix("_scale")]
+        if name in col:
+            return col[name].astype(float)
+        raise HeadingctlError(f"{table_path}: has no column {name!r}")
 
     xs, ys = axis(x), axis(y)
     ux, uy = np.unique(xs), np.unique(ys)
     ix, iy = np.searchsorted(ux, xs), np.searchsorted(uy, ys)
-    bad = ~(col["stable"].astype(bool) & col["settled"].astype(bool))
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.6), constrained_layout=True)
-    for ax, key, label in ((axes[0], "settling_time", "worst settling time [s]"),
-                           (axes[1], "overshoot_percent", "worst overshoot [%]")):
-        grid = np.full((uy.size, ux.size), -np.inf)
-        anybad = np.zeros((uy.size, ux.size), bool)
-        v = np.where(bad, np.nan, col[key].astype(float))
-        np.fmax.at(grid, (iy, ix), np.nan_to_num(v, nan=-np.inf))
-        np.logical_or.at(anybad, (iy, ix), bad)
-        grid[~np.isfinite(grid)] = np.nan
-        m = ax.pcolormesh(ux, uy, np.ma.masked_invalid(grid), shading="nearest", cmap="viridis")
-        fig.colorbar(m, ax=ax, label=label)
-        yy, xx = np.nonzero(anybad)
-        ax.scatter(ux[xx], uy[yy], marker="x", color="red", s=18,
-                   label="unstable or unsettled")
-        ax.set_xlabel(x)
-        ax.set_ylabel(y)
-        if y == "kp" or (np.all(uy > 0) and uy.max() / uy.min() > 20):
+    stable = col["stable"].astype(bool)
+    settled = col["settled"].astype(bool)
+    count = np.zeros((uy.size, ux.size), int)
+    unstable = np.zeros((uy.size, ux.size), bool)
+    unsettled = np.zeros((uy.size, ux.size), bool)
+    np.add.at(count, (iy, ix), 1)
+    np.logical_or.at(unstable, (iy, ix), ~stable)
+    np.logical_or.at(unsettled, (iy, ix), stable & ~settled)
+    unsettled &= ~unstable
+    good = (count > 0) & ~unstable & ~unsettled
+
+    def is_log(name: str, u: np.ndarray) -> bool:
+        return bool(np.all(u > 0) and (name == "kp" or u.max() / u.min() > 20))
+
+    logx, logy = is_log(x, ux), is_log(y, uy)
+    xe, ye = _cell_edges(ux, logx), _cell_edges(uy, logy)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5.2), constrained_layout=True)
+    for ax, key, label in (
+        (axes[0], "settling_time", "worst settling time [s]"),
+        (axes[1], "overshoot_percent", "worst overshoot [%]"),
+    ):
+        worst = np.full((uy.size, ux.size), -np.inf)
+        np.fmax.at(worst, (iy, ix), np.nan_to_num(col[key].astype(float), nan=-np.inf))
+        worst = np.ma.masked_where(~good | ~np.isfinite(worst), worst)
+        m = ax.pcolormesh(xe, ye, worst, cmap="viridis")
+        if worst.count():
+            fig.colorbar(m, ax=ax, label=label)
+        else:  # a colour bar of no values would show a made-up range
+            ax.set_title(f"{label}: no cell where every scenario settled", fontsize=9)
+        for mask, face, hatch in ((unstable, "0.45", "xx"), (unsettled, "0.8", "//")):
+            if mask.any():
+                ax.pcolor(
+                    xe,
+                    ye,
+                    np.ma.masked_where(~mask, np.ones(mask.shape)),
+                    cmap=ListedColormap([face]),
+                    hatch=hatch,
+                    edgecolor="0.2",
+                    linewidth=0.0,
+                    antialiased=False,
+                )
+        ax.set_xlabel(_axis_label(x, units))
+        ax.set_ylabel(_axis_label(y, units))
+        if logx:
+            ax.set_xscale("log")
+        if logy:
             ax.set_yscale("log")
-        if np.any(anybad):
-            ax.legend(loc="upper right", fontsize=8)
+        ax.set_xlim(xe[0], xe[-1])
+        ax.set_ylim(ye[0], ye[-1])
+    within = f" within the {duration:g} s run" if duration else " within the run"
+    handles = [
+        Patch(
+            facecolor="0.45",
+            edgecolor="0.2",
+            hatch="xx",
+            label=f"unstable ({int(unstable.sum())} of {int((count > 0).sum())} cells)",
+        ),
+        Patch(
+            facecolor="0.8",
+            edgecolor="0.2",
+            hatch="//",
+            label=f"stable, not settled{within} ({int(unsettled.sum())} cells)",
+        ),
+    ]
+    fig.legend(
+        handles=handles,
+        loc="outside lower center",
+        ncol=2,
+        fontsize=9,
+        title="no value shown where at least one scenario of the cell is",
+        title_fontsize=9,
+    )
+    others = [a for a in grid_axes if a not in (x, y)]
+    over = [f"{a} ({np.unique(col[a]).size} values)" for a in others if a in col]
+    if samples:
+        over.append(f"{samples} Monte Carlo draws ({', '.join(dists) or 'distributions'})")
+    per_cell = int(count.max()) if count.size else 0
+    title = "each cell: one scenario"
+    if per_cell > 1:
+        title = f"each cell: the worst of its {per_cell} scenarios" + (
+            ", over " + " and ".join(over) if over else ""
+        )
+    fig.suptitle(title, fontsize=10)
     return fig
 
 
-def save_figure(fig: Any, path: str | Path, *, overwrite: bool = False) -> Path:
-    """Save a figure (format from the suffix), refusing to replace a file unless ``overwrite``."""
+def write_sweep_maps(table_path: str | Path, x: str, y: str, path: str | Path) -> Path:
+    """Draw :func:`sweep_maps` and write it to ``path`` atomically (format from the suffix).
+
+    The caller checks ``path`` before the work (:func:`headingctl.fileio.check_output_file`).
+    """
+    from .fileio import replacing
+
     p = Path(path)
-    if p.exists() and not overwrite:
-        raise HeadingctlError(f"{p}: exists; not overwritten (choose another name or "
-                              "pass --overwrite)")
-    fig.savefig(p, dpi=120)
-    pyplot().close(fig)
+    fig = sweep_maps(table_path, x, y)
+    try:
+        with replacing(p) as tmp:
+            fig.savefig(tmp, format=p.suffix.lower().lstrip("."), dpi=120)
+    finally:
+        pyplot().close(fig)
+    return p
+
+
+def save_figure(fig: Any, path: str | Path, *, overwrite: bool = False) -> Path:
+    """Save a figure (format from the suffix), refusing to replace a file unless ``overwrite``.
+
+    The figure is written to a temporary file beside ``path`` and renamed into place
+    (:func:`headingctl.fileio.replacing`): a failed save leaves no partial file, and an
+    OS error is a :class:`~headingctl.fileio.FileAccessError`. The figure is closed.
+    """
+    from .fileio import FileAccessError, replacing
+
+    p = Path(path)
+    try:
+        if (p.exists() or p.is_symlink()) and not overwrite:
+            raise FileAccessError(p, "exists; not overwritten (choose another name or pass "
+                                  "--overwrite)")
+        with replacing(p) as tmp:
+            # the temporary name ends in .tmp: the format is given, not guessed from it
+            fig.savefig(tmp, dpi=120, format=p.suffix.lstrip(".").lower() or "png")
+    finally:
+        pyplot().close(fig)
     return p
 
 
@@ -193,7 +332,7 @@ def _track_branches(poles: np.ndarray) -> np.ndarray:
 
 def _plant_order(plant: str) -> int:
     """How many closed-loop poles belong to the vehicle (the slow ones)."""
-    return 3 if plant == "dynamic" else 1
+    return len(PLANTS[plant].states)
 
 
 def _zoom_radius(poles: np.ndarray, plant: str) -> float:
@@ -270,20 +409,21 @@ def root_locus_figure(setup: Any, speed: float, *, kp_range: Any, yaw_rate_gain:
     locus = _track_branches(closed_loop_poles(setup, speed, kp=gains, **kw))
     open_loop = closed_loop_poles(setup, speed, kp=0.0, **kw)
     fig, ax_all, ax_dom = _pole_axes(
-        plt, f"root locus in K_p = {gains[0]:.3g} … {gains[-1]:.3g} rad/rad at V = {speed:g} m/s"
-             + (f", K_r = {yaw_rate_gain:g} s" if yaw_rate_gain else ""))
+        plt, f"root locus in K_p = {gain(gains[0])} … {gain(gains[-1])} rad/rad at "
+             f"V = {speed:g} m/s" + (f", K_r = {gain(yaw_rate_gain)} s" if yaw_rate_gain
+                                     else ""))
     marked = None if mark_kp is None else closed_loop_poles(setup, speed, kp=mark_kp, **kw)
     for ax in (ax_all, ax_dom):
         for j in range(locus.shape[1]):
             ax.plot(locus[:, j].real, locus[:, j].imag, color=f"C{j % 10}", lw=1.2)
         start = ("open loop (K_p = 0)" if not yaw_rate_gain
-                 else f"K_p = 0 (K_r = {yaw_rate_gain:.3g} s held)")
+                 else f"K_p = 0 (K_r = {gain(yaw_rate_gain)} s held)")
         ax.plot(open_loop.real, open_loop.imag, "x", color="k", ms=8, label=start)
         ax.plot(locus[-1].real, locus[-1].imag, "o", mfc="none", color="0.3", ms=6,
-                label=f"K_p = {gains[-1]:.3g}")
+                label=f"K_p = {gain(gains[-1])}")
         if marked is not None:
             ax.plot(marked.real, marked.imag, "s", color="red", ms=7,
-                    label=f"design K_p = {mark_kp:g}")
+                    label=f"design K_p = {gain(mark_kp)}")
     ref = locus if marked is None else marked[None]
     _set_zoom(ax_dom, zoom if zoom is not None else
               max(_zoom_radius(ref, plant), _zoom_radius(open_loop[None], plant)))
@@ -314,16 +454,16 @@ def poles_vs_speed_figure(setup: Any, speeds: Any, *, kp: Any, yaw_rate_gain: An
         An oversteering vehicle's critical speed is named in the title.
     """
     from .analysis.linear import poles_vs_speed
-    from .models.bicycle import critical_speed
     from .params import Setup
 
     plt = pyplot()
     v = np.asarray(speeds, dtype=float).ravel()
     poles = poles_vs_speed(setup, v, kp=kp, yaw_rate_gain=yaw_rate_gain, inner_gain=inner_gain,
                            plant=plant, actuator=actuator)
-    bicycle = setup.bicycle() if isinstance(setup, Setup) else setup[0]
-    vc = critical_speed(bicycle) if plant == "dynamic" else None
-    sched = "scheduled gains" if np.ndim(kp) or np.ndim(yaw_rate_gain) else f"K_p = {kp:g}"
+    bicycle = setup.bicycle if isinstance(setup, Setup) else setup[0]
+    vc = float(PLANTS[plant].critical_speed(PlantInputs.from_bicycle(bicycle, 1.0))[0])
+    vc = vc if math.isfinite(vc) else None
+    sched = "scheduled gains" if np.ndim(kp) or np.ndim(yaw_rate_gain) else f"K_p = {gain(kp)}"
     title = f"closed-loop poles for V = {v.min():g} … {v.max():g} m/s ({sched})"
     if vc is not None:
         title += f"; critical speed {vc:.1f} m/s"
@@ -385,12 +525,12 @@ def bode_figure(setup: Any, speed: float, *, kp: float, yaw_rate_gain: float = 0
     ax_p.set_xlabel("frequency [rad/s]")
     for ax in (ax_m, ax_p):
         ax.grid(True, which="both", alpha=0.3)
+    labels = []
     if np.isfinite(m.phase_crossover):
         w180 = m.phase_crossover
         ax_m.vlines(w180, -m.gain_margin_db, 0.0, color="C3", lw=2)
-        ax_m.annotate(f"GM = {m.gain_margin_db:.1f} dB\nat {w180:.3g} rad/s",
-                      (w180, -m.gain_margin_db / 2), xytext=(6, 0), textcoords="offset points",
-                      color="C3", fontsize=9, va="center")
+        labels.append((ax_m, f"GM = {m.gain_margin_db:.1f} dB\nat {w180:.3g} rad/s",
+                       (w180, -m.gain_margin_db / 2), "C3", mag, 0.0))
         gm_text = f"GM {m.gain_margin_db:.1f} dB"
     else:
         gm_text = "GM ∞"
@@ -398,17 +538,56 @@ def bode_figure(setup: Any, speed: float, *, kp: float, yaw_rate_gain: float = 0
         wc = m.gain_crossover
         ph = float(np.interp(np.log(wc), np.log(w), phase))  # on the drawn (unwrapped) branch
         ax_p.vlines(wc, ph - m.phase_margin, ph, color="C2", lw=2)
-        ax_p.annotate(f"PM = {m.phase_margin:.1f}°\nat {wc:.3g} rad/s",
-                      (wc, ph - m.phase_margin / 2), xytext=(6, 0), textcoords="offset points",
-                      color="C2", fontsize=9, va="center")
+        labels.append((ax_p, f"PM = {m.phase_margin:.1f}°\nat {wc:.3g} rad/s",
+                       (wc, ph - m.phase_margin / 2), "C2", phase, -180.0))
         pm_text = f"PM {m.phase_margin:.1f}°"
     else:
         pm_text = "PM ∞"
-    ax_m.set_title(f"loop broken at the steering command: V = {speed:g} m/s, K_p = {kp:g}"
-                   + (f", K_r = {yaw_rate_gain:g} s" if yaw_rate_gain else "")
+    ax_m.set_title(f"loop broken at the steering command: V = {speed:g} m/s, K_p = {gain(kp)}"
+                   + (f", K_r = {gain(yaw_rate_gain)} s" if yaw_rate_gain else "")
                    + f"\n{plant} plant, {actuator} actuator: {gm_text}, {pm_text}, "
                    + f"delay margin {m.delay_margin:.3g} s", fontsize=10)
+    fig.draw_without_rendering()  # the layout first: the labels are placed in axes fractions
+    for ax, text, xy, color, curve, level in labels:
+        _label_clear_of(ax, text, xy, color, [(w, curve), (w, np.full_like(w, level)),
+                                              (np.full(20, xy[0]),
+                                               np.linspace(xy[1] * 2 - level, level, 20))])
     return fig
+
+
+def _label_clear_of(ax: Any, text: str, xy: tuple[float, float], color: str,
+                    curves: Sequence[tuple[np.ndarray, np.ndarray]]) -> None:
+    """Annotate ``xy`` with ``text`` placed where it covers none of ``curves``' points.
+
+    The candidates are a 5 × 5 lattice over the axes (corners, edges, inside); the one
+    whose text box, padded by 2 % of the axes, holds the fewest points of the curves (in
+    axes fractions, sampled as drawn) wins, the nearest to ``xy`` among equals; an arrow
+    joins the text to ``xy``.
+    """
+    to_axes = ax.transData + ax.transAxes.inverted()
+    pts = np.vstack([to_axes.transform(np.column_stack([x, y])) for x, y in curves])
+    target = to_axes.transform(np.array([xy]))[0]
+    renderer = ax.figure.canvas.get_renderer()
+    best = None
+    for fy, va in ((0.95, "top"), (0.72, "center"), (0.5, "center"), (0.28, "center"),
+                   (0.05, "bottom")):
+        for fx, ha in ((0.03, "left"), (0.26, "center"), (0.5, "center"), (0.74, "center"),
+                       (0.97, "right")):
+            t = ax.text(fx, fy, text, transform=ax.transAxes, ha=ha, va=va, fontsize=9)
+            bb = t.get_window_extent(renderer).transformed(ax.transAxes.inverted())
+            t.remove()
+            pad = 0.02
+            inside = ((pts[:, 0] >= bb.x0 - pad) & (pts[:, 0] <= bb.x1 + pad)
+                      & (pts[:, 1] >= bb.y0 - pad) & (pts[:, 1] <= bb.y1 + pad))
+            centre = np.array([(bb.x0 + bb.x1) / 2, (bb.y0 + bb.y1) / 2])
+            key = (int(inside.sum()), float(np.hypot(*(centre - target))))
+            if best is None or key < best[0]:
+                best = (key, fx, fy, ha, va)
+    _, fx, fy, ha, va = best
+    ax.annotate(text, xy, xytext=(fx, fy), textcoords="axes fraction", ha=ha, va=va,
+                color=color, fontsize=9,
+                arrowprops={"arrowstyle": "->", "color": color, "lw": 0.8,
+                            "shrinkA": 2, "shrinkB": 2})
 
 
 def design_response_figure(designs: Sequence[Any], *, title: str = "") -> Any:
@@ -426,7 +605,7 @@ def design_response_figure(designs: Sequence[Any], *, title: str = "") -> Any:
     for i, d in enumerate(designs):
         col = f"C{i}"
         r, b = d.result, d.bound
-        lab = f"{d.speed:g} m/s: Kp {d.kp:.3g}, Kr {d.yaw_rate_gain:.3g} s"
+        lab = f"{d.speed:g} m/s: Kp {gain(d.kp)}, Kr {gain(d.yaw_rate_gain)} s"
         ax1.plot(r.time, r.heading / DEG, color=col, label=lab)
         ax2.plot(r.time, r.steering_angle / DEG, color=col)
         if b.feasible:
@@ -450,4 +629,84 @@ def design_response_figure(designs: Sequence[Any], *, title: str = "") -> Any:
     for ax in (ax1, ax2):
         ax.grid(True, alpha=0.3)
     fig.tight_layout()
+    return fig
+
+
+def schedule_figure(sched: Any, *, title: str = "") -> Any:
+    """A gain schedule against speed: K_p, K_r, and the settling times it was verified at.
+
+    Parameters
+    ----------
+    sched : :class:`~headingctl.design.GainSchedule`
+    title : str, optional
+        Default: the structure, the number of designs and the vehicle.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Three panels against speed [m/s]: K_p [rad/rad] (log scale) and K_r [s] at the
+        design speeds (markers; red crosses where a design misses its spec) with the
+        interpolation :meth:`~headingctl.design.GainSchedule.gains_at` uses between them
+        (K_p log-linear, K_r linear); the designs' settling times against the
+        time-optimal bound, and the interpolated gains' settling times halfway between
+        design speeds (diamonds; red where they miss the spec). An oversteering
+        vehicle's critical speed is drawn where it falls in the range.
+    """
+    plt = pyplot()
+    v = np.asarray(sched.speeds, float)
+    ok = np.asarray(sched.meets_spec, bool)
+    fig, (ax_k, ax_r, ax_t) = plt.subplots(3, 1, figsize=(8, 8.2), sharex=True,
+                                           constrained_layout=True)
+    if v.size > 1:
+        grid = np.linspace(v[0], v[-1], 400)
+        g = np.array([sched.gains_at(float(x)) for x in grid])
+        ax_k.plot(grid, g[:, 0], color="C0", lw=1.2, label="interpolated (log-linear)")
+        ax_r.plot(grid, g[:, 1], color="C1", lw=1.2, label="interpolated (linear)")
+    for ax, y, col in ((ax_k, sched.kp, "C0"), (ax_r, sched.yaw_rate_gain, "C1")):
+        y = np.asarray(y, float)
+        ax.plot(v[ok], y[ok], "o", color=col, ms=4, label="design speeds")
+        if (~ok).any():
+            ax.plot(v[~ok], y[~ok], "x", color="red", ms=7, mew=2, label="spec not met")
+        ax.legend(fontsize=8, loc="best")
+        ax.grid(True, which="both", alpha=0.3)
+    ax_k.set_yscale("log")
+    # plain numbers on the log axis (2, 3, 5 …), not 2 × 10^0: a schedule often spans less
+    # than a decade, where the default leaves one or two labelled ticks
+    from matplotlib.ticker import FuncFormatter, LogLocator
+
+    plain = FuncFormatter(lambda y, _: f"{y:g}")
+    ax_k.yaxis.set_major_formatter(plain)
+    ax_k.yaxis.set_minor_locator(LogLocator(subs=(2.0, 3.0, 5.0)))
+    ax_k.yaxis.set_minor_formatter(plain)
+    ax_k.set_ylabel("K_p [rad/rad]")
+    ax_r.set_ylabel("K_r [s]")
+    ts = np.asarray(sched.settling_time, float)
+    ax_t.plot(v, ts, "o-", color="C2", ms=4, lw=1, label="design: settling time")
+    ax_t.plot(v, np.asarray(sched.time_optimal_bound, float), "--", color="0.4", lw=1,
+              label="time-optimal bound")
+    check = sched.info.get("midpoint_check") if isinstance(sched.info, dict) else None
+    if check and check.get("speed_m_s"):
+        mv = np.asarray(check["speed_m_s"], float)
+        mt = np.asarray(check["settling_time_s"], float)
+        good = np.asarray(check["meets_spec"], bool) & np.isfinite(mt)
+        ax_t.plot(mv[good], mt[good], "D", color="C4", ms=3.5,
+                  label="interpolated gains, halfway (spec met)")
+        miss = ~np.asarray(check["meets_spec"], bool)
+        if miss.any():
+            low = float(np.nanmin(np.r_[ts, mt[np.isfinite(mt)]]))
+            ax_t.plot(mv[miss], np.where(np.isfinite(mt[miss]), mt[miss], low), "D",
+                      color="red", ms=5, label="interpolated gains, halfway (spec missed)")
+    ax_t.set_ylabel("settling time [s]")
+    ax_t.set_xlabel("speed [m/s]")
+    ax_t.grid(True, alpha=0.3)
+    ax_t.legend(fontsize=8, loc="best")
+    vc = sched.critical_speed
+    if vc is not None and v[0] <= vc <= v[-1]:
+        for ax in (ax_k, ax_r, ax_t):
+            ax.axvline(vc, color="C3", ls=":", lw=1)
+        ax_k.annotate(f"critical speed {vc:.1f} m/s", (vc, 1.0), xycoords=("data", "axes fraction"),
+                      xytext=(3, -12), textcoords="offset points", color="C3", fontsize=8)
+    vehicle = sched.info.get("vehicle", "") if isinstance(sched.info, dict) else ""
+    fig.suptitle(title or f"gain schedule ({sched.structure}): {v.size} designs, "
+                 f"{v[0]:g}-{v[-1]:g} m/s" + (f"; {vehicle}" if vehicle else ""), fontsize=10)
     return fig

@@ -31,16 +31,18 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
-from ..control.loop import LoopParams
 from ..errors import CriticalSpeedWarning, ParameterError, ParameterFileError
 from ..models.bicycle import critical_speed
-from ..params import Setup
+from ..numfmt import gain, number, quantity, summary
+from ..params import LoopParams, Setup
+from ..ranges import Range
 from ..sim.batch import simulate_batch
 from ..sim.reference import Reference
 from .robust import outcomes
 from .search import Design, DesignSpec, design_at
 
-__all__ = ["GainSchedule", "ScheduleWarning", "build_schedule", "load_schedule"]
+__all__ = ["MIDPOINT_ROUNDS", "GainSchedule", "ScheduleWarning", "build_schedule",
+           "largest_reversal", "load_schedule"]
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -75,6 +77,19 @@ class GainSchedule:
     critical_speed: float | None
     info: dict[str, Any]
 
+
+    def __repr__(self) -> str:
+        v = self.speeds
+        met = int(np.count_nonzero(self.meets_spec))
+        return summary(
+            "GainSchedule", f"{self.structure}, {v.size} speeds {number(v[0])}–"
+            f"{quantity(float(v[-1]), 'm/s')}",
+            f"K_p {gain(self.kp.min())}–{gain(self.kp.max())}, K_r "
+            f"{gain(self.yaw_rate_gain.min())}–{gain(self.yaw_rate_gain.max())} s, K_a "
+            f"{gain(self.inner_gain)} V/rad",
+            "every design meets the spec" if met == v.size
+            else f"{met} of {v.size} designs meet the spec")
+
     def __post_init__(self) -> None:
         v = np.asarray(self.speeds, float)
         if v.ndim != 1 or v.size < 1 or not np.all(np.isfinite(v)) or np.any(v <= 0):
@@ -98,13 +113,41 @@ class GainSchedule:
     def gains_at(self, speed: float) -> tuple[float, float]:
         """(K_p, K_r) at ``speed``: log-linear in K_p, linear in K_r, within the range only."""
         v = self.speeds
-        if isinstance(speed, bool) or not isinstance(speed, int | float) or not (
-                v[0] - 1e-9 <= speed <= v[-1] + 1e-9):
-            raise ParameterError("speed", speed, f"within the schedule's range "
-                                 f"[{v[0]:g}, {v[-1]:g}] m/s (no extrapolation)")
+        Range("m/s", ge=v[0] - 1e-9, le=v[-1] + 1e-9).check(
+            "speed", speed, note="the schedule's range (no extrapolation)")
         kp = float(np.exp(np.interp(speed, v, np.log(self.kp))))
         kr = float(np.interp(speed, v, self.yaw_rate_gain))
         return kp, kr
+
+    def gains_for(self, speed: float, setup: Setup, *, inner_gain: float | None = None
+                  ) -> tuple[float, float, float]:
+        """(K_p, K_r, K_a) at ``speed`` for a run of ``setup``, warning where it is unwise.
+
+        The inner gain is the schedule's unless ``inner_gain`` replaces it (said in a
+        warning). Warnings, one line each: the schedule was designed for another vehicle;
+        the design next to ``speed`` missed its spec; ``speed`` is at or above the
+        critical speed of the vehicle the schedule was designed for.
+        """
+        kp, kr = self.gains_at(speed)
+        if inner_gain is None:
+            inner_gain = self.inner_gain
+        elif inner_gain != self.inner_gain:
+            warnings.warn(f"--inner-gain {inner_gain:g} V/rad replaces the schedule's "
+                          f"Ka = {self.inner_gain:.4g} V/rad", stacklevel=2)
+        made_for = self.info.get("vehicle")
+        if made_for is not None and made_for != setup.source:
+            warnings.warn(f"the schedule was designed for {made_for}, not {setup.source}",
+                          stacklevel=2)
+        unmet = self.unmet_near(speed)
+        if unmet:
+            warnings.warn("the schedule's design at " + ", ".join(f"{v:g}" for v in unmet)
+                          + " m/s did not meet its spec", stacklevel=2)
+        vc = self.critical_speed
+        if vc is not None and speed >= vc:
+            warnings.warn(CriticalSpeedWarning(
+                f"{speed:g} m/s is at or above the critical speed {vc:.2f} m/s of the "
+                "vehicle the schedule was designed for"), stacklevel=2)
+        return kp, kr, float(inner_gain)
 
     def unmet_near(self, speed: float) -> list[float]:
         """Design speeds next to ``speed`` whose designs did not meet their spec."""
@@ -137,34 +180,42 @@ class GainSchedule:
                 + tomli_w.dumps({"schedule": head, "point": pts}))
 
     def save(self, path: str | Path, *, overwrite: bool = False) -> Path:
-        """Write the TOML file (refuses to replace a file unless ``overwrite``)."""
+        """Write the TOML file atomically (refuses to replace a file unless ``overwrite``)."""
         p = Path(path)
         if p.exists() and not overwrite:
             raise ParameterError("out", str(p), "a path that does not exist yet (or pass "
                                  "--overwrite)")
-        tmp = p.with_name(f".{p.name}.tmp")
-        tmp.write_text(self.to_toml(), encoding="utf-8")
-        tmp.replace(p)
-        return p
+        from ..fileio import write_text
+
+        return write_text(p, self.to_toml())  # whole or absent; an OS error is one line
 
 
 def build_schedule(setup: Setup, speeds: Sequence[float], *,
-                   progress: Callable[[], None] | None = None, **design_kw: Any
+                   progress: Callable[[int, int], None] | None = None, **design_kw: Any
                    ) -> tuple[GainSchedule, tuple[Design, ...]]:
     """Design at each speed and collect the gains (warns at or above the critical speed).
 
-    Designs follow one another in speed, each preferring, among equally fast gains,
-    those nearest the previous speed's. The interpolated gains are then simulated
-    halfway between design speeds; where they miss the spec, a design is added there
-    (up to :data:`MIDPOINT_ROUNDS` rounds), and a :class:`ScheduleWarning` names any
-    midpoint still missing it. ``design_kw`` go to
-    :func:`~headingctl.design.search.design_at`; ``progress`` is called after each
-    design.
+    Designs follow one another in speed. The first is :func:`design_at`'s; each later
+    one prefers continuity among near-equal designs (those within
+    :data:`~headingctl.design.search.CONTINUITY_TOLERANCE`, 1 %, of the best settling
+    time found at its speed): it keeps the previous speed's K_p, re-tuning the lead
+    time, if that gives a near-equal design, and otherwise takes the K_p nearest the
+    previous one that does. So K_p changes only where it must, and then by as little
+    as it must: if the range of near-equal K_p moves monotonically with speed, log K_p
+    does too, to within :data:`~headingctl.design.search.CONTINUITY_RESOLUTION`
+    (see :func:`largest_reversal`).
+
+    The interpolated gains are then simulated halfway between design speeds; where
+    they miss the spec, a design is added there (preferring its lower neighbour's
+    gains; up to :data:`MIDPOINT_ROUNDS` rounds), and a :class:`ScheduleWarning` names
+    any midpoint still missing it. ``design_kw`` go to
+    :func:`~headingctl.design.search.design_at`; ``progress(done, total)`` is called
+    after each design, ``total`` counting the designs planned so far.
     """
     v = np.round(np.asarray(speeds, float), 9)  # 15.8, not 15.799999999999999, in the file
     if v.ndim != 1 or v.size < 2:
         raise ParameterError("speeds", v.tolist(), "at least two speeds")
-    vc = critical_speed(setup.bicycle())
+    vc = critical_speed(setup.bicycle)
     if vc is not None and np.any(v >= vc):
         bad = v[v >= vc]
         warnings.warn(CriticalSpeedWarning(
@@ -174,12 +225,12 @@ def build_schedule(setup: Setup, speeds: Sequence[float], *,
             stacklevel=2)
     designs: list[Design] = []
     for s in v:
-        # continuation: among equally fast gains, those nearest the previous speed's, so
-        # that the schedule interpolates between like designs
+        # continuation: among near-equal gains, the previous speed's K_p (or the nearest
+        # K_p to it), so that the schedule interpolates between like designs
         prefer = (designs[-1].kp, designs[-1].yaw_rate_gain) if designs else None
         designs.append(design_at(setup, float(s), prefer=prefer, **design_kw))
         if progress is not None:
-            progress()
+            progress(len(designs), v.size)
     spec = designs[0].spec
     info = {"vehicle": setup.source, "overshoot_percent": spec.overshoot_percent,
             "band": spec.band, "step_deg": math.degrees(spec.step), "plant": spec.plant,
@@ -194,13 +245,14 @@ def build_schedule(setup: Setup, speeds: Sequence[float], *,
         bad = [i for i, ok in enumerate(check["meets_spec"]) if not ok]
         if not bad:
             break
+        planned = len(designs) + len(bad)
         for i in bad:
             left = designs[i]
             designs.append(design_at(setup, check["speed_m_s"][i],
                                      prefer=(left.kp, left.yaw_rate_gain), **design_kw))
             added += 1
             if progress is not None:
-                progress()
+                progress(len(designs), planned)
         designs.sort(key=lambda d: d.speed)
         sched = _from_designs(designs, vc, info)
         check = _check_midpoints(setup, sched, spec)
@@ -217,8 +269,36 @@ def build_schedule(setup: Setup, speeds: Sequence[float], *,
     return sched, tuple(designs)
 
 
-#: Rounds of adding designs where the interpolated gains miss the spec.
-MIDPOINT_ROUNDS = 3
+#: Rounds of adding designs where the interpolated gains miss the spec: each halves the
+#: spacing there (1 m/s becomes 1/16 m/s after four).
+MIDPOINT_ROUNDS = 4
+
+
+def largest_reversal(values: Sequence[float]) -> float:
+    """How far a sequence goes back on itself: the largest zig-zag, 0 for a monotone one.
+
+    The largest ``min(y_j − y_i, y_j − y_k)`` over ``i < j < k`` (a rise then a fall
+    around a peak y_j), or the same around a trough. For ``log10`` of a schedule's K_p
+    against speed it is the size, in decades, of the largest move of K_p against its
+    trend.
+
+    Parameters
+    ----------
+    values : sequence of float
+
+    Returns
+    -------
+    float
+        ≥ 0, in the unit of ``values``.
+    """
+    y = np.asarray(values, float)
+    worst = 0.0
+    for j in range(1, y.size - 1):
+        before, after = y[:j], y[j + 1:]
+        peak = min(y[j] - before.min(), y[j] - after.min())
+        trough = min(before.max() - y[j], after.max() - y[j])
+        worst = max(worst, peak, trough)
+    return float(worst)
 
 
 def _from_designs(designs: Sequence[Design], vc: float | None,

@@ -20,12 +20,15 @@ import numpy as np
 
 from ..errors import HeadingctlError
 from ..jsonio import jsonable
+from ..models.actuators import run_label
 from ..models.lti import TransferFunction
-from ..paper import PAPER_SPEEDS
+from ..numfmt import gain, number
+from ..paper import PAPER_RUNS, PAPER_SPEEDS
 from ..units import DEG, G_CM2, GRAVITY, MH, MNM, RPM
+from .claims import PARTS
 from .reproduce import PAPER, PaperRun, Reproduction, summary
 
-__all__ = ["MANIFEST", "results_document", "write_reproduction"]
+__all__ = ["MANIFEST", "check_reproduction_out", "results_document", "write_reproduction"]
 
 MANIFEST = ".headingctl-reproduction"
 
@@ -38,7 +41,11 @@ def _tf(tf: TransferFunction) -> dict[str, Any]:
 
 
 def _trace_name(r: PaperRun) -> str:
-    return f"traces/{r.speed:g}mps-{r.plant}-{r.actuator}.csv"
+    return _trace_file(r.speed, r.plant, r.actuator)
+
+
+def _trace_file(speed: float, plant: str, actuator: str) -> str:
+    return f"traces/{speed:g}mps-{plant}-{actuator}.csv"
 
 
 def results_document(rep: Reproduction) -> dict[str, Any]:
@@ -46,6 +53,7 @@ def results_document(rep: Reproduction) -> dict[str, Any]:
     return jsonable({
         "generator": "headingctl reproduce",
         "versions": rep.versions,
+        "vehicle": vehicle_document(rep),
         "inputs": {"source": rep.setup.source, "setup": rep.setup,
                    "paper_speeds_and_gains": [{"speed": v, "kp": k} for v, k in PAPER_SPEEDS],
                    "inner_gain": rep.inner_gain,
@@ -69,9 +77,39 @@ def results_document(rep: Reproduction) -> dict[str, Any]:
         "claims": [{"id": c.id, "section": c.section, "claim": c.claim,
                     "paper_value": c.paper_value, "computed_value": c.computed_value,
                     "verdict": c.verdict, "note": c.note, "unit": c.unit,
-                    "location": c.location, "tolerance": c.tolerance} for c in rep.claims],
+                    "location": c.location, "tolerance": c.tolerance,
+                    "depends_on": list(c.depends_on)} for c in rep.claims],
         "claims_summary": summary(rep),
     })
+
+
+def vehicle_document(rep: Reproduction) -> dict[str, Any]:
+    """Which vehicle the report is about: ``results.json``'s ``vehicle`` entry.
+
+    ``paper_vehicle`` is true when no part of the input differs from the paper's
+    (:func:`~headingctl.report.reproduce.differs_from_paper`); ``differs_from_paper``
+    lists the parts that do, and ``not_applicable`` counts the claims that depend on them.
+    """
+    return {"source": rep.setup.source, "paper_vehicle": not rep.differs_from_paper,
+            "differs_from_paper": list(rep.differs_from_paper),
+            "not_applicable": sum(c.verdict == "not applicable" for c in rep.claims)}
+
+
+def _about(rep: Reproduction) -> str:
+    """One paragraph: which vehicle the report is about, and what that means for the claims."""
+    src = f"<b>{_e(rep.setup.source)}</b>"
+    if not rep.differs_from_paper:
+        return (f"<p class='about'>This report is about {src}: the paper's vehicle (Tables "
+                "1–3), so every claim is checked against the paper's printed value.</p>")
+    parts = " and ".join(PARTS[p] for p in rep.differs_from_paper)
+    n = sum(c.verdict == "not applicable" for c in rep.claims)
+    return (f"<p class='about other'>This report is about {src}, <b>not the paper's vehicle</b>: "
+            f"{_e(parts)} {'differs' if len(rep.differs_from_paper) == 1 else 'differ'} from "
+            f"the paper's. The {n} claims that depend on "
+            f"{'it' if len(rep.differs_from_paper) == 1 else 'them'} are marked "
+            "<i>not applicable</i> — their computed values are this vehicle's, and the "
+            "paper's printed values do not describe it; the others are checked as for the "
+            "paper's vehicle.</p>")
 
 
 # ------------------------------------------------------------------ HTML pieces
@@ -137,6 +175,8 @@ table{border-collapse:collapse;margin:.6em 0 1.2em;font-size:.9em}
 th,td{border:1px solid #ccc;padding:.25em .55em;text-align:left;vertical-align:top}
 th{background:#f2f2f2}td{font-variant-numeric:tabular-nums}
 .agrees{background:#e6f4e6}.differs{background:#fde8e6}.cannot{background:#f2f2f2}
+.na{background:#f2f2f2;color:#555}.about{padding:.5em .8em;border-left:4px solid #6a6}
+.about.other{border-left-color:#c60;background:#fff6e8}
 .tf{display:inline-flex;flex-direction:column;text-align:center;vertical-align:middle}
 .tf .num{border-bottom:1px solid #333;padding:0 .3em}.tf .den{padding:0 .3em}
 .summary span{display:inline-block;padding:.2em .7em;margin-right:.5em;border-radius:3px}
@@ -259,8 +299,16 @@ def _model_section(rep: Reproduction) -> str:
 
 def _design_section(rep: Reproduction) -> str:
     g = next(m for m in rep.models if m.speed == 4.0).heading_tf
-    scan = [(f"{r.speed:g}", r.paper_kp, r.best_kp, r.settling_time, r.overshoot_percent)
-            for r in rep.gain_scan]
+    def fixed(x: float | None, fmt: str) -> str | None:
+        return None if x is None else format(x, fmt)
+
+    # the same figures, to the same digits, as headingctl design prints
+    scan = [(f"{r.speed:g}", gain(r.paper_kp), "none" if r.best_kp is None else gain(r.best_kp),
+             fixed(r.settling_time, ".3f"),
+             None if r.overshoot_percent is None
+             else number(r.overshoot_percent, scale=100.0) if abs(r.overshoot_percent) < 0.005
+             else f"{r.overshoot_percent:.2f}",
+             fixed(r.time_optimal_bound, ".3f")) for r in rep.gain_scan]
     return ("<h2>5. Characteristic equation and gain design (section IV)</h2>"
             f"<p>At 4 m/s, 1 + K_p G_δ^θ(s) = 0 gives s³ + {g.den[1]:.5g} s² + "
             f"({g.den[2]:.6g} + {g.num[0]:.6g} K_p) s + {g.num[1]:.6g} K_p = 0. At the paper's "
@@ -268,10 +316,12 @@ def _design_section(rep: Reproduction) -> str:
             "without actuator is overdamped. The inner loop uses K_a = "
             f"{rep.inner_gain:.4g} V/rad (critical damping on the full motor model; unstable "
             f"above {rep.inner_gain_limit:.4g} V/rad).</p>"
-            "<p>Gain scan (dynamic model with the actuator): the fastest-settling K_p with "
-            "overshoot at most 2 %, on 60 gains from 0.02 to 3.</p>"
-            + _table(["V [m/s]", "paper's K_p", "best K_p", "settling [s]", "overshoot [%]"],
-                     scan))
+            "<p>Gain design (dynamic model with the actuator): the shortest-settling K_p "
+            "whose overshoot is at most 2 %, found by the design search — the gains "
+            "<code>headingctl design --structure p</code> prints (20° step, 5 s at 1 ms, 2 % "
+            "band) — beside the time-optimal bound of any controller with this actuator.</p>"
+            + _table(["V [m/s]", "paper's K_p", "designed K_p", "settling [s]",
+                      "overshoot [%]", "time-optimal bound [s]"], scan))
 
 
 def _kinematic_section(rep: Reproduction) -> str:
@@ -283,13 +333,21 @@ def _kinematic_section(rep: Reproduction) -> str:
 
 
 def _label(r: PaperRun) -> str:
-    return f"{r.plant}, {'with' if r.actuator == 'motor' else 'without'} actuator"
+    return run_label(r.plant, r.actuator)
 
 
 def _heading_rows(runs: Sequence[PaperRun]) -> list[tuple[Any, ...]]:
+    # overshoot and steady-state error are read against the step: what is below
+    # numfmt.ZERO_RTOL of it is the engine's rounding (1e-8 rad), printed as 0
+    def vs_step(x: float | None, r: PaperRun, unit: float) -> str | None:
+        return None if x is None else number(x / unit, scale=r.result.scenario.reference
+                                             .final_value / unit)
+
     return [(_label(r), r.metrics.rise_time, r.metrics.settling_time,
-             r.metrics_5pct.settling_time, r.metrics.overshoot_percent,
-             None if r.metrics.steady_state_error is None else r.metrics.steady_state_error / DEG,
+             r.metrics_5pct.settling_time,
+             None if r.metrics.overshoot_percent is None
+             else number(r.metrics.overshoot_percent, scale=100.0),
+             vs_step(r.metrics.steady_state_error, r, DEG),
              None if r.metrics.iae is None else r.metrics.iae / DEG,
              "yes" if r.metrics.settled else f"no: {r.metrics.reason}") for r in runs]
 
@@ -337,7 +395,7 @@ def _claims_section(rep: Reproduction) -> str:
     s = summary(rep)
     rows = []
     for c in rep.claims:
-        cls = "cannot" if c.verdict == "cannot check" else c.verdict
+        cls = {"cannot check": "cannot", "not applicable": "na"}.get(c.verdict, c.verdict)
         pv = c.paper_value if isinstance(c.paper_value, str) else _fmt(c.paper_value, 6)
         cv = c.computed_value if isinstance(c.computed_value, str) else _fmt(c.computed_value, 6)
         rows.append(_Raw(
@@ -351,7 +409,9 @@ def _claims_section(rep: Reproduction) -> str:
     return ("<h2 id='claims'>8. Claims</h2><p class='summary'>"
             f"<span class='agrees'>{s['agrees']} agree</span>"
             f"<span class='differs'>{s['differs']} differ</span>"
-            f"<span class='cannot'>{s['cannot check']} cannot be checked</span></p>"
+            f"<span class='cannot'>{s['cannot check']} cannot be checked</span>"
+            + (f"<span class='na'>{s['not applicable']} not applicable to this vehicle</span>"
+               if s["not applicable"] else "") + "</p>"
             "<p>Each paper value is quoted with its location; each computed value comes from "
             "the program. Figure readings agree within 5 % (or 0.1°).</p>"
             f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>")
@@ -382,8 +442,11 @@ def render_html(rep: Reproduction, pngs: dict[str, bytes]) -> str:
         "<h1>Reproduction: double-loop heading controller (Behera et al., 2019)</h1>",
         f"<p class='small'>headingctl {_e(rep.versions['headingctl'])}; vehicle: "
         f"{_e(rep.setup.source)}. {len(rep.claims)} numeric claims: {s['agrees']} agree, "
-        f"{s['differs']} differ, {s['cannot check']} cannot be checked — "
+        f"{s['differs']} differ, {s['cannot check']} cannot be checked"
+        + (f", {s['not applicable']} not applicable to this vehicle" if s["not applicable"]
+           else "") + " — "
         "<a href='#claims'>claims table</a>.</p>",
+        _about(rep),
         _findings(rep),
         _params_section(rep), _ident_section(rep), _tire_section(rep), _model_section(rep),
         _design_section(rep), _kinematic_section(rep), _sim_section(rep, pngs),
@@ -415,16 +478,48 @@ def render_figures(rep: Reproduction) -> dict[str, bytes]:
     return out
 
 
-def _check_folder(out: Path, names: Sequence[str], overwrite: bool) -> None:
-    if out.exists() and not out.is_dir():
-        raise HeadingctlError(f"{out}: exists and is not a folder")
-    if not out.exists() or overwrite or (out / MANIFEST).exists():
-        return
+def _output_names(runs: Sequence[tuple[float, str, str]] | None = None) -> list[str]:
+    """The files :func:`write_reproduction` writes, relative to its folder.
+
+    ``runs``: (speed, plant, actuator) of the traces; default: the paper's runs at
+    :data:`~headingctl.paper.PAPER_SPEEDS`, as :func:`~headingctl.report.reproduce`
+    simulates them.
+    """
+    if runs is None:
+        runs = [(v, p, a) for v, _ in PAPER_SPEEDS for p, a in PAPER_RUNS]
+    return (["report.html", "results.json"] + [f"fig{n}.png" for n in range(6, 12)]
+            + [_trace_file(*r) for r in runs])
+
+
+def check_reproduction_out(out: str | Path, *, overwrite: bool = False,
+                           names: Sequence[str] | None = None) -> Path:
+    """Refuse, before any work, a folder the report cannot or may not be written to.
+
+    The folder (created if missing; its parent must exist) and its ``traces`` folder
+    must be writable and hold no folder or pipe where a file goes; files of the same
+    names not written by headingctl (no manifest) are replaced only with ``overwrite``.
+    ``names``: the files to be written, relative to ``out`` (default: those of the
+    paper's runs).
+
+    Raises
+    ------
+    HeadingctlError
+        A :class:`~headingctl.fileio.FileAccessError` for a location that cannot be
+        written.
+    """
+    from ..fileio import check_output_dir
+
+    out = Path(out)
+    names = _output_names() if names is None else list(names)
+    check_output_dir(out, option="--out", files=names)
+    if overwrite or (out / MANIFEST).exists():
+        return out
     clash = [n for n in names if (out / n).exists()]
     if clash:
         raise HeadingctlError(f"{out}: already holds {', '.join(clash[:3])}"
                               f"{' …' if len(clash) > 3 else ''} not written by headingctl "
                               "reproduce; choose another --out or pass --overwrite")
+    return out
 
 
 def write_reproduction(rep: Reproduction, out: str | Path, *, overwrite: bool = False,
@@ -432,29 +527,26 @@ def write_reproduction(rep: Reproduction, out: str | Path, *, overwrite: bool = 
     """Write report.html, figures, results.json and traces into ``out``.
 
     A folder that already holds files of the same names not written by
-    headingctl is left alone unless ``overwrite``.
+    headingctl is left alone unless ``overwrite``. The folder is checked (see
+    :func:`check_reproduction_out`) before the figures are drawn, and each file is
+    written whole or not at all.
     """
+    from ..fileio import make_dir, write_bytes, write_text
+
     say = progress or (lambda _m: None)
-    out = Path(out)
-    names = (["report.html", "results.json"] + [f"fig{n}.png" for n in range(6, 12)]
-             + [_trace_name(r) for r in rep.runs])
-    _check_folder(out, names, overwrite)
+    names = _output_names([(r.speed, r.plant, r.actuator) for r in rep.runs])
+    out = check_reproduction_out(out, overwrite=overwrite, names=names)
     say("figures")
     pngs = render_figures(rep)
     say("report")
     page = render_html(rep, pngs)
     doc = results_document(rep)
-    (out / "traces").mkdir(parents=True, exist_ok=True)
-    written = []
-    for name, data in pngs.items():
-        (out / name).write_bytes(data)
-        written.append(out / name)
+    make_dir(out / "traces")
+    written = [write_bytes(out / name, data) for name, data in pngs.items()]
     for r in rep.runs:
         written.append(r.result.to_csv(out / _trace_name(r), overwrite=True))
-    (out / "results.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n",
-                                      encoding="utf-8")
-    (out / "report.html").write_text(page, encoding="utf-8")
-    written += [out / "results.json", out / "report.html"]
-    (out / MANIFEST).write_text("\n".join(str(p.relative_to(out)) for p in written) + "\n",
-                                encoding="utf-8")
+    written.append(write_text(out / "results.json",
+                              json.dumps(doc, indent=1, allow_nan=False) + "\n"))
+    written.append(write_text(out / "report.html", page))
+    write_text(out / MANIFEST, "\n".join(str(p.relative_to(out)) for p in written) + "\n")
     return written

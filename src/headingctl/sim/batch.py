@@ -11,7 +11,6 @@ decimated.
 
 from __future__ import annotations
 
-import math
 import warnings
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, fields
@@ -19,15 +18,20 @@ from typing import Any
 
 import numpy as np
 
-from ..control.controllers import CascadedP
-from ..control.loop import LoopModel, LoopParams, assemble
+from ..control import CascadedP
+from ..control.loop import LoopModel, assemble
 from ..errors import CriticalSpeedWarning, ParameterError
+from ..models.actuators import ACTUATORS
+from ..params import LoopParams
 from . import backends
 from . import kernels as bk
 from .accumulators import INDEX, METRIC_NAMES, finalise
 from .backends.general import GeneralBackend
-from .engine import MAX_STEPS, output_grid
+from .engine import check_grid
 from .reference import Reference
+
+#: The signals the kernels read through :func:`_outputs`, in its row order.
+OUTPUT_ROWS = ("steering_angle", "steering_rate", "lateral_acceleration", "motor_current")
 
 __all__ = ["METRIC_NAMES", "BatchMetrics", "BatchResult", "plan", "simulate_batch"]
 
@@ -104,28 +108,19 @@ class BatchResult:
 
 
 def _outputs(loop: Any) -> tuple[np.ndarray, np.ndarray]:
-    """Linear output rows: steering angle, steering rate, lateral acceleration, current."""
-    lay = loop.layout
+    """Linear output rows: steering angle, steering rate, lateral acceleration, current.
+
+    From the loop's signal rows (:attr:`~headingctl.control.loop.LoopModel.signals`); a
+    signal the loop does not have (the ideal actuator's rate and current) is a zero row.
+    """
     S, n, _ = loop.A.shape
     K = loop.W.shape[1]
     c = np.zeros((S, 4, n))
     d = np.zeros((S, 4, K))
-    ix = lay.index
-    if lay.actuator == "motor":
-        c[:, 0, ix("motor_angle")] = 1.0 / lay.gear_ratio
-        c[:, 1, ix("motor_speed")] = 1.0 / lay.gear_ratio
-        c[:, 3, ix("motor_current")] = 1.0
-    else:
-        d[:, 0, K - 1] = 1.0
-    if lay.plant == "dynamic":
-        vy, r = ix("lateral_velocity"), ix("yaw_rate")
-        c[:, 2] = loop.A[:, vy]  # a_y = v̇_y + V r, with v̇_y = A[vy]·z + B_q[vy]·q
-        d[:, 2] = loop.Bq[:, vy]
-        c[:, 2, r] += lay.speed
-    else:
-        k = lay.speed**2 / lay.wheelbase  # a_y = V r = V² δ / l
-        c[:, 2] = k[:, None] * c[:, 0]
-        d[:, 2] = k[:, None] * d[:, 0]
+    for k, name in enumerate(OUTPUT_ROWS):
+        r = loop.signals.get(name)
+        if r is not None:
+            c[:, k], d[:, k] = r.c, r.d
     return c, d
 
 
@@ -158,16 +153,9 @@ def plan(
     from ..units import DEG
 
     ref = reference if reference is not None else Reference.step(20.0 * DEG)
-    for name, v in (("duration", duration), ("step", step)):
-        if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-            raise ParameterError(name, v, "a finite number > 0 s")
-    if sample_rate is not None and not (math.isfinite(sample_rate) and sample_rate > 0):
-        raise ParameterError("sample_rate", sample_rate, "a finite number > 0 Hz")
     if not isinstance(chunk_size, int) or chunk_size < 1:
         raise ParameterError("chunk_size", chunk_size, "a whole number >= 1")
-    h, nsteps, nsub = output_grid(duration, step, sample_rate)
-    if nsteps > MAX_STEPS:
-        raise ParameterError("duration / step", nsteps, f"at most {MAX_STEPS:.0e} steps")
+    h, nsteps, nsub = check_grid(duration, step, sample_rate)  # the ranges simulate() has
     S = len(params)
     gains = {
         k: np.broadcast_to(np.asarray(v, float), (S,))
@@ -184,6 +172,8 @@ def plan(
     npts = nsteps + 1
     ref_flat = bool(np.ptp(r_grid[npts // 3 :]) == 0)
     digital = sample_rate is not None
+    # the motor's figures (voltage, current) where the actuator is driven by a voltage
+    motor = ACTUATORS.resolve(actuator).input == "motor_voltage"
     metric_run = bk.metric_run(
         npts=npts,
         h=h,
@@ -192,15 +182,14 @@ def plan(
         xf=xf,
         band=band,
         is_step=is_step,
-        motor=actuator == "motor",
+        motor=motor,
     )
-    motor = actuator == "motor"
     ideal = not motor
     jumps = ideal and (digital or r_grid[0] != 0.0)
     ntr = (nsteps // trace_every + 1) if trace_every > 0 else 0
-    family = backends.Family(
-        plant=plant,
-        actuator=actuator,
+    family = backends.Family.of(
+        plant,
+        actuator,
         digital=digital,
         constant_reference=bool(np.all(r_grid == r_grid[0])),
         traces=ntr > 0,

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,21 +19,26 @@ from typing import Any
 import numpy as np
 from scipy.linalg import expm
 
-from ..control.loop import Controller, LoopModel, LoopParams, assemble
+from .. import ranges
+from ..control.law import Controller
+from ..control.loop import LoopModel, assemble
 from ..errors import HeadingctlError, ParameterError
-from ..params import Setup
+from ..fileio import FileAccessError, open_text_output
+from ..numfmt import number, quantity, summary
+from ..params import LoopParams, Setup
 from ..units import DEG
-from . import kernels
 from .reference import Reference
 
-__all__ = ["MAX_STEPS", "Scenario", "SimulationResult", "simulate", "zoh"]
+__all__ = ["MAX_STEPS", "MEMORY_CAP", "MemoryLimitError", "Scenario", "SimulationResult",
+           "check_grid", "check_memory", "memory_estimate", "simulate", "zoh"]
 
 #: Largest number of output steps one run may take.
 MAX_STEPS = 10_000_000
-#: Ladder depth: switching instants are resolved to step / 2^LADDER_DEPTH (1e-9 s at 1 ms).
-LADDER_DEPTH = 20
-#: Mode switches resolved inside one step before the rest of it is taken whole.
-MAX_SWITCHES_PER_STEP = 16
+#: Largest memory the runs of one call may take together [bytes] (4 GiB); less where the
+#: machine has less available (see :func:`check_memory`).
+MEMORY_CAP = 4 * 2**30
+#: Rows of the CSV written at a time by :meth:`SimulationResult.to_csv`.
+CSV_BLOCK_ROWS = 65_536
 
 
 def output_grid(duration: float, step: float, sample_rate: float | None
@@ -56,10 +62,51 @@ def _default_reference() -> Reference:
     return Reference.step(20.0 * DEG)
 
 
-def _finite_positive(name: str, value: Any, unit: str) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) \
-            or value <= 0:
-        raise ParameterError(name, value, f"a finite number > 0 {unit}")
+def check_grid(duration: Any, step: Any, sample_rate: Any) -> tuple[float, int, int]:
+    """Check a run's horizon and time steps against their ranges; return :func:`output_grid`.
+
+    Parameters
+    ----------
+    duration : float [s]
+        In :data:`~headingctl.ranges.DURATION`.
+    step : float [s]
+        In :data:`~headingctl.ranges.STEP`, and at most ``duration / 10`` (ten steps).
+    sample_rate : float [Hz] or None
+        In :data:`~headingctl.ranges.SAMPLE_RATE`, and at most ``1 / step``: the output
+        grid resolves no faster controller (a sample period of at least one step).
+
+    Raises
+    ------
+    RangeError
+        Naming ``duration``, ``step`` or ``sample_rate``; ``ParameterError`` for more
+        than :data:`MAX_STEPS` steps.
+    """
+    duration = ranges.DURATION.check("duration", duration)
+    step = ranges.STEP.with_bounds(le=min(ranges.STEP.le, duration / 10)).check(
+        "step", step, note="at most duration / 10: ten steps in the run")
+    if sample_rate is not None:
+        rate = ranges.SAMPLE_RATE
+        sample_rate = rate.with_bounds(le=min(rate.le, 1.0 / step)).check(
+            "sample_rate", sample_rate,
+            note="at most 1 / step: the output grid resolves no faster controller")
+    grid = output_grid(duration, step, sample_rate)
+    if grid[1] > MAX_STEPS:
+        raise ParameterError("duration / step", grid[1], f"at most {MAX_STEPS:.0e} steps "
+                             "(raise the step or shorten the run)")
+    return grid
+
+
+def _check_reference(ref: Any, duration: float) -> None:
+    """A step or ramp of at most half a turn ending within the run; a series within 10 turns."""
+    if not isinstance(ref, Reference):
+        raise ParameterError("reference", ref, "a Reference")
+    if ref.kind in ("step", "ramp"):
+        ranges.TARGET.check("target", ref.final_value)
+        if ref.kind == "ramp":
+            ranges.DURATION.with_bounds(gt=0.0, le=duration).check(
+                "ramp_time", float(ref.times[-1]), note="the ramp ends within the run")
+    else:
+        ranges.HEADING.check_array("reference heading", ref.values)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -70,19 +117,29 @@ class Scenario:
     ----------
     setup : Setup
     speed : float [m/s]
+        In :data:`~headingctl.ranges.SPEED` (0.1-100 m/s) for both plants: at rest
+        the heading cannot follow any command.
     controller : Controller
         e.g. :class:`~headingctl.control.CascadedP`.
     plant : {"dynamic", "kinematic"}
     actuator : {"motor", "ideal"}
     reference : Reference
-        Default: a 20° heading step.
+        Default: a 20° heading step. A step or ramp of at most half a turn (a ramp
+        ending within the run); a series within ten turns.
     duration : float [s]
     step : float [s]
-        Output resolution (and the engine's step). With a digital
-        controller it is shortened, if needed, to divide the sample period.
+        Output resolution (and the engine's step), at most ``duration / 10``. With a
+        digital controller it is shortened, if needed, to divide the sample period.
     sample_rate : float [Hz], optional
         ``None``: continuous controller (the paper's Simulink model);
-        otherwise a digital controller with zero-order hold at this rate.
+        otherwise a digital controller with zero-order hold at this rate, from 1 Hz
+        to ``1 / step``.
+
+    Raises
+    ------
+    RangeError
+        For a number outside its range (:func:`check_grid`, :mod:`headingctl.ranges`),
+        naming the field.
     """
 
     setup: Setup
@@ -96,22 +153,12 @@ class Scenario:
     sample_rate: float | None = None
 
     def __post_init__(self) -> None:
-        _finite_positive("duration", self.duration, "s")
-        _finite_positive("step", self.step, "s")
-        if self.sample_rate is not None:
-            _finite_positive("sample_rate", self.sample_rate, "Hz")
-        if self.step * 10 > self.duration:
-            raise ParameterError("step", self.step, f"at most duration / 10 = "
-                                 f"{self.duration / 10:g} s (at least 10 steps)")
-        if self.plant == "dynamic":
-            _finite_positive("speed", self.speed, "m/s for the dynamic model")
-        elif isinstance(self.speed, bool) or not isinstance(self.speed, int | float) \
-                or not math.isfinite(self.speed) or self.speed < 0:
-            raise ParameterError("speed", self.speed, "a finite number >= 0 m/s")
-        n = self.grid()[1]
-        if n > MAX_STEPS:
-            raise ParameterError("duration / step", n, f"at most {MAX_STEPS:.0e} steps "
-                                 "(raise the step or shorten the run)")
+        # every number against its range (headingctl.ranges); speed > 0 for both plants
+        if not isinstance(self.setup, Setup):
+            raise ParameterError("setup", self.setup, "a Setup")
+        ranges.SPEED.check("speed", self.speed)
+        check_grid(self.duration, self.step, self.sample_rate)
+        _check_reference(self.reference, float(self.duration))
 
     def grid(self) -> tuple[float, int, int]:
         """(h, number of steps, steps per controller sample) of the output grid."""
@@ -174,6 +221,21 @@ class SimulationResult:
     switches: int
     scenario: Scenario
 
+
+    def __repr__(self) -> str:
+        s = self.scenario
+        sem = (f"digital at {number(1.0 / self.sample_period)} Hz" if self.sample_period
+               else "continuous")
+        return summary(
+            "SimulationResult", f"{s.plant} plant, {s.actuator} actuator, "
+            f"{quantity(s.speed, 'm/s')}, {sem}",
+            f"{self.time.size} samples over {quantity(float(self.time[-1]), 's')} at "
+            f"{quantity(self.step * 1e3, 'ms')}",
+            f"heading {quantity(float(self.heading[0]) / DEG, '°')} → "
+            f"{quantity(float(self.heading[-1]) / DEG, '°')} (reference "
+            f"{quantity(float(self.reference[-1]) / DEG, '°')})",
+            f"{self.switches} limit switches")
+
     def __post_init__(self) -> None:
         for name in ("time", "reference", "heading", "yaw_rate", "lateral_velocity",
                      "steering_command", "steering_angle", "steering_rate",
@@ -195,20 +257,161 @@ class SimulationResult:
     def to_csv(self, path: str | Path, *, overwrite: bool = False) -> Path:
         """Write every signal as CSV (SI units; the unit is in each column name).
 
+        The rows are written in blocks of :data:`CSV_BLOCK_ROWS` to a temporary file
+        that replaces ``path`` when complete, so a long run costs a block of memory,
+        not a copy of every signal as text, and a failed write leaves no file behind.
         Refuses to replace an existing file unless ``overwrite``.
+
+        Raises
+        ------
+        FileAccessError
+            ``path`` exists (without ``overwrite``) or cannot be written.
         """
         p = Path(path)
-        if p.exists() and not overwrite:
-            raise HeadingctlError(f"{p}: exists; not overwritten (choose another name or "
-                                  "allow overwriting)")
+        if (p.exists() or p.is_symlink()) and not overwrite:
+            raise FileAccessError(p, "exists; not overwritten (choose another name or allow "
+                                  "overwriting)")
         cols = [(f"{name}_{unit.replace('/', '_per_').replace('^2', '2')}", getattr(self, name))
                 for name, unit in self.CSV_COLUMNS if getattr(self, name) is not None]
-        with p.open("w", newline="", encoding="utf-8") as fh:
+        with open_text_output(p, newline="") as fh:
             w = csv.writer(fh)
             w.writerow([c[0] for c in cols])
-            data = np.column_stack([np.asarray(c[1], dtype=float) for c in cols])
-            w.writerows(data.tolist())
+            for i in range(0, self.time.size, CSV_BLOCK_ROWS):
+                block = np.column_stack([np.asarray(c[1][i:i + CSV_BLOCK_ROWS], dtype=float)
+                                         for c in cols])
+                w.writerows(block.tolist())  # repr of each float: exact round trip
         return p
+
+
+class MemoryLimitError(HeadingctlError):
+    """Runs that would need more memory than :data:`MEMORY_CAP` (or than is available)."""
+
+
+def _peak_bytes_per_sample(states: int, channels: int, optional: int, derivative: bool
+                           ) -> int:
+    """Peak bytes per output sample of :func:`simulate` with this loop size.
+
+    What :func:`simulate` holds at once while it builds the result, each a float64 or
+    int64 per sample unless said: the states ``Z`` and the channel outputs ``Q``, the
+    mode codes, the time and reference grids; where the steering rate is the derivative
+    of a channel (an actuator the wheel follows at once, continuous controller), the
+    state derivative ż and the channels' derivatives; the result's signals (9 floats,
+    and ``optional`` more: the motor's voltage, current and angle where the loop has
+    them) and its limit flags (1 byte each, one more with a voltage channel); and 3
+    temporaries of one sample-length array each (a signal is formed from its row as
+    Z c + Q d).
+    """
+    floats = 9 + optional
+    flags = 2 if optional else 1
+    working = states + channels + 3
+    slopes = states + channels if derivative else 0
+    return 8 * (working + slopes + floats + 3) + flags
+
+
+def memory_estimate(scenario: Scenario) -> int:
+    """Peak memory of :func:`simulate` on ``scenario`` [bytes], before any is allocated.
+
+    From the number of output samples and the loop's signals (see
+    :func:`_peak_bytes_per_sample`): an upper bound of what the arrays take at the
+    peak, measured at most 15 % above it (the interpreter and the libraries, about
+    0.2 GB, are not counted).
+
+    Examples
+    --------
+    >>> from headingctl.paper import paper_setup
+    >>> from headingctl.control import CascadedP, inner_gain_critical
+    >>> s = paper_setup()
+    >>> c = CascadedP(kp=0.8, inner_gain=inner_gain_critical(s.actuator))
+    >>> memory_estimate(Scenario(setup=s, speed=4.0, controller=c, duration=1e4)) / 1e9
+    2.340000234
+    """
+    return _estimate(scenario, assemble_scenario(scenario))
+
+
+def _estimate(s: Scenario, loop: LoopModel) -> int:
+    samples = s.grid()[1] + 1
+    optional = sum(name in loop.signals for name in ("motor_current", "motor_angle")) + (
+        loop.layout.channel("motor_voltage") is not None)
+    derivative = "steering_rate" not in loop.signals and s.sample_rate is None
+    return samples * _peak_bytes_per_sample(loop.A.shape[1], loop.W.shape[1], optional,
+                                            derivative)
+
+
+def _available_memory() -> int | None:
+    """Memory the system can give without swapping [bytes] (Linux ``MemAvailable``)."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def memory_limit() -> tuple[int, str]:
+    """The memory the runs of one call may take [bytes], and a phrase that says why.
+
+    :data:`MEMORY_CAP`, or the memory available now where that is less.
+    """
+    avail = _available_memory()
+    if avail is not None and avail < MEMORY_CAP:
+        return avail, f"the {_gb(avail)} available now"
+    return MEMORY_CAP, f"headingctl's cap of {_gb(MEMORY_CAP)}"
+
+
+def check_memory(scenarios: Sequence[Scenario], *, estimates: Sequence[int] | None = None
+                 ) -> int:
+    """Refuse, before any is started, runs whose results would not fit in memory together.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+        Runs whose results are kept at once (e.g. the four of ``simulate --compare``).
+    estimates : sequence of int, optional
+        Their :func:`memory_estimate` [bytes], if known.
+
+    Returns
+    -------
+    int
+        The estimate for all of them [bytes].
+
+    Raises
+    ------
+    MemoryLimitError
+        The estimate is above :func:`memory_limit`; the message says how much the runs
+        would need and which step or duration would fit.
+    """
+    est = list(estimates) if estimates is not None else [memory_estimate(s) for s in scenarios]
+    need = sum(est)
+    limit, what = memory_limit()
+    if need <= limit:
+        return need
+    s = scenarios[int(np.argmax(est))]
+    h, nsteps, _ = s.grid()
+    f = need / limit
+    runs = f"{len(est)} runs" if len(est) > 1 else "the run"
+    raise MemoryLimitError(
+        f"{runs} of {nsteps + 1:,} samples ({s.duration:g} s at {h:g} s steps) would need "
+        f"about {_gb(need)} of memory, above {what}: raise the step "
+        f"(--step) to at least {_up(h * f):g} s or shorten the run (--duration) to at most "
+        f"{_down(s.duration / f):g} s")
+
+
+def _gb(n: float) -> str:
+    return f"{n / 1e9:.3g} GB"
+
+
+def _up(x: float) -> float:
+    """``x`` rounded up to 2 significant figures."""
+    e = 10.0 ** (math.floor(math.log10(x)) - 1)
+    return math.ceil(x / e - 1e-9) * e
+
+
+def _down(x: float) -> float:
+    """``x`` rounded down to 2 significant figures."""
+    e = 10.0 ** (math.floor(math.log10(x)) - 1)
+    return math.floor(x / e + 1e-9) * e
 
 
 def zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -228,8 +431,17 @@ def _digit(codes: np.ndarray, k: int) -> np.ndarray:
     return (codes // 3**k) % 3
 
 
+def assemble_scenario(scenario: Scenario) -> LoopModel:
+    """The loop of one scenario (S = 1)."""
+    s = scenario
+    return assemble(LoopParams.from_setup(s.setup, s.speed), controller=s.controller,
+                    plant=s.plant, actuator=s.actuator)
+
+
 def simulate(scenario: Scenario) -> SimulationResult:
     """Simulate one closed-loop scenario.
+
+    The run is one :func:`~headingctl.sim.stepping.advance` over the whole horizon.
 
     Examples
     --------
@@ -241,79 +453,60 @@ def simulate(scenario: Scenario) -> SimulationResult:
     >>> float(r.time[-1]), round(float(r.steering_rate.max() / s.actuator.max_steering_rate), 9)
     (5.0, 1.0)
     """
+    from .stepping import advance, start
+
     s = scenario
-    loop = assemble(LoopParams.from_setup(s.setup, s.speed), controller=s.controller,
-                    plant=s.plant, actuator=s.actuator)
-    lay = loop.layout
+    loop = assemble_scenario(s)
+    check_memory([s], estimates=[_estimate(s, loop)])  # before the arrays are allocated
     h, nsteps, nsub = s.grid()
-    t = np.arange(nsteps + 1) * h
-    r_grid = s.reference.sample(t)
-    n, K = loop.A.shape[1], loop.W.shape[1]
-    z0 = np.zeros(n)
-    z0[lay.index("one")] = 1.0
-    Z = np.empty((nsteps + 1, n))
-    Q = np.empty((nsteps + 1, K))
-    codes = np.empty(nsteps + 1, dtype=np.int64)
-    i_ref, i_rate = lay.index("reference"), lay.index("reference_rate")
-    W, Cq, lim = (np.ascontiguousarray(x[0]) for x in (loop.W, loop.Cq, loop.limits))
-    if s.sample_rate is None:
-        switches = kernels.run_continuous(loop.mode_matrices()[0], W, Cq, lim, z0, r_grid, h,
-                                          LADDER_DEPTH, i_ref, i_rate, MAX_SWITCHES_PER_STEP,
-                                          Z, Q, codes)
-    else:
-        Phi, Gam = zoh(loop.A[0], loop.Bq[0], h)
-        switches = kernels.run_digital(np.ascontiguousarray(Phi), np.ascontiguousarray(Gam),
-                                       W, Cq, lim, z0, r_grid, h, nsub, i_ref, i_rate,
-                                       Z, Q, codes)
-    return _result(s, loop, t, Z, Q, codes, h, nsub, int(switches))
+    state = start(s, loop=loop)
+    _end, piece = advance(state, reference=s.reference, duration=nsteps * h)
+    return _result(s, piece, h, nsub)
 
 
-def _result(s: Scenario, loop: LoopModel, t: np.ndarray, Z: np.ndarray, Q: np.ndarray,
-            codes: np.ndarray, h: float, nsub: int, switches: int) -> SimulationResult:
+def _result(s: Scenario, piece: Any, h: float, nsub: int) -> SimulationResult:
+    loop = piece.loop
     lay = loop.layout
-    ix = lay.index
+    Z, Q, codes = piece.Z, piece.Q, piece.codes
     K = loop.W.shape[1]
-    A, Bq, W, Cq = loop.A[0], loop.Bq[0], loop.W[0], loop.Cq[0]
     digital = s.sample_rate is not None
-    Zdot = Z @ A.T + Q @ Bq.T  # ż = A z + B_q q holds in both semantics
-    motor = lay.actuator == "motor"
-    if motor:
-        N = float(lay.gear_ratio[0])
-        delta = Z[:, ix("motor_angle")] / N
-        delta_rate = Z[:, ix("motor_speed")] / N
+    sig = piece.signal
+    delta = sig("steering_angle")
+    if "steering_rate" in loop.signals:
+        delta_rate = sig("steering_rate")
         jumps = False
+    elif digital:
+        delta_rate = np.zeros_like(delta)  # held between samples, jumps at them
+        jumps = True
     else:
-        delta = Q[:, K - 1].copy()
-        if digital:
-            delta_rate = np.zeros_like(delta)  # held between samples, jumps at them
-            jumps = True
-        else:
-            # q̇_k = (W_k ż + Σ_j C_kj q̇_j) while channel k is linear, 0 while limited
-            qdot = np.zeros_like(Q)
-            for k in range(K):
-                lin = _digit(codes, k) == 1
-                qdot[:, k] = (Zdot @ W[k] + qdot[:, :k] @ Cq[k, :k]) * lin
-            delta_rate = qdot[:, K - 1]
-            jumps = bool(delta[0] != 0.0)
-    V = float(lay.speed[0])
-    if lay.plant == "dynamic":
-        vy, yaw = Z[:, ix("lateral_velocity")], Z[:, ix("yaw_rate")]
-        ay = Zdot[:, ix("lateral_velocity")] + V * yaw
-    else:
-        vy = np.zeros_like(delta)
-        yaw = V / float(lay.wheelbase[0]) * delta  # paper eq. (26)
-        ay = V * yaw
-    return SimulationResult(
-        time=t, reference=Z[:, ix("reference")].copy(), heading=Z[:, ix("heading")].copy(),
-        yaw_rate=np.array(yaw), lateral_velocity=np.array(vy),
-        steering_command=Q[:, 0].copy(), steering_angle=np.array(delta),
-        steering_rate=np.array(delta_rate), lateral_acceleration=np.array(ay),
-        motor_voltage=Q[:, K - 1].copy() if motor else None,
-        motor_current=Z[:, ix("motor_current")].copy() if motor else None,
-        motor_angle=Z[:, ix("motor_angle")].copy() if motor else None,
-        steering_limited=_digit(codes, 0) != 1,
-        voltage_limited=(_digit(codes, K - 1) != 1) if motor else None,
-        steering_jumps=jumps, semantics="digital" if digital else "continuous", step=h,
-        sample_period=h * nsub if digital else None, switches=switches, scenario=s,
-    )
+        # the steering angle follows the drive channel: q̇_k = (W_k ż + Σ_j C_kj q̇_j)
+        # while channel k is linear, 0 while limited
+        A, Bq, W, Cq = loop.A[0], loop.Bq[0], loop.W[0], loop.Cq[0]
+        Zdot = Z @ A.T + Q @ Bq.T  # ż = A z + B_q q
+        qdot = np.zeros_like(Q)
+        for k in range(K):
+            lin = _digit(codes, k) == 1
+            qdot[:, k] = (Zdot @ W[k] + qdot[:, :k] @ Cq[k, :k]) * lin
+        d = loop.signals["steering_angle"].d[0]
+        delta_rate = qdot @ d
+        jumps = bool(delta[0] != 0.0)
 
+    def optional(name: str) -> np.ndarray | None:
+        return sig(name) if name in loop.signals else None
+
+    volt = lay.channel("motor_voltage")
+    steer = lay.channel("steering_command")
+    assert steer is not None, "a heading controller's first channel is the steering command"
+    return SimulationResult(
+        time=piece.time, reference=sig("reference"), heading=sig("heading"),
+        yaw_rate=sig("yaw_rate"), lateral_velocity=sig("lateral_velocity"),
+        steering_command=Q[:, steer].copy(), steering_angle=delta,
+        steering_rate=np.asarray(delta_rate, dtype=float),
+        lateral_acceleration=sig("lateral_acceleration"),
+        motor_voltage=None if volt is None else Q[:, volt].copy(),
+        motor_current=optional("motor_current"), motor_angle=optional("motor_angle"),
+        steering_limited=_digit(codes, steer) != 1,
+        voltage_limited=None if volt is None else _digit(codes, volt) != 1,
+        steering_jumps=jumps, semantics="digital" if digital else "continuous", step=h,
+        sample_period=h * nsub if digital else None, switches=int(piece.switches), scenario=s,
+    )

@@ -9,7 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import ranges
 from ..errors import HeadingctlError, ParameterError
+from ..fileio import FileAccessError, read_text
 from ..units import DEG
 
 __all__ = ["Reference", "ReferenceFileError"]
@@ -69,32 +71,29 @@ class Reference:
     @classmethod
     def step(cls, target: float) -> Reference:
         """A step to ``target`` [rad] at t = 0."""
-        if not (isinstance(target, int | float) and math.isfinite(target)) or target == 0:
-            raise ParameterError("target", target, "a finite, non-zero angle")
+        ranges.TARGET.check("target", target)
         return cls(kind="step", times=[0.0], values=[float(target)])
 
     @classmethod
     def ramp(cls, target: float, rise_time: float) -> Reference:
         """A ramp from 0 to ``target`` [rad] over ``rise_time`` [s], then held."""
-        if not (isinstance(rise_time, int | float) and math.isfinite(rise_time)) or rise_time <= 0:
-            raise ParameterError("ramp rise time", rise_time, "a finite number > 0 s")
-        if not (isinstance(target, int | float) and math.isfinite(target)) or target == 0:
-            raise ParameterError("target", target, "a finite, non-zero angle")
+        ranges.DURATION.check("ramp rise time", rise_time)
+        ranges.TARGET.check("target", target)
         return cls(kind="ramp", times=[0.0, float(rise_time)], values=[0.0, float(target)])
 
     @classmethod
     def from_csv(cls, path: str | Path) -> Reference:
         """Read a series with columns ``time_s`` and ``heading_deg`` (degrees at the file edge).
 
-        A header row is required; times must start at 0 and increase strictly.
+        A header row is required; times must start at 0 and increase strictly. A
+        UTF-8 byte-order mark (as spreadsheet programs write) is dropped; a path that
+        is not a regular file (a FIFO, a device) is refused before it is opened.
         """
         p = Path(path)
         try:
-            text = p.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise ReferenceFileError(f"{p}: no such file") from None
-        except (OSError, UnicodeDecodeError) as e:
-            raise ReferenceFileError(f"{p}: cannot be read ({e})") from None
+            text = read_text(p, what="a CSV file", bom=True)
+        except FileAccessError as e:
+            raise ReferenceFileError(str(e)) from None
         rows = list(csv.reader(text.splitlines()))
         rows = [r for r in rows if r and any(c.strip() for c in r)]
         if not rows:

@@ -30,7 +30,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from ...control.loop import LoopModel, LoopParams
+from ...control.loop import LoopModel
+from ...params import LoopParams
 from ..kernels import MetricRun
 
 __all__ = [
@@ -47,15 +48,40 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Family:
-    """What a backend needs to know to say whether it can run a batch."""
+    """What a backend needs to know to say whether it can run a batch.
 
-    plant: str  #: "dynamic", "kinematic"
-    actuator: str  #: "motor", "ideal"
+    A backend decides from the capabilities (``voltage_driven``, ``actuator_states``,
+    ``piecewise_linear``, …), never from the names, which are for messages only.
+    """
+
+    plant: str  #: the plant's registry name
+    actuator: str  #: the actuator's registry name
+    voltage_driven: bool  #: the actuator is driven by a motor voltage (voltage, current exist)
+    actuator_states: tuple[str, ...]  #: the actuator's states, in order
+    piecewise_linear: bool  #: the plant is linear (the exact piecewise-linear engine applies)
     digital: bool  #: digital controller (zero-order hold)
     constant_reference: bool  #: the reference is the same at every grid point
     traces: bool  #: decimated traces are asked for
+
+    @classmethod
+    def of(cls, plant: str, actuator: str, **flags: bool) -> Family:
+        """The family of a plant and an actuator by registry name, with the run's ``flags``
+        (``digital``, ``constant_reference``, ``traces``)."""
+        from ...models.actuators import ACTUATORS
+        from ...models.plants import PLANTS
+
+        a = ACTUATORS.resolve(actuator)
+        p = PLANTS.resolve(plant)
+        return cls(
+            plant=p.name,
+            actuator=a.name,
+            voltage_driven=a.input == "motor_voltage",
+            actuator_states=tuple(a.states),
+            piecewise_linear=getattr(p, "derivatives", None) is None,
+            **flags,
+        )
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -57,10 +57,11 @@ import numpy as np
 from numba.core import types
 from numba.extending import overload
 
-from ...control.loop import LoopModel, LoopParams
+from ...control.loop import LoopModel
+from ...params import LoopParams
 from .. import kernels as bk
 from ..accumulators import ACCUMULATORS, INDEX, Accumulator
-from ..engine import LADDER_DEPTH, MAX_SWITCHES_PER_STEP
+from ..stepping import LADDER_DEPTH, MAX_SWITCHES_PER_STEP
 from ..kernels import (
     _advance,
     ladder_into,
@@ -1120,6 +1121,9 @@ def _kernel(family: tuple[int, ...]) -> Any:
 
 _FAILED: dict[tuple[int, ...], str] = {}
 
+#: The actuator states the kernel reads: the motor's angle, speed and current.
+MOTOR_STATES = ("motor_angle", "motor_speed", "motor_current")
+
 
 def _compile(kernel: Any, args: tuple[Any, ...]) -> None:
     """Compile the kernel for these arguments' types now (or load it from numba's cache)."""
@@ -1136,9 +1140,7 @@ def family_of(red: LoopModel, outputs: tuple[np.ndarray, np.ndarray]) -> tuple[i
     lay = red.layout
     NX, K = len(lay.states) - 1, red.W.shape[1]
     oc, od = outputs
-    TH, TM, OM, CU = (
-        lay.index(n) for n in ("heading", "motor_angle", "motor_speed", "motor_current")
-    )
+    TH, TM, OM, CU = (lay.index(n) for n in ("heading", *MOTOR_STATES))
     for row, i in ((0, TM), (1, OM), (3, CU)):
         others = np.delete(oc[:, row], i, axis=1)
         if np.any(others != 0.0) or np.any(od[:, row] != 0.0) or np.any(oc[:, row, i] <= 0.0):
@@ -1197,8 +1199,10 @@ class FastBackend:
         """None for a continuous controller, the motor, a constant reference and no traces."""
         if family.digital:
             return "a digital controller"
-        if family.actuator != "motor":
-            return f"the {family.actuator} actuator"
+        if not (family.voltage_driven and set(MOTOR_STATES) <= set(family.actuator_states)):
+            return f"the {family.actuator} actuator (it reads a motor's {', '.join(MOTOR_STATES)})"
+        if not family.piecewise_linear:
+            return f"the {family.plant} plant (not piecewise linear)"
         if not family.constant_reference:
             return "a reference that changes"
         if family.traces:

@@ -17,7 +17,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from .. import kernels as bk
-from ..engine import LADDER_DEPTH, MAX_SWITCHES_PER_STEP
+from ..stepping import LADDER_DEPTH, MAX_SWITCHES_PER_STEP
 from . import Family, Job, Piece, pipelined, tapered
 
 __all__ = ["GeneralBackend"]
@@ -84,7 +84,7 @@ def _prepare(job: Job, idx: slice) -> tuple[Any, tuple[np.ndarray, np.ndarray | 
         J=LADDER_DEPTH,
         nsub=job.nsub,
         digital=digital,
-        motor=job.family.actuator == "motor",
+        motor=job.family.voltage_driven,
         i_ref=lay.index("reference"),
         i_rate=lay.index("reference_rate"),
         i_head=lay.index("heading"),
