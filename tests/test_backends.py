@@ -12,9 +12,9 @@ import pytest
 
 from headingctl.analysis import StepMetrics, step_metrics
 from headingctl.control import CascadedP, inner_gain_critical
-from headingctl.params import LoopParams
+from headingctl.errors import ParameterError
 from headingctl.paper import paper_setup
-from headingctl.params import Tires
+from headingctl.params import LoopParams, Tires
 from headingctl.sim import Reference, Scenario, backends, simulate
 from headingctl.sim import accumulators as accs
 from headingctl.sim.backends import fast
@@ -191,8 +191,8 @@ def test_a_fast_path_that_cannot_compile_falls_back_with_one_warning(monkeypatch
 def test_a_backend_is_chosen_by_capability_in_order_of_preference():
     # the registry's first backend that supports the family runs it; the general kernel
     # runs every family, traces included
-    assert [b.name for b in backends.BACKENDS] == ["fast", "general"]
-    general = backends.BACKENDS[-1]
+    assert backends.BACKENDS.names() == ("fast", "general")
+    general = backends.BACKENDS["general"]
     for digital in (False, True):
         for actuator in ("motor", "ideal"):
             fam = backends.Family.of(
@@ -215,13 +215,13 @@ def test_step_metrics_and_the_batch_finalise_alike(kind):
         if kind == "ramp"
         else Reference(kind="series", times=[0.0, 2.0, 2.001], values=[10 * DEG, 10 * DEG, 0.0])
     )
-    b = simulate_batch(params, kp=0.5, inner_gain=KA, reference=ref, duration=6.0)
+    b = simulate_batch(params, kp=0.5, inner_gain=KA, reference=ref, duration=10.0)
     r = simulate(
         Scenario(
             setup=PAPER,
             speed=6.0,
             reference=ref,
-            duration=6.0,
+            duration=10.0,
             controller=CascadedP(kp=0.5, inner_gain=KA),
         )
     )
@@ -234,3 +234,38 @@ def test_step_metrics_and_the_batch_finalise_alike(kind):
             assert batch == single
         else:
             assert batch == pytest.approx(single, rel=RTOL, abs=1e-12), k
+
+
+def test_the_batch_runs_any_registered_controller_as_the_single_runs_do():
+    # the PI outer loop (a controller with a state) through the batch engine, on both
+    # backends, equals a loop of single runs (batch == loop of singles)
+    from headingctl.analysis import step_metrics
+    from headingctl.control import CascadedPI, inner_gain_critical
+    from headingctl.paper import paper_setup
+    from headingctl.sim import Scenario, simulate
+    from headingctl.sim.batch import simulate_batch
+
+    setup = paper_setup()
+    ka = inner_gain_critical(setup.actuator)
+    speeds, kp, ki = np.array([4.0, 10.0]), np.array([0.8, 0.5]), np.array([0.5, 0.3])
+    params = LoopParams.from_setup(setup, speeds)
+    for fast_path in (True, False):
+        res = simulate_batch(params, kp=kp, inner_gain=ka, yaw_rate_gain=0.1,
+                             controller="cascaded-pi", gains={"ki": ki}, duration=6.0,
+                             use_fast_path=fast_path)
+        for s in range(2):
+            one = step_metrics(simulate(Scenario(
+                setup=setup, speed=float(speeds[s]), duration=6.0,
+                controller=CascadedPI(kp=float(kp[s]), ki=float(ki[s]), inner_gain=ka,
+                                      yaw_rate_gain=0.1))),
+                convention="target")
+            assert one.settled and res.metrics["settled"][s]
+            assert res.metrics["reason"][s] == one.reason
+            for name in ("settling_time", "overshoot_percent", "peak_voltage", "iae"):
+                assert res.metrics[name][s] == pytest.approx(getattr(one, name), rel=1e-9,
+                                                             abs=1e-12), (name, fast_path)
+    with pytest.raises(ParameterError, match="ki"):
+        simulate_batch(params, kp=kp, inner_gain=ka, gains={"ki": -1.0}, controller="cascaded-pi")
+    with pytest.raises(ParameterError, match="sample_rate"):
+        simulate_batch(params, kp=kp, inner_gain=ka, controller="cascaded-pi",
+                       gains={"ki": ki}, sample_rate=100.0)

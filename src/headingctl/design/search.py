@@ -33,7 +33,7 @@ import numpy as np
 
 from .. import ranges
 from ..analysis.metrics import StepMetrics, step_metrics
-from ..control import CascadedP
+from ..control import CONTROLLERS
 from ..control.inner import inner_gain_critical, inner_gain_for, inner_gain_stability_limit
 from ..errors import ParameterError
 from ..numfmt import gain, number, quantity, summary
@@ -69,6 +69,10 @@ class Structure:
     from_gains : callable
         ``from_gains(kp, yaw_rate_gain)`` → search coordinates (the inverse of
         ``to_gains``).
+    controller : str
+        The controller kind whose gains it searches, by its name in
+        :data:`~headingctl.control.controllers.CONTROLLERS`; the gains of ``to_gains``
+        and the inner gain are its fields.
     """
 
     name: str
@@ -76,6 +80,7 @@ class Structure:
     to_gains: Callable[[np.ndarray], dict[str, np.ndarray]] = field(repr=False)
     points: tuple[int, ...]
     from_gains: Callable[[float, float], np.ndarray] = field(repr=False)
+    controller: str = "cascaded-p"
 
 
 def _p_gains(X: np.ndarray) -> dict[str, np.ndarray]:
@@ -328,8 +333,8 @@ def _search(struct: Structure, spec: DesignSpec, ka: float, params: LoopParams,
         res = simulate_batch(P.take(np.tile(np.arange(c), len(X))),
                              kp=np.repeat(g["kp"], c), inner_gain=ka,
                              yaw_rate_gain=np.repeat(g["yaw_rate_gain"], c),
-                             plant=spec.plant, reference=ref, duration=spec.duration,
-                             step=spec.sim_step, band=spec.band)
+                             controller=struct.controller, plant=spec.plant, reference=ref,
+                             duration=spec.duration, step=spec.sim_step, band=spec.band)
         runs += c * len(X)
         return _score(res, spec, c)
 
@@ -529,7 +534,8 @@ def design_at(setup: Setup, speed: float, *, structure: str = "p-yawrate",
                              "its search box)")
     g = {k: float(v[0]) for k, v in struct.to_gains(x[None, :]).items()}
     note = ""
-    ctrl = CascadedP(kp=g["kp"], inner_gain=ka, yaw_rate_gain=g["yaw_rate_gain"])
+    ctrl = CONTROLLERS.resolve(struct.controller)(kp=g["kp"], inner_gain=ka,
+                                                  yaw_rate_gain=g["yaw_rate_gain"])
     result = simulate(Scenario(setup=setup, speed=float(speed), controller=ctrl,
                                plant=spec.plant, reference=Reference.step(spec.step),
                                duration=spec.duration, step=spec.sim_step))

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ..control import CascadedP
+from ..control import CONTROLLERS
 from ..control.loop import LoopModel, assemble
 from ..errors import CriticalSpeedWarning, ParameterError
 from ..models.actuators import ACTUATORS
@@ -29,6 +29,7 @@ from .accumulators import INDEX, METRIC_NAMES, finalise
 from .backends.general import GeneralBackend
 from .engine import check_grid
 from .reference import Reference
+from .stepping import refuse_digital_states
 
 #: The signals the kernels read through :func:`_outputs`, in its row order.
 OUTPUT_ROWS = ("steering_angle", "steering_rate", "lateral_acceleration", "motor_current")
@@ -135,6 +136,8 @@ def plan(
     kp: Any,
     inner_gain: Any,
     yaw_rate_gain: Any = 0.0,
+    controller: str = "cascaded-p",
+    gains: Mapping[str, Any] | None = None,
     plant: str = "dynamic",
     actuator: str = "motor",
     reference: Reference | None = None,
@@ -157,11 +160,17 @@ def plan(
         raise ParameterError("chunk_size", chunk_size, "a whole number >= 1")
     h, nsteps, nsub = check_grid(duration, step, sample_rate)  # the ranges simulate() has
     S = len(params)
-    gains = {
+    kind = CONTROLLERS.resolve(controller)
+    extra = dict(gains or {})
+    common = {"kp": kp, "inner_gain": inner_gain, "yaw_rate_gain": yaw_rate_gain}
+    if clash := sorted(set(extra) & set(common)):
+        raise ParameterError("gains", clash[0], "given once: as a keyword or in gains, not both")
+    per = {
         k: np.broadcast_to(np.asarray(v, float), (S,))
-        for k, v in (("kp", kp), ("inner_gain", inner_gain), ("yaw_rate_gain", yaw_rate_gain))
+        for k, v in {**common, **extra}.items()
+        if v is not None  # an optional gain left to the controller's default
     }
-    CascadedP(**gains)  # validate all gains once
+    kind(**per)  # validate all gains once (and refuse a gain the controller has not)
     t = np.arange(nsteps + 1) * h
     r_grid = ref.sample(t)
     scale = float(np.max(np.abs(r_grid)))
@@ -207,12 +216,16 @@ def plan(
     )
 
     def assembled(p: LoopParams, g: Mapping[str, np.ndarray]) -> LoopModel:
-        return assemble(p, controller=CascadedP(**g), plant=plant, actuator=actuator, warn=False)
+        return assemble(p, controller=kind(**g), plant=plant, actuator=actuator, warn=False)
+
+    if digital:  # as simulate() does: a sampled controller with states is not simulated yet
+        one = params.take(np.arange(min(S, 1)))
+        refuse_digital_states(assembled(one, {k: v[: len(one)] for k, v in per.items()}))
 
     job = backends.Job(
         family=family,
         params=params,
-        gains=gains,
+        gains=per,
         assemble=assembled,
         outputs=_outputs,
         r_grid=r_grid,
@@ -230,6 +243,8 @@ def simulate_batch(
     kp: Any,
     inner_gain: Any,
     yaw_rate_gain: Any = 0.0,
+    controller: str = "cascaded-p",
+    gains: Mapping[str, Any] | None = None,
     plant: str = "dynamic",
     actuator: str = "motor",
     reference: Reference | None = None,
@@ -250,6 +265,12 @@ def simulate_batch(
         S scenarios' physical parameters (see :meth:`LoopParams.from_setup`).
     kp, inner_gain, yaw_rate_gain : float or ndarray (S,)
         Controller gains (see :class:`~headingctl.control.CascadedP`).
+    controller : str
+        The controller kind, by its name in
+        :data:`~headingctl.control.controllers.CONTROLLERS` (default the cascaded P).
+    gains : mapping of str to float or ndarray (S,), optional
+        The kind's other gains by field name, e.g. ``{"ki": 0.4}`` for ``"cascaded-pi"``
+        (None values are left to the controller's defaults).
     plant, actuator : str
         The loop family.
     reference : Reference, optional
@@ -279,6 +300,8 @@ def simulate_batch(
         kp=kp,
         inner_gain=inner_gain,
         yaw_rate_gain=yaw_rate_gain,
+        controller=controller,
+        gains=gains,
         plant=plant,
         actuator=actuator,
         reference=reference,

@@ -16,14 +16,15 @@ while the backend runs the next.
   (:class:`BackendUnavailableWarning`) and runs the next backend.
 
 A backend is any object with ``name``, ``supports(family)`` (None, or the reason it does
-not) and ``run(job)``; registering one is a line in :data:`BACKENDS`.
+not) and ``run(job)``; registering one is a line in :func:`_register` (the
+registry :data:`BACKENDS` keeps them in order of preference).
 """
 
 from __future__ import annotations
 
 import warnings
 from collections import deque
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -32,6 +33,7 @@ import numpy as np
 
 from ...control.loop import LoopModel
 from ...params import LoopParams
+from ...registry import Registry
 from ..kernels import MetricRun
 
 __all__ = [
@@ -167,7 +169,7 @@ class Backend(Protocol):
         ...
 
 
-def run(job: Job, backends: tuple[Backend, ...] | None = None) -> Iterator[Piece]:
+def run(job: Job, backends: Iterable[Backend] | None = None) -> Iterator[Piece]:
     """The job's pieces from the first backend that supports its family and can run it."""
     for b in BACKENDS if backends is None else backends:
         if b.supports(job.family) is not None:
@@ -230,13 +232,18 @@ def _done(pending: deque[tuple[Any, Any, Any]]) -> tuple[Any, Any]:
     return call, out
 
 
-def _registry() -> tuple[Backend, ...]:
+#: The backends, in order of preference (the first that supports a family runs it); the
+#: general kernel, which runs every family, is last.
+BACKENDS: Registry[Backend] = Registry("batch backend")
+
+
+def _register() -> None:
     from .fast import FastBackend
     from .general import GeneralBackend
 
-    return (FastBackend(), GeneralBackend())
+    BACKENDS.add(FastBackend())
+    BACKENDS.add(GeneralBackend())
 
 
-#: The backends, in order of preference.
-BACKENDS: tuple[Backend, ...] = _registry()
+_register()
 _WARNED: set[tuple[str, Family]] = set()

@@ -61,7 +61,6 @@ from ...control.loop import LoopModel
 from ...params import LoopParams
 from .. import kernels as bk
 from ..accumulators import ACCUMULATORS, INDEX, Accumulator
-from ..stepping import LADDER_DEPTH, MAX_SWITCHES_PER_STEP
 from ..kernels import (
     _advance,
     ladder_into,
@@ -69,6 +68,7 @@ from ..kernels import (
     mode_code,
     specialised,
 )
+from ..stepping import LADDER_DEPTH, MAX_SWITCHES_PER_STEP
 from . import BackendUnavailableError, Family, Job, Piece, llvm, pipelined, tapered
 from .llvm import aligned_frame, select
 
