@@ -34,13 +34,16 @@ import sys, time
 import numpy as np
 from headingctl.control import inner_gain_critical
 from headingctl.paper import paper_setup
-from headingctl.params import LoopParams
 from headingctl.sim.batch import simulate_batch
+try:
+    from headingctl.params import LoopParams
+except ImportError:  # trees before LoopParams moved beside the other parameter records
+    from headingctl.control.loop import LoopParams
 
 n, mode = int(sys.argv[1]), sys.argv[2]
 setup = paper_setup()
 ka = inner_gain_critical(setup.actuator)
-base = setup.bicycle
+base = setup.bicycle() if callable(setup.bicycle) else setup.bicycle  # a method in older trees
 speeds, kps, f = np.linspace(2.0, 25.0, 25), np.geomspace(0.03, 2.0, 40), np.linspace(0.7, 1.3, 10)
 V, K, F, R = (a.ravel()[:n] for a in np.meshgrid(speeds, kps, f, f, indexing="ij"))
 params = LoopParams.from_setup(setup, V,
@@ -59,8 +62,10 @@ else:
 
 
 def _python(src: str, args: list[str], env: dict[str, str]) -> float:
-    out = subprocess.run([sys.executable, "-c", _TIMED, *args], env=env, check=True,
-                         capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-c", _TIMED, *args], env=env, capture_output=True,
+                         text=True)
+    if out.returncode:
+        sys.exit(f"{src}: the timed run failed:\n{out.stderr}")
     return float(out.stdout.strip().splitlines()[-1])
 
 

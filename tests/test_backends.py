@@ -269,3 +269,38 @@ def test_the_batch_runs_any_registered_controller_as_the_single_runs_do():
     with pytest.raises(ParameterError, match="sample_rate"):
         simulate_batch(params, kp=kp, inner_gain=ka, controller="cascaded-pi",
                        gains={"ki": ki}, sample_rate=100.0)
+
+
+def test_a_kernel_not_compiled_yet_is_left_to_the_background_and_the_run_stays_general(
+        monkeypatch, tmp_path):
+    # the command line's policy: a fast kernel that is not in numba's cache is compiled by
+    # another process; this process runs every batch of the family on the general kernel
+    # (no warning, the general kernel's bits), and starts that compilation once
+    params, kp = _params(9, seed=4)
+    want = simulate_batch(params, kp=kp, inner_gain=KA, duration=1.5, use_fast_path=False)
+
+    class NotCompiled:
+        signatures: tuple = ()
+
+    started = []
+    monkeypatch.setattr(fast, "_kernel", lambda family: NotCompiled())
+    monkeypatch.setattr(fast, "compiled_marker", lambda family, args: tmp_path / "k.ready")
+    monkeypatch.setattr(fast, "_background", lambda family, args, marker: started.append(
+        family) or "being compiled elsewhere")
+    monkeypatch.setattr(fast, "_PENDING", {})
+    lines = []
+    with warnings.catch_warnings(), fast.compile_policy("background", lines.append):
+        warnings.simplefilter("error")
+        runs = [simulate_batch(params, kp=kp, inner_gain=KA, duration=1.5) for _ in range(2)]
+    assert len(started) == 1 and fast._POLICY == "inline"
+    for got in runs:
+        for k in METRIC_NAMES:
+            np.testing.assert_array_equal(np.asarray(got.metrics[k]),
+                                          np.asarray(want.metrics[k]), err_msg=k)
+    # once the kernel is marked compiled, the library's inline policy compiles it here
+    (tmp_path / "k.ready").touch()
+    compiled = []
+    monkeypatch.setattr(fast, "_compile", lambda kernel, args: compiled.append(1))
+    with pytest.raises(Exception):  # the stub cannot run: what matters is that it compiled
+        simulate_batch(params, kp=kp, inner_gain=KA, duration=1.5)
+    assert compiled == [1]

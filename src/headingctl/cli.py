@@ -1195,9 +1195,18 @@ def main(argv: list[str] | None = None) -> int:
     """
     given = list(argv if argv is not None else sys.argv[1:])
     run: Callable[..., Any] = app
+    from .sim.backends.fast import compile_policy
+
+    def announce(line: str) -> None:  # on a terminal only, as the progress bars
+        if sys.stderr.isatty():
+            typer.echo(f"note: {line}", err=True)
+
     try:
-        code = run(args=_expand_multi(given, ("--speeds",)), prog_name="headingctl",
-                   standalone_mode=False)
+        # a fast kernel not compiled yet is compiled in the background while this command
+        # runs its batches on the general kernel (see headingctl.sim.backends.fast)
+        with compile_policy("background", announce):
+            code = run(args=_expand_multi(given, ("--speeds",)), prog_name="headingctl",
+                       standalone_mode=False)
     except cx.NoArgsIsHelpError as e:
         typer.echo(e.ctx.get_help() if e.ctx is not None else "", err=True)
         return 2

@@ -39,6 +39,7 @@ from ..kernels import MetricRun
 __all__ = [
     "BACKENDS",
     "Backend",
+    "BackendPending",
     "BackendUnavailableError",
     "BackendUnavailableWarning",
     "Family",
@@ -148,6 +149,11 @@ class BackendUnavailableError(RuntimeError):
     """A backend that supports a family could not be built or compiled for it."""
 
 
+class BackendPending(BackendUnavailableError):
+    """A backend's code for a family is being prepared elsewhere: the next backend runs the
+    batch, without a warning (see :func:`~headingctl.sim.backends.fast.set_compile_policy`)."""
+
+
 class BackendUnavailableWarning(RuntimeWarning):
     """A backend could not run a batch; the next one did."""
 
@@ -177,6 +183,8 @@ def run(job: Job, backends: Iterable[Backend] | None = None) -> Iterator[Piece]:
         pieces = b.run(job)
         try:
             first = next(pieces, None)
+        except BackendPending:
+            continue
         except BackendUnavailableError as e:
             if (b.name, job.family) not in _WARNED:  # one line, once per family
                 _WARNED.add((b.name, job.family))

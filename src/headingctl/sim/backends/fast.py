@@ -48,8 +48,15 @@ with the same matrix reads (see :func:`_lad`).
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import contextlib
+import hashlib
+import os
+import pickle
+import sys
+import time
+from collections.abc import Callable, Iterator
 from dataclasses import fields
+from pathlib import Path
 from typing import Any, NamedTuple
 
 import numba as nb
@@ -69,7 +76,16 @@ from ..kernels import (
     specialised,
 )
 from ..stepping import LADDER_DEPTH, MAX_SWITCHES_PER_STEP
-from . import BackendUnavailableError, Family, Job, Piece, llvm, pipelined, tapered
+from . import (
+    BackendPending,
+    BackendUnavailableError,
+    Family,
+    Job,
+    Piece,
+    llvm,
+    pipelined,
+    tapered,
+)
 from .llvm import aligned_frame, select
 
 __all__ = ["BLOCK", "GROUP", "TABLE", "FastBackend", "FastConfig", "call_args", "family_of"]
@@ -1120,6 +1136,99 @@ def _kernel(family: tuple[int, ...]) -> Any:
 
 
 _FAILED: dict[tuple[int, ...], str] = {}
+_PENDING: dict[tuple[int, ...], str] = {}
+_CHILDREN: list[int] = []  # compiling processes started here, reaped once they end
+_POLICY = "inline"
+#: Called with one line when a background compilation starts (the CLI prints it on a
+#: terminal); None: nothing is said.
+on_background_compile: Callable[[str], None] | None = None
+
+
+def set_compile_policy(policy: str) -> None:
+    """How a fast kernel that is not in numba's cache yet is compiled.
+
+    ``"inline"`` (the library's default): in this process, before the batch runs (tens of
+    seconds on 2 cores, once per family; later runs load it from the cache).
+    ``"background"`` (the command line's): in a separate low-priority process that fills
+    the cache, while this process runs the family's batches on the general kernel (the
+    same results to rounding). The next run finds the kernel cached.
+    """
+    global _POLICY
+    if policy not in ("inline", "background"):
+        raise ValueError(f"policy: {policy!r}, not 'inline' or 'background'")
+    _POLICY = policy
+
+
+@contextlib.contextmanager
+def compile_policy(policy: str, announce: Callable[[str], None] | None = None) -> Iterator[None]:
+    """:func:`set_compile_policy` within a block (and ``announce`` as
+    :data:`on_background_compile`), restored after it."""
+    global on_background_compile
+    old, old_announce = _POLICY, on_background_compile
+    set_compile_policy(policy)
+    on_background_compile = announce
+    try:
+        yield
+    finally:
+        set_compile_policy(old)
+        on_background_compile = old_announce
+
+
+def _cache_folder() -> Path | None:
+    """Where numba caches this module's kernels (None if it cannot write there)."""
+    folder = (Path(nb.config.CACHE_DIR) if nb.config.CACHE_DIR
+              else Path(__file__).parent / "__pycache__")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    return folder if os.access(folder, os.W_OK) else None
+
+
+def compiled_marker(family: tuple[int, ...], args: tuple[Any, ...]) -> Path | None:
+    """The file that says the family's kernel for these argument types is in numba's cache.
+
+    Named by a digest of the family, the arguments' numba types, numba's version and the
+    kernel's sources (:data:`_DIGEST`), so a change to any of them makes it absent. None
+    where the cache folder is not writable (then every compilation is inline).
+    """
+    folder = _cache_folder()
+    if folder is None:
+        return None
+    key = repr((family, tuple(str(nb.typeof(a)) for a in args), nb.__version__, _DIGEST))
+    h = hashlib.blake2b(key.encode(), digest_size=10).hexdigest()
+    return folder / f"headingctl-fast-{h}.ready"
+
+
+def _background(family: tuple[int, ...], args: tuple[Any, ...], marker: Path) -> str:
+    """Start the family's compilation in a separate process (one at a time per family)."""
+    why = "the fast path's kernel for this family is being compiled in the background"
+    lock = marker.with_suffix(".compiling")
+    with contextlib.suppress(OSError):  # a lock older than an hour is left over from a crash
+        if time.time() - lock.stat().st_mtime > 3600:
+            lock.unlink()
+    try:
+        fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        return why  # another process compiles it already
+    except OSError:
+        return why
+    with os.fdopen(fd, "wb") as f:
+        pickle.dump((family, args, str(marker)), f)
+    argv = [sys.executable, "-m", "headingctl.sim.backends.compile_worker", str(lock)]
+    quiet = [(os.POSIX_SPAWN_OPEN, fd, os.devnull, os.O_RDWR, 0) for fd in (0, 1, 2)]
+    try:  # in a session of its own: it finishes even if this process ends first
+        _CHILDREN.append(os.posix_spawn(sys.executable, argv, dict(os.environ),
+                                        file_actions=quiet, setsid=True))
+    except OSError:
+        with contextlib.suppress(OSError):
+            lock.unlink()
+        raise
+    if on_background_compile is not None:
+        on_background_compile(
+            "compiling the fast batch kernel for this loop family in the background (once; "
+            "about a minute on 2 cores); this run uses the general kernel")
+    return why
 
 #: The actuator states the kernel reads: the motor's angle, speed and current.
 MOTOR_STATES = ("motor_angle", "motor_speed", "motor_current")
@@ -1241,13 +1350,40 @@ class FastBackend:
 
 
 def _ready(family: tuple[int, ...], args: tuple[Any, ...]) -> Any:
-    """The family's kernel, compiled for these arguments (BackendUnavailableError if not)."""
+    """The family's kernel, compiled for these arguments (BackendUnavailableError if not).
+
+    Under the ``"background"`` policy (:func:`set_compile_policy`), a kernel that is not in
+    numba's cache yet is compiled by a separate process and this process declines the
+    family for good (:class:`~headingctl.sim.backends.BackendPending`): all its batches of
+    the family run on the general kernel, so one run never mixes the two.
+    """
+    for pid in list(_CHILDREN):  # a long-lived process (a server) leaves no zombies
+        with contextlib.suppress(ChildProcessError):
+            if os.waitpid(pid, os.WNOHANG)[0] == 0:
+                continue
+        _CHILDREN.remove(pid)
     if family in _FAILED:
         raise BackendUnavailableError(_FAILED[family])
+    if _POLICY == "background" and family in _PENDING:
+        raise BackendPending(_PENDING[family])
     try:
         kernel = _kernel(family)
         if not kernel.signatures:
+            marker = compiled_marker(family, args)
+            if (_POLICY == "background" and marker is not None and not marker.exists()
+                    and hasattr(os, "posix_spawn")):
+                try:
+                    _PENDING[family] = _background(family, args, marker)
+                except OSError:  # no process to be had: compiled here instead
+                    pass
+                else:
+                    raise BackendPending(_PENDING[family])
             _compile(kernel, args)
+            if marker is not None:
+                with contextlib.suppress(OSError):
+                    marker.touch()
+    except BackendPending:
+        raise
     except Exception as e:  # whatever numba or LLVM raise: the general kernel runs instead
         _FAILED[family] = (
             f"the fast path could not be compiled for this family "
