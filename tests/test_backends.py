@@ -301,6 +301,6 @@ def test_a_kernel_not_compiled_yet_is_left_to_the_background_and_the_run_stays_g
     (tmp_path / "k.ready").touch()
     compiled = []
     monkeypatch.setattr(fast, "_compile", lambda kernel, args: compiled.append(1))
-    with pytest.raises(Exception):  # the stub cannot run: what matters is that it compiled
+    with pytest.raises(TypeError):  # the stub cannot run: what matters is that it compiled
         simulate_batch(params, kp=kp, inner_gain=KA, duration=1.5)
     assert compiled == [1]

@@ -39,7 +39,7 @@ from ..kernels import MetricRun
 __all__ = [
     "BACKENDS",
     "Backend",
-    "BackendPending",
+    "BackendPendingError",
     "BackendUnavailableError",
     "BackendUnavailableWarning",
     "Family",
@@ -149,7 +149,7 @@ class BackendUnavailableError(RuntimeError):
     """A backend that supports a family could not be built or compiled for it."""
 
 
-class BackendPending(BackendUnavailableError):
+class BackendPendingError(BackendUnavailableError):
     """A backend's code for a family is being prepared elsewhere: the next backend runs the
     batch, without a warning (see :func:`~headingctl.sim.backends.fast.set_compile_policy`)."""
 
@@ -183,7 +183,7 @@ def run(job: Job, backends: Iterable[Backend] | None = None) -> Iterator[Piece]:
         pieces = b.run(job)
         try:
             first = next(pieces, None)
-        except BackendPending:
+        except BackendPendingError:
             continue
         except BackendUnavailableError as e:
             if (b.name, job.family) not in _WARNED:  # one line, once per family

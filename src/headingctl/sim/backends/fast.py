@@ -77,7 +77,7 @@ from ..kernels import (
 )
 from ..stepping import LADDER_DEPTH, MAX_SWITCHES_PER_STEP
 from . import (
-    BackendPending,
+    BackendPendingError,
     BackendUnavailableError,
     Family,
     Job,
@@ -1354,7 +1354,7 @@ def _ready(family: tuple[int, ...], args: tuple[Any, ...]) -> Any:
 
     Under the ``"background"`` policy (:func:`set_compile_policy`), a kernel that is not in
     numba's cache yet is compiled by a separate process and this process declines the
-    family for good (:class:`~headingctl.sim.backends.BackendPending`): all its batches of
+    family for good (:class:`~headingctl.sim.backends.BackendPendingError`): all its batches of
     the family run on the general kernel, so one run never mixes the two.
     """
     for pid in list(_CHILDREN):  # a long-lived process (a server) leaves no zombies
@@ -1365,7 +1365,7 @@ def _ready(family: tuple[int, ...], args: tuple[Any, ...]) -> Any:
     if family in _FAILED:
         raise BackendUnavailableError(_FAILED[family])
     if _POLICY == "background" and family in _PENDING:
-        raise BackendPending(_PENDING[family])
+        raise BackendPendingError(_PENDING[family])
     try:
         kernel = _kernel(family)
         if not kernel.signatures:
@@ -1377,12 +1377,12 @@ def _ready(family: tuple[int, ...], args: tuple[Any, ...]) -> Any:
                 except OSError:  # no process to be had: compiled here instead
                     pass
                 else:
-                    raise BackendPending(_PENDING[family])
+                    raise BackendPendingError(_PENDING[family])
             _compile(kernel, args)
             if marker is not None:
                 with contextlib.suppress(OSError):
                     marker.touch()
-    except BackendPending:
+    except BackendPendingError:
         raise
     except Exception as e:  # whatever numba or LLVM raise: the general kernel runs instead
         _FAILED[family] = (
