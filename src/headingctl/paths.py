@@ -42,7 +42,16 @@ from scipy.interpolate import splev, splprep
 
 from .errors import HeadingctlError, ParameterError
 from .fileio import read_text
+from .ranges import Range
 from .units import DEG, GRAVITY
+
+# the arguments' ranges (headingctl.ranges): generous, as these functions serve any vehicle
+_COORDINATE = Range("m", label="a coordinate")
+_WHEELBASE = Range("m", gt=0.0, lt=100.0)
+_STEERING_LIMIT = Range("rad", gt=0.0, lt=math.pi / 2)
+_SPEED = Range("m/s", ge=0.0)
+_FRICTION = Range("-", gt=0.0, le=3.0)
+_UNDERSTEER_GRADIENT = Range("rad/(m/s^2)")
 
 __all__ = [
     "DEFAULT_SPACING",
@@ -354,9 +363,7 @@ class Path:
         straight continuation of an open path's ends), on the Hermite curve of :meth:`at`;
         it converges to rounding in two or three steps.
         """
-        for name, v in (("x", x), ("y", y)):
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise ParameterError(name, v, "a finite number in m")
+        x, y = _COORDINATE.check("x", x), _COORDINATE.check("y", y)
         n = self.s.size
         h = self._h
 
@@ -820,28 +827,13 @@ def check_drivable(
         |κ| > κ_max = tan(δ_max)/l at any speed. The message names the first such stretch
         (file lines of the waypoints around it) and the tightest radius allowed.
     """
-    for name, v, lo, hi in (
-        ("wheelbase", wheelbase, 0.0, 100.0),
-        ("steering_limit", steering_limit, 0.0, math.pi / 2),
-    ):
-        if isinstance(v, bool) or not isinstance(v, int | float) or not lo < v < hi:
-            unit = "m" if name == "wheelbase" else "rad"
-            raise ParameterError(name, v, f"a finite number in ({lo:g}, {hi:g}) {unit}")
-    if speed is not None and (
-        isinstance(speed, bool)
-        or not isinstance(speed, int | float)
-        or not math.isfinite(speed)
-        or speed < 0
-    ):
-        raise ParameterError("speed", speed, "a finite number >= 0 m/s")
-    if friction is not None and (
-        isinstance(friction, bool) or not isinstance(friction, int | float) or not 0 < friction <= 3
-    ):
-        raise ParameterError("friction", friction, "a finite number in (0, 3]")
-    if not (isinstance(understeer_gradient, int | float) and math.isfinite(understeer_gradient)):
-        raise ParameterError(
-            "understeer_gradient", understeer_gradient, "a finite number in rad/(m/s^2)"
-        )
+    wheelbase = _WHEELBASE.check("wheelbase", wheelbase)
+    steering_limit = _STEERING_LIMIT.check("steering_limit", steering_limit)
+    if speed is not None:
+        speed = _SPEED.check("speed", speed)
+    if friction is not None:
+        friction = _FRICTION.check("friction", friction)
+    understeer_gradient = _UNDERSTEER_GRADIENT.check("understeer_gradient", understeer_gradient)
     kappa = np.abs(path.curvature)
     v = (
         np.full_like(kappa, float(speed))

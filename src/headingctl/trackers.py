@@ -98,10 +98,11 @@ def _validate(obj: Any) -> None:
             f.metadata["range"].check(f"{cls}.{f.name}", getattr(obj, f.name))
 
 
+_SPEED = Range("m/s", ge=0.0)
+
+
 def _speed(v: float) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < 0:
-        raise ParameterError("speed", v, "a finite number >= 0 m/s")
-    return float(v)
+    return _SPEED.check("speed", v)
 
 
 class TrackerCommand(NamedTuple):
