@@ -440,3 +440,15 @@ def test_bode_figure(plt):
     assert "GM = 37.1 dB" in texts and "PM = 71.6°" in texts
     ideal = bode_figure(PAPER, 20.0, kp=0.08, plant="kinematic", actuator="ideal")
     assert "GM ∞" in ideal.get_axes()[0].get_title()
+
+
+@pytest.mark.parametrize("kr", [2.2250738585072014e-308, 5e-324, 1e-200])
+def test_a_vanishing_yaw_rate_gain_is_the_loop_without_it(kr):
+    # the zero at -K_p/K_r moves out beyond any frequency of interest (and beyond the
+    # floats): the margins are those of K_r = 0, not an overflow
+    m = outer_loop_margins(
+        PAPER, 1.0, kp=3.0, yaw_rate_gain=kr, plant="kinematic", actuator="ideal"
+    )
+    m0 = outer_loop_margins(PAPER, 1.0, kp=3.0, plant="kinematic", actuator="ideal")
+    assert m.gain_crossover == pytest.approx(m0.gain_crossover, rel=1e-12)
+    assert m.phase_margin == pytest.approx(m0.phase_margin, abs=1e-9)

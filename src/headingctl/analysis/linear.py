@@ -299,9 +299,14 @@ def _transmission_zeros(ss: StateSpace) -> np.ndarray:
     M = np.block([[ss.A, ss.B], [ss.C, ss.D]])
     N = np.zeros_like(M)
     N[:n, :n] = np.eye(n)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # infinite ones
         z = eigvals(M, N)
     return z[np.isfinite(z)]
+
+
+#: Largest frequency [rad/s] the margin grids consider: 1e12 rad/s, nine decades above the
+#: fastest pole of any loop here (the motor's electrical one, about 4e3 rad/s).
+MAX_FREQUENCY = 1e12
 
 
 def frequency_grid(ss: StateSpace, points_per_decade: int = POINTS_PER_DECADE) -> np.ndarray:
@@ -315,6 +320,9 @@ def frequency_grid(ss: StateSpace, points_per_decade: int = POINTS_PER_DECADE) -
     """
     mags = np.abs(np.concatenate([np.linalg.eigvals(ss.A), _transmission_zeros(ss)]))
     mags = mags[(mags > 1e-12 * max(1.0, float(mags.max(initial=0.0))))]
+    # a pole or zero beyond MAX_FREQUENCY (a zero at -K_p/K_r of a K_r near 1e-308, say)
+    # is far outside any loop's bandwidth, and a grid reaching it would overflow
+    mags = mags[mags < MAX_FREQUENCY]
     lo = float(mags.min()) / 1e3 if mags.size else 1e-3
     hi = float(mags.max()) * 1e3 if mags.size else 1e3
 
