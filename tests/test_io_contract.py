@@ -468,7 +468,7 @@ def test_the_memory_estimate_bounds_what_a_run_allocates(plant, actuator, rate):
 
 def test_a_run_too_large_for_memory_is_refused_before_it_allocates(monkeypatch):
     monkeypatch.setattr(engine, "MEMORY_CAP", 100e6)
-    sc = _scenario(duration=1000.0)  # 1e6 samples: about 234 MB
+    sc = _scenario(duration=1000.0)  # 1e6 samples: about 250 MB
     tracemalloc.start()
     try:
         with pytest.raises(MemoryLimitError) as info:
@@ -479,11 +479,12 @@ def test_a_run_too_large_for_memory_is_refused_before_it_allocates(monkeypatch):
     assert peak < 5e6
     msg = str(info.value)
     need = memory_estimate(sc)
-    assert 2.2 < need / 100e6 < 2.5  # about 234 bytes per sample
+    assert 2.4 < need / 100e6 < 2.6  # about 250 bytes per sample (with the position)
     assert "1,000,001 samples" in msg and f"{need / 1e9:.3g} GB" in msg and "0.1 GB" in msg
-    # what to change, and values that fit: 1 ms x 2.34 -> 2.4 ms; 1000 s / 2.34 -> 420 s
-    assert "--step) to at least 0.0024 s" in msg and "--duration) to at most 420 s" in msg
-    for fit in (_scenario(duration=1000.0, step=0.0024), _scenario(duration=420.0)):
+    # what to change, and values that fit: 1 ms x 2.5 -> 2.6 ms; 1000 s / 2.5 -> 390 s
+    # (2 significant figures, rounded away from the cap)
+    assert "--step) to at least 0.0026 s" in msg and "--duration) to at most 390 s" in msg
+    for fit in (_scenario(duration=1000.0, step=0.0026), _scenario(duration=390.0)):
         assert memory_estimate(fit) <= 100e6
 
 

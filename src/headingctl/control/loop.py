@@ -38,7 +38,8 @@ from ..models.blocks import PLANT_OUTPUTS, Plant, SteeringActuator
 from ..models.plants import PLANTS
 from .law import ControlContext, Controller
 
-__all__ = ["Layout", "LoopModel", "OpenLoop", "Row", "assemble", "open_loop"]
+__all__ = ["Layout", "LoopModel", "OpenLoop", "Row", "assemble", "open_loop",
+           "require_piecewise_linear"]
 
 #: The constant states at the end of z, in order.
 CONSTANT_STATES = ("one", "reference", "reference_rate")
@@ -298,7 +299,8 @@ def _wire(params: Any, controller: Controller, plant: str | Plant,
 
 
 def assemble(params: Any, *, controller: Controller, plant: str | Plant = "dynamic",
-             actuator: str | SteeringActuator = "motor", warn: bool = True) -> LoopModel:
+             actuator: str | SteeringActuator = "motor", warn: bool = True,
+             residual: bool = False) -> LoopModel:
     """Build the closed loops of plant, actuator and controller for S scenarios.
 
     Parameters
@@ -313,6 +315,11 @@ def assemble(params: Any, *, controller: Controller, plant: str | Plant = "dynam
     warn : bool
         Warn (:class:`~headingctl.errors.CriticalSpeedWarning`) for scenarios at or
         above the critical speed.
+    residual : bool
+        The caller adds the plant's nonlinear residual (its ``derivatives`` less the
+        linear model) to the loop, as :mod:`headingctl.sim.nonlinear` does. Without it a
+        plant with ``derivatives`` is refused: an engine that stepped the loop as
+        assembled would simulate the plant's linearisation instead of the plant.
 
     Returns
     -------
@@ -328,6 +335,8 @@ def assemble(params: Any, *, controller: Controller, plant: str | Plant = "dynam
     >>> loop.layout.states[:3], loop.layout.channels
     (('lateral_velocity', 'yaw_rate', 'heading'), ('steering_command', 'motor_voltage'))
     """
+    if not residual:
+        require_piecewise_linear(plant, "this engine")
     w = _wire(params, controller, plant, actuator)
     law = w.law
     if np.any(w.Mq != 0.0):
@@ -352,6 +361,23 @@ def assemble(params: Any, *, controller: Controller, plant: str | Plant = "dynam
     return LoopModel(layout=layout, A=A, Bq=w.Bq, W=np.ascontiguousarray(W),
                      Cq=np.ascontiguousarray(law.F), limits=np.ascontiguousarray(law.limits),
                      signals=w.signals)
+
+
+def require_piecewise_linear(plant: str | Plant, what: str) -> None:
+    """Refuse a plant with nonlinear ``derivatives`` where only piecewise-linear plants run.
+
+    The one check for every place that would step the assembled loop as it is (the
+    batch engine, and with it ``design``, ``schedule`` and ``sweep``): such a plant is
+    a capability the caller lacks, not a name.
+    """
+    pl = PLANTS.resolve(plant)
+    if getattr(pl, "derivatives", None) is not None:
+        linear = [p.name for p in PLANTS if getattr(p, "derivatives", None) is None]
+        raise ParameterError(
+            "plant", pl.name,
+            f"a piecewise-linear plant ({', '.join(linear)}) for {what}: the {pl.name} "
+            "plant is not yet supported there (its nonlinear tires need the nonlinear "
+            "engine, which only simulate and the stepping API have so far)")
 
 
 @dataclass(frozen=True, slots=True)

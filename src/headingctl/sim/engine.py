@@ -24,9 +24,11 @@ from ..control.law import Controller
 from ..control.loop import LoopModel, assemble
 from ..errors import HeadingctlError, ParameterError
 from ..fileio import FileAccessError, open_text_output
+from ..models.plants import PLANTS
 from ..numfmt import number, quantity, summary
 from ..params import LoopParams, Setup
 from ..units import DEG
+from .profile import SpeedProfile
 from .reference import Reference
 
 __all__ = ["MAX_STEPS", "MEMORY_CAP", "MemoryLimitError", "Scenario", "SimulationResult",
@@ -56,6 +58,11 @@ def output_grid(duration: float, step: float, sample_rate: float | None
     ratio = duration / h
     n = round(ratio) if abs(ratio - round(ratio)) < 1e-9 * max(ratio, 1.0) else math.ceil(ratio)
     return h, int(n), nsub
+
+
+def _nonlinear_plants() -> list[str]:
+    """Names of the registered plants with nonlinear derivatives."""
+    return [p.name for p in PLANTS if getattr(p, "derivatives", None) is not None]
 
 
 def _default_reference() -> Reference:
@@ -134,6 +141,12 @@ class Scenario:
         ``None``: continuous controller (the paper's Simulink model);
         otherwise a digital controller with zero-order hold at this rate, from 1 Hz
         to ``1 / step``.
+    speed_profile : SpeedProfile, optional
+        The speed changing over the run (:class:`~headingctl.sim.profile.SpeedProfile`:
+        a constant acceleration from ``speed``, or a table starting at it), with the
+        longitudinal load transfer it causes. Only a plant with nonlinear derivatives
+        (``plant="nonlinear"``) takes a speed that changes; a linear plant is linear at
+        one speed and refuses it.
 
     Raises
     ------
@@ -151,6 +164,7 @@ class Scenario:
     duration: float = 5.0
     step: float = 1e-3
     sample_rate: float | None = None
+    speed_profile: SpeedProfile | None = None
 
     def __post_init__(self) -> None:
         # every number against its range (headingctl.ranges); speed > 0 for both plants
@@ -159,6 +173,20 @@ class Scenario:
         ranges.SPEED.check("speed", self.speed)
         check_grid(self.duration, self.step, self.sample_rate)
         _check_reference(self.reference, float(self.duration))
+        if self.speed_profile is not None:
+            prof = self.speed_profile
+            if not isinstance(prof, SpeedProfile):
+                raise ParameterError("speed_profile", prof, "a SpeedProfile or None")
+            plant = PLANTS.resolve(self.plant)
+            if getattr(plant, "derivatives", None) is None:
+                value = (prof.acceleration if prof.kind == "acceleration"
+                         else prof.source or prof.describe())
+                raise ParameterError(
+                    prof.field, value,
+                    f"not given with the {plant.name} plant: a linear plant is linear at one "
+                    "speed; a speed that changes needs a plant with nonlinear derivatives "
+                    f"({', '.join(_nonlinear_plants()) or 'none registered'})")
+            prof.check_run(float(self.speed), float(self.duration))
 
     def grid(self) -> tuple[float, int, int]:
         """(h, number of steps, steps per controller sample) of the output grid."""
@@ -198,6 +226,19 @@ class SimulationResult:
     switches : int
         Mode switches (limits engaging or releasing) resolved by the engine.
     scenario : Scenario
+    x_position, y_position : ndarray [m]
+        Position in the world frame: the vehicle starts at (0, 0) heading along X (Y to
+        its left). Ẋ = V cos ψ − v_y sin ψ, Ẏ = V sin ψ + v_y cos ψ, for every plant
+        (v_y = 0 for the kinematic plant: the point that does not slip).
+    slip_angle_front_axle, slip_angle_rear_axle : ndarray or None [rad]
+    lateral_force_front_axle, lateral_force_rear_axle : ndarray or None [N]
+    normal_load_front_axle, normal_load_rear_axle : ndarray or None [N]
+    friction_use_front_axle, friction_use_rear_axle : ndarray or None [-]
+        |F_y| / (μ F_z) per axle: 1 is the grip limit.
+    longitudinal_speed : ndarray or None [m/s]
+        These come from a plant with nonlinear derivatives; ``None`` for a linear plant
+        (:func:`headingctl.analysis.grip.grip_use` estimates the forces a linear run
+        needs).
     """
 
     time: np.ndarray
@@ -220,7 +261,17 @@ class SimulationResult:
     sample_period: float | None
     switches: int
     scenario: Scenario
-
+    x_position: np.ndarray | None = None
+    y_position: np.ndarray | None = None
+    slip_angle_front_axle: np.ndarray | None = None
+    slip_angle_rear_axle: np.ndarray | None = None
+    lateral_force_front_axle: np.ndarray | None = None
+    lateral_force_rear_axle: np.ndarray | None = None
+    normal_load_front_axle: np.ndarray | None = None
+    normal_load_rear_axle: np.ndarray | None = None
+    friction_use_front_axle: np.ndarray | None = None
+    friction_use_rear_axle: np.ndarray | None = None
+    longitudinal_speed: np.ndarray | None = None
 
     def __repr__(self) -> str:
         s = self.scenario
@@ -240,7 +291,8 @@ class SimulationResult:
         for name in ("time", "reference", "heading", "yaw_rate", "lateral_velocity",
                      "steering_command", "steering_angle", "steering_rate",
                      "lateral_acceleration", "motor_voltage", "motor_current", "motor_angle",
-                     "steering_limited", "voltage_limited"):
+                     "steering_limited", "voltage_limited", "x_position", "y_position",
+                     *NONLINEAR_OUTPUTS):
             a = getattr(self, name)
             if a is not None:
                 a.setflags(write=False)
@@ -251,7 +303,12 @@ class SimulationResult:
         ("lateral_velocity", "m/s"), ("steering_command", "rad"), ("steering_angle", "rad"),
         ("steering_rate", "rad/s"), ("lateral_acceleration", "m/s^2"), ("motor_voltage", "V"),
         ("motor_current", "A"), ("motor_angle", "rad"), ("steering_limited", "bool"),
-        ("voltage_limited", "bool"),
+        ("voltage_limited", "bool"), ("x_position", "m"), ("y_position", "m"),
+        ("longitudinal_speed", "m/s"), ("slip_angle_front_axle", "rad"),
+        ("slip_angle_rear_axle", "rad"), ("lateral_force_front_axle", "N"),
+        ("lateral_force_rear_axle", "N"), ("normal_load_front_axle", "N"),
+        ("normal_load_rear_axle", "N"), ("friction_use_front_axle", ""),
+        ("friction_use_rear_axle", ""),
     )
 
     def to_csv(self, path: str | Path, *, overwrite: bool = False) -> Path:
@@ -271,7 +328,8 @@ class SimulationResult:
         if (p.exists() or p.is_symlink()) and not overwrite:
             raise FileAccessError(p, "exists; not overwritten (choose another name or allow "
                                   "overwriting)")
-        cols = [(f"{name}_{unit.replace('/', '_per_').replace('^2', '2')}", getattr(self, name))
+        cols = [(f"{name}_{unit.replace('/', '_per_').replace('^2', '2')}" if unit else name,
+                 getattr(self, name))
                 for name, unit in self.CSV_COLUMNS if getattr(self, name) is not None]
         with open_text_output(p, newline="") as fh:
             w = csv.writer(fh)
@@ -283,12 +341,20 @@ class SimulationResult:
         return p
 
 
+#: The optional signals of a plant with nonlinear derivatives (None for a linear plant).
+NONLINEAR_OUTPUTS = (
+    "slip_angle_front_axle", "slip_angle_rear_axle", "lateral_force_front_axle",
+    "lateral_force_rear_axle", "normal_load_front_axle", "normal_load_rear_axle",
+    "friction_use_front_axle", "friction_use_rear_axle", "longitudinal_speed",
+)
+
+
 class MemoryLimitError(HeadingctlError):
     """Runs that would need more memory than :data:`MEMORY_CAP` (or than is available)."""
 
 
-def _peak_bytes_per_sample(states: int, channels: int, optional: int, derivative: bool
-                           ) -> int:
+def _peak_bytes_per_sample(states: int, channels: int, optional: int, derivative: bool,
+                           nonlinear: bool = False) -> int:
     """Peak bytes per output sample of :func:`simulate` with this loop size.
 
     What :func:`simulate` holds at once while it builds the result, each a float64 or
@@ -299,9 +365,13 @@ def _peak_bytes_per_sample(states: int, channels: int, optional: int, derivative
     and ``optional`` more: the motor's voltage, current and angle where the loop has
     them) and its limit flags (1 byte each, one more with a voltage channel); and 3
     temporaries of one sample-length array each (a signal is formed from its row as
-    Z c + Q d).
+    Z c + Q d). Every run adds its position X, Y (2 floats; the rule that integrates it
+    works in blocks of a bounded size). A plant with nonlinear derivatives adds the
+    position as the engine records it (2 more), the residual N (one per state), the
+    plant's 10 output signals and the 20 temporaries of the model's evaluation on the
+    whole grid.
     """
-    floats = 9 + optional
+    floats = 9 + optional + 2 + (2 + states + 10 + 20 if nonlinear else 0)
     flags = 2 if optional else 1
     working = states + channels + 3
     slopes = states + channels if derivative else 0
@@ -323,7 +393,7 @@ def memory_estimate(scenario: Scenario) -> int:
     >>> s = paper_setup()
     >>> c = CascadedP(kp=0.8, inner_gain=inner_gain_critical(s.actuator))
     >>> memory_estimate(Scenario(setup=s, speed=4.0, controller=c, duration=1e4)) / 1e9
-    2.340000234
+    2.50000025
     """
     return _estimate(scenario, assemble_scenario(scenario))
 
@@ -333,8 +403,9 @@ def _estimate(s: Scenario, loop: LoopModel) -> int:
     optional = sum(name in loop.signals for name in ("motor_current", "motor_angle")) + (
         loop.layout.channel("motor_voltage") is not None)
     derivative = "steering_rate" not in loop.signals and s.sample_rate is None
+    nonlinear = getattr(PLANTS.resolve(s.plant), "derivatives", None) is not None
     return samples * _peak_bytes_per_sample(loop.A.shape[1], loop.W.shape[1], optional,
-                                            derivative)
+                                            derivative, nonlinear)
 
 
 def _available_memory() -> int | None:
@@ -431,11 +502,21 @@ def _digit(codes: np.ndarray, k: int) -> np.ndarray:
     return (codes // 3**k) % 3
 
 
+def scenario_plant(scenario: Scenario) -> Any:
+    """The scenario's plant block, configured for its set-up (``for_setup``, where it has one)."""
+    plant = PLANTS.resolve(scenario.plant)
+    for_setup = getattr(plant, "for_setup", None)
+    return plant if for_setup is None else for_setup(scenario.setup)
+
+
 def assemble_scenario(scenario: Scenario) -> LoopModel:
-    """The loop of one scenario (S = 1)."""
+    """The loop of one scenario (S = 1); for a plant with nonlinear derivatives, the loop of
+    its linearisation, to which this engine adds the residual (:mod:`.nonlinear`)."""
     s = scenario
+    plant = scenario_plant(s)
     return assemble(LoopParams.from_setup(s.setup, s.speed), controller=s.controller,
-                    plant=s.plant, actuator=s.actuator)
+                    plant=plant, actuator=s.actuator,
+                    residual=getattr(plant, "derivatives", None) is not None)
 
 
 def simulate(scenario: Scenario) -> SimulationResult:
@@ -483,6 +564,8 @@ def _result(s: Scenario, piece: Any, h: float, nsub: int) -> SimulationResult:
         # while channel k is linear, 0 while limited
         A, Bq, W, Cq = loop.A[0], loop.Bq[0], loop.W[0], loop.Cq[0]
         Zdot = Z @ A.T + Q @ Bq.T  # ż = A z + B_q q
+        if piece.residual is not None:
+            Zdot += piece.residual  # ... + N(z), a plant with nonlinear derivatives
         qdot = np.zeros_like(Q)
         for k in range(K):
             lin = _digit(codes, k) == 1
@@ -497,16 +580,20 @@ def _result(s: Scenario, piece: Any, h: float, nsub: int) -> SimulationResult:
     volt = lay.channel("motor_voltage")
     steer = lay.channel("steering_command")
     assert steer is not None, "a heading controller's first channel is the steering command"
+    extra = piece.plant_outputs or {}
     return SimulationResult(
         time=piece.time, reference=sig("reference"), heading=sig("heading"),
         yaw_rate=sig("yaw_rate"), lateral_velocity=sig("lateral_velocity"),
         steering_command=Q[:, steer].copy(), steering_angle=delta,
         steering_rate=np.asarray(delta_rate, dtype=float),
-        lateral_acceleration=sig("lateral_acceleration"),
+        lateral_acceleration=extra.get("lateral_acceleration", None) if extra
+        else sig("lateral_acceleration"),
         motor_voltage=None if volt is None else Q[:, volt].copy(),
         motor_current=optional("motor_current"), motor_angle=optional("motor_angle"),
         steering_limited=_digit(codes, steer) != 1,
         voltage_limited=None if volt is None else _digit(codes, volt) != 1,
         steering_jumps=jumps, semantics="digital" if digital else "continuous", step=h,
         sample_period=h * nsub if digital else None, switches=int(piece.switches), scenario=s,
+        x_position=piece.x_position, y_position=piece.y_position,
+        **{name: extra.get(name) for name in NONLINEAR_OUTPUTS},
     )

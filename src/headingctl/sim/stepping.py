@@ -66,6 +66,14 @@ class Piece:
     switches : int
         Mode switches resolved in this piece.
     loop : LoopModel
+    x_position, y_position : ndarray [m]
+        Position of the vehicle in the world frame (it starts at (0, 0) heading along X).
+    residual : ndarray or None
+        A plant with nonlinear derivatives: N (T, n), what its derivatives add to the
+        loop's linear part A z + B_q q at each point (``None`` for a linear plant).
+    plant_outputs : dict of str to ndarray, or None
+        A plant with nonlinear derivatives: its lateral acceleration, slip angles, axle
+        forces and loads, friction use and speed at each point.
     """
 
     time: np.ndarray
@@ -74,6 +82,10 @@ class Piece:
     codes: np.ndarray
     switches: int
     loop: LoopModel = field(repr=False)
+    x_position: np.ndarray | None = None
+    y_position: np.ndarray | None = None
+    residual: np.ndarray | None = field(default=None, repr=False)
+    plant_outputs: dict[str, np.ndarray] | None = field(default=None, repr=False)
 
     def signal(self, name: str) -> np.ndarray:
         """A named signal of the loop (see :attr:`LoopModel.signals`) at each point."""
@@ -108,6 +120,10 @@ class EngineState:
         Output steps per controller sample (digital), 1 otherwise.
     digital : bool
     loop : LoopModel
+    x_position, y_position : float [m]
+        Where the vehicle is in the world frame (X along its heading at the start, Y to
+        its left; it starts at (0, 0)), so that an outer loop (a path follower) reads it
+        and the pieces of a run join.
     """
 
     time: float
@@ -122,6 +138,11 @@ class EngineState:
     _modes: np.ndarray = field(repr=False)
     _zoh: tuple[np.ndarray, np.ndarray] | None = field(repr=False)
     _ladders: _Ladders | None = field(repr=False)
+    x_position: float = 0.0
+    y_position: float = 0.0
+    _nonlinear: Any = field(default=None, repr=False)
+    _level: int = field(default=0, repr=False)
+    _speed: float = field(default=0.0, repr=False)
 
 
 def refuse_digital_states(loop: LoopModel) -> None:
@@ -157,9 +178,14 @@ def start(scenario: Any, *, loop: LoopModel | None = None) -> EngineState:
     loop : LoopModel, optional
         The assembled loop, if the caller has it already.
     """
-    from .engine import assemble_scenario, zoh
+    from .engine import assemble_scenario, scenario_plant, zoh
 
     lp = assemble_scenario(scenario) if loop is None else loop
+    plant = scenario_plant(scenario)
+    if getattr(plant, "derivatives", None) is not None:
+        from . import nonlinear
+
+        return nonlinear.start(scenario, plant, lp)
     h, _n, nsub = scenario.grid()
     n, K = lp.A.shape[1], lp.W.shape[1]
     z = np.zeros(n)
@@ -179,7 +205,7 @@ def start(scenario: Any, *, loop: LoopModel | None = None) -> EngineState:
                            ready=np.zeros(3**K, dtype=np.bool_))
     return EngineState(time=0.0, steps=0, z=_frozen(z), q=_frozen(np.zeros(K)), code=0,
                        step=h, sample_steps=nsub, digital=digital, loop=lp, _modes=modes,
-                       _zoh=z_oh, _ladders=ladders)
+                       _zoh=z_oh, _ladders=ladders, _speed=float(scenario.speed))
 
 
 def advance(state: EngineState, *, reference: float | Reference, duration: float
@@ -202,6 +228,10 @@ def advance(state: EngineState, *, reference: float | Reference, duration: float
         The state at the end, and the signals from the state's time to the end (both
         ends included).
     """
+    if state._nonlinear is not None:
+        from . import nonlinear
+
+        return nonlinear.advance(state, reference=reference, duration=duration)
     h = state.step
     ranges.DURATION.check("duration", duration)
     steps = round(duration / h)
@@ -238,8 +268,60 @@ def advance(state: EngineState, *, reference: float | Reference, duration: float
                                               MAX_SWITCHES_PER_STEP, lad.lad, lad.ready, Z, Q,
                                               codes))
         q, code = Q[-1], int(codes[-1])
+    X, Y = positions(Z, Q, lp, state.x_position, state.y_position, h, speed=state._speed,
+                     digital=state.digital)
     new = EngineState(time=(k0 + steps) * h, steps=k0 + steps, z=_frozen(z), q=_frozen(q),
                       code=int(code), step=h, sample_steps=state.sample_steps,
                       digital=state.digital, loop=lp, _modes=state._modes, _zoh=state._zoh,
-                      _ladders=state._ladders)
-    return new, Piece(time=t, Z=Z, Q=Q, codes=codes, switches=switches, loop=lp)
+                      _ladders=state._ladders, x_position=float(X[-1]),
+                      y_position=float(Y[-1]), _speed=state._speed)
+    return new, Piece(time=t, Z=Z, Q=Q, codes=codes, switches=switches, loop=lp,
+                      x_position=X, y_position=Y)
+
+
+#: Rows of the grid the position rule works on at a time (bounds its temporaries).
+POSITION_BLOCK = 65_536
+
+
+def positions(Z: np.ndarray, Q: np.ndarray, loop: LoopModel, x0: float, y0: float, h: float,
+              *, speed: float, digital: bool) -> tuple[np.ndarray, np.ndarray]:
+    """X, Y [m] on the grid of a piecewise-linear run, from (x0, y0) at its first point.
+
+    Ẋ = V cos ψ − v_y sin ψ and Ẏ = V sin ψ + v_y cos ψ (V constant; v_y the plant's
+    lateral velocity, 0 for the kinematic plant, whose reference point does not slip),
+    integrated step by step with the corrected trapezoidal rule (Hermite's),
+    ∫ f = h (f₀ + f₁) / 2 + h² (f₀' − f₁') / 12, of fourth order, with the derivatives
+    from the loop's signals: Ẍ = −a_y sin ψ − v_y r cos ψ, Ÿ = a_y cos ψ − v_y r sin ψ
+    (a_y = v̇_y + V r). Each step uses the signals' values on its own side of a jump (a
+    digital controller's held output at the end of its interval), so the rule is local
+    and pieces of a run join exactly where they meet.
+    """
+    T = Z.shape[0]
+    X = np.empty(T)
+    Y = np.empty(T)
+    X[0], Y[0] = x0, y0
+    sig = loop.signals
+    rows = [sig[name] for name in ("heading", "lateral_velocity", "yaw_rate",
+                                   "lateral_acceleration")]
+    for a in range(0, T - 1, POSITION_BLOCK):
+        b = min(a + POSITION_BLOCK, T - 1)  # intervals a .. b-1, points a .. b
+        Zb = Z[a:b + 1]
+        Qb = Q[a:b + 1]
+        # the end of each interval: with a digital controller, the output held over it
+        Qe = Q[a:b] if digital else Qb[1:]
+        start_vals = [Zb[:-1] @ r.c[0] + Qb[:-1] @ r.d[0] for r in rows]
+        end_vals = [Zb[1:] @ r.c[0] + Qe @ r.d[0] for r in rows]
+        inc_x = np.zeros(b - a)
+        inc_y = np.zeros(b - a)
+        for vals, sign in ((start_vals, 1.0), (end_vals, -1.0)):
+            psi, vy, r, ay = vals
+            c, s = np.cos(psi), np.sin(psi)
+            inc_x += 0.5 * h * (speed * c - vy * s) + sign * h * h / 12.0 * (-ay * s - vy * r * c)
+            inc_y += 0.5 * h * (speed * s + vy * c) + sign * h * h / 12.0 * (ay * c - vy * r * s)
+        # a running sum from the block's first point, one addition per step in order, as a
+        # run advanced in pieces adds them
+        inc_x[0] += X[a]
+        inc_y[0] += Y[a]
+        X[a + 1:b + 1] = np.cumsum(inc_x)
+        Y[a + 1:b + 1] = np.cumsum(inc_y)
+    return X, Y

@@ -15,10 +15,12 @@ from ...registry import Registry
 from ..blocks import Plant
 from .dynamic import DynamicBicycle
 from .kinematic import KinematicBicycle
+from .nonlinear import NonlinearSingleTrack
 
-__all__ = ["PLANTS", "DynamicBicycle", "KinematicBicycle"]
+__all__ = ["PLANTS", "DynamicBicycle", "KinematicBicycle", "NonlinearSingleTrack"]
 
 #: The plants, by name; the first is the default.
 PLANTS: Registry[Plant] = Registry("plant")
 PLANTS.add(DynamicBicycle())
 PLANTS.add(KinematicBicycle())
+PLANTS.add(NonlinearSingleTrack())
