@@ -18,7 +18,7 @@ import traceback
 import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
@@ -543,7 +543,9 @@ _SIMULATE_OPTIONS = {"speed": "--speed", "duration": "--duration", "step": "--st
                      "sample_rate": "--sample-rate", "target": "--target-deg",
                      "ramp_time": "--ramp-time", "ramp rise time": "--ramp-time",
                      "kp": "--kp", "inner_gain": "--inner-gain",
-                     "yaw_rate_gain": "--yaw-rate-gain"}
+                     "yaw_rate_gain": "--yaw-rate-gain", "Tires.friction": "--friction",
+                     "acceleration": "--acceleration", "speed_csv": "--speed-csv",
+                     "speed_csv speed at 0 s": "--speed-csv (its speed at 0 s)"}
 
 
 def _csv_paths(path: Path, combos: list[tuple[str, str]]) -> list[Path]:
@@ -562,6 +564,7 @@ def _csv_paths(path: Path, combos: list[tuple[str, str]]) -> list[Path]:
     _Excludes("compare", ("plant", "actuator"), "--compare runs every plant with every actuator"),
     _Needs("inner_gain", ("actuator",), "the ideal actuator has no inner loop", value="motor"),
     _Needs("overwrite", ("csv_out", "plot"), "it lets them replace a file"),
+    _Excludes("acceleration", ("speed_csv",), "each gives the speed over the whole run"),
 )
 def simulate_cmd(
     speed: Annotated[float, typer.Option("--speed", help="Longitudinal speed, m/s.")],
@@ -606,8 +609,20 @@ def simulate_cmd(
         "--plot", help="Write a figure (PNG, SVG or PDF by suffix).", show_default=False)] = None,
     overwrite: Annotated[bool, typer.Option(
         "--overwrite", help="Allow --csv/--plot to replace existing files.")] = False,
+    friction: Annotated[float | None, typer.Option(
+        "--friction", help="Peak friction coefficient of tire and road, mu (default: the "
+        "vehicle file's, else 0.9, dry asphalt).", show_default=False)] = None,
+    acceleration: Annotated[float | None, typer.Option(
+        "--acceleration", help="Constant longitudinal acceleration from --speed, m/s^2 "
+        "(--plant nonlinear).", show_default=False)] = None,
+    speed_csv: Annotated[Path | None, typer.Option(
+        "--speed-csv", help="Speed over the run, CSV with columns time_s,speed_m_per_s "
+        "starting at --speed (--plant nonlinear).", readable=False, show_default=False)] = None,
 ) -> None:
     """Simulate the double-loop heading controller and report step metrics."""
+    from .analysis.grip import warn_grip
+    from .sim.profile import SpeedProfile
+
     combos = list(PAPER_RUNS) if compare else [(plant.value, actuator.value)]
     csv_paths = _csv_paths(csv_out, combos) if csv_out is not None else []
     for p in csv_paths:
@@ -615,6 +630,10 @@ def simulate_cmd(
     _check_output(plot, overwrite, (".png", ".svg", ".pdf"), option="--plot")
     with _user_errors(_SIMULATE_OPTIONS):
         setup = _load(vehicle)
+        if friction is not None:
+            setup = replace(setup, tires=replace(setup.tires, friction=friction))
+        profile = (SpeedProfile.constant_acceleration(acceleration) if acceleration is not None
+                   else SpeedProfile.from_csv(speed_csv) if speed_csv is not None else None)
         if reference_csv is not None:
             ref = Reference.from_csv(reference_csv)
         elif reference is ReferenceChoice.ramp:
@@ -635,13 +654,15 @@ def simulate_cmd(
         ctrl = CascadedP(kp=kp, inner_gain=ka, yaw_rate_gain=yaw_rate_gain)
         scenarios = [Scenario(setup=setup, speed=speed, controller=ctrl, plant=p, actuator=a,
                               reference=ref, duration=duration, step=step,
-                              sample_rate=sample_rate) for p, a in combos]
+                              sample_rate=sample_rate, speed_profile=profile)
+                     for p, a in combos]
         # warnings about the inputs only once the inputs are known to be valid
         if any(ACTUATORS[a].position is not None for _, a in combos):  # an inner loop
             warn_inner_loop(setup.actuator, ka, step=step, sample_rate=sample_rate)
         check_memory(scenarios)  # the results are kept together: refuse before the first
         results = [simulate(sc) for sc in scenarios]
         metrics = [step_metrics(r, convention=settling.value) for r in results]
+        grips = [warn_grip(r) for r in results]  # a linear run beyond the grip warns
         for r, p in zip(results, csv_paths, strict=False):
             r.to_csv(p, overwrite=True)
         if plot is not None:
@@ -660,11 +681,16 @@ def simulate_cmd(
         "reference": {"kind": ref.kind, "final_value": ref.final_value, "source": ref.source},
         "duration": duration, "step": results[0].step,
         "sample_rate": sample_rate, "settling_convention": settling.value,
+        "friction": setup.tires.friction, "tire_model": setup.tires.model.name,
+        "speed_profile": None if profile is None else profile.describe(),
         "version": __version__,
     }
     if json_out:
-        runs = [{"plant": r.scenario.plant, "actuator": r.scenario.actuator, **m.as_dict()}
-                for r, m in zip(results, metrics, strict=True)]
+        runs = [{"plant": r.scenario.plant, "actuator": r.scenario.actuator, **m.as_dict(),
+                 "peak_friction_use_front_axle": g.peak_friction_use_front_axle,
+                 "peak_friction_use_rear_axle": g.peak_friction_use_rear_axle,
+                 "friction_use_estimated": g.estimated}
+                for r, m, g in zip(results, metrics, grips, strict=True)]
         _print_json({"inputs": inputs, "runs": runs} if compare else {**runs[0], "inputs": inputs})
         return
     ctl = (f"Kp = {kp:.4g}" + (f", Kr = {yaw_rate_gain:.4g} s" if yaw_rate_gain else "")
@@ -676,11 +702,17 @@ def simulate_cmd(
     typer.echo(f"vehicle: {setup.source}; {speed:g} m/s; {sem}\ncontroller: {ctl}\n"
                f"reference: {ref.kind} to {ref.final_value / DEG:g} deg; {duration:g} s at "
                f"{results[0].step * 1e3:.4g} ms\n")
-    for r, m in zip(results, metrics, strict=True):
+    for r, m, g in zip(results, metrics, grips, strict=True):
         # the motor's steering-rate limit, where the steering angle is the motor's
         lim = setup.actuator.max_steering_rate if r.motor_voltage is not None else None
+        rows = _metric_rows(m, lim)
+        rows.insert(-2, ("peak friction use |F_y|/(mu F_z)",
+                         f"{g.peak_friction_use_front_axle:.3g} / "
+                         f"{g.peak_friction_use_rear_axle:.3g}",
+                         f"front / rear axle, mu {g.friction:g}"
+                         + (" (linear model's forces)" if g.estimated else "")))
         typer.echo(_table(f"{r.scenario.plant} plant, {r.scenario.actuator} actuator",
-                          _metric_rows(m, lim)) + "\n")
+                          rows) + "\n")
     for path in [*csv_paths, plot]:
         if path is not None:
             typer.echo(f"wrote {path}")

@@ -6,7 +6,8 @@ allowed, so that the command-line edge can print it on one line and exit 2.
 
 from __future__ import annotations
 
-__all__ = ["CriticalSpeedWarning", "HeadingctlError", "ParameterError", "ParameterFileError"]
+__all__ = ["CriticalSpeedWarning", "GripWarning", "HeadingctlError", "ParameterError",
+           "ParameterFileError"]
 
 
 class HeadingctlError(ValueError):
@@ -44,3 +45,7 @@ class ParameterFileError(HeadingctlError):
 
 class CriticalSpeedWarning(UserWarning):
     """The speed is at or above the critical speed of an oversteering vehicle."""
+
+
+class GripWarning(UserWarning):
+    """A run on a linear plant needs more lateral force than the tires can give (μ F_z)."""

@@ -183,9 +183,9 @@ class Scenario:
                          else prof.source or prof.describe())
                 raise ParameterError(
                     prof.field, value,
-                    f"not given with the {plant.name} plant: a linear plant is linear at one "
-                    "speed; a speed that changes needs a plant with nonlinear derivatives "
-                    f"({', '.join(_nonlinear_plants()) or 'none registered'})")
+                    f"omitted with the {plant.name} plant, which is linear at one speed (a "
+                    "speed that changes needs a plant with nonlinear derivatives: "
+                    f"{', '.join(_nonlinear_plants()) or 'none registered'})")
             prof.check_run(float(self.speed), float(self.duration))
 
     def grid(self) -> tuple[float, int, int]:
