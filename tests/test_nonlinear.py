@@ -404,3 +404,28 @@ def test_a_slow_run_is_finite_and_turns_at_the_kinematic_rate():
     )
     assert np.all(np.isfinite(r.heading))
     assert np.max(np.abs(r.heading - k.heading)) < 0.05 * TARGET
+
+
+@pytest.mark.parametrize("tire", [Linear(), Fiala(), MagicFormula(shape=1.6, curvature=-0.5)])
+def test_the_compiled_body_is_the_single_track_model(tire):
+    # the engine's compiled transcription of single_track_rhs (see sim/nonlinear.py): equal
+    # to rounding (libm and LLVM may round the transcendental functions differently)
+    from headingctl.models.single_track import single_track_rhs
+    from headingctl.sim.nonlinear import _body, _tire_code
+
+    plant = NonlinearSingleTrack(tire=tire)
+    p = LoopParams.from_setup(_setup(cg_height=0.45), [10.0])
+    args = plant.kernel_arguments(p, 0)
+    par = np.array(args[:11])
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        vy, r, psi, vx = (
+            rng.uniform(-3, 3),
+            rng.uniform(-1, 1),
+            rng.uniform(-3, 3),
+            rng.uniform(-1, 30),
+        )
+        delta, ax = rng.uniform(-0.6, 0.6), rng.uniform(-5, 5)
+        got = _body(vy, r, psi, vx, delta, ax, par, _tire_code(tire))
+        ref = single_track_rhs(vy, r, psi, vx, delta, ax, *args)
+        np.testing.assert_allclose(got, [ref[0], ref[1], ref[3], ref[4]], rtol=1e-13, atol=1e-12)

@@ -108,10 +108,16 @@ def grip_use(result: Any, setup: Any = None) -> GripUse:
     fin = ay[np.isfinite(ay)]
     peak_ay = float(np.max(np.abs(fin))) if fin.size else float("nan")
     if result.friction_use_front_axle is not None:
-        front = _peak(result.friction_use_front_axle, result.lateral_force_front_axle,
-                      mu * result.normal_load_front_axle)
-        rear = _peak(result.friction_use_rear_axle, result.lateral_force_rear_axle,
-                     mu * result.normal_load_rear_axle)
+        front = _peak(
+            result.friction_use_front_axle,
+            result.lateral_force_front_axle,
+            mu * result.normal_load_front_axle,
+        )
+        rear = _peak(
+            result.friction_use_rear_axle,
+            result.lateral_force_rear_axle,
+            mu * result.normal_load_rear_axle,
+        )
         estimated = False
     else:
         b = setup.bicycle
@@ -128,11 +134,17 @@ def grip_use(result: Any, setup: Any = None) -> GripUse:
         front = _peak(np.abs(fyf) / (mu * fzf), fyf, np.array(mu * fzf))
         rear = _peak(np.abs(fyr) / (mu * fzr), fyr, np.array(mu * fzr))
         estimated = True
-    return GripUse(friction=mu, peak_friction_use_front_axle=front[0],
-                   peak_friction_use_rear_axle=rear[0], peak_lateral_force_front_axle=front[1],
-                   peak_lateral_force_rear_axle=rear[1], grip_limit_front_axle=front[2],
-                   grip_limit_rear_axle=rear[2], peak_lateral_acceleration=peak_ay,
-                   estimated=estimated)
+    return GripUse(
+        friction=mu,
+        peak_friction_use_front_axle=front[0],
+        peak_friction_use_rear_axle=rear[0],
+        peak_lateral_force_front_axle=front[1],
+        peak_lateral_force_rear_axle=rear[1],
+        grip_limit_front_axle=front[2],
+        grip_limit_rear_axle=rear[2],
+        peak_lateral_acceleration=peak_ay,
+        estimated=estimated,
+    )
 
 
 def _kn(x: float) -> str:
@@ -153,12 +165,18 @@ def warn_grip(result: Any, setup: Any = None, *, stacklevel: int = 2) -> GripUse
         for k, a in enumerate(over):
             force = _kn(getattr(g, f"peak_lateral_force_{a}_axle"))
             limit = _kn(getattr(g, f"grip_limit_{a}_axle"))
-            parts.append(f"the {a} axle's peak lateral force {force} exceeds μ F_z = {limit}"
-                         if k == 0 else f"the {a} axle's {force} exceeds {limit}")
+            parts.append(
+                f"the {a} axle's peak lateral force {force} exceeds μ F_z = {limit}"
+                if k == 0
+                else f"the {a} axle's {force} exceeds {limit}"
+            )
         warnings.warn(
             f"the linear {result.scenario.plant} plant needs "
             f"{g.peak_lateral_acceleration:.3g} m/s² of lateral acceleration; "
-            + " and ".join(parts) + f" (μ {g.friction:.2f}); the run is not physically "
+            + " and ".join(parts)
+            + f" (μ {g.friction:.2f}); the run is not physically "
             "possible on this road — try --plant nonlinear",
-            GripWarning, stacklevel=stacklevel + 1)
+            GripWarning,
+            stacklevel=stacklevel + 1,
+        )
     return g

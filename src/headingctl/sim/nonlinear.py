@@ -38,6 +38,9 @@ matrices**, with step doubling for error control and bisection of the switching 
 - A digital controller holds its outputs between samples: the forcing B_q q is then a
   constant, folded into N, and the linear part is A (no modes between samples).
 
+The integrator is compiled by numba (cached on disk; the first run after an install
+compiles it, about 20 s); a 5 s run of the paper's vehicle at 1 ms takes about 0.1 s.
+
 Measured (tests/test_nonlinear.py): heading within 1e-6 rad of scipy's Radau at
 rtol 1e-10, atol 1e-12 on the same closed loop (about 1e-9 rad in practice).
 
@@ -53,12 +56,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import numba as nb
 import numpy as np
-from scipy.linalg import expm
 
 from .. import ranges
 from ..control.loop import LoopModel
 from ..errors import ParameterError
+from ..models.single_track import single_track_rhs
+from ..models.tires import fiala_force, linear_force, magic_formula_force
 from ..params import LoopParams
 from . import kernels
 from .reference import Reference
@@ -100,34 +105,11 @@ class NonlinearRun:
     W: np.ndarray
     Cq: np.ndarray
     lim: np.ndarray
-    mats: dict[tuple[int, int], tuple[np.ndarray, ...]] = field(default_factory=dict)
-
-
-def _speed_fn(profile: Any, v0: float) -> Any:
-    """(V, a_x) at a time, as floats (the profile's rule; constant without one)."""
-    if profile is None:
-        return lambda t: (v0, 0.0)
-    if profile.kind == "acceleration":
-        a = float(profile.acceleration)
-
-        def accel(t: float) -> tuple[float, float]:
-            v = v0 + a * t
-            return (v, a) if v > 0.0 else (0.0, 0.0)
-
-        return accel
-    tt = profile.times.tolist()
-    vv = profile.speeds.tolist()
-    slopes = [(vv[i + 1] - vv[i]) / (tt[i + 1] - tt[i]) for i in range(len(tt) - 1)]
-    import bisect
-
-    def table(t: float) -> tuple[float, float]:
-        i = bisect.bisect_right(tt, t) - 1
-        if i >= len(slopes):
-            return vv[-1], 0.0
-        i = max(i, 0)
-        return vv[i] + slopes[i] * (t - tt[i]), slopes[i]
-
-    return table
+    constants: tuple[Any, ...]  # what the compiled forcing reads (see _forcing)
+    mats: np.ndarray  # (modes, MAX_LEVEL + 3, 5, m, m): _build's matrices per mode and level
+    ready: np.ndarray  # (modes, levels) bool: which are built (a run builds what it visits)
+    lad: np.ndarray = field(repr=False)  # work space of the ladder
+    scr: np.ndarray = field(repr=False)
 
 
 def start(scenario: Any, plant: Any, loop: LoopModel) -> Any:
@@ -157,26 +139,64 @@ def start(scenario: Any, plant: Any, loop: LoopModel) -> Any:
         L[:, :n, :n] = M
     Qm = _mode_outputs(lp)
     sig = lp.signals["steering_angle"]
+    args = plant.kernel_arguments(params, 0)
+    prof = getattr(s, "speed_profile", None)
+    if prof is None:
+        pkind, acc, pt, pv = 0, 0.0, np.zeros(2), np.zeros(2)
+    elif prof.kind == "acceleration":
+        pkind, acc, pt, pv = 1, float(prof.acceleration), np.zeros(2), np.zeros(2)
+    else:
+        pkind, acc, pt, pv = 2, 0.0, np.array(prof.times), np.array(prof.speeds)
+    slopes = np.diff(pv) / np.diff(pt) if pkind == 2 else np.zeros(1)
+    lin_a = np.ascontiguousarray(P.A[0, :2])
+    lin_b = np.ascontiguousarray(P.B[0, :2])
+    delta_c = np.ascontiguousarray(sig.c[0])
+    delta_d = np.ascontiguousarray(sig.d[0])
+    Bq = np.ascontiguousarray(lp.Bq[0])
+    constants = (
+        n,
+        Qm,
+        Bq,
+        np.array(body, dtype=np.int64),
+        lin_a,
+        lin_b,
+        delta_c,
+        delta_d,
+        np.array(args[:11], dtype=float),
+        _tire_code(plant.tire),
+        float(s.speed),
+        pkind,
+        acc,
+        pt,
+        pv,
+        slopes,
+    )
+    nm = L.shape[0]
     run = NonlinearRun(
         plant=plant,
         params=params,
         loop=lp,
-        args=plant.kernel_arguments(params, 0),
+        args=args,
         speed=float(s.speed),
-        profile=getattr(s, "speed_profile", None),
+        profile=prof,
         digital=digital,
         n=n,
         body=body,
-        lin_a=np.ascontiguousarray(P.A[0, :2]),
-        lin_b=np.ascontiguousarray(P.B[0, :2]),
-        delta_c=np.ascontiguousarray(sig.c[0]),
-        delta_d=np.ascontiguousarray(sig.d[0]),
+        lin_a=lin_a,
+        lin_b=lin_b,
+        delta_c=delta_c,
+        delta_d=delta_d,
         L=L,
         Qm=Qm,
-        Bq=np.ascontiguousarray(lp.Bq[0]),
+        Bq=Bq,
         W=np.ascontiguousarray(lp.W[0]),
         Cq=np.ascontiguousarray(lp.Cq[0]),
         lim=np.ascontiguousarray(lp.limits[0]),
+        constants=constants,
+        mats=np.zeros((nm, MAX_LEVEL + 3, 5, m, m)),
+        ready=np.zeros((nm, MAX_LEVEL + 3), dtype=np.bool_),
+        lad=np.empty((_SQUARINGS + 1, 4 * m, 4 * m)),
+        scr=kernels.ladder_scratch(4 * m),
     )
     z = np.zeros(n)
     z[lay.index("one")] = 1.0
@@ -220,143 +240,430 @@ def _mode_outputs(lp: LoopModel) -> np.ndarray:
     return out
 
 
-def _matrices(run: NonlinearRun, code: int, level: int, h: float) -> tuple[np.ndarray, ...]:
-    """(e^{L h_j}, h_j φ₁, F₁, F₂, F₃) of mode ``code`` at h_j = h / 2^level, cached."""
-    key = (code, level)
-    got = run.mats.get(key)
-    if got is not None:
-        return got
-    L = run.L[code]
-    m = L.shape[0]
-    hj = h / 2.0**level
-    big = np.zeros((4 * m, 4 * m))
-    big[:m, :m] = L * hj
-    eye = np.eye(m)
-    big[:m, m : 2 * m] = eye
-    big[m : 2 * m, 2 * m : 3 * m] = eye
-    big[2 * m : 3 * m, 3 * m :] = eye
-    X = expm(big)  # top block row: e^{A}, φ₁(A), φ₂(A), φ₃(A) with A = L h_j
-    E = X[:m, :m]
-    p1, p2, p3 = X[:m, m : 2 * m], X[:m, 2 * m : 3 * m], X[:m, 3 * m :]
-    got = tuple(
-        np.ascontiguousarray(a)
-        for a in (
-            E,
-            hj * p1,
-            hj * (p1 - 3.0 * p2 + 4.0 * p3),
-            hj * (2.0 * p2 - 4.0 * p3),
-            hj * (4.0 * p3 - p2),
-        )
+# -- the compiled integrator ----------------------------------------------------------------
+# Each function below is compiled by numba (and cached on disk); the plant's model,
+# models.single_track.single_track_rhs, and its tire kernel are compiled from the same
+# Python functions that the rest of the package calls on arrays.
+
+_linear = nb.njit(cache=True, nogil=True)(linear_force)
+_fiala = nb.njit(cache=True, nogil=True)(fiala_force)
+_magic = nb.njit(cache=True, nogil=True)(magic_formula_force)
+
+#: The tire kernels the engine compiles, by the kernel function of a tire-model record
+#: (:mod:`headingctl.models.tires`), as the kind code :func:`_tire` branches on. The
+#: kernel is chosen by a code rather than passed as a compiled function because numba's
+#: disk cache cannot key a function on a function argument: it would compile the engine
+#: again in every process. A new tire model adds its kernel here and in :func:`_tire`.
+_TIRE_KINDS = {linear_force: 0, fiala_force: 1, magic_formula_force: 2}
+
+
+@nb.njit(cache=True, nogil=True)
+def _tire(alpha, c_alpha, mu, fz, kind, shape, curvature):  # pragma: no cover - compiled
+    """The lateral force of tire model ``kind`` (see :data:`_TIRE_KINDS`)."""
+    if kind == 0:
+        return _linear(alpha, c_alpha, mu, fz)
+    if kind == 1:
+        return _fiala(alpha, c_alpha, mu, fz)
+    return _magic(alpha, c_alpha, mu, fz, shape, curvature)
+
+
+@nb.njit(cache=True, nogil=True)
+def _body(vy, r, psi, vx, delta, ax, par, targs):  # pragma: no cover - compiled
+    """:func:`headingctl.models.single_track.single_track_rhs` (``small_angle=False``) for
+    floats, with the tire chosen by code (:func:`_tire`); returns (v̇_y, ṙ, Ẋ, Ẏ).
+
+    A transcription, line for line, because numba cannot cache a function that takes the
+    tire kernel as an argument (what single_track_rhs does); ``tests/test_nonlinear.py``
+    holds the two equal to rounding at random states for every tire model.
+    """
+    m, iz, lf, lr, cf, cr, mu, h, g, k, v0 = (
+        par[0],
+        par[1],
+        par[2],
+        par[3],
+        par[4],
+        par[5],
+        par[6],
+        par[7],
+        par[8],
+        par[9],
+        par[10],
     )
-    run.mats[key] = got
-    return got
+    kind, shape, curvature = targs
+    l = lf + lr
+    fzf0 = m * g * lr / l
+    fzr0 = m * g * lf / l
+    transfer = m * ax * h / l
+    weight = m * g
+    fzf = min(max(fzf0 - transfer, 0.0), weight)
+    fzr = min(max(fzr0 + transfer, 0.0), weight)
+    cf_load = cf * (fzf / fzf0) ** k
+    cr_load = cr * (fzr / fzr0) ** k
+    uf = vy + lf * r
+    ur = vy - lr * r
+    cd = np.cos(delta)
+    sd = np.sin(delta)
+    long_f = vx * cd + uf * sd
+    lat_f = uf * cd - vx * sd
+    along = abs(long_f)
+    d_f = along + min(along - v0, 0.0) ** 2 / (2.0 * v0)
+    avx = abs(vx)
+    d_r = avx + min(avx - v0, 0.0) ** 2 / (2.0 * v0)
+    alpha_f = np.arctan(-lat_f / d_f)
+    alpha_r = np.arctan(-ur / d_r)
+    fyf = _tire(alpha_f, cf_load, mu, fzf, kind, shape, curvature)
+    fyr = _tire(alpha_r, cr_load, mu, fzr, kind, shape, curvature)
+    fyf_body = fyf * cd
+    ay = (fyf_body + fyr) / m
+    dvy = ay - vx * r
+    dr = (lf * fyf_body - lr * fyr) / iz
+    cpsi = np.cos(psi)
+    spsi = np.sin(psi)
+    return dvy, dr, vx * cpsi - vy * spsi, vx * spsi + vy * cpsi
 
 
-class _Stepper:
-    """One advance's integration of the extended state u = (z, X, Y)."""
-
-    def __init__(self, run: NonlinearRun, h: float) -> None:
-        self.run = run
-        self.h = h
-        self.speed_at = _speed_fn(run.profile, run.speed)
-        from ..models.single_track import single_track_rhs
-
-        self.rhs = single_track_rhs
-        self.qbuf = np.empty(run.W.shape[0])
-
-    def forcing(self, t: float, u: np.ndarray, code: int, q_held: np.ndarray | None) -> np.ndarray:
-        """N(t, u) (+ B_q q with a digital controller's held q)."""
-        run = self.run
-        n = run.n
-        z = u[:n]
-        q = q_held if q_held is not None else run.Qm[code] @ z
-        iv, ir, ipsi = run.body
-        vy, r, psi = float(z[iv]), float(z[ir]), float(z[ipsi])
-        delta = float(run.delta_c @ z + run.delta_d @ q)
-        v, ax = self.speed_at(t)
-        out = self.rhs(vy, r, psi, v, delta, ax, *run.args)
-        g = np.zeros(n + 2)
-        la, lb = run.lin_a, run.lin_b
-        g[iv] = out[0] - (la[0, 0] * vy + la[0, 1] * r + la[0, 2] * psi + lb[0] * delta)
-        g[ir] = out[1] - (la[1, 0] * vy + la[1, 1] * r + la[1, 2] * psi + lb[1] * delta)
-        g[n] = out[3]
-        g[n + 1] = out[4]
-        if q_held is not None:
-            g[:n] += run.Bq @ q_held
-        return g
-
-    def etd4(
-        self,
-        u: np.ndarray,
-        t: float,
-        code: int,
-        level: int,
-        q_held: np.ndarray | None,
-        nu: np.ndarray | None = None,
-    ) -> np.ndarray:
-        """One ETDRK4 step of h / 2^level from (t, u) in mode ``code`` (Cox & Matthews 2002)."""
-        run, h = self.run, self.h
-        E, _, F1, F2, F3 = _matrices(run, code, level, h)
-        E2, G = _matrices(run, code, level + 1, h)[:2]
-        hj = h / 2.0**level
-        f = self.forcing
-        Nu = f(t, u, code, q_held) if nu is None else nu
-        a = E2 @ u + G @ Nu
-        Na = f(t + 0.5 * hj, a, code, q_held)
-        b = E2 @ u + G @ Na
-        Nb = f(t + 0.5 * hj, b, code, q_held)
-        c = E2 @ a + G @ (2.0 * Nb - Nu)
-        Nc = f(t + hj, c, code, q_held)
-        return E @ u + F1 @ Nu + F2 @ (Na + Nb) + F3 @ Nc
-
-    def mode(self, u: np.ndarray) -> int:
-        run = self.run
-        return int(
-            kernels.mode_code(np.ascontiguousarray(u[: run.n]), run.W, run.Cq, run.lim, self.qbuf)
+def _tire_code(tire: Any) -> tuple[float, float, float]:
+    """(kind, shape, curvature) of a tire-model record for :func:`_tire`."""
+    kind = _TIRE_KINDS.get(type(tire).kernel)
+    if kind is None:
+        raise ParameterError(
+            "tire",
+            tire.name,
+            "a tire model whose kernel the nonlinear engine compiles "
+            "(those of headingctl.models.tires; add a new kernel to "
+            "headingctl.sim.nonlinear._TIRE_KINDS and _tire)",
         )
+    shape = tuple(float(x) for x in tire.kernel_arguments()) + (0.0, 0.0)
+    return float(kind), shape[0], shape[1]
 
-    def step(
-        self, u: np.ndarray, t0: float, code: int, level: int, q_held: np.ndarray | None
-    ) -> tuple[np.ndarray, int, int, int]:
-        """Carry u across one output step; return (u, mode, switches, next level)."""
-        J = MAX_LEVEL
-        rem = 1 << J
-        t = t0
-        events = 0
-        jmin = level
-        next_level = level
-        coarsen = level > 0
-        digital = q_held is not None
-        while rem > 0:
-            j = max(J - (rem.bit_length() - 1), jmin)
-            hj = self.h / 2.0**j
-            nu = self.forcing(t, u, code, q_held)
-            full = self.etd4(u, t, code, j, q_held, nu)
-            y1 = self.etd4(u, t, code, j + 1, q_held, nu)
-            y2 = self.etd4(y1, t + 0.5 * hj, code, j + 1, q_held)
-            switched = not digital and (self.mode(y1) != code or self.mode(y2) != code)
-            if switched and events < MAX_SWITCHES_PER_STEP and j < J:
-                jmin = j + 1  # bisect toward the switching instant
-                continue
-            scale = ATOL + RTOL * np.maximum(np.abs(u), np.abs(y2))
-            err = float(np.max(np.abs(y2 - full) / scale)) / 15.0
-            if err > 1.0 and j < J:
-                jmin = j + 1
-                next_level = max(next_level, j + 1)
-                coarsen = False
-                continue
-            if err > COARSEN_BELOW:
-                coarsen = False
-            u = y2
-            t += hj
-            rem -= 1 << (J - j)
-            if switched:
-                events += 1
-                code = self.mode(u)
-                jmin = next_level  # past the switch: pieces as long as the error allows
-        if coarsen and next_level == level:
-            next_level = level - 1
-        return u, code, events, next_level
+
+@nb.njit(cache=True, nogil=True)
+def _speed(t, v0, pkind, acc, ptimes, pspeeds, pslopes):  # pragma: no cover - compiled
+    """(V, a_x) at time t: constant (pkind 0), constant acceleration (1), a table (2)."""
+    if pkind == 0:
+        return v0, 0.0
+    if pkind == 1:
+        v = v0 + acc * t
+        if v > 0.0:
+            return v, acc
+        return 0.0, 0.0
+    i = np.searchsorted(ptimes, t, side="right") - 1
+    if i >= ptimes.shape[0] - 1:
+        return pspeeds[-1], 0.0
+    if i < 0:
+        i = 0
+    return pspeeds[i] + pslopes[i] * (t - ptimes[i]), pslopes[i]
+
+
+@nb.njit(cache=True, nogil=True)
+def _forcing(t, u, code, qh, digital, c):  # pragma: no cover - compiled
+    """N(t, u) (+ B_q q with a digital controller's held q) on the extended state u."""
+    (
+        n,
+        Qm,
+        Bq,
+        body,
+        lin_a,
+        lin_b,
+        dc,
+        dd,
+        par,
+        targs,
+        v0,
+        pkind,
+        acc,
+        ptimes,
+        pspeeds,
+        pslopes,
+    ) = c
+    m = n + 2
+    K = Bq.shape[1]
+    q = np.empty(K)
+    if digital:
+        for k in range(K):
+            q[k] = qh[k]
+    else:
+        for k in range(K):
+            s = 0.0
+            for i in range(n):
+                s += Qm[code, k, i] * u[i]
+            q[k] = s
+    delta = 0.0
+    for i in range(n):
+        delta += dc[i] * u[i]
+    for k in range(K):
+        delta += dd[k] * q[k]
+    vy, r, psi = u[body[0]], u[body[1]], u[body[2]]
+    v, ax = _speed(t, v0, pkind, acc, ptimes, pspeeds, pslopes)
+    out = _body(vy, r, psi, v, delta, ax, par, targs)
+    g = np.zeros(m)
+    g[body[0]] = out[0] - (
+        lin_a[0, 0] * vy + lin_a[0, 1] * r + lin_a[0, 2] * psi + lin_b[0] * delta
+    )
+    g[body[1]] = out[1] - (
+        lin_a[1, 0] * vy + lin_a[1, 1] * r + lin_a[1, 2] * psi + lin_b[1] * delta
+    )
+    g[n] = out[2]
+    g[n + 1] = out[3]
+    if digital:
+        for i in range(n):
+            s = 0.0
+            for k in range(K):
+                s += Bq[i, k] * q[k]
+            g[i] += s
+    return g
+
+
+#: Depth of the ladder that exponentiates one level's augmented matrix: its scaling and
+#: squaring needs at most this many halvings (the norm of L h_j over 2^40 is far below the
+#: Taylor radius for any loop the ranges allow).
+_SQUARINGS = 40
+
+
+@nb.njit(cache=True, nogil=True)
+def _build(L, hj, mats, lad, scr):  # pragma: no cover - compiled
+    """mats = (e^{L h_j}, h_j φ₁, F₁, F₂, F₃) of one step level h_j.
+
+    From the exponential of the augmented matrix [[L h_j, I, 0, 0], [0, 0, I, 0],
+    [0, 0, 0, I], 0], whose top block row is e^{L h_j}, φ₁, φ₂, φ₃ (of L h_j; Al-Mohy &
+    Higham), by the engine's ladder (:func:`headingctl.sim.kernels.ladder_into`: balanced
+    scaling and squaring); F₁ = h_j (φ₁ − 3 φ₂ + 4 φ₃), F₂ = h_j (2 φ₂ − 4 φ₃),
+    F₃ = h_j (4 φ₃ − φ₂). The φ blocks are of order one at every level (the identity
+    blocks are not scaled by h_j), so that each is accurate to rounding of its own size.
+    """
+    m = L.shape[0]
+    big = np.zeros((4 * m, 4 * m))
+    for r in range(m):
+        for cc in range(m):
+            big[r, cc] = L[r, cc] * hj
+        big[r, m + r] = 1.0
+        big[m + r, 2 * m + r] = 1.0
+        big[2 * m + r, 3 * m + r] = 1.0
+    kernels.ladder_into(big, 1.0, _SQUARINGS, lad, scr)
+    for r in range(m):
+        for cc in range(m):
+            p1 = lad[0, r, m + cc]
+            p2 = lad[0, r, 2 * m + cc]
+            p3 = lad[0, r, 3 * m + cc]
+            mats[0, r, cc] = lad[0, r, cc]
+            mats[1, r, cc] = hj * p1
+            mats[2, r, cc] = hj * (p1 - 3.0 * p2 + 4.0 * p3)
+            mats[3, r, cc] = hj * (2.0 * p2 - 4.0 * p3)
+            mats[4, r, cc] = hj * (4.0 * p3 - p2)
+
+
+@nb.njit(cache=True, nogil=True)
+def _etd4(u, t, code, j, h, qh, digital, c, mats, nu):  # pragma: no cover - compiled
+    """One ETDRK4 step of h 2^-j from (t, u) in mode ``code`` (Cox & Matthews 2002)."""
+    E, F1, F2, F3 = mats[code, j, 0], mats[code, j, 2], mats[code, j, 3], mats[code, j, 4]
+    E2, G = mats[code, j + 1, 0], mats[code, j + 1, 1]
+    hj = h * 2.0 ** (-j)
+    a = E2 @ u + G @ nu
+    na = _forcing(t + 0.5 * hj, a, code, qh, digital, c)
+    b = E2 @ u + G @ na
+    nb_ = _forcing(t + 0.5 * hj, b, code, qh, digital, c)
+    cc = E2 @ a + G @ (2.0 * nb_ - nu)
+    nc = _forcing(t + hj, cc, code, qh, digital, c)
+    return E @ u + F1 @ nu + F2 @ (na + nb_) + F3 @ nc
+
+
+@nb.njit(cache=True, nogil=True)
+def _mode(u, n, W, Cq, lim, qbuf):  # pragma: no cover - compiled
+    z = np.ascontiguousarray(u[:n])
+    return kernels.mode_code(z, W, Cq, lim, qbuf)
+
+
+@nb.njit(cache=True, nogil=True)
+def _ensure(code, j, L, h, mats, ready, lad, scr):  # pragma: no cover - compiled
+    """Build the matrices of mode ``code`` at levels j and j + 1 (a step and its halves)."""
+    for jj in range(j, j + 2):
+        if not ready[code, jj]:
+            _build(L[code], h * 2.0 ** (-jj), mats[code, jj], lad, scr)
+            ready[code, jj] = True
+
+
+@nb.njit(cache=True, nogil=True)
+def _step(
+    u,
+    t0,
+    code,
+    level,
+    h,
+    qh,
+    digital,
+    c,
+    W,
+    Cq,
+    lim,
+    L,
+    mats,
+    ready,
+    lad,
+    scr,
+    J,
+    rtol,
+    atol,
+    max_switches,
+    coarsen_below,
+):  # pragma: no cover - compiled
+    """Carry u across one output step; return (u, mode, switches, next level)."""
+    n = c[0]
+    qbuf = np.empty(W.shape[0])
+    rem = np.int64(1) << J
+    t = t0
+    events = 0
+    jmin = level
+    next_level = level
+    coarsen = level > 0
+    while rem > 0:
+        b = 0
+        while (np.int64(1) << (b + 1)) <= rem:
+            b += 1
+        j = max(J - b, jmin)
+        _ensure(code, j, L, h, mats, ready, lad, scr)
+        _ensure(code, j + 1, L, h, mats, ready, lad, scr)
+        hj = h * 2.0 ** (-j)
+        nu = _forcing(t, u, code, qh, digital, c)
+        full = _etd4(u, t, code, j, h, qh, digital, c, mats, nu)
+        y1 = _etd4(u, t, code, j + 1, h, qh, digital, c, mats, nu)
+        nu1 = _forcing(t + 0.5 * hj, y1, code, qh, digital, c)
+        y2 = _etd4(y1, t + 0.5 * hj, code, j + 1, h, qh, digital, c, mats, nu1)
+        switched = False
+        if not digital:
+            switched = (
+                _mode(y1, n, W, Cq, lim, qbuf) != code or _mode(y2, n, W, Cq, lim, qbuf) != code
+            )
+        if switched and events < max_switches and j < J:
+            jmin = j + 1  # bisect toward the switching instant
+            continue
+        err = 0.0
+        for i in range(u.shape[0]):
+            sc = atol + rtol * max(abs(u[i]), abs(y2[i]))
+            e = abs(y2[i] - full[i]) / sc
+            if not e <= err:  # a NaN counts as too large
+                err = e if e == e else np.inf
+        err /= 15.0
+        if err > 1.0 and j < J:
+            jmin = j + 1
+            next_level = max(next_level, j + 1)
+            coarsen = False
+            continue
+        if err > coarsen_below:
+            coarsen = False
+        u = y2
+        t += hj
+        rem -= np.int64(1) << (J - j)
+        if switched:
+            events += 1
+            code = _mode(u, n, W, Cq, lim, qbuf)
+            jmin = next_level  # past the switch: pieces as long as the error allows
+    if coarsen and next_level == level:
+        next_level = level - 1
+    return u, code, events, next_level
+
+
+@nb.njit(cache=True, nogil=True)
+def _run(
+    u,
+    q,
+    code,
+    level,
+    k0,
+    r_grid,
+    h,
+    nsub,
+    digital,
+    i_ref,
+    i_rate,
+    c,
+    W,
+    Cq,
+    lim,
+    L,
+    mats,
+    ready,
+    lad,
+    scr,
+    J,
+    rtol,
+    atol,
+    max_switches,
+    coarsen_below,
+    Z,
+    Q,
+    XY,
+    codes,
+):  # pragma: no cover - compiled
+    """Advance over len(r_grid) - 1 output steps (see :func:`advance`); returns the state."""
+    n = c[0]
+    steps = r_grid.shape[0] - 1
+    switches = 0
+    for k in range(steps + 1):
+        u[i_ref] = r_grid[k]
+        if k < steps:
+            u[i_rate] = (r_grid[k + 1] - r_grid[k]) / h
+        if not digital or (k0 + k) % nsub == 0:
+            code = _mode(u, n, W, Cq, lim, q)
+        for i in range(n):
+            Z[k, i] = u[i]
+        for i in range(q.shape[0]):
+            Q[k, i] = q[i]
+        XY[k, 0] = u[n]
+        XY[k, 1] = u[n + 1]
+        codes[k] = code
+        if k == steps:
+            break
+        t = (k0 + k) * h
+        if digital:
+            u, _c, ev, level = _step(
+                u,
+                t,
+                0,
+                level,
+                h,
+                q,
+                True,
+                c,
+                W,
+                Cq,
+                lim,
+                L,
+                mats,
+                ready,
+                lad,
+                scr,
+                J,
+                rtol,
+                atol,
+                max_switches,
+                coarsen_below,
+            )
+        else:
+            u, code, ev, level = _step(
+                u,
+                t,
+                code,
+                level,
+                h,
+                q,
+                False,
+                c,
+                W,
+                Cq,
+                lim,
+                L,
+                mats,
+                ready,
+                lad,
+                scr,
+                J,
+                rtol,
+                atol,
+                max_switches,
+                coarsen_below,
+            )
+        switches += ev
+    return u, code, level, switches
 
 
 def advance(state: Any, *, reference: float | Reference, duration: float) -> tuple[Any, Any]:
@@ -381,7 +688,6 @@ def advance(state: Any, *, reference: float | Reference, duration: float) -> tup
     lp = run.loop
     lay = lp.layout
     n, K = run.n, run.W.shape[0]
-    i_ref, i_rate = lay.index("reference"), lay.index("reference_rate")
     u = np.empty(n + 2)
     u[:n] = state.z
     u[n], u[n + 1] = state.x_position, state.y_position
@@ -389,34 +695,38 @@ def advance(state: Any, *, reference: float | Reference, duration: float) -> tup
     Q = np.empty((steps + 1, K))
     XY = np.empty((steps + 1, 2))
     codes = np.empty(steps + 1, dtype=np.int64)
-    stepper = _Stepper(run, h)
     q = np.array(state.q)
-    code = int(state.code)
-    level = int(state._level)
-    switches = 0
-    for k in range(steps + 1):
-        u[i_ref] = r_grid[k]
-        if k < steps:
-            u[i_rate] = (r_grid[k + 1] - r_grid[k]) / h
-        if run.digital:
-            if (k0 + k) % state.sample_steps == 0:
-                code = int(
-                    kernels.mode_code(np.ascontiguousarray(u[:n]), run.W, run.Cq, run.lim, q)
-                )
-        else:
-            code = int(kernels.mode_code(np.ascontiguousarray(u[:n]), run.W, run.Cq, run.lim, q))
-        Z[k] = u[:n]
-        Q[k] = q
-        XY[k] = u[n:]
-        codes[k] = code
-        if k == steps:
-            break
-        u, c2, ev, level = stepper.step(
-            u, float(t[k]), 0 if run.digital else code, level, q.copy() if run.digital else None
-        )
-        if not run.digital:
-            code = c2
-        switches += ev
+    u, code, level, switches = _run(
+        u,
+        q,
+        int(state.code),
+        int(state._level),
+        k0,
+        np.ascontiguousarray(r_grid),
+        h,
+        state.sample_steps,
+        run.digital,
+        lay.index("reference"),
+        lay.index("reference_rate"),
+        run.constants,
+        run.W,
+        run.Cq,
+        run.lim,
+        run.L,
+        run.mats,
+        run.ready,
+        run.lad,
+        run.scr,
+        MAX_LEVEL,
+        RTOL,
+        ATOL,
+        MAX_SWITCHES_PER_STEP,
+        COARSEN_BELOW,
+        Z,
+        Q,
+        XY,
+        codes,
+    )
     extra = _outputs(run, t, Z, Q)
     new = EngineState(
         time=(k0 + steps) * h,
@@ -434,14 +744,14 @@ def advance(state: Any, *, reference: float | Reference, duration: float) -> tup
         x_position=float(u[n]),
         y_position=float(u[n + 1]),
         _nonlinear=run,
-        _level=level,
+        _level=int(level),
     )
     piece = Piece(
         time=t,
         Z=Z,
         Q=Q,
         codes=codes,
-        switches=switches,
+        switches=int(switches),
         loop=lp,
         x_position=XY[:, 0].copy(),
         y_position=XY[:, 1].copy(),
@@ -452,8 +762,6 @@ def advance(state: Any, *, reference: float | Reference, duration: float) -> tup
 
 def _outputs(run: NonlinearRun, t: np.ndarray, Z: np.ndarray, Q: np.ndarray) -> dict[str, Any]:
     """The plant's outputs on the grid, and the residual N (for derivatives of the loop)."""
-    from ..models.single_track import single_track_rhs
-
     iv, ir, ipsi = run.body
     vy, r, psi = Z[:, iv], Z[:, ir], Z[:, ipsi]
     delta = Z @ run.delta_c + Q @ run.delta_d
