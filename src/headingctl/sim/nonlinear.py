@@ -333,7 +333,7 @@ def _tire_code(tire: Any) -> tuple[float, float, float]:
             "(those of headingctl.models.tires; add a new kernel to "
             "headingctl.sim.nonlinear._TIRE_KINDS and _tire)",
         )
-    shape = tuple(float(x) for x in tire.kernel_arguments()) + (0.0, 0.0)
+    shape = (*(float(x) for x in tire.kernel_arguments()), 0.0, 0.0)
     return float(kind), shape[0], shape[1]
 
 
