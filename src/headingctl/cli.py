@@ -961,7 +961,7 @@ def _inner_rule(inner_gain: float | None, damping: float | None,
 _DESIGN_OPTIONS = {"DesignSpec.overshoot_percent": "--overshoot", "Cases.samples": "--samples",
                    "Cases.seed": "--seed", "damping": "--inner-damping",
                    "bandwidth": "--inner-bandwidth", "inner_gain": "--inner-gain",
-                   "DesignSpec.duration": "--duration", "speed": "--speeds",
+                   "DesignSpec.duration": "--duration", "speed": "--speeds", "plant": "--plant",
                    "inner gain": "--inner-gain / --inner-damping / --inner-bandwidth"}
 
 DurationOpt = Annotated[float, typer.Option(

@@ -46,6 +46,7 @@ import numpy as np
 
 from . import __version__
 from .control import CascadedP, inner_gain_critical
+from .control.loop import require_piecewise_linear
 from .errors import HeadingctlError, ParameterError, ParameterFileError
 from .fileio import FileAccessError, check_output_file, read_text, replacing, write_text
 from .models.actuators import ACTUATORS
@@ -604,6 +605,10 @@ def load_config(path: str | Path, *, force: bool = False) -> SweepConfig:
     r.unknown("loop", loop, _LOOP_KEYS)
     # the registered blocks (a plant or actuator registered at run time is sweepable too)
     plant = r.choice("loop", loop, "plant", "dynamic", PLANTS.names())
+    try:  # the batch engine runs piecewise-linear plants only (for now)
+        require_piecewise_linear(plant, "sweep")
+    except ParameterError as e:
+        raise r.fail(f"[loop] plant = {_toml(plant)}", f"must be {e.allowed}") from None
     actuator = r.choice("loop", loop, "actuator", "motor", ACTUATORS.names())
     duration = r.number("loop", loop, "duration", 5.0, lambda x: x > 0, "a finite number > 0 s")
     step = r.number(

@@ -336,7 +336,8 @@ def assemble(params: Any, *, controller: Controller, plant: str | Plant = "dynam
     (('lateral_velocity', 'yaw_rate', 'heading'), ('steering_command', 'motor_voltage'))
     """
     if not residual:
-        require_piecewise_linear(plant, "this engine")
+        require_piecewise_linear(plant, "the batch engine (and every engine that steps the "
+                                 "loop as assembled)")
     w = _wire(params, controller, plant, actuator)
     law = w.law
     if np.any(w.Mq != 0.0):

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from .. import ranges
+from ..control.loop import require_piecewise_linear
 from ..models.plants import PLANTS
 from ..ranges import Range
 from ..units import DEG
@@ -49,6 +50,8 @@ class DesignSpec:
         for name, rng in _SPEC_RANGES.items():
             rng.check(f"DesignSpec.{name}", getattr(self, name))
         PLANTS[self.plant]  # a registered plant (the error names the choices)
+        # the batch engine the search runs on steps piecewise-linear plants only (for now)
+        require_piecewise_linear(self.plant, "design")
         _SPEC_RANGES["sim_step"].with_bounds(le=self.duration / 100).check(
             "DesignSpec.sim_step", self.sim_step)  # at least 100 steps in a run
 
