@@ -9,10 +9,12 @@ import warnings
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from headingctl.control import CascadedP, inner_gain_critical
-from headingctl.errors import ParameterError
+from headingctl.errors import CriticalSpeedWarning, ParameterError
 from headingctl.models.plants import PLANTS, DynamicBicycle, NonlinearSingleTrack
 from headingctl.models.single_track import SingleTrackParams, derivatives
 from headingctl.models.tires import Fiala, Linear, MagicFormula
@@ -429,3 +431,45 @@ def test_the_compiled_body_is_the_single_track_model(tire):
         got = _body(vy, r, psi, vx, delta, ax, par, _tire_code(tire))
         ref = single_track_rhs(vy, r, psi, vx, delta, ax, *args)
         np.testing.assert_allclose(got, [ref[0], ref[1], ref[3], ref[4]], rtol=1e-13, atol=1e-12)
+
+
+# -- the grip limit holds on every run -------------------------------------------------------
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    speed=st.floats(1.0, 30.0),
+    mu=st.floats(0.3, 1.2),
+    log_kp=st.floats(-2.0, math.log10(200.0)),
+    lead=st.floats(0.0, 2.0),
+    target_deg=st.floats(5.0, 90.0),
+    actuator=st.sampled_from(["motor", "ideal"]),
+    tire=st.sampled_from([Fiala(), MagicFormula()]),
+)
+def test_no_run_on_the_nonlinear_plant_exceeds_mu_g(
+    speed, mu, log_kp, lead, target_deg, actuator, tire
+):
+    # Over the physical ranges of speed and μ, the design search's gain ranges (K_p from
+    # 0.01 to 200, lead time K_r / K_p up to 2 s) and targets up to 90°: a saturating tire
+    # carries at most μ F_z and F_zf + F_zr = m g, so |a_y| ≤ μ g at every instant; the
+    # 1 % allows for transients (the model bounds it exactly, to rounding).
+    kp = 10.0**log_kp
+    setup = _setup(model=tire, friction=mu)
+    with warnings.catch_warnings():
+        # the paper's vehicle oversteers: above 27.8 m/s it is unstable in open loop
+        warnings.simplefilter("ignore", CriticalSpeedWarning)
+        r = simulate(
+            _scenario(
+                setup,
+                speed=speed,
+                kp=kp,
+                kr=kp * lead,
+                actuator=actuator,
+                reference=Reference.step(target_deg * DEG),
+                duration=3.0,
+                step=2e-3,
+            )
+        )
+    assert np.all(np.isfinite(r.lateral_acceleration))
+    assert np.max(np.abs(r.lateral_acceleration)) <= 1.01 * mu * GRAVITY
+    assert max(r.friction_use_front_axle.max(), r.friction_use_rear_axle.max()) <= 1.0 + 1e-9
