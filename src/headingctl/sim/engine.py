@@ -4,7 +4,10 @@
 kinds, controller, reference, horizon, time semantics) and returns one
 :class:`SimulationResult`. The stepping is exact for the piecewise-linear
 loop (see :mod:`headingctl.sim.kernels`): no explicit small-step integrator
-is involved, which is what the stiff motor (τ_e ≈ 0.26 ms) calls for.
+is involved, which is what the stiff motor (τ_e ≈ 0.26 ms) calls for. A plant
+with nonlinear ``derivatives`` (the nonlinear single-track) is integrated by
+:mod:`headingctl.sim.nonlinear` on the same loop: the engines decide by that
+capability, not by the plant's name.
 """
 
 from __future__ import annotations
