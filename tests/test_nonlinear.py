@@ -473,3 +473,20 @@ def test_no_run_on_the_nonlinear_plant_exceeds_mu_g(
     assert np.all(np.isfinite(r.lateral_acceleration))
     assert np.max(np.abs(r.lateral_acceleration)) <= 1.01 * mu * GRAVITY
     assert max(r.friction_use_front_axle.max(), r.friction_use_rear_axle.max()) <= 1.0 + 1e-9
+
+
+@pytest.mark.parametrize(("actuator", "rate"), [("motor", None), ("ideal", None)])
+def test_the_memory_estimate_bounds_a_nonlinear_run(actuator, rate):
+    import tracemalloc
+
+    from headingctl.sim.engine import memory_estimate
+
+    sc = _scenario(speed=10.0, kp=1.0, kr=0.1, actuator=actuator, sample_rate=rate, duration=20.0)
+    simulate(_scenario(speed=10.0, kp=1.0, kr=0.1, actuator=actuator, duration=0.1))  # warm
+    tracemalloc.start()
+    try:
+        simulate(sc)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak <= memory_estimate(sc) <= 2.0 * peak

@@ -131,7 +131,10 @@ class Scenario:
         the heading cannot follow any command.
     controller : Controller
         e.g. :class:`~headingctl.control.CascadedP`.
-    plant : {"dynamic", "kinematic"}
+    plant : str
+        A registered plant (:data:`~headingctl.models.plants.PLANTS`): ``"dynamic"``,
+        ``"kinematic"`` or ``"nonlinear"`` (saturating tires; configured for the set-up's
+        tire model through its ``for_setup``).
     actuator : {"motor", "ideal"}
     reference : Reference
         Default: a 20° heading step. A step or ramp of at most half a turn (a ramp
