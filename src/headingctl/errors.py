@@ -6,8 +6,13 @@ allowed, so that the command-line edge can print it on one line and exit 2.
 
 from __future__ import annotations
 
-__all__ = ["CriticalSpeedWarning", "GripWarning", "HeadingctlError", "ParameterError",
-           "ParameterFileError"]
+__all__ = [
+    "CriticalSpeedWarning",
+    "GripWarning",
+    "HeadingctlError",
+    "ParameterError",
+    "ParameterFileError",
+]
 
 
 class HeadingctlError(ValueError):

@@ -4,5 +4,14 @@ from .engine import MAX_STEPS, Scenario, SimulationResult, simulate, zoh
 from .profile import SpeedProfile, SpeedProfileFileError
 from .reference import Reference, ReferenceFileError
 
-__all__ = ["MAX_STEPS", "Reference", "ReferenceFileError", "Scenario", "SimulationResult",
-           "SpeedProfile", "SpeedProfileFileError", "simulate", "zoh"]
+__all__ = [
+    "MAX_STEPS",
+    "Reference",
+    "ReferenceFileError",
+    "Scenario",
+    "SimulationResult",
+    "SpeedProfile",
+    "SpeedProfileFileError",
+    "simulate",
+    "zoh",
+]

@@ -155,9 +155,11 @@ def refuse_digital_states(loop: LoopModel) -> None:
     controller_states = loop.layout.controller_states
     if controller_states:
         raise ParameterError(
-            "sample_rate", "a digital controller",
+            "sample_rate",
+            "a digital controller",
             f"a continuous controller for {loop.layout.controller} (its states "
-            f"{', '.join(controller_states)} are not sampled yet)")
+            f"{', '.join(controller_states)} are not sampled yet)",
+        )
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -194,22 +196,38 @@ def start(scenario: Any, *, loop: LoopModel | None = None) -> EngineState:
     if digital:
         refuse_digital_states(lp)
         Phi, Gam = zoh(lp.A[0], lp.Bq[0], h)
-        z_oh: tuple[np.ndarray, np.ndarray] | None = (np.ascontiguousarray(Phi),
-                                                      np.ascontiguousarray(Gam))
+        z_oh: tuple[np.ndarray, np.ndarray] | None = (
+            np.ascontiguousarray(Phi),
+            np.ascontiguousarray(Gam),
+        )
         modes = np.zeros((1, 1, 1))
         ladders = None
     else:
         z_oh = None
         modes = np.ascontiguousarray(lp.mode_matrices()[0])
-        ladders = _Ladders(lad=np.empty((3**K, LADDER_DEPTH + 1, n, n)),
-                           ready=np.zeros(3**K, dtype=np.bool_))
-    return EngineState(time=0.0, steps=0, z=_frozen(z), q=_frozen(np.zeros(K)), code=0,
-                       step=h, sample_steps=nsub, digital=digital, loop=lp, _modes=modes,
-                       _zoh=z_oh, _ladders=ladders, _speed=float(scenario.speed))
+        ladders = _Ladders(
+            lad=np.empty((3**K, LADDER_DEPTH + 1, n, n)), ready=np.zeros(3**K, dtype=np.bool_)
+        )
+    return EngineState(
+        time=0.0,
+        steps=0,
+        z=_frozen(z),
+        q=_frozen(np.zeros(K)),
+        code=0,
+        step=h,
+        sample_steps=nsub,
+        digital=digital,
+        loop=lp,
+        _modes=modes,
+        _zoh=z_oh,
+        _ladders=ladders,
+        _speed=float(scenario.speed),
+    )
 
 
-def advance(state: EngineState, *, reference: float | Reference, duration: float
-            ) -> tuple[EngineState, Piece]:
+def advance(
+    state: EngineState, *, reference: float | Reference, duration: float
+) -> tuple[EngineState, Piece]:
     """Carry a run ``duration`` seconds on (a whole number of output steps).
 
     Parameters
@@ -236,8 +254,9 @@ def advance(state: EngineState, *, reference: float | Reference, duration: float
     ranges.DURATION.check("duration", duration)
     steps = round(duration / h)
     if steps < 1 or abs(steps * h - duration) > 1e-9 * h:
-        raise ParameterError("duration", duration,
-                             f"a positive whole number of output steps of {h:g} s")
+        raise ParameterError(
+            "duration", duration, f"a positive whole number of output steps of {h:g} s"
+        )
     k0 = state.steps
     t = (k0 + np.arange(steps + 1)) * h
     if isinstance(reference, Reference):
@@ -257,34 +276,89 @@ def advance(state: EngineState, *, reference: float | Reference, duration: float
     if state.digital:
         assert state._zoh is not None
         q = np.array(state.q)
-        code = kernels.run_digital(*state._zoh, W, Cq, lim, z, q, state.code, k0, r_grid, h,
-                                   state.sample_steps, i_ref, i_rate, Z, Q, codes)
+        code = kernels.run_digital(
+            *state._zoh,
+            W,
+            Cq,
+            lim,
+            z,
+            q,
+            state.code,
+            k0,
+            r_grid,
+            h,
+            state.sample_steps,
+            i_ref,
+            i_rate,
+            Z,
+            Q,
+            codes,
+        )
         switches = 0
     else:
         lad = state._ladders
         assert lad is not None
-        switches = int(kernels.run_continuous(state._modes, W, Cq, lim, z, r_grid, h,
-                                              LADDER_DEPTH, i_ref, i_rate,
-                                              MAX_SWITCHES_PER_STEP, lad.lad, lad.ready, Z, Q,
-                                              codes))
+        switches = int(
+            kernels.run_continuous(
+                state._modes,
+                W,
+                Cq,
+                lim,
+                z,
+                r_grid,
+                h,
+                LADDER_DEPTH,
+                i_ref,
+                i_rate,
+                MAX_SWITCHES_PER_STEP,
+                lad.lad,
+                lad.ready,
+                Z,
+                Q,
+                codes,
+            )
+        )
         q, code = Q[-1], int(codes[-1])
-    X, Y = positions(Z, Q, lp, state.x_position, state.y_position, h, speed=state._speed,
-                     digital=state.digital)
-    new = EngineState(time=(k0 + steps) * h, steps=k0 + steps, z=_frozen(z), q=_frozen(q),
-                      code=int(code), step=h, sample_steps=state.sample_steps,
-                      digital=state.digital, loop=lp, _modes=state._modes, _zoh=state._zoh,
-                      _ladders=state._ladders, x_position=float(X[-1]),
-                      y_position=float(Y[-1]), _speed=state._speed)
-    return new, Piece(time=t, Z=Z, Q=Q, codes=codes, switches=switches, loop=lp,
-                      x_position=X, y_position=Y)
+    X, Y = positions(
+        Z, Q, lp, state.x_position, state.y_position, h, speed=state._speed, digital=state.digital
+    )
+    new = EngineState(
+        time=(k0 + steps) * h,
+        steps=k0 + steps,
+        z=_frozen(z),
+        q=_frozen(q),
+        code=int(code),
+        step=h,
+        sample_steps=state.sample_steps,
+        digital=state.digital,
+        loop=lp,
+        _modes=state._modes,
+        _zoh=state._zoh,
+        _ladders=state._ladders,
+        x_position=float(X[-1]),
+        y_position=float(Y[-1]),
+        _speed=state._speed,
+    )
+    return new, Piece(
+        time=t, Z=Z, Q=Q, codes=codes, switches=switches, loop=lp, x_position=X, y_position=Y
+    )
 
 
 #: Rows of the grid the position rule works on at a time (bounds its temporaries).
 POSITION_BLOCK = 65_536
 
 
-def positions(Z: np.ndarray, Q: np.ndarray, loop: LoopModel, x0: float, y0: float, h: float,
-              *, speed: float, digital: bool) -> tuple[np.ndarray, np.ndarray]:
+def positions(
+    Z: np.ndarray,
+    Q: np.ndarray,
+    loop: LoopModel,
+    x0: float,
+    y0: float,
+    h: float,
+    *,
+    speed: float,
+    digital: bool,
+) -> tuple[np.ndarray, np.ndarray]:
     """X, Y [m] on the grid of a piecewise-linear run, from (x0, y0) at its first point.
 
     Ẋ = V cos ψ − v_y sin ψ and Ẏ = V sin ψ + v_y cos ψ (V constant; v_y the plant's
@@ -301,12 +375,13 @@ def positions(Z: np.ndarray, Q: np.ndarray, loop: LoopModel, x0: float, y0: floa
     Y = np.empty(T)
     X[0], Y[0] = x0, y0
     sig = loop.signals
-    rows = [sig[name] for name in ("heading", "lateral_velocity", "yaw_rate",
-                                   "lateral_acceleration")]
+    rows = [
+        sig[name] for name in ("heading", "lateral_velocity", "yaw_rate", "lateral_acceleration")
+    ]
     for a in range(0, T - 1, POSITION_BLOCK):
         b = min(a + POSITION_BLOCK, T - 1)  # intervals a .. b-1, points a .. b
-        Zb = Z[a:b + 1]
-        Qb = Q[a:b + 1]
+        Zb = Z[a : b + 1]
+        Qb = Q[a : b + 1]
         # the end of each interval: with a digital controller, the output held over it
         Qe = Q[a:b] if digital else Qb[1:]
         start_vals = [Zb[:-1] @ r.c[0] + Qb[:-1] @ r.d[0] for r in rows]
@@ -322,6 +397,6 @@ def positions(Z: np.ndarray, Q: np.ndarray, loop: LoopModel, x0: float, y0: floa
         # run advanced in pieces adds them
         inc_x[0] += X[a]
         inc_y[0] += Y[a]
-        X[a + 1:b + 1] = np.cumsum(inc_x)
-        Y[a + 1:b + 1] = np.cumsum(inc_y)
+        X[a + 1 : b + 1] = np.cumsum(inc_x)
+        Y[a + 1 : b + 1] = np.cumsum(inc_y)
     return X, Y
