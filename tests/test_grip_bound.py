@@ -85,7 +85,7 @@ def test_agrees_with_the_lp_bound_on_the_linear_plant(setup, speed, step):
 @pytest.mark.parametrize(("speed", "step"), [(4.0, 5.0 * DEG), (4.0, STEP), (10.0, STEP)])
 def test_full_plant_agrees_where_the_tires_stay_near_linear(setup, speed, step):
     """The plant itself (Fiala, atan slip angles, cos δ) with ample grip: within 1 % where
-    the front axle uses at most 40 % of its grip (the Fiala curve is then within 14 % of
+    no axle uses more than 40 % of its grip (the Fiala force is then within 15 % of
     linear at the peak slip, less on the way)."""
     b = gb.grip_bound(setup, speed, step, friction=2.0)
     assert b.tire == "fiala" and not b.small_angle

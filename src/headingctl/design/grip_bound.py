@@ -27,49 +27,65 @@ sample, so the two bounds compare directly.
 Method
 ------
 Direct collocation (CasADi's Opti with IPOPT): two phases with free durations,
-[0, T] (the approach, :data:`INTERVALS` intervals) and [T, T + T₂] (the settling to
-rest with the heading in the band, ``INTERVALS`` more); the steering rate is constant
-on each interval and the states are polynomials of degree :data:`DEGREE` matching the
-dynamics at the Radau points (the band is imposed at every grid and collocation point,
-the angle limit at the grid points, where a piecewise-linear δ takes its extremes).
-The settling phase is at most as long as the approach (T₂ ≤ T, so its intervals are
-no longer than the approach's) and the manoeuvre within the horizon (T + T₂ ≤
-``horizon``); after it the plant is at rest. The plant's right-hand side is
+[0, T] (the approach, ``intervals`` = :data:`INTERVALS` intervals) and [T, T + T₂]
+(the settling to rest with the heading in the band, as many intervals); the steering
+rate is constant on each interval and the states are polynomials of degree
+:data:`DEGREE` matching the dynamics at the Radau points (the band is imposed at every
+grid and collocation point, the angle limit at the grid points, where a
+piecewise-linear δ takes its extremes). The objective is T alone. The settling
+intervals are no longer than the approach's (T₂ / m ≤ T / n for m settling and n
+approach intervals), so that the band is checked as finely after T as before, and
+the manoeuvre ends within the horizon (T + T₂ ≤ ``horizon``); after it the plant is
+at rest. Where that cap on T₂ holds the bound back — its multiplier says doubling it
+would save more than :data:`CAP_MULTIPLIER` of T — the settling phase is doubled in
+length and in intervals and the programme solved again, as long as that pays, up to
+:data:`SETTLING_GROWTH` × n intervals: a 1° step at 20 m/s approaches in 0.21 s but
+needs longer to settle its tires, and the bound with m = n was 17 % too long.
+
+The plant's right-hand side is
 :func:`headingctl.models.single_track.single_track_rhs` itself, evaluated on CasADi
 symbols (the tire kernels are written in numpy ufuncs, which CasADi overloads), so the
 bound is the plant's and no second copy of the model exists. The programme is built
-once per tire model and plant form, with every number a parameter, and re-solved for
-each call (building it takes about 0.6 s, a solve 0.05-0.2 s); identical calls are
-answered from a cache (:func:`grip_bound`).
+once per tire model, plant form and interval counts, with every number a parameter
+(the speed, the vehicle, μ, the limits, the band, the horizon), and re-solved for each
+call; identical calls are answered from a cache (:func:`grip_bound`). On this 2-core
+machine, shared, building one takes 0.6-1.2 s and a solve 0.15-0.3 s (IPOPT, 20-40
+iterations of about 7 ms) for the paper's vehicle and a 20° step.
 
-The start is a first guess, not the linear bound's solution: the kinematic optimum
-(the triangle or trapezoid in δ of :mod:`.bound`, on the wheelbase l + K V² with the
-understeer gradient K) stretched to the grip-limited yaw rate μ g / V when that is
-slower. IPOPT converges from it in 15-40 iterations; solving the linear bound first
-to start from its trajectory would cost more (0.15-0.2 s) than the whole solve.
+IPOPT starts from T₀, the kinematic optimum (the triangle or trapezoid in δ of
+:mod:`.bound`) on the wheelbase l + K V² (K the understeer gradient), or the time
+the grip-limited yaw rate μ g / V needs if that is longer, with the heading rising
+smoothly over the approach and everything else zero. Starting from the linear bound's
+extremal trajectory instead ("warm start") gives the same bounds in as many
+iterations (22-58 against 24-36 at 4, 10, 20 m/s and μ 0.8, 0.9) and costs the LP
+bound's 0.1-0.25 s on top, so it is not done. A start closer in shape, with the
+steering rate at its limits, takes interior-point iterations to leave the bounds:
+3-8 times as many.
 
 Accuracy
 --------
-With ``INTERVALS = 60`` the bound moves by less than 0.5 ms when the intervals are
-halved, and a re-simulation of its steering-rate history with a tight Radau
-integrator (:func:`scipy.integrate.solve_ivp`) stays in the band from T on within
-1e-4 of the step (the extremal trajectory rides the band's edge, so the band is met
-to the discretisation's error, as the linear bound meets it between its samples).
-A piecewise-constant rate on a free grid restricts the steering histories, so the
-bound is at most about that much above the continuous optimum, and never meaningfully
-below it.
+With ``INTERVALS = 60`` the bound moves by at most 0.16 ms when the intervals are
+doubled (paper's vehicle, 20°, 4-20 m/s, Fiala at μ 0.8 and 0.9, linear tires), and a
+re-simulation of its steering-rate history by :func:`scipy.integrate.solve_ivp`
+(Radau, rtol 1e-10) stays in the band from T on to within 3.4e-5 of the step (the
+extremal trajectory rides the band's edge, so the band is met to the
+discretisation's error, as the linear bound meets it between its samples), and comes
+to rest. A piecewise-constant rate restricts the steering histories, so the bound is
+at most that much above the continuous optimum, and not measurably below it.
 
 Agreement with the linear bound
 -------------------------------
 With linear tires and ``small_angle=True`` the plant *is* the linear dynamic bicycle
-(at speeds above the regularization speed), so the two bounds solve the same problem
+(above the regularization speed of 1 m/s), so the two bounds solve the same problem
 and agree to their discretisations: for the paper's vehicle and a 20° step,
-1.6475 / 1.0113 / 0.7012 s against the LP's 1.650 / 1.015 / 0.705 s (5 ms samples)
-and 1.648 / 1.012 / 0.702 s (1 ms) at 4 / 10 / 20 m/s. With the full kinematics
-and a saturating tire the bound differs even where grip does not bind: the
-Fiala curve is F = C_α α (1 − s + s²/3) with s = C_α |tan α| / (3 μ F_z), softer than
-linear well below the slide angle (5 % at a quarter of it), and atan and cos δ
-differ from their small-angle forms by O(angle²).
+1.6480 / 1.0113 / 0.7012 s against the LP's 1.650 / 1.015 / 0.705 s (5 ms samples;
+1.648 / 1.012 / 0.702 s at 1 ms) at 4 / 10 / 20 m/s. With the full kinematics and
+Fiala tires at μ 2 it is 1.6435 / 1.0079 / 0.7343 s: within 1 % of the LP bound where
+the tires stay near linear (at 4 and 10 m/s, where no axle uses more than 40 % of its
+grip), but 4 % longer at 20 m/s, where the axles use 64 % of even μ = 2: the Fiala
+force is F = C_α tan α (1 − s + s²/3) with s = C_α |tan α| / (3 μ F_z), so it falls
+below linear long before it saturates (10 % at a tenth of the slide angle, 23 % at a
+quarter). atan and cos δ differ from their small-angle forms by O(angle²).
 
 Which limit binds
 -----------------
@@ -77,29 +93,32 @@ The record names the limit that holds the bound back most, in ``binding``: the o
 with the largest elasticity −d ln T / d ln(limit) — by how many per cent the bound
 would shorten per per cent more steering rate ρ, steering angle δ_max or friction μ.
 They come from the solution's multipliers (the envelope theorem: dT/dp = ∂L/∂p of the
-programme's Lagrangian, which finite differences of re-solved bounds confirm to
-0.2 %), so they cost nothing extra. On the kinematic plant with the rate limit alone
-T ∝ ρ^(−1/2) (elasticity 1/2); for the paper's vehicle at 20 m/s and μ 0.9 they are
-0.28 (rate) and 0.37 (grip), at 10 m/s 0.47 and −0.006. The record also gives the
-share of the approach [0, T] during which each limit is reached (to :data:`AT_LIMIT`
-of it): |u| ≥ 0.99 ρ, |δ| ≥ 0.99 δ_max, and an axle's |F_y| ≥ 0.99 μ F_z. That share
-alone would miss the grip where it binds: the Fiala curve flattens well before μ F_z,
-so at 20 m/s and μ 0.9 the bound is 21 % longer than the linear one while no axle
-reaches 0.99 μ F_z (the rear peaks at 0.989). A linear tire has no grip limit: μ
-does not enter the plant, its elasticity is 0, and the friction use may exceed 1
-(the trajectory then needs more grip than μ).
+programme's Lagrangian, which forward differences of re-solved bounds confirm to
+0.2 %), so they cost one function evaluation. On the kinematic plant with the rate
+limit alone T ∝ ρ^(−1/2) (elasticity 1/2); for the paper's vehicle at 20 m/s and μ 0.9
+they are 0.28 (rate) and 0.37 (grip), at 10 m/s 0.47 and −0.006. The record also
+gives the share of the approach [0, T] during which each limit is reached (to
+:data:`AT_LIMIT` of it): |u| ≥ 0.99 ρ, |δ| ≥ 0.99 δ_max, and an axle's |F_y| ≥
+0.99 μ F_z. That share alone would miss the grip where it binds: the Fiala curve
+flattens well before μ F_z, so at 20 m/s and μ 0.9 the bound is 21 % longer than the
+linear one while no axle reaches 0.99 μ F_z (the rear peaks at 0.989). A linear tire
+has no grip limit: μ does not enter the plant, its elasticity is 0, and its friction
+use may exceed 1 (the trajectory then needs more grip than μ).
 
 For design
 ----------
-The design search (:mod:`.search`) is not wired to this bound yet. It should call
-``grip_bound(setup, speed, spec.step, friction=mu, band=spec.band,
-horizon=spec.duration)`` once per speed (the setup's tire model, its actuator's
-limits), report ``bound.time`` as the time-optimal bound and ``settling_time /
-bound.time`` as the ratio, and ``bound.binding`` as the limit that binds at that
-speed; with ``friction=None`` ("--friction none") it keeps :func:`.bound.
-setup_time_optimal_bound`. The call is cached, so the search, its report and its
-figures may each ask for it. Candidates verified on the nonlinear plant cannot settle
-faster than ``bound.time`` (less the settling metric's interpolation, one sample).
+The design search (:mod:`.search`) is not wired to this bound yet. With a friction
+coefficient μ it should call ``grip_bound(setup, speed, spec.step, friction=mu,
+band=spec.band, horizon=spec.duration)`` once per speed (the set-up's tire model and
+its actuator's limits), report ``bound.time`` as the time-optimal bound,
+``settling_time / bound.time`` as the ratio and ``bound.binding`` as the limit that
+binds at that speed (``grip_elasticity`` etc. say by how much), and draw
+``bound.heading`` against ``bound.t`` as the time-optimal trajectory; without one
+(``--friction none``) it keeps :func:`.bound.setup_time_optimal_bound`. The call is
+cached, so the search, its report and its figures may each ask for it. A candidate
+simulated on the nonlinear plant does not settle before ``bound.time`` (less the
+settling metric's interpolation, one sample); ``bound.feasible`` is false, with
+IPOPT's ``status``, where no controller can settle the step within the run.
 """
 
 from __future__ import annotations
@@ -637,10 +656,12 @@ def grip_bound(
 
     Notes
     -----
-    About 0.6 s for the first call with a tire model (building the programme), then
-    0.05-0.2 s a solve (IPOPT, 15-40 iterations) on the paper's vehicle; IPOPT's
-    output is silenced. The result is deterministic. See the module notes for the
-    method, its accuracy and the agreement with :mod:`.bound`.
+    The first call with a tire model, plant form and interval count builds the
+    programme (0.6-1.2 s); later calls solve it again (0.15-0.3 s, IPOPT's 20-40
+    iterations, for the paper's vehicle); identical calls come from a cache (0.2 ms).
+    IPOPT prints nothing. The result is deterministic: every solve starts from the same
+    point, whatever was solved before. See the module notes for the method, its
+    accuracy and the agreement with :mod:`.bound`.
     """
     p, rate, angle = _validate(
         setup_or_params,
