@@ -165,7 +165,7 @@ MAX_ITERATIONS = 1000
 #: MUMPS's relative pivot tolerance (IPOPT's default 1e-6 and up as needed). At the default,
 #: proving a step infeasible within a short horizon took 20-40 s (its factors fill in as
 #: it pivots in IPOPT's restoration phase); at 1e-8 it takes 1.5-3 s, and the bounds that
-#: are solved do not change (to 1e-7 s).
+#: are solved do not change (by 1e-7 s at most).
 MUMPS_PIVOT_TOLERANCE = 1e-8
 #: The settling phase is lengthened when doubling its longest length would save more than
 #: this share of the bound, to first order (the multiplier of its cap).
