@@ -24,8 +24,10 @@ __all__ = ["AVAILABLE", "TRICKS", "aligned_frame", "compiling", "select"]
 
 #: Every trick this module knows.
 AVAILABLE = frozenset({"freeze", "slp", "aligned_frame"})
-#: The tricks in use (see the module docstring).
-TRICKS: frozenset[str] = frozenset({"freeze", "slp"})
+#: The tricks in use (see the module docstring). Measured with ``bench_tricks.py`` on the
+#: project's 2-core AMD EPYC machine (benchmarks/README.md): the SLP vectoriser pays (9 %);
+#: ``freeze`` (private llvmlite API) and ``aligned_frame`` do not there, so they are off.
+TRICKS: frozenset[str] = frozenset({"slp"})
 
 _env = os.environ.get("HEADINGCTL_FAST_TRICKS")
 if _env is not None:
