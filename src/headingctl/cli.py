@@ -18,7 +18,7 @@ import traceback
 import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
@@ -717,6 +717,10 @@ _SIMULATE_OPTIONS = {
     "yaw_rate_gain": "--yaw-rate-gain",
     **_DEPLOYMENT_FLAGS,
     "seed": "--seed",
+    "Tires.friction": "--friction",
+    "acceleration": "--acceleration",
+    "speed_csv": "--speed-csv",
+    "speed_csv speed at 0 s": "--speed-csv (its speed at 0 s)",
 }
 
 
@@ -762,6 +766,7 @@ def _csv_paths(path: Path, combos: list[tuple[str, str]]) -> list[Path]:
         )
         for o in _DEPLOYMENT
     ),
+    _Excludes("acceleration", ("speed_csv",), "each gives the speed over the whole run"),
 )
 def simulate_cmd(
     speed: Annotated[float, typer.Option("--speed", help="Longitudinal speed, m/s.")],
@@ -863,6 +868,33 @@ def simulate_cmd(
     noise_heading: NoiseHeadingOpt = None,
     noise_yaw_rate: NoiseYawRateOpt = None,
     seed: NoiseSeedOpt = None,
+    friction: Annotated[
+        float | None,
+        typer.Option(
+            "--friction",
+            help="Peak friction coefficient of tire and road, mu (default: the "
+            "vehicle file's, else 0.9, dry asphalt).",
+            show_default=False,
+        ),
+    ] = None,
+    acceleration: Annotated[
+        float | None,
+        typer.Option(
+            "--acceleration",
+            help="Constant longitudinal acceleration from --speed, m/s^2 (--plant nonlinear).",
+            show_default=False,
+        ),
+    ] = None,
+    speed_csv: Annotated[
+        Path | None,
+        typer.Option(
+            "--speed-csv",
+            help="Speed over the run, CSV with columns time_s,speed_m_per_s "
+            "starting at --speed (--plant nonlinear).",
+            readable=False,
+            show_default=False,
+        ),
+    ] = None,
 ) -> None:
     """Simulate the double-loop heading controller and report step metrics."""
     given = {
@@ -873,6 +905,9 @@ def simulate_cmd(
         "noise_yaw_rate": noise_yaw_rate,
         "seed": seed,
     }
+    from .analysis.grip import warn_grip
+    from .sim.profile import SpeedProfile
+
     combos = list(PAPER_RUNS) if compare else [(plant.value, actuator.value)]
     csv_paths = _csv_paths(csv_out, combos) if csv_out is not None else []
     for p in csv_paths:
@@ -880,6 +915,15 @@ def simulate_cmd(
     _check_output(plot, overwrite, (".png", ".svg", ".pdf"), option="--plot")
     with _user_errors(_SIMULATE_OPTIONS):
         setup = _load(vehicle)
+        if friction is not None:
+            setup = replace(setup, tires=replace(setup.tires, friction=friction))
+        profile = (
+            SpeedProfile.constant_acceleration(acceleration)
+            if acceleration is not None
+            else SpeedProfile.from_csv(speed_csv)
+            if speed_csv is not None
+            else None
+        )
         if reference_csv is not None:
             ref = Reference.from_csv(reference_csv)
         elif reference is ReferenceChoice.ramp:
@@ -914,6 +958,7 @@ def simulate_cmd(
                 duration=duration,
                 step=step,
                 sample_rate=sample_rate,
+                speed_profile=profile,
             )
             for p, a in combos
         ]
@@ -928,6 +973,7 @@ def simulate_cmd(
 
             results = [simulate_deployed(sc, deployment) for sc in scenarios]
         metrics = [step_metrics(r, convention=settling.value) for r in results]
+        grips = [warn_grip(r) for r in results]  # a linear run beyond the grip warns
         for r, p in zip(results, csv_paths, strict=False):
             r.to_csv(p, overwrite=True)
         if plot is not None:
@@ -958,12 +1004,22 @@ def simulate_cmd(
         "sample_rate": sample_rate,
         "deployment": None if deployment is None else deployment.describe(),
         "settling_convention": settling.value,
+        "friction": setup.tires.friction,
+        "tire_model": setup.tires.model.name,
+        "speed_profile": None if profile is None else profile.describe(),
         "version": __version__,
     }
     if json_out:
         runs = [
-            {"plant": r.scenario.plant, "actuator": r.scenario.actuator, **m.as_dict()}
-            for r, m in zip(results, metrics, strict=True)
+            {
+                "plant": r.scenario.plant,
+                "actuator": r.scenario.actuator,
+                **m.as_dict(),
+                "peak_friction_use_front_axle": g.peak_friction_use_front_axle,
+                "peak_friction_use_rear_axle": g.peak_friction_use_rear_axle,
+                "friction_use_estimated": g.estimated,
+            }
+            for r, m, g in zip(results, metrics, grips, strict=True)
         ]
         _print_json({"inputs": inputs, "runs": runs} if compare else {**runs[0], "inputs": inputs})
         return
@@ -986,15 +1042,20 @@ def simulate_cmd(
         f"reference: {ref.kind} to {ref.final_value / DEG:g} deg; {duration:g} s at "
         f"{results[0].step * 1e3:.4g} ms\n"
     )
-    for r, m in zip(results, metrics, strict=True):
+    for r, m, g in zip(results, metrics, grips, strict=True):
         # the motor's steering-rate limit, where the steering angle is the motor's
         lim = setup.actuator.max_steering_rate if r.motor_voltage is not None else None
-        typer.echo(
-            _table(
-                f"{r.scenario.plant} plant, {r.scenario.actuator} actuator", _metric_rows(m, lim)
-            )
-            + "\n"
+        rows = _metric_rows(m, lim)
+        rows.insert(
+            -2,
+            (
+                "peak friction use |F_y|/(mu F_z)",
+                f"{g.peak_friction_use_front_axle:.3g} / {g.peak_friction_use_rear_axle:.3g}",
+                f"front / rear axle, mu {g.friction:g}"
+                + (" (linear model's forces)" if g.estimated else ""),
+            ),
         )
+        typer.echo(_table(f"{r.scenario.plant} plant, {r.scenario.actuator} actuator", rows) + "\n")
     for path in [*csv_paths, plot]:
         if path is not None:
             typer.echo(f"wrote {path}")
@@ -1449,6 +1510,7 @@ _DESIGN_OPTIONS = {
     "inner_gain": "--inner-gain",
     "DesignSpec.duration": "--duration",
     "speed": "--speeds",
+    "plant": "--plant",
     "inner gain": "--inner-gain / --inner-damping / --inner-bandwidth",
 }
 

@@ -38,7 +38,15 @@ from ..models.blocks import PLANT_OUTPUTS, Plant, SteeringActuator
 from ..models.plants import PLANTS
 from .law import ControlContext, Controller
 
-__all__ = ["Layout", "LoopModel", "OpenLoop", "Row", "assemble", "open_loop"]
+__all__ = [
+    "Layout",
+    "LoopModel",
+    "OpenLoop",
+    "Row",
+    "assemble",
+    "open_loop",
+    "require_piecewise_linear",
+]
 
 #: The constant states at the end of z, in order.
 CONSTANT_STATES = ("one", "reference", "reference_rate")
@@ -336,6 +344,7 @@ def assemble(
     plant: str | Plant = "dynamic",
     actuator: str | SteeringActuator = "motor",
     warn: bool = True,
+    residual: bool = False,
 ) -> LoopModel:
     """Build the closed loops of plant, actuator and controller for S scenarios.
 
@@ -351,6 +360,11 @@ def assemble(
     warn : bool
         Warn (:class:`~headingctl.errors.CriticalSpeedWarning`) for scenarios at or
         above the critical speed.
+    residual : bool
+        The caller adds the plant's nonlinear residual (its ``derivatives`` less the
+        linear model) to the loop, as :mod:`headingctl.sim.nonlinear` does. Without it a
+        plant with ``derivatives`` is refused: an engine that stepped the loop as
+        assembled would simulate the plant's linearisation instead of the plant.
 
     Returns
     -------
@@ -366,6 +380,10 @@ def assemble(
     >>> loop.layout.states[:3], loop.layout.channels
     (('lateral_velocity', 'yaw_rate', 'heading'), ('steering_command', 'motor_voltage'))
     """
+    if not residual:
+        require_piecewise_linear(
+            plant, "the batch engine (and every engine that steps the loop as assembled)"
+        )
     w = _wire(params, controller, plant, actuator)
     law = w.law
     if np.any(w.Mq != 0.0):
@@ -403,6 +421,25 @@ def assemble(
         limits=np.ascontiguousarray(law.limits),
         signals=w.signals,
     )
+
+
+def require_piecewise_linear(plant: str | Plant, what: str) -> None:
+    """Refuse a plant with nonlinear ``derivatives`` where only piecewise-linear plants run.
+
+    The one check for every place that would step the assembled loop as it is (the
+    batch engine, and with it ``design``, ``schedule`` and ``sweep``): such a plant is
+    a capability the caller lacks, not a name.
+    """
+    pl = PLANTS.resolve(plant)
+    if getattr(pl, "derivatives", None) is not None:
+        linear = [p.name for p in PLANTS if getattr(p, "derivatives", None) is None]
+        raise ParameterError(
+            "plant",
+            pl.name,
+            f"a piecewise-linear plant ({', '.join(linear)}) for {what}: the {pl.name} "
+            "plant is not yet supported there (its nonlinear tires need the nonlinear "
+            "engine, which only simulate and the stepping API have so far)",
+        )
 
 
 @dataclass(frozen=True, slots=True)
