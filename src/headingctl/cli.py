@@ -1125,6 +1125,77 @@ def schedule_cmd(
     typer.echo(f"wrote {out}" + (f" and {plot}" if plot is not None else ""))
 
 
+class FitChoice(StrEnum):
+    stiffness = "stiffness"
+    grip = "grip"
+    actuator = "actuator"
+    all = "all"
+
+
+class HoldChoice(StrEnum):
+    foh = "foh"
+    zoh = "zoh"
+
+
+@app.command("fit")
+@_option_rules(_Needs("overwrite", ("out",), "it lets --out replace the fit's files"))
+def fit_cmd(
+    log: Annotated[list[Path], typer.Option(
+        "--log", help="A logged drive (CSV with a header, SI units; see the README); give "
+        "--log once per file.", readable=False)],
+    vehicle: VehicleOpt = None,
+    fit: Annotated[FitChoice, typer.Option(
+        "--fit", help="stiffness: C_f, C_r on the dynamic bicycle; grip: μ on the nonlinear "
+        "single-track model; actuator: the motor from voltage to motor angle; all: every "
+        "stage the logs can feed.")] = FitChoice.all,
+    columns: Annotated[str | None, typer.Option(
+        "--columns", help="Map signals to the log's columns, signal=column[:unit],... "
+        "(e.g. yaw_rate=gyro_z:deg/s,steering_angle=delta).", show_default=False)] = None,
+    speed: Annotated[float | None, typer.Option(
+        "--speed", help="Constant speed, m/s, for logs without a speed column (as "
+        "simulate --csv writes them).", show_default=False)] = None,
+    hold: Annotated[HoldChoice, typer.Option(
+        "--hold", help="The logged input between samples: foh linear (a sampled continuous "
+        "signal), zoh held (a digital command).")] = HoldChoice.foh,
+    out: Annotated[Path | None, typer.Option(
+        "--out", help="Folder for the fitted vehicle (vehicle.toml), fit.json and the plots.",
+        show_default=False)] = None,
+    overwrite: Annotated[bool, typer.Option(
+        "--overwrite", help="Replace the fit's files in --out.")] = False,
+    json_out: JsonOpt = False,
+) -> None:
+    """Fit the plant and the actuator to logged drives, with 95 % confidence intervals."""
+    from . import ranges
+    from .fit.logs import parse_columns, read_log
+    from .fit.report import check_out, report_dict, report_text, run_fit, write_outputs
+    from .fit.vehiclefile import vehicle_document
+
+    with _user_errors():
+        paths = [str(p) for p in log]
+        twice = sorted({p for p in paths if paths.count(p) > 1})
+        if twice:
+            raise HeadingctlError(f"--log {twice[0]}: given twice; give each log once")
+        if speed is not None:
+            ranges.SPEED.check("--speed", speed)
+        mapping = parse_columns(columns)
+        setup = _load(vehicle)
+        _, _, sha = vehicle_document(setup, vehicle)
+        if out is not None:
+            check_out(out, paths, fit.value, overwrite=overwrite)
+        logs = [read_log(p, columns=mapping, speed=speed) for p in log]
+        report = run_fit(logs, setup, fit=fit.value, hold=hold.value, vehicle=vehicle,
+                         vehicle_sha256=sha)
+        written = write_outputs(report, out) if out is not None else []
+    if json_out:
+        _print_json(report_dict(report))
+        return
+    typer.echo(report_text(report))
+    if written:
+        typer.echo(f"\nwrote {len(written)} files to {out}/: the fitted vehicle "
+                   f"{out / 'vehicle.toml'} (headingctl design --vehicle {out / 'vehicle.toml'}"
+                   f" --robust --uncertainty {out / 'fit.json'} designs for it)")
+
+
 def _plot_axes(cfg: Any, axes: str | None) -> tuple[str, str]:
     """The two grid axes of the maps: ``--axes X,Y`` or the config's first two."""
     from .errors import HeadingctlError
