@@ -893,7 +893,7 @@ def _design_inputs(setup: Setup, spec: Any, cases: Any, ka: float, structure: st
             "uncertainty": {"front_stiffness": cases.front_stiffness,
                             "rear_stiffness": cases.rear_stiffness, "mass": cases.mass,
                             "yaw_inertia": cases.yaw_inertia, "samples": cases.samples,
-                            "seed": cases.seed},
+                            "seed": cases.seed, "source": cases.source},
             "version": __version__}
 
 
@@ -922,7 +922,8 @@ DurationOpt = Annotated[float, typer.Option(
 
 @app.command("design")
 @_option_rules(_INNER_GAIN_RULE,
-               _Needs("overwrite", ("out",), "it lets --out replace a page's files"))
+               _Needs("overwrite", ("out",), "it lets --out replace a page's files"),
+               _Needs("uncertainty", ("robust",), "it is the uncertainty box of --robust"))
 def design_cmd(
     speeds: Annotated[list[float], typer.Option(
         "--speeds", help="Speeds to design for, m/s (e.g. --speeds 4 10 20).")],
@@ -939,6 +940,10 @@ def design_cmd(
         help="Vehicle model the design is verified on (always with the motor).")
     ] = _DYNAMIC,
     vehicle: VehicleOpt = None,
+    uncertainty: Annotated[Path | None, typer.Option(
+        "--uncertainty", help="With --robust: take the axle stiffnesses' uncertainty from a fit "
+        "(fit.json of headingctl fit --out, or its --json) instead of ±30 %.",
+        readable=False, show_default=False)] = None,
     json_out: JsonOpt = False,
     out: Annotated[Path | None, typer.Option(
         "--out", help="Folder for the plots and a short HTML page.", show_default=False)] = None,
@@ -953,7 +958,12 @@ def design_cmd(
     with _user_errors(_DESIGN_OPTIONS):
         setup = _load(vehicle)
         spec = DesignSpec(overshoot_percent=overshoot, duration=duration, plant=plant.value)
-        cases = Cases(samples=samples, seed=seed)
+        if uncertainty is not None:
+            from .design.robust import cases_from_fit
+
+            cases = cases_from_fit(uncertainty, setup, samples=samples, seed=seed)
+        else:
+            cases = Cases(samples=samples, seed=seed)
         speeds = list(dict.fromkeys(speeds))  # each speed once, in the order given
         ka = resolve_inner_gain(setup, inner_gain=inner_gain, inner_damping=inner_damping,
                                 inner_bandwidth=inner_bandwidth)
@@ -1009,7 +1019,10 @@ def design_cmd(
                       if r is not None else ""))
     if designs and designs[0].robust is not None:
         typer.echo(f"\nworst / meet / stable: over {designs[0].robust.cases} cases (nominal, "
-                   f"16 corners of ±30 % axle stiffness and ±10 % mass and yaw inertia, "
+                   f"16 corners of ±{cases.front_stiffness:.1%} front and "
+                   f"±{cases.rear_stiffness:.1%} rear axle stiffness"
+                   + (f" (from {cases.source})" if uncertainty is not None else "")
+                   + f" and ±{cases.mass:.0%} mass and ±{cases.yaw_inertia:.0%} yaw inertia, "
                    f"{samples} samples of seed {seed}); worst 'n/a': some case is unstable or "
                    "does not settle")
     for d in designs:

@@ -12,18 +12,23 @@ samples give percentiles and the share of cases that meet the spec.
 from __future__ import annotations
 
 import itertools
+import json
+import math
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from ..errors import HeadingctlError
 from ..models.plants import PLANTS
-from ..params import LoopParams, Setup
-from ..ranges import Range
+from ..params import AGREEMENT_RTOL, LoopParams, Setup
+from ..ranges import Range, RangeError
 from ..sim.batch import simulate_batch
 from ..sim.reference import Reference
 from .spec import DesignSpec, RobustSummary
 
-__all__ = ["FIELDS", "Cases", "default_cases", "evaluate", "outcomes"]
+__all__ = ["FIELDS", "Cases", "cases_from_fit", "default_cases", "evaluate", "outcomes"]
 
 #: A relative uncertainty r (factors 1 ± r), and a count of samples or a seed.
 _HALF_WIDTH = Range("-", ge=0.0, lt=1.0, label="a relative uncertainty")
@@ -47,6 +52,9 @@ class Cases:
     design_samples : int
         Samples (besides the corners) each candidate of a robust design runs (32).
     seed : int
+    source : str
+        Where the half-widths come from (``"default"``, or a fit's JSON file:
+        :func:`cases_from_fit`).
     """
 
     front_stiffness: float = 0.30
@@ -56,6 +64,7 @@ class Cases:
     samples: int = 200
     design_samples: int = 32
     seed: int = 0
+    source: str = "default"
 
     def __post_init__(self) -> None:
         for name in ("front_stiffness", "rear_stiffness", "mass", "yaw_inertia"):
@@ -88,6 +97,83 @@ class Cases:
 def default_cases() -> Cases:
     """±30 % on each axle's cornering stiffness, ±10 % on mass and yaw inertia, seed 0."""
     return Cases()
+
+
+#: A fit's field → the Cases half-width it sets.
+_FITTED = {"cornering_stiffness_front_axle": "front_stiffness",
+           "cornering_stiffness_rear_axle": "rear_stiffness"}
+
+
+def cases_from_fit(path: str | Path, setup: Setup, *, samples: int = 200, seed: int = 0,
+                   design_samples: int = 32) -> Cases:
+    """The uncertainty box of a fit (``headingctl fit --json``, or ``fit.json`` of ``--out``).
+
+    Each fitted axle stiffness's 95 % interval [lo, hi] about its estimate C becomes the
+    relative half-width r = max(C − lo, hi − C) / C of :class:`Cases` (the box then holds
+    the whole interval); the mass and the yaw inertia, which a fit does not estimate, keep
+    the default ±10 %.
+
+    Parameters
+    ----------
+    path : path
+        The fit's JSON document.
+    setup : Setup
+        The vehicle the design is for: its stiffnesses must be the fit's estimates (within
+        0.5 %), so that the box is about the fitted vehicle (give the fit's ``vehicle.toml``).
+
+    Raises
+    ------
+    HeadingctlError
+        An unreadable or malformed file, a fit without a stiffness interval (not fitted, or
+        not identifiable), a half-width of 100 % or more, or a vehicle other than the fit's.
+    """
+    from ..fileio import FileAccessError, read_text
+
+    p = Path(path)
+    lead = f"--uncertainty {p}"
+    try:
+        text = read_text(p, what="a fit's JSON file")
+    except FileAccessError as e:
+        raise HeadingctlError(f"{lead}: {e.reason or e}") from None
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise HeadingctlError(f"{lead}: line {e.lineno}: malformed JSON ({e.msg})") from None
+    est = doc.get("estimates") if isinstance(doc, dict) else None
+    if not isinstance(est, dict):
+        raise HeadingctlError(f"{lead}: no 'estimates' object: not the output of headingctl fit "
+                              "--json")
+    nominal = dict(zip(_FITTED, setup.axle_stiffness, strict=True))
+    widths: dict[str, float] = {}
+    for field, name in _FITTED.items():
+        e: Any = est.get(field)
+        if not isinstance(e, dict):
+            raise HeadingctlError(f"{lead}: estimates.{field} is missing: the fit has no interval "
+                                  "for it (fit the stiffness stage: --fit stiffness or all)")
+        value, lo, hi = e.get("value"), e.get("ci_low"), e.get("ci_high")
+        numbers = all(isinstance(x, int | float) and not isinstance(x, bool)
+                      and math.isfinite(x) for x in (value, lo, hi))
+        if not e.get("identifiable") or not numbers:
+            why = f" ({e['reason']})" if e.get("reason") else ""
+            raise HeadingctlError(f"{lead}: estimates.{field} has no interval: not identifiable"
+                                  f"{why}; a robust design needs the fitted intervals (drop "
+                                  "--uncertainty for the default ±30 %)")
+        if not (value > 0 and lo <= value <= hi):
+            raise HeadingctlError(f"{lead}: estimates.{field} = {value!r} with interval "
+                                  f"[{lo!r}, {hi!r}]: must be positive and inside its interval")
+        if abs(nominal[field] - value) > AGREEMENT_RTOL * value:
+            raise HeadingctlError(
+                f"{lead}: the fit's {field} is {value:.6g} N/rad, but the vehicle "
+                f"({setup.source}) has {nominal[field]:.6g} N/rad: the box is about the fitted "
+                "vehicle; give the fitted vehicle file (vehicle.toml of fit --out) as --vehicle")
+        widths[name] = max(value - lo, hi - value) / value
+    try:
+        return Cases(**widths, samples=samples, seed=seed, design_samples=design_samples,
+                     source=str(p))
+    except RangeError as e:
+        raise HeadingctlError(f"{lead}: a fitted interval gives {e.field} = {e.value!r}: must be "
+                              f"{e.allowed} (an interval as wide as the estimate itself cannot "
+                              "be a box of factors 1 ± r)") from None
 
 
 def outcomes(metrics: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:

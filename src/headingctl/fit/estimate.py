@@ -666,16 +666,21 @@ class _Actuator(_Stage):
 def _lstsq(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Least-squares β (K, c) of A β ≈ b for a batch, A (K, M, c), b (K, M).
 
-    The columns are scaled to unit norm and the normal equations solved by a symmetric
-    pseudo-inverse (directions below 1e-12 of the largest dropped), which is well within
-    double precision for the few, moderately conditioned nuisance columns, and batched.
+    The columns are scaled to unit norm and the normal equations solved, batched: well
+    within double precision for the few, moderately conditioned nuisance columns. A
+    singular system (columns that coincide) falls back to the SVD, one at a time.
     """
     norms = np.linalg.norm(A, axis=1)
     norms = np.where(norms > 0, norms, 1.0)
     An = A / norms[:, None, :]
     gram = np.einsum("kmc,kmd->kcd", An, An)
     rhs = np.einsum("kmc,km->kc", An, b)
-    beta = np.einsum("kcd,kd->kc", np.linalg.pinv(gram, rcond=1e-12, hermitian=True), rhs)
+    try:
+        beta = np.linalg.solve(gram, rhs[..., None])[..., 0]
+        if not np.all(np.isfinite(beta)) or np.linalg.cond(gram).max() > 1e12:
+            raise np.linalg.LinAlgError
+    except np.linalg.LinAlgError:
+        beta = np.stack([np.linalg.lstsq(An[k], b[k], rcond=None)[0] for k in range(A.shape[0])])
     return beta / norms
 
 
@@ -808,7 +813,7 @@ class _Problem:
 
 
 def _solve(prob: _Problem, z0: np.ndarray, *, fixed: dict[int, float] | None = None,
-           max_nfev: int | None = None) -> tuple[np.ndarray, float]:
+           max_nfev: int | None = None, tol: float = 1e-8) -> tuple[np.ndarray, float]:
     """Least squares from z0 (with some coordinates held); the optimum and its squared error."""
     fixed = fixed or {}
     free = np.array([i for i in range(z0.size) if i not in fixed], dtype=int)
@@ -828,7 +833,7 @@ def _solve(prob: _Problem, z0: np.ndarray, *, fixed: dict[int, float] | None = N
     res = least_squares(lambda zf: prob.fun(full(zf)), start,
                         jac=lambda zf: prob.jac(full(zf))[:, free],
                         bounds=(lo[free], hi[free]), method="trf", x_scale=1.0,
-                        xtol=1e-9, ftol=1e-10, gtol=1e-10, max_nfev=max_nfev)
+                        xtol=tol * 10, ftol=tol, gtol=tol, max_nfev=max_nfev)
     return full(res.x), float(2.0 * res.cost)
 
 
@@ -909,7 +914,8 @@ def fit_stage(stage_name: str, logs: Sequence[LogRecord], setup: Setup, *,
     z0 = np.array([p.to_z(start.get(p.name, p.start)) for p in ps])
     with np.errstate(all="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        z, _ = _solve(prob, z0)
+        # first pass: preliminary weights, so a loose optimum will do
+        z, _ = _solve(prob, z0, tol=1e-6)
         # second pass: weights from each log's and output's residual level
         res, _ = prob.residuals(z[None, :])
         r = res[0]
@@ -1098,8 +1104,12 @@ def _estimate(p: Param, z: float, lo_z: float, hi_z: float, std_z: float, method
         lo = max(lo, p.lower)
         hi = min(hi, p.upper)
     reason = ""
+    at_bound = p.kind == "scale" and not (p.lower * 1.01 < value < p.upper / 1.01)
     if singular:
         reason = "the logs do not excite it (its direction of the Jacobian is near null)"
+    elif at_bound:
+        reason = (f"the fit ran to the end of its search, {value:.3g} {p.unit} (a factor "
+                  f"{p.upper / p.start:.3g} from the vehicle's value): the logs do not hold it")
     elif p.kind == "scale" and not (lo > 0 and math.isfinite(hi) and hi / lo <= DECADE):
         reason = (f"its {CONFIDENCE:.0%} interval spans more than a decade"
                   + (f" ({lo:.3g} to {hi:.3g} {p.unit})" if math.isfinite(hi) and lo > 0

@@ -37,10 +37,10 @@ line of the file):
   :data:`JITTER` of it): each segment is resampled onto a uniform grid at the median step
   by linear interpolation (a warning says so; the interpolated noise is slightly
   correlated, so the intervals of a fit on it are slightly optimistic);
-- a clipped sensor (the gyro or the accelerometer at its full scale): a run of at least
-  :data:`CLIP_RUN` samples at exactly the column's largest (or smallest) value, entered
-  with a step at least as large as the column's typical step (a signal that settles
-  smoothly onto its extreme is not clipped): those samples are not used, with a warning.
+- a clipped sensor (the gyro or the accelerometer at its full scale): at least
+  :data:`CLIP_RUN` samples at exactly the column's largest (or smallest) value (a single
+  run entered smoothly is a steady value, not a clip): those samples are not used, with a
+  warning.
   The inputs are not checked: a steering angle held at its largest value (a step steer)
   or a drive at its voltage limit is at its extreme on purpose;
 - a gyro bias: not handled here; every fit estimates it as a parameter of its own for
@@ -86,7 +86,7 @@ __all__ = [
 GAP_FACTOR = 1.5
 #: Steps differing from the median step by more than this share of it: resampled.
 JITTER = 0.01
-#: Samples at exactly the column's extreme value, in a row, that count as a clipped sensor.
+#: Samples at exactly the column's extreme value that count as a clipped sensor.
 CLIP_RUN = 3
 #: Fewest usable rows a log must have.
 MIN_SAMPLES = 10
@@ -541,12 +541,14 @@ def _assemble(name: str, sha: str, arrays: dict[str, np.ndarray], lines: np.ndar
 
 
 def _clip(x: np.ndarray, lines: np.ndarray, where: str) -> tuple[np.ndarray, str] | None:
-    """Samples of a clipped sensor (runs at exactly the column's extreme value), and a warning.
+    """Samples of a clipped sensor (at exactly the column's extreme value), and a warning.
 
-    A run counts if it is at least :data:`CLIP_RUN` samples long, its value is the column's
-    maximum (or minimum), not 0, not the column's only value, and it is entered with a step
-    at least the column's median absolute step (a signal settling smoothly onto its extreme
-    enters with a vanishing step).
+    A continuous, noisy signal reaches its largest value once; a sensor at its full scale
+    returns that value again and again. So the samples at exactly the column's maximum (or
+    minimum) count as clipped when there are at least :data:`CLIP_RUN` of them, the value
+    is not 0 and not the column's only one — unless they form a single run entered with a
+    step below the column's median absolute step (a signal settling smoothly onto a steady
+    value that happens to be its extreme, as a noise-free simulation does).
     """
     ok = np.isfinite(x)
     if ok.sum() < CLIP_RUN + 1:
@@ -557,27 +559,27 @@ def _clip(x: np.ndarray, lines: np.ndarray, where: str) -> tuple[np.ndarray, str
     steps = np.abs(np.diff(x))
     typical = float(np.median(steps[np.isfinite(steps)])) if np.isfinite(steps).any() else 0.0
     mask = np.zeros(x.size, dtype=bool)
-    runs: list[tuple[int, int, float]] = []
+    found: list[tuple[int, int, float]] = []  # (first sample, count, value)
     for v in (hi, lo):
-        if v == 0.0:
-            continue
         at = x == v
+        count = int(at.sum())
+        if v == 0.0 or count < CLIP_RUN:
+            continue
         edges = np.flatnonzero(np.diff(np.concatenate([[0], at.astype(np.int8), [0]])))
-        for a, b in zip(edges[::2], edges[1::2], strict=True):
-            if b - a < CLIP_RUN:
-                continue
+        if edges.size == 2:  # one run: clipped unless entered smoothly
+            a = int(edges[0])
             entering = abs(x[a] - x[a - 1]) if a > 0 and np.isfinite(x[a - 1]) else math.inf
             if entering < typical or entering == 0.0:
-                continue  # settled onto it smoothly: a steady value, not a clip
-            mask[a:b] = True
-            runs.append((int(a), int(b), v))
-    if not runs:
+                continue
+        mask |= at
+        found.append((int(edges[0]), count, v))
+    if not found:
         return None
-    first = min(runs)
-    values = sorted({r[2] for r in runs})
-    return mask, (f"{where}: {int(mask.sum())} sample(s) in {len(runs)} run(s) at exactly "
-                  f"{' and '.join(f'{v:.6g}' for v in values)} (its extreme; the first from line "
-                  f"{lines[first[0]]}) look clipped (a sensor at its full scale): not used")
+    first = min(found)
+    values = " and ".join(f"{v:.6g}" for _, _, v in sorted(found, key=lambda f: f[2]))
+    return mask, (f"{where}: {int(mask.sum())} sample(s) at exactly {values} (its extreme; the "
+                  f"first at line {lines[first[0]]}) look clipped (a sensor at its full scale): "
+                  "not used")
 
 
 def describe_signals() -> list[tuple[str, str, str, str]]:
