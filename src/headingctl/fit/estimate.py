@@ -886,9 +886,10 @@ def fit_stage(stage_name: str, logs: Sequence[LogRecord], setup: Setup, *,
                 from .logs import SIGNALS
 
                 cols = " or ".join(repr(SIGNALS[s].column) for s in group)
+                alt = " or give a constant speed with --speed" if group == ("speed",) else ""
                 raise FitError(f"{log.path}: the {stage_name} fit needs column {cols}, which "
-                               "the log does not have (or has no number in); map it with "
-                               "--columns")
+                               f"the log does not have (or has no number in); map it with "
+                               f"--columns{alt}")
     notes: list[str] = []
     if stage_name == "actuator":
         stage: _Stage = _Actuator(setup, min(log.step for log in logs), hold)

@@ -99,8 +99,16 @@ class FitReport:
     warnings: tuple[str, ...] = field(default=())
 
 
+def _missing(log: LogRecord, stage: str) -> list[str]:
+    """The columns (or alternatives) ``log`` lacks for ``stage``, as the file would name them."""
+    from .logs import SIGNALS
+
+    return [" or ".join(repr(log.columns.get(s, SIGNALS[s].column)) for s in group)
+            for group in _NEEDS[stage] if not any(log.has(s) for s in group)]
+
+
 def _has(log: LogRecord, stage: str) -> bool:
-    return all(any(log.has(s) for s in group) for group in _NEEDS[stage])
+    return not _missing(log, stage)
 
 
 def _peak_ay(log: LogRecord) -> float:
@@ -137,7 +145,8 @@ def run_fit(logs: Sequence[LogRecord], setup: Setup, *, fit: str = "all", hold: 
         if fit != "all":
             use = list(logs)  # fit_stage names the log and the missing column
         elif not use:
-            skipped[stage] = "no log has the columns it needs"
+            skipped[stage] = (f"no log has the columns it needs ({logs[0].path} lacks "
+                              f"{', '.join(_missing(logs[0], stage))})")
             continue
         if fit == "all" and stage == "grip":
             peaks = {log.path: _peak_ay(log) for log in use}
@@ -153,9 +162,12 @@ def run_fit(logs: Sequence[LogRecord], setup: Setup, *, fit: str = "all", hold: 
         stages[stage] = fit_stage(stage, use, setup, start=start, hold=hold)
         notes += list(stages[stage].notes)
     if not stages:
-        raise FitError("no stage can be fitted: the logs have neither steering, speed and yaw "
-                       "rate (stiffness, grip) nor motor voltage and motor angle (actuator): "
-                       + "; ".join(f"{k}: {v}" for k, v in skipped.items()))
+        log = logs[0]
+        need = "; ".join(f"the {k} fit needs {', '.join(_missing(log, k))}"
+                         for k in ("stiffness", "actuator") if _missing(log, k))
+        alt = " (or give a constant speed with --speed)" if "speed" in need else ""
+        raise FitError(f"{log.path}: no stage can be fitted: {need} (missing column; map "
+                       f"another column with --columns{alt})")
     validation: dict[str, dict[str, Any]] = {}
     vtraces: dict[str, tuple[Trace, ...]] = {}
     if validate:

@@ -1,0 +1,223 @@
+"""``headingctl fit`` at the command line: its outputs, and one clear line for each bad log.
+
+Every bad log is a good one with one thing wrong; each must exit 2 with exactly one
+``error:`` line naming the file (and the column and line where there is one), and leave
+no output behind.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import headingctl as hc
+from headingctl.cli import main
+from headingctl.fit.report import FitWarning
+
+from .test_fit import SETUP, TRUTH, csv_columns, noisy, truth_log, write_csv
+
+
+def one_error_line(capsys) -> str:
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.strip().splitlines() if not ln.startswith("warning: ")]
+    assert len(lines) == 1, err
+    assert lines[0].startswith("error: "), err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+@pytest.fixture
+def good(tmp_path) -> Path:
+    """A log of 2.5 s at 50 Hz, 10 m/s, stiffness 25 % off, noise and a gyro bias."""
+    return write_csv(tmp_path / "drive.csv", csv_columns(noisy(truth_log(), 3, bias=0.01)))
+
+
+def text_of(path: Path) -> str:
+    return path.read_text(encoding="utf-8")
+
+
+def edited(path: Path, new: str, name: str = "bad.csv") -> Path:
+    p = path.with_name(name)
+    p.write_text(new, encoding="utf-8")
+    return p
+
+
+def run(*args: str) -> int:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FitWarning)
+        return main(list(args))
+
+
+def test_fit_json_has_the_fields_intervals_fit_quality_and_inputs(good, capsys):
+    assert run("fit", "--log", str(good), "--fit", "stiffness", "--json") == 0
+    doc = json.loads(capsys.readouterr().out)
+    for field, truth in zip(("cornering_stiffness_front_axle", "cornering_stiffness_rear_axle"),
+                            TRUTH, strict=True):
+        e = doc["estimates"][field]
+        assert {"value", "ci_low", "ci_high", "unit", "identifiable"} <= set(e)
+        assert e["identifiable"] and e["unit"] == "N/rad"
+        assert e["ci_low"] < truth < e["ci_high"]
+    fit = doc["fit"][str(good)]["stiffness"]
+    assert set(fit["nrmse"]) == {"yaw_rate", "lateral_acceleration"}
+    assert fit["vaf"]["yaw_rate"] > 99
+    assert fit["gyro_bias"]["ci_low"] < 0.01 < fit["gyro_bias"]["ci_high"]
+    import hashlib
+
+    log = doc["inputs"]["logs"][0]
+    assert log["name"] == str(good)
+    assert log["sha256"] == hashlib.sha256(good.read_bytes()).hexdigest()
+    assert doc["inputs"]["vehicle"]["source"] == "built-in paper vehicle"
+    assert doc["inputs"]["version"] == hc.__version__
+
+
+def test_fit_out_writes_a_vehicle_that_loads_and_plots(good, tmp_path, capsys):
+    out = tmp_path / "fitted"
+    assert run("fit", "--log", str(good), "--fit", "stiffness", "--out", str(out)) == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["fit.json", "stiffness-drive.png", "understeer-drive.png",
+                     "vehicle.toml"] or names == ["fit.json", "stiffness-drive.png",
+                                                  "vehicle.toml"]
+    assert (out / "stiffness-drive.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    fitted = hc.load_setup(out / "vehicle.toml")
+    doc = json.loads(text_of(out / "fit.json"))
+    assert fitted.axle_stiffness[0] == doc["estimates"]["cornering_stiffness_front_axle"]["value"]
+    assert hashlib_of(good) in text_of(out / "vehicle.toml")
+    capsys.readouterr()
+    # again: the files are there, so refused without --overwrite, replaced with it
+    before = text_of(out / "vehicle.toml")
+    assert run("fit", "--log", str(good), "--fit", "stiffness", "--out", str(out)) == 2
+    assert "--overwrite" in one_error_line(capsys)
+    assert text_of(out / "vehicle.toml") == before
+    assert run("fit", "--log", str(good), "--fit", "stiffness", "--out", str(out),
+               "--overwrite") == 0
+
+
+def hashlib_of(p: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(p.read_bytes()).hexdigest()
+
+
+def _bad_cases(good: Path) -> list[tuple[str, Path, list[str], str]]:
+    text = text_of(good)
+    head, *rows = text.splitlines()
+    cols = head.split(",")
+    ti = cols.index("time_s")
+    yi = cols.index("yaw_rate_rad_per_s")
+
+    def with_rows(new_rows: list[str], name: str) -> Path:
+        return edited(good, "\n".join([head, *new_rows]) + "\n", name)
+
+    def cell(row: str, k: int, value: str) -> str:
+        c = row.split(",")
+        c[k] = value
+        return ",".join(c)
+
+    swapped = list(rows)
+    swapped[20], swapped[21] = swapped[21], swapped[20]
+    nan_col = [cell(r, yi, "nan") for r in rows]
+    word = list(rows)
+    word[5] = cell(rows[5], yi, "oops")
+    short = list(rows)
+    short[7] = ",".join(rows[7].split(",")[:-1])
+    missing = [",".join(c for k, c in enumerate(r.split(",")) if k != yi) for r in [head, *rows]]
+    dup = head.replace("yaw_rate_rad_per_s", "time_s")
+    return [
+        ("missing column", edited(good, "\n".join(missing) + "\n", "missing.csv"), [],
+         "needs 'yaw_rate_rad_per_s'"),
+        ("missing column, stage", edited(good, "\n".join(missing) + "\n", "missing2.csv"),
+         ["--fit", "stiffness"], "needs column 'yaw_rate_rad_per_s'"),
+        ("time not increasing", with_rows(swapped, "order.csv"), [], "does not increase"),
+        ("all NaN", with_rows(nan_col, "nan.csv"), [], "no number"),
+        ("not a number", with_rows(word, "word.csv"), [], "'oops' is not a number"),
+        ("field count", with_rows(short, "short.csv"), [], "fields, the header has"),
+        ("duplicate column", edited(good, "\n".join([dup, *rows]) + "\n", "dup.csv"), [],
+         "appears twice"),
+        ("empty", edited(good, "", "empty.csv"), [], "empty"),
+        ("speed twice", good, ["--speed", "10"], "--speed is for logs without one"),
+        ("unknown signal", good, ["--columns", "gyro=yaw_rate_rad_per_s"], "unknown signal"),
+        ("unknown unit", good, ["--columns", "yaw_rate=yaw_rate_rad_per_s:rpm"], "unit"),
+        ("mapped column absent", good, ["--columns", "yaw_rate=gyro_z"], "no column 'gyro_z'"),
+        ("stage columns", good, ["--fit", "actuator"], "motor_voltage_V"),
+        ("too few rows", with_rows(rows[:5], "few.csv"), [], "at least"),
+        ("time in a column", with_rows([cell(r, ti, "x") for r in rows], "t.csv"), [],
+         "is not a number"),
+    ]
+
+
+def test_bad_logs_give_one_error_line_and_status_2(good, capsys, tmp_path):
+    for what, path, extra, message in _bad_cases(good):
+        out = tmp_path / f"out-{what.replace(' ', '-')}"
+        code = run("fit", "--log", str(path), *extra, "--out", str(out))
+        line = one_error_line(capsys)
+        assert code == 2, (what, line)
+        assert message in line, (what, line)
+        if "--speed" not in extra and "--columns" not in extra:
+            assert str(path) in line, (what, line)
+        assert not out.exists() or not any(out.iterdir()), what
+
+
+def test_a_fifo_a_folder_and_a_non_utf8_file_are_refused(good, tmp_path, capsys):
+    fifo = tmp_path / "pipe.csv"
+    os.mkfifo(fifo)
+    assert run("fit", "--log", str(fifo)) == 2
+    assert "named pipe" in one_error_line(capsys)
+    assert run("fit", "--log", str(tmp_path)) == 2
+    assert "directory" in one_error_line(capsys)
+    latin = tmp_path / "latin.csv"
+    latin.write_bytes(good.read_bytes().replace(b"time_s", b"t\xe9_s", 1))
+    assert run("fit", "--log", str(latin)) == 2
+    assert "UTF-8" in one_error_line(capsys)
+    assert run("fit", "--log", str(tmp_path / "absent.csv")) == 2
+    assert "no such file" in one_error_line(capsys)
+
+
+def test_conflicting_options_are_refused(good, capsys):
+    assert run("fit", "--log", str(good), "--overwrite") == 2
+    assert "--overwrite applies only with --out" in one_error_line(capsys)
+    assert run("fit", "--log", str(good), "--log", str(good)) == 2
+    assert "given twice" in one_error_line(capsys)
+    assert run("fit", "--log", str(good), "--speed", "-3") == 2
+    assert "--speed" in one_error_line(capsys)
+    assert run("design", "--speeds", "10", "--uncertainty", "fit.json") == 2
+    assert "--uncertainty applies only with --robust" in one_error_line(capsys)
+
+
+def test_a_log_without_speed_takes_speed_and_warns_of_defects(tmp_path, capsys):
+    sig = noisy(truth_log(), 6)
+    del sig["speed"]
+    sig["lateral_acceleration"][40] = np.nan
+    path = write_csv(tmp_path / "nospeed.csv", csv_columns(sig))
+    assert run("fit", "--log", str(path), "--fit", "stiffness") == 2
+    assert "--speed" in one_error_line(capsys)
+    assert main(["fit", "--log", str(path), "--fit", "stiffness", "--speed", "10"]) == 0
+    out = capsys.readouterr()
+    assert "cornering_stiffness_front_axle" in out.out
+    warned = [ln for ln in out.err.splitlines() if ln.startswith("warning: ")]
+    assert any("'lateral_acceleration_m_per_s2'" in w and "line 42" in w for w in warned), out.err
+
+
+def test_design_takes_the_fitted_box(good, tmp_path, capsys):
+    out = tmp_path / "fitted"
+    assert run("fit", "--log", str(good), "--fit", "stiffness", "--out", str(out)) == 0
+    capsys.readouterr()
+    fit = json.loads(text_of(out / "fit.json"))
+    e = fit["estimates"]["cornering_stiffness_front_axle"]
+    # the box is about the fitted vehicle: the paper's is refused
+    assert run("design", "--speeds", "10", "--robust", "--uncertainty",
+               str(out / "fit.json")) == 2
+    assert "give the fitted vehicle" in one_error_line(capsys)
+    assert run("design", "--speeds", "10", "--robust", "--samples", "2", "--uncertainty",
+               str(out / "fit.json"), "--vehicle", str(out / "vehicle.toml"), "--json") == 0
+    doc = json.loads(capsys.readouterr().out)
+    u = doc["inputs"]["uncertainty"]
+    assert u["source"] == str(out / "fit.json")
+    assert u["front_stiffness"] == pytest.approx(max(e["value"] - e["ci_low"],
+                                                     e["ci_high"] - e["value"]) / e["value"])
+    assert u["mass"] == 0.10
+    assert doc["designs"][0]["robust"]["cases"] == 1 + 16 + 2
