@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import itertools
 import math
 import warnings
 from pathlib import Path
@@ -57,8 +58,16 @@ def bicycle(cf: float, cr: float, t: np.ndarray, delta: np.ndarray, speed) -> tu
         fyf, fyr = forces(tt, x)
         return [(fyf + fyr) / m - vel(tt) * x[1], (lf * fyf - lr * fyr) / iz]
 
-    sol = solve_ivp(rhs, (t[0], t[-1]), [0.0, 0.0], t_eval=t, method="DOP853", rtol=1e-10,
-                    atol=1e-12, max_step=float(t[1] - t[0]))
+    sol = solve_ivp(
+        rhs,
+        (t[0], t[-1]),
+        [0.0, 0.0],
+        t_eval=t,
+        method="DOP853",
+        rtol=1e-10,
+        atol=1e-12,
+        max_step=float(t[1] - t[0]),
+    )
     ay = np.array([sum(forces(tt, x)) / m for tt, x in zip(t, sol.y.T, strict=True)])
     return sol.y[1], ay
 
@@ -71,8 +80,9 @@ def steering(t: np.ndarray, seed: int, amplitude: float = 0.04) -> np.ndarray:
     return np.interp(t, knots, values)
 
 
-def noisy(signals: dict, seed: int, *, sr: float = 0.005, sa: float = 0.05,
-          bias: float = 0.0) -> dict:
+def noisy(
+    signals: dict, seed: int, *, sr: float = 0.005, sa: float = 0.05, bias: float = 0.0
+) -> dict:
     g = np.random.default_rng(seed)
     out = dict(signals)
     n = signals["time"].size
@@ -107,8 +117,13 @@ def truth_log() -> dict:
     if "short" not in _CACHE:
         d = steering(T3, 1, 0.05)
         r, ay = bicycle(*TRUTH, T3, d, 10.0)
-        _CACHE["short"] = {"time": T3, "speed": np.full(T3.size, 10.0), "steering_angle": d,
-                           "yaw_rate": r, "lateral_acceleration": ay}
+        _CACHE["short"] = {
+            "time": T3,
+            "speed": np.full(T3.size, 10.0),
+            "steering_angle": d,
+            "yaw_rate": r,
+            "lateral_acceleration": ay,
+        }
     return _CACHE["short"]
 
 
@@ -120,8 +135,10 @@ def run_fit(*args, **kwargs):
 
 
 def stiffness(res):
-    return [res.estimate("cornering_stiffness_front_axle"),
-            res.estimate("cornering_stiffness_rear_axle")]
+    return [
+        res.estimate("cornering_stiffness_front_axle"),
+        res.estimate("cornering_stiffness_rear_axle"),
+    ]
 
 
 # ------------------------------------------------------------------------ the stiffness
@@ -134,9 +151,19 @@ def test_stiffness_from_an_independent_integration_within_2_percent():
     t = np.arange(0.0, 6.0, 0.02)
     d = steering(t, 7)
     r, ay = bicycle(*TRUTH, t, d, 10.0)
-    log = log_from_arrays(noisy({"time": t, "speed": np.full(t.size, 10.0),
-                                 "steering_angle": d, "yaw_rate": r,
-                                 "lateral_acceleration": ay}, 3, bias=0.01))
+    log = log_from_arrays(
+        noisy(
+            {
+                "time": t,
+                "speed": np.full(t.size, 10.0),
+                "steering_angle": d,
+                "yaw_rate": r,
+                "lateral_acceleration": ay,
+            },
+            3,
+            bias=0.01,
+        )
+    )
     res = fit_stage("stiffness", [log], SETUP)
     for e, truth in zip(stiffness(res), TRUTH, strict=True):
         assert e.identifiable and abs(e.value / truth - 1) < 0.02, e
@@ -153,11 +180,21 @@ def test_stiffness_from_the_project_simulator_within_2_percent(tmp_path):
     rad/s, σ_a = 0.02 m/s², gyro bias 0.02 rad/s; a heading series at 12 m/s with the motor
     and P + yaw-rate control, 8 s at 100 Hz."""
     ka = hc.inner_gain_critical(SETUP.actuator)
-    ref = hc.Reference(kind="series", times=[0.0, 1.5, 3.0, 4.5, 6.0],
-                       values=np.radians([8.0, -6.0, 10.0, -4.0, 6.0]))
-    run = hc.simulate(hc.Scenario(setup=SETUP, speed=12.0, reference=ref, duration=8.0,
-                                  step=0.01, controller=hc.CascadedP(kp=0.3, inner_gain=ka,
-                                                                     yaw_rate_gain=0.1)))
+    ref = hc.Reference(
+        kind="series",
+        times=[0.0, 1.5, 3.0, 4.5, 6.0],
+        values=np.radians([8.0, -6.0, 10.0, -4.0, 6.0]),
+    )
+    run = hc.simulate(
+        hc.Scenario(
+            setup=SETUP,
+            speed=12.0,
+            reference=ref,
+            duration=8.0,
+            step=0.01,
+            controller=hc.CascadedP(kp=0.3, inner_gain=ka, yaw_rate_gain=0.1),
+        )
+    )
     clean = run.to_csv(tmp_path / "run.csv")
     with clean.open(newline="") as fh:
         rows = list(csv.reader(fh))
@@ -173,29 +210,50 @@ def test_stiffness_from_the_project_simulator_within_2_percent(tmp_path):
         assert e.ci_low < CF0 < e.ci_high
 
 
-def test_the_95_percent_intervals_cover_the_truth_in_90_to_98_percent_of_200_seeds():
-    """200 noise realisations (σ_r = 0.005 rad/s, σ_a = 0.05 m/s², gyro bias 0.01 rad/s) on
-    one 2.5 s log at 50 Hz: each interval covers the true stiffness in 180 to 196 of them."""
+def test_the_95_percent_intervals_cover_the_truth_and_are_as_wide_as_the_scatter():
+    """40 noise realisations (σ_r = 0.005 rad/s, σ_a = 0.05 m/s², gyro bias 0.01 rad/s) on
+    one 2.5 s log at 50 Hz (the 200-seed count, 90-98 %, is benchmarks/bench_fit_coverage.py:
+    94.0 % front, 93.5 % rear). Here: each interval covers the true stiffness in at least 34
+    of the 40 (a 95 % count falls below that with probability 0.6 %), and the estimates'
+    scatter over the seeds matches the standard error the fit reports within 35 % (three
+    standard deviations of a 40-sample standard deviation, 11 %), so intervals twice too
+    wide, which would cover every time, fail too; and no bias beyond half the scatter (3.2
+    standard errors of a 40-sample mean)."""
     base = truth_log()
+    seeds = 40
     hits = np.zeros(2, dtype=int)
-    errors = []
-    for seed in range(200):
+    errors, stds = [], []
+    for seed in range(seeds):
         log = log_from_arrays(noisy(base, 1000 + seed, bias=0.01))
         res = fit_stage("stiffness", [log], SETUP)
         for k, (e, truth) in enumerate(zip(stiffness(res), TRUTH, strict=True)):
             hits[k] += e.ci_low <= truth <= e.ci_high
-            errors.append(e.value / truth - 1)
-    assert np.all((hits >= 180) & (hits <= 196)), hits
-    assert abs(np.mean(errors)) < 0.005  # no bias beyond the noise's
+        errors.append([e.value / tr - 1 for e, tr in zip(stiffness(res), TRUTH, strict=True)])
+        stds.append([e.std / tr for e, tr in zip(stiffness(res), TRUTH, strict=True)])
+    err, sd = np.array(errors), np.array(stds)
+    assert np.all(hits >= 34), hits
+    ratio = err.std(axis=0, ddof=1) / np.sqrt(np.mean(sd**2, axis=0))
+    assert np.all((ratio > 0.65) & (ratio < 1.35)), ratio
+    assert np.all(np.abs(err.mean(axis=0)) < err.std(axis=0, ddof=1) / 2), err.mean(axis=0)
 
 
 def test_straight_driving_does_not_identify_the_stiffness():
     """Straight ahead (δ = 0, noise only on the gyro and accelerometer): not identifiable,
     reported without a value."""
     t = np.arange(0.0, 4.0, 0.02)
-    log = log_from_arrays(noisy({"time": t, "speed": np.full(t.size, 10.0),
-                                 "steering_angle": np.zeros(t.size), "yaw_rate": np.zeros(t.size),
-                                 "lateral_acceleration": np.zeros(t.size)}, 1, bias=0.003))
+    log = log_from_arrays(
+        noisy(
+            {
+                "time": t,
+                "speed": np.full(t.size, 10.0),
+                "steering_angle": np.zeros(t.size),
+                "yaw_rate": np.zeros(t.size),
+                "lateral_acceleration": np.zeros(t.size),
+            },
+            1,
+            bias=0.003,
+        )
+    )
     res = fit_stage("stiffness", [log], SETUP)
     for e in stiffness(res):
         assert not e.identifiable and e.value is None and e.ci_low is None
@@ -216,16 +274,25 @@ def test_held_steering_is_fitted_exactly_with_a_zero_order_hold():
     cf, cr = TRUTH
     x, rs, ays = np.zeros(2), [], []
     for k in range(t.size):  # each interval integrated with its held δ
+
         def f(_t, x, d=knots[k]):
             fyf, fyr = cf * (d - (x[0] + lf * x[1]) / u), -cr * (x[0] - lr * x[1]) / u
             return [(fyf + fyr) / m - u * x[1], (lf * fyf - lr * fyr) / iz]
+
         fyf, fyr = cf * (knots[k] - (x[0] + lf * x[1]) / u), -cr * (x[0] - lr * x[1]) / u
         rs.append(x[1])
         ays.append((fyf + fyr) / m)
         if k + 1 < t.size:
             x = solve_ivp(f, (t[k], t[k + 1]), x, rtol=1e-12, atol=1e-14).y[:, -1]
-    log = log_from_arrays({"time": t, "speed": np.full(t.size, u), "steering_angle": knots,
-                           "yaw_rate": np.array(rs), "lateral_acceleration": np.array(ays)})
+    log = log_from_arrays(
+        {
+            "time": t,
+            "speed": np.full(t.size, u),
+            "steering_angle": knots,
+            "yaw_rate": np.array(rs),
+            "lateral_acceleration": np.array(ays),
+        }
+    )
     zoh = fit_stage("stiffness", [log], SETUP, hold="zoh")
     for e, truth in zip(stiffness(zoh), TRUTH, strict=True):
         assert abs(e.value / truth - 1) < 1e-6
@@ -240,9 +307,20 @@ def test_a_varying_speed_is_followed_block_by_block():
     d = steering(t, 11)
     speed = lambda tt: 8.0 + tt  # noqa: E731
     r, ay = bicycle(*TRUTH, t, d, speed)
-    log = log_from_arrays(noisy({"time": t, "speed": speed(t), "steering_angle": d,
-                                 "yaw_rate": r, "lateral_acceleration": ay}, 4, sr=0.002,
-                                sa=0.02))
+    log = log_from_arrays(
+        noisy(
+            {
+                "time": t,
+                "speed": speed(t),
+                "steering_angle": d,
+                "yaw_rate": r,
+                "lateral_acceleration": ay,
+            },
+            4,
+            sr=0.002,
+            sa=0.02,
+        )
+    )
     res = fit_stage("stiffness", [log], SETUP)
     for e, truth in zip(stiffness(res), TRUTH, strict=True):
         assert abs(e.value / truth - 1) < 0.02, e
@@ -264,10 +342,21 @@ def test_cross_validation_predicts_one_log_from_the_other():
     for k, u in enumerate((8.0, 12.0)):
         d = steering(t, 20 + k)
         r, ay = bicycle(*TRUTH, t, d, u)
-        logs.append(log_from_arrays(noisy({"time": t, "speed": np.full(t.size, u),
-                                           "steering_angle": d, "yaw_rate": r,
-                                           "lateral_acceleration": ay}, 30 + k),
-                                    name=f"log{k}.csv"))
+        logs.append(
+            log_from_arrays(
+                noisy(
+                    {
+                        "time": t,
+                        "speed": np.full(t.size, u),
+                        "steering_angle": d,
+                        "yaw_rate": r,
+                        "lateral_acceleration": ay,
+                    },
+                    30 + k,
+                ),
+                name=f"log{k}.csv",
+            )
+        )
     res = fit_stage("stiffness", logs, SETUP)
     cv, traces = cross_validate(res, logs, SETUP)
     assert set(cv) == {"log0.csv", "log1.csv"}
@@ -292,19 +381,38 @@ def test_the_understeer_gradient_from_a_ramp_steer_matches_the_stiffnesses():
     t = np.arange(0.0, 20.0, 0.02)
     d = 0.03 * t / 20.0
     r, ay = bicycle(*TRUTH, t, d, 15.0)
-    log = log_from_arrays(noisy({"time": t, "speed": np.full(t.size, 15.0), "steering_angle": d,
-                                 "yaw_rate": r, "lateral_acceleration": ay}, 8, sr=0.002,
-                                sa=0.02))
+    log = log_from_arrays(
+        noisy(
+            {
+                "time": t,
+                "speed": np.full(t.size, 15.0),
+                "steering_angle": d,
+                "yaw_rate": r,
+                "lateral_acceleration": ay,
+            },
+            8,
+            sr=0.002,
+            sa=0.02,
+        )
+    )
     est = understeer_from_log(log, SETUP)
     k_true = V.mass / V.wheelbase * (V.lr / TRUTH[0] - V.lf / TRUTH[1])
     g = est.gradient
     assert g.ci_low < k_true < g.ci_high, (g, k_true)
     assert est.slope == pytest.approx(g.value + V.wheelbase / 15.0**2)
     assert est.samples > 500
-    straight = log_from_arrays(noisy({"time": t, "speed": np.full(t.size, 15.0),
-                                      "steering_angle": np.zeros(t.size),
-                                      "yaw_rate": np.zeros(t.size),
-                                      "lateral_acceleration": np.zeros(t.size)}, 9))
+    straight = log_from_arrays(
+        noisy(
+            {
+                "time": t,
+                "speed": np.full(t.size, 15.0),
+                "steering_angle": np.zeros(t.size),
+                "yaw_rate": np.zeros(t.size),
+                "lateral_acceleration": np.zeros(t.size),
+            },
+            9,
+        )
+    )
     assert isinstance(understeer_from_log(straight, SETUP), str)
 
 
@@ -324,14 +432,31 @@ def test_grip_from_a_run_at_the_limit():
     def rhs(tt, x):
         return derivatives([x[0], x[1], 0, 0, 0, 12.0], [delta(tt), 0.0], p)[:2]
 
-    sol = solve_ivp(rhs, (0, t[-1]), [0.0, 0.0], t_eval=t, rtol=1e-10, atol=1e-12,
-                    method="DOP853", max_step=0.005)
+    sol = solve_ivp(
+        rhs,
+        (0, t[-1]),
+        [0.0, 0.0],
+        t_eval=t,
+        rtol=1e-10,
+        atol=1e-12,
+        method="DOP853",
+        max_step=0.005,
+    )
     X = np.column_stack([sol.y[0], sol.y[1], 0 * t, 0 * t, 0 * t, np.full(t.size, 12.0)])
     o = outputs(X, np.column_stack([delta(t), 0 * t]), p)
     assert o.friction_use_front_axle.max() > 0.9
-    log = log_from_arrays(noisy({"time": t, "speed": np.full(t.size, 12.0),
-                                 "steering_angle": delta(t), "yaw_rate": sol.y[1],
-                                 "lateral_acceleration": o.lateral_acceleration}, 2))
+    log = log_from_arrays(
+        noisy(
+            {
+                "time": t,
+                "speed": np.full(t.size, 12.0),
+                "steering_angle": delta(t),
+                "yaw_rate": sol.y[1],
+                "lateral_acceleration": o.lateral_acceleration,
+            },
+            2,
+        )
+    )
     res = fit_stage("grip", [log], SETUP)
     mu = res.estimate("friction")
     assert mu.identifiable and abs(mu.value / 0.8 - 1) < 0.03 and mu.ci_low < 0.8 < mu.ci_high
@@ -346,8 +471,14 @@ def motor_log(step: float, *, band: float, delay: float, seed: int, n: int = 400
     """Voltage held over each step (a digital drive), a dead band and a delay, integrated here
     from eqs. (17)-(18) with the paper's motor; σ_θ = 0.05 rad on the motor angle."""
     a = SETUP.actuator
-    R, L, kt, kb, J, b = (a.resistance, a.inductance, a.torque_constant, a.back_emf_constant,
-                          a.rotor_inertia, a.viscous_friction)
+    R, L, kt, kb, J, b = (
+        a.resistance,
+        a.inductance,
+        a.torque_constant,
+        a.back_emf_constant,
+        a.rotor_inertia,
+        a.viscous_friction,
+    )
     g = np.random.default_rng(seed)
     t = np.arange(n) * step
     volts = np.repeat(g.uniform(-12, 12, n // 10 + 1), 10)[:n]
@@ -365,9 +496,12 @@ def motor_log(step: float, *, band: float, delay: float, seed: int, n: int = 400
     edges = sorted(set(np.concatenate([t, t + delay])))
     edges = [e for e in edges if e <= t[-1]]
     out = {0.0: 0.0}
-    for a_, b_ in zip(edges[:-1], edges[1:], strict=True):
-        x = solve_ivp(rhs, (a_, b_), x, method="DOP853", rtol=1e-10,
-                      atol=1e-10).y[:, -1] if b_ > a_ else x
+    for a_, b_ in itertools.pairwise(edges):
+        x = (
+            solve_ivp(rhs, (a_, b_), x, method="DOP853", rtol=1e-10, atol=1e-10).y[:, -1]
+            if b_ > a_
+            else x
+        )
         out[b_] = x[2]
     angles = np.array([out[min(out, key=lambda e, tt=tt: abs(e - tt))] for tt in t])
     return {"time": t, "motor_voltage": volts, "motor_angle": angles + g.normal(0, 0.05, n)}
@@ -380,14 +514,18 @@ def test_the_actuator_from_voltage_to_motor_angle():
     a = SETUP.actuator
     log = log_from_arrays(motor_log(0.002, band=0.4, delay=0.0025, seed=3))
     res = fit_stage("actuator", [log], SETUP, hold="zoh")
-    for name, truth in (("motor_gain", a.motor_gain),
-                        ("mechanical_time_constant", a.mechanical_time_constant),
-                        ("dead_band", 0.4), ("delay", 0.0025)):
+    for name, truth in (
+        ("motor_gain", a.motor_gain),
+        ("mechanical_time_constant", a.mechanical_time_constant),
+        ("dead_band", 0.4),
+        ("delay", 0.0025),
+    ):
         e = res.estimate(name)
         assert e.identifiable and e.ci_low <= truth <= e.ci_high, (e, truth)
     assert abs(res.estimate("motor_gain").value / a.motor_gain - 1) < 0.01
-    assert abs(res.estimate("mechanical_time_constant").value
-               / a.mechanical_time_constant - 1) < 0.01
+    assert (
+        abs(res.estimate("mechanical_time_constant").value / a.mechanical_time_constant - 1) < 0.01
+    )
     j = res.estimate("rotor_inertia")
     assert j.identifiable and j.ci_low < a.rotor_inertia < j.ci_high
     b = res.estimate("viscous_friction")
@@ -401,8 +539,15 @@ def test_a_log_written_as_simulate_writes_it_reads_back(tmp_path):
     """Every column ``simulate --csv`` writes is accepted, a BOM too, and the hash is the
     file's bytes'."""
     ka = hc.inner_gain_critical(SETUP.actuator)
-    run = hc.simulate(hc.Scenario(setup=SETUP, speed=4.0, duration=0.5, step=0.01,
-                                  controller=hc.CascadedP(kp=0.8, inner_gain=ka)))
+    run = hc.simulate(
+        hc.Scenario(
+            setup=SETUP,
+            speed=4.0,
+            duration=0.5,
+            step=0.01,
+            controller=hc.CascadedP(kp=0.8, inner_gain=ka),
+        )
+    )
     path = run.to_csv(tmp_path / "run.csv")
     text = path.read_text(encoding="utf-8")
     bom = tmp_path / "bom.csv"
@@ -410,8 +555,16 @@ def test_a_log_written_as_simulate_writes_it_reads_back(tmp_path):
     for p in (path, bom):
         log = read_log(p, speed=4.0)
         assert log.sha256 == hashlib.sha256(p.read_bytes()).hexdigest()
-        assert {"steering_angle", "motor_angle", "yaw_rate", "lateral_acceleration",
-                "heading", "motor_voltage", "motor_current", "speed"} <= set(log.columns)
+        assert {
+            "steering_angle",
+            "motor_angle",
+            "yaw_rate",
+            "lateral_acceleration",
+            "heading",
+            "motor_voltage",
+            "motor_current",
+            "speed",
+        } <= set(log.columns)
         seg = log.segments[0]
         assert np.array_equal(seg.signals["yaw_rate"], run.yaw_rate)
         assert not log.warnings
@@ -421,11 +574,18 @@ def test_a_log_written_as_simulate_writes_it_reads_back(tmp_path):
 
 def test_a_column_mapping_with_units(tmp_path):
     t = np.arange(0.0, 1.0, 0.01)
-    path = write_csv(tmp_path / "m.csv", {"t_ms": t * 1000, "v_kmh": np.full(t.size, 36.0),
-                                          "delta_deg": np.full(t.size, 2.0),
-                                          "gyro_z": np.full(t.size, 5.0)})
-    m = parse_columns("time=t_ms:ms, speed=v_kmh:km/h, steering_angle=delta_deg:deg,"
-                      "yaw_rate=gyro_z:deg/s")
+    path = write_csv(
+        tmp_path / "m.csv",
+        {
+            "t_ms": t * 1000,
+            "v_kmh": np.full(t.size, 36.0),
+            "delta_deg": np.full(t.size, 2.0),
+            "gyro_z": np.full(t.size, 5.0),
+        },
+    )
+    m = parse_columns(
+        "time=t_ms:ms, speed=v_kmh:km/h, steering_angle=delta_deg:deg,yaw_rate=gyro_z:deg/s"
+    )
     log = read_log(path, columns=m)
     seg = log.segments[0]
     assert seg.time[-1] == pytest.approx(0.99)
@@ -433,9 +593,13 @@ def test_a_column_mapping_with_units(tmp_path):
     assert seg.signals["steering_angle"][0] == pytest.approx(2 * DEG)
     assert seg.signals["yaw_rate"][0] == pytest.approx(5 * DEG)
     assert log.columns["yaw_rate"] == "gyro_z" and log.units["yaw_rate"] == "deg/s"
-    for bad, what in (("yaw=gyro_z", "unknown signal"), ("yaw_rate=gyro_z:rpm", "unit"),
-                      ("yaw_rate", "signal=column"), ("yaw_rate=a,yaw_rate=b", "twice"),
-                      ("yaw_rate=a,speed=a", "both")):
+    for bad, what in (
+        ("yaw=gyro_z", "unknown signal"),
+        ("yaw_rate=gyro_z:rpm", "unit"),
+        ("yaw_rate", "signal=column"),
+        ("yaw_rate=a,yaw_rate=b", "twice"),
+        ("yaw_rate=a,speed=a", "both"),
+    ):
         with pytest.raises(LogError, match=what):
             parse_columns(bad)
 
@@ -453,8 +617,9 @@ def test_defects_are_handled_with_one_warning_each():
     k = int(np.argmax(np.abs(sig["yaw_rate"])))
     clip = np.sign(sig["yaw_rate"][k]) * 0.9 * peak
     over = np.sign(sig["yaw_rate"]) * sig["yaw_rate"] > 0.9 * peak
-    sig["yaw_rate"] = np.where(over & (np.sign(sig["yaw_rate"]) == np.sign(clip)), clip,
-                               sig["yaw_rate"])
+    sig["yaw_rate"] = np.where(
+        over & (np.sign(sig["yaw_rate"]) == np.sign(clip)), clip, sig["yaw_rate"]
+    )
     log = log_from_arrays(sig)
     text = " | ".join(log.warnings)
     assert "lateral_acceleration" in text and "not used" in text
@@ -477,12 +642,24 @@ def test_defects_are_handled_with_one_warning_each():
 
 def test_a_log_without_the_stage_columns_is_refused():
     t = np.arange(0.0, 1.0, 0.01)
-    log = log_from_arrays({"time": t, "speed": np.full(t.size, 5.0),
-                           "steering_angle": np.zeros(t.size), "yaw_rate": np.zeros(t.size)})
+    log = log_from_arrays(
+        {
+            "time": t,
+            "speed": np.full(t.size, 5.0),
+            "steering_angle": np.zeros(t.size),
+            "yaw_rate": np.zeros(t.size),
+        }
+    )
     with pytest.raises(FitError, match="motor_voltage_V"):
         fit_stage("actuator", [log], SETUP)
-    slow = log_from_arrays({"time": t, "speed": np.full(t.size, 0.5),
-                            "steering_angle": np.zeros(t.size), "yaw_rate": np.zeros(t.size)})
+    slow = log_from_arrays(
+        {
+            "time": t,
+            "speed": np.full(t.size, 0.5),
+            "steering_angle": np.zeros(t.size),
+            "yaw_rate": np.zeros(t.size),
+        }
+    )
     with pytest.raises(FitError, match="no usable data"):
         fit_stage("stiffness", [slow], SETUP)
 
@@ -507,10 +684,18 @@ def test_the_fitted_vehicle_file_loads_and_carries_its_provenance(tmp_path):
     if not friction_key_available():
         from headingctl.fit.estimate import Estimate
 
-        mu = Estimate(field="friction", value=0.7, ci_low=0.68, ci_high=0.72, unit="-",
-                      identifiable=True, stage="grip")
-        text2, replaced2 = fitted_vehicle_text(SETUP, None, {**rep.estimates, "friction": mu},
-                                               [log], fit="all")
+        mu = Estimate(
+            field="friction",
+            value=0.7,
+            ci_low=0.68,
+            ci_high=0.72,
+            unit="-",
+            identifiable=True,
+            stage="grip",
+        )
+        text2, replaced2 = fitted_vehicle_text(
+            SETUP, None, {**rep.estimates, "friction": mu}, [log], fit="all"
+        )
         assert "[tires] friction" not in replaced2 and "μ = 0.7 was fitted" in text2
 
 
@@ -530,13 +715,15 @@ def test_cases_from_a_fit(tmp_path):
     fitted = hc.load_setup(tmp_path / "vehicle.toml")
     cases = cases_from_fit(p, fitted, samples=3, seed=1)
     e = rep.estimates["cornering_stiffness_front_axle"]
-    assert cases.front_stiffness == pytest.approx(max(e.value - e.ci_low, e.ci_high - e.value)
-                                                  / e.value)
+    assert cases.front_stiffness == pytest.approx(
+        max(e.value - e.ci_low, e.ci_high - e.value) / e.value
+    )
     assert cases.mass == 0.10 and cases.source == str(p) and cases.samples == 3
     f = cases.factors()
     cf = fitted.axle_stiffness[0]
-    assert (f[:, 0] * cf).min() == pytest.approx(e.ci_low, rel=1e-9) or \
-        (f[:, 0] * cf).max() == pytest.approx(e.ci_high, rel=1e-9)
+    assert (f[:, 0] * cf).min() == pytest.approx(e.ci_low, rel=1e-9) or (
+        f[:, 0] * cf
+    ).max() == pytest.approx(e.ci_high, rel=1e-9)
     with pytest.raises(HeadingctlError, match="give the fitted vehicle"):
         cases_from_fit(p, SETUP)
     doc["estimates"]["cornering_stiffness_rear_axle"].update(identifiable=False, value=None)

@@ -7,6 +7,7 @@ no output behind.
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import warnings
@@ -19,7 +20,12 @@ import headingctl as hc
 from headingctl.cli import main
 from headingctl.fit.report import FitWarning
 
-from .test_fit import SETUP, TRUTH, csv_columns, noisy, truth_log, write_csv
+from . import test_io_contract
+from .test_fit import TRUTH, csv_columns, noisy, truth_log, write_csv
+
+#: A tmpfs under tmp_path, read-only or small (skips where mounting is refused).
+mount = test_io_contract.mount
+leftovers = test_io_contract.leftovers
 
 
 def one_error_line(capsys) -> str:
@@ -56,8 +62,9 @@ def run(*args: str) -> int:
 def test_fit_json_has_the_fields_intervals_fit_quality_and_inputs(good, capsys):
     assert run("fit", "--log", str(good), "--fit", "stiffness", "--json") == 0
     doc = json.loads(capsys.readouterr().out)
-    for field, truth in zip(("cornering_stiffness_front_axle", "cornering_stiffness_rear_axle"),
-                            TRUTH, strict=True):
+    for field, truth in zip(
+        ("cornering_stiffness_front_axle", "cornering_stiffness_rear_axle"), TRUTH, strict=True
+    ):
         e = doc["estimates"][field]
         assert {"value", "ci_low", "ci_high", "unit", "identifiable"} <= set(e)
         assert e["identifiable"] and e["unit"] == "N/rad"
@@ -79,9 +86,12 @@ def test_fit_out_writes_a_vehicle_that_loads_and_plots(good, tmp_path, capsys):
     out = tmp_path / "fitted"
     assert run("fit", "--log", str(good), "--fit", "stiffness", "--out", str(out)) == 0
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["fit.json", "stiffness-drive.png", "understeer-drive.png",
-                     "vehicle.toml"] or names == ["fit.json", "stiffness-drive.png",
-                                                  "vehicle.toml"]
+    assert names == [
+        "fit.json",
+        "stiffness-drive.png",
+        "understeer-drive.png",
+        "vehicle.toml",
+    ] or names == ["fit.json", "stiffness-drive.png", "vehicle.toml"]
     assert (out / "stiffness-drive.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     fitted = hc.load_setup(out / "vehicle.toml")
     doc = json.loads(text_of(out / "fit.json"))
@@ -93,8 +103,9 @@ def test_fit_out_writes_a_vehicle_that_loads_and_plots(good, tmp_path, capsys):
     assert run("fit", "--log", str(good), "--fit", "stiffness", "--out", str(out)) == 2
     assert "--overwrite" in one_error_line(capsys)
     assert text_of(out / "vehicle.toml") == before
-    assert run("fit", "--log", str(good), "--fit", "stiffness", "--out", str(out),
-               "--overwrite") == 0
+    assert (
+        run("fit", "--log", str(good), "--fit", "stiffness", "--out", str(out), "--overwrite") == 0
+    )
 
 
 def hashlib_of(p: Path) -> str:
@@ -128,16 +139,28 @@ def _bad_cases(good: Path) -> list[tuple[str, Path, list[str], str]]:
     missing = [",".join(c for k, c in enumerate(r.split(",")) if k != yi) for r in [head, *rows]]
     dup = head.replace("yaw_rate_rad_per_s", "time_s")
     return [
-        ("missing column", edited(good, "\n".join(missing) + "\n", "missing.csv"), [],
-         "needs 'yaw_rate_rad_per_s'"),
-        ("missing column, stage", edited(good, "\n".join(missing) + "\n", "missing2.csv"),
-         ["--fit", "stiffness"], "needs column 'yaw_rate_rad_per_s'"),
+        (
+            "missing column",
+            edited(good, "\n".join(missing) + "\n", "missing.csv"),
+            [],
+            "needs 'yaw_rate_rad_per_s'",
+        ),
+        (
+            "missing column, stage",
+            edited(good, "\n".join(missing) + "\n", "missing2.csv"),
+            ["--fit", "stiffness"],
+            "needs column 'yaw_rate_rad_per_s'",
+        ),
         ("time not increasing", with_rows(swapped, "order.csv"), [], "does not increase"),
         ("all NaN", with_rows(nan_col, "nan.csv"), [], "no number"),
         ("not a number", with_rows(word, "word.csv"), [], "'oops' is not a number"),
         ("field count", with_rows(short, "short.csv"), [], "fields, the header has"),
-        ("duplicate column", edited(good, "\n".join([dup, *rows]) + "\n", "dup.csv"), [],
-         "appears twice"),
+        (
+            "duplicate column",
+            edited(good, "\n".join([dup, *rows]) + "\n", "dup.csv"),
+            [],
+            "appears twice",
+        ),
         ("empty", edited(good, "", "empty.csv"), [], "empty"),
         ("speed twice", good, ["--speed", "10"], "--speed is for logs without one"),
         ("unknown signal", good, ["--columns", "gyro=yaw_rate_rad_per_s"], "unknown signal"),
@@ -145,8 +168,12 @@ def _bad_cases(good: Path) -> list[tuple[str, Path, list[str], str]]:
         ("mapped column absent", good, ["--columns", "yaw_rate=gyro_z"], "no column 'gyro_z'"),
         ("stage columns", good, ["--fit", "actuator"], "motor_voltage_V"),
         ("too few rows", with_rows(rows[:5], "few.csv"), [], "at least"),
-        ("time in a column", with_rows([cell(r, ti, "x") for r in rows], "t.csv"), [],
-         "is not a number"),
+        (
+            "time in a column",
+            with_rows([cell(r, ti, "x") for r in rows], "t.csv"),
+            [],
+            "is not a number",
+        ),
     ]
 
 
@@ -209,15 +236,134 @@ def test_design_takes_the_fitted_box(good, tmp_path, capsys):
     fit = json.loads(text_of(out / "fit.json"))
     e = fit["estimates"]["cornering_stiffness_front_axle"]
     # the box is about the fitted vehicle: the paper's is refused
-    assert run("design", "--speeds", "10", "--robust", "--uncertainty",
-               str(out / "fit.json")) == 2
+    assert run("design", "--speeds", "10", "--robust", "--uncertainty", str(out / "fit.json")) == 2
     assert "give the fitted vehicle" in one_error_line(capsys)
-    assert run("design", "--speeds", "10", "--robust", "--samples", "2", "--uncertainty",
-               str(out / "fit.json"), "--vehicle", str(out / "vehicle.toml"), "--json") == 0
+    assert (
+        run(
+            "design",
+            "--speeds",
+            "10",
+            "--robust",
+            "--samples",
+            "2",
+            "--uncertainty",
+            str(out / "fit.json"),
+            "--vehicle",
+            str(out / "vehicle.toml"),
+            "--json",
+        )
+        == 0
+    )
     doc = json.loads(capsys.readouterr().out)
     u = doc["inputs"]["uncertainty"]
     assert u["source"] == str(out / "fit.json")
-    assert u["front_stiffness"] == pytest.approx(max(e["value"] - e["ci_low"],
-                                                     e["ci_high"] - e["value"]) / e["value"])
+    assert u["front_stiffness"] == pytest.approx(
+        max(e["value"] - e["ci_low"], e["ci_high"] - e["value"]) / e["value"]
+    )
     assert u["mass"] == 0.10
     assert doc["designs"][0]["robust"]["cases"] == 1 + 16 + 2
+
+
+# ------------------------------------------------------------------------ the --out contract
+
+
+class _NoFit:
+    """Stands in for the fit: records that it was called, and does no work."""
+
+    calls = 0
+
+    def __call__(self, *args, **kwargs):
+        type(self).calls += 1
+        raise RuntimeError("the fit ran")
+
+
+@pytest.fixture
+def no_fit(monkeypatch):
+    rec = _NoFit()
+    _NoFit.calls = 0
+    monkeypatch.setattr(importlib.import_module("headingctl.fit.report"), "run_fit", rec)
+    return rec
+
+
+@pytest.mark.parametrize("name", ["fitted", ""])
+def test_a_read_only_out_is_refused_before_the_fit(good, name, mount, no_fit, capsys):
+    ro = mount("ro", "ro")
+    assert main(["fit", "--log", str(good), "--out", str(ro / name)]) == 2
+    line = one_error_line(capsys)
+    assert str(ro) in line and "Read-only file system" in line, line
+    assert _NoFit.calls == 0
+    assert list(ro.iterdir()) == []
+
+
+def test_a_full_disk_is_one_line_and_leaves_nothing_that_blocks_the_next_run(good, mount, capsys):
+    """vehicle.toml and fit.json fit in 12 kB, a plot does not: the failed write is one line,
+    exit 2, and the files already written are removed (they would refuse the next run)."""
+    full = mount("full", "size=12k")
+    assert run("fit", "--log", str(good), "--fit", "stiffness", "--out", str(full)) == 2
+    assert "No space left on device" in one_error_line(capsys)
+    assert list(full.iterdir()) == []
+
+
+def test_a_bad_log_leaves_no_out_folder_behind(good, tmp_path, capsys):
+    bad = edited(good, "time_s,yaw_rate_rad_per_s\n0,1\n", "short.csv")
+    out = tmp_path / "new"
+    assert run("fit", "--log", str(bad), "--out", str(out)) == 2
+    one_error_line(capsys)
+    assert not out.exists()
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    assert run("fit", "--log", str(bad), "--out", str(mine)) == 2
+    one_error_line(capsys)
+    assert mine.is_dir()  # the user's folder stays
+
+
+@pytest.mark.parametrize(
+    ("make", "extra"),
+    [
+        (["fitted/vehicle.toml/"], ["--overwrite"]),  # a folder where a file goes
+        (["fitted/stiffness-drive.png/"], ["--overwrite"]),
+        (["fitted"], []),  # a file where the folder goes
+        (["fitted/actuator-drive.png"], []),  # another stage's file, without --overwrite
+    ],
+)
+def test_an_out_in_the_way_is_refused_before_the_fit(good, make, extra, tmp_path, no_fit, capsys):
+    for m in make:
+        p = tmp_path / m.rstrip("/")
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.mkdir() if m.endswith("/") else p.write_text("mine")
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    assert (
+        main(
+            [
+                "fit",
+                "--log",
+                str(good),
+                "--fit",
+                "stiffness",
+                "--out",
+                str(tmp_path / "fitted"),
+                *extra,
+            ]
+        )
+        == 2
+    )
+    one_error_line(capsys)
+    assert _NoFit.calls == 0
+    assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
+    assert leftovers(tmp_path) == []
+
+
+def test_overwrite_removes_another_fits_plots(good, tmp_path, capsys):
+    """A plot of a stage this fit does not run, left by an earlier fit, does not stay beside
+    the new fit.json once --overwrite has let the fit replace its files."""
+    out = tmp_path / "fitted"
+    out.mkdir()
+    (out / "actuator-drive.png").write_bytes(b"an earlier fit's plot")
+    (out / "notes.txt").write_text("mine")
+    assert (
+        run("fit", "--log", str(good), "--fit", "stiffness", "--out", str(out), "--overwrite") == 0
+    )
+    names = {p.name for p in out.iterdir()}
+    assert "actuator-drive.png" not in names
+    assert {"notes.txt", "vehicle.toml", "fit.json", "stiffness-drive.png"} <= names
+    assert leftovers(tmp_path) == []

@@ -35,8 +35,7 @@ _HALF_WIDTH = Range("-", ge=0.0, lt=1.0, label="a relative uncertainty")
 _COUNT = Range("-", ge=0, le=10**6, integer=True)
 
 #: The uncertain fields, in the order of :attr:`Cases.factors` columns.
-FIELDS = ("cornering_stiffness_front_axle", "cornering_stiffness_rear_axle", "mass",
-          "yaw_inertia")
+FIELDS = ("cornering_stiffness_front_axle", "cornering_stiffness_rear_axle", "mass", "yaw_inertia")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -75,8 +74,7 @@ class Cases:
     @property
     def half_widths(self) -> np.ndarray:
         """r per field of :data:`FIELDS`."""
-        return np.array([self.front_stiffness, self.rear_stiffness, self.mass,
-                         self.yaw_inertia])
+        return np.array([self.front_stiffness, self.rear_stiffness, self.mass, self.yaw_inertia])
 
     def factors(self, *, design: bool = False) -> np.ndarray:
         """Multipliers (C, 4): the nominal vehicle, the 16 corners, then the seeded samples."""
@@ -90,8 +88,11 @@ class Cases:
         """The cases at one speed as :class:`~headingctl.params.LoopParams`."""
         f = self.factors(design=design)
         b = setup.bicycle
-        return LoopParams.from_setup(setup, np.full(len(f), float(speed)),
-                                     **{k: getattr(b, k) * f[:, i] for i, k in enumerate(FIELDS)})
+        return LoopParams.from_setup(
+            setup,
+            np.full(len(f), float(speed)),
+            **{k: getattr(b, k) * f[:, i] for i, k in enumerate(FIELDS)},
+        )
 
 
 def default_cases() -> Cases:
@@ -100,12 +101,15 @@ def default_cases() -> Cases:
 
 
 #: A fit's field → the Cases half-width it sets.
-_FITTED = {"cornering_stiffness_front_axle": "front_stiffness",
-           "cornering_stiffness_rear_axle": "rear_stiffness"}
+_FITTED = {
+    "cornering_stiffness_front_axle": "front_stiffness",
+    "cornering_stiffness_rear_axle": "rear_stiffness",
+}
 
 
-def cases_from_fit(path: str | Path, setup: Setup, *, samples: int = 200, seed: int = 0,
-                   design_samples: int = 32) -> Cases:
+def cases_from_fit(
+    path: str | Path, setup: Setup, *, samples: int = 200, seed: int = 0, design_samples: int = 32
+) -> Cases:
     """The uncertainty box of a fit (``headingctl fit --json``, or ``fit.json`` of ``--out``).
 
     Each fitted axle stiffness's 95 % interval [lo, hi] about its estimate C becomes the
@@ -141,39 +145,52 @@ def cases_from_fit(path: str | Path, setup: Setup, *, samples: int = 200, seed: 
         raise HeadingctlError(f"{lead}: line {e.lineno}: malformed JSON ({e.msg})") from None
     est = doc.get("estimates") if isinstance(doc, dict) else None
     if not isinstance(est, dict):
-        raise HeadingctlError(f"{lead}: no 'estimates' object: not the output of headingctl fit "
-                              "--json")
+        raise HeadingctlError(
+            f"{lead}: no 'estimates' object: not the output of headingctl fit --json"
+        )
     nominal = dict(zip(_FITTED, setup.axle_stiffness, strict=True))
     widths: dict[str, float] = {}
     for field, name in _FITTED.items():
         e: Any = est.get(field)
         if not isinstance(e, dict):
-            raise HeadingctlError(f"{lead}: estimates.{field} is missing: the fit has no interval "
-                                  "for it (fit the stiffness stage: --fit stiffness or all)")
+            raise HeadingctlError(
+                f"{lead}: estimates.{field} is missing: the fit has no interval "
+                "for it (fit the stiffness stage: --fit stiffness or all)"
+            )
         value, lo, hi = e.get("value"), e.get("ci_low"), e.get("ci_high")
-        numbers = all(isinstance(x, int | float) and not isinstance(x, bool)
-                      and math.isfinite(x) for x in (value, lo, hi))
+        numbers = all(
+            isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+            for x in (value, lo, hi)
+        )
         if not e.get("identifiable") or not numbers:
             why = f" ({e['reason']})" if e.get("reason") else ""
-            raise HeadingctlError(f"{lead}: estimates.{field} has no interval: not identifiable"
-                                  f"{why}; a robust design needs the fitted intervals (drop "
-                                  "--uncertainty for the default ±30 %)")
+            raise HeadingctlError(
+                f"{lead}: estimates.{field} has no interval: not identifiable"
+                f"{why}; a robust design needs the fitted intervals (drop "
+                "--uncertainty for the default ±30 %)"
+            )
         if not (value > 0 and lo <= value <= hi):
-            raise HeadingctlError(f"{lead}: estimates.{field} = {value!r} with interval "
-                                  f"[{lo!r}, {hi!r}]: must be positive and inside its interval")
+            raise HeadingctlError(
+                f"{lead}: estimates.{field} = {value!r} with interval "
+                f"[{lo!r}, {hi!r}]: must be positive and inside its interval"
+            )
         if abs(nominal[field] - value) > AGREEMENT_RTOL * value:
             raise HeadingctlError(
                 f"{lead}: the fit's {field} is {value:.6g} N/rad, but the vehicle "
                 f"({setup.source}) has {nominal[field]:.6g} N/rad: the box is about the fitted "
-                "vehicle; give the fitted vehicle file (vehicle.toml of fit --out) as --vehicle")
+                "vehicle; give the fitted vehicle file (vehicle.toml of fit --out) as --vehicle"
+            )
         widths[name] = max(value - lo, hi - value) / value
     try:
-        return Cases(**widths, samples=samples, seed=seed, design_samples=design_samples,
-                     source=str(p))
+        return Cases(
+            **widths, samples=samples, seed=seed, design_samples=design_samples, source=str(p)
+        )
     except RangeError as e:
-        raise HeadingctlError(f"{lead}: a fitted interval gives {e.field} = {e.value!r}: must be "
-                              f"{e.allowed} (an interval as wide as the estimate itself cannot "
-                              "be a box of factors 1 ± r)") from None
+        raise HeadingctlError(
+            f"{lead}: a fitted interval gives {e.field} = {e.value!r}: must be "
+            f"{e.allowed} (an interval as wide as the estimate itself cannot "
+            "be a box of factors 1 ± r)"
+        ) from None
 
 
 def outcomes(metrics: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -188,8 +205,16 @@ def outcomes(metrics: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return ts, os_
 
 
-def evaluate(setup: Setup, speed: float, *, kp: float, yaw_rate_gain: float,
-             inner_gain: float, spec: DesignSpec, cases: Cases) -> RobustSummary:
+def evaluate(
+    setup: Setup,
+    speed: float,
+    *,
+    kp: float,
+    yaw_rate_gain: float,
+    inner_gain: float,
+    spec: DesignSpec,
+    cases: Cases,
+) -> RobustSummary:
     """Run one set of gains over all cases at one speed and summarise.
 
     Returns
@@ -202,10 +227,17 @@ def evaluate(setup: Setup, speed: float, *, kp: float, yaw_rate_gain: float,
 
     params = cases.params(setup, speed)
     C = len(params)
-    res = simulate_batch(params, kp=np.full(C, kp), inner_gain=inner_gain,
-                         yaw_rate_gain=np.full(C, yaw_rate_gain), plant=spec.plant,
-                         reference=Reference.step(spec.step), duration=spec.duration,
-                         step=spec.sim_step, band=spec.band)
+    res = simulate_batch(
+        params,
+        kp=np.full(C, kp),
+        inner_gain=inner_gain,
+        yaw_rate_gain=np.full(C, yaw_rate_gain),
+        plant=spec.plant,
+        reference=Reference.step(spec.step),
+        duration=spec.duration,
+        step=spec.sim_step,
+        band=spec.band,
+    )
     stable = res.metrics["stable"].astype(bool)
     ts, os_ = outcomes(res.metrics)
     meets = np.isfinite(ts) & (os_ <= spec.overshoot_percent + 1e-9)
@@ -214,11 +246,16 @@ def evaluate(setup: Setup, speed: float, *, kp: float, yaw_rate_gain: float,
         # "higher": an order statistic of the cases, so an inf (unsettled) case shows
         return {f"p{q}": float(np.percentile(x, q, method="higher")) for q in (50, 90, 99)}
 
-    return RobustSummary(cases=C, worst_settling_time=float(ts.max()),
-                         worst_overshoot_percent=float(os_.max()),
-                         settling_percentiles=pct(ts), overshoot_percentiles=pct(os_),
-                         share_meeting_spec=float(meets.mean()),
-                         share_stable=float(stable.mean()),
-                         above_critical_speed=int(np.count_nonzero(
-                             params.speed >= PLANTS[spec.plant].critical_speed(params))),
-                         seed=cases.seed)
+    return RobustSummary(
+        cases=C,
+        worst_settling_time=float(ts.max()),
+        worst_overshoot_percent=float(os_.max()),
+        settling_percentiles=pct(ts),
+        overshoot_percentiles=pct(os_),
+        share_meeting_spec=float(meets.mean()),
+        share_stable=float(stable.mean()),
+        above_critical_speed=int(
+            np.count_nonzero(params.speed >= PLANTS[spec.plant].critical_speed(params))
+        ),
+        seed=cases.seed,
+    )

@@ -16,6 +16,19 @@ from .logs import (
     read_log,
 )
 
-__all__ = ["SIGNALS", "STAGES", "Estimate", "FitError", "LogError", "LogFit", "LogRecord",
-           "LogSegment", "StageResult", "fit_stage", "log_from_arrays", "parse_columns",
-           "predict", "read_log"]
+__all__ = [
+    "SIGNALS",
+    "STAGES",
+    "Estimate",
+    "FitError",
+    "LogError",
+    "LogFit",
+    "LogRecord",
+    "LogSegment",
+    "StageResult",
+    "fit_stage",
+    "log_from_arrays",
+    "parse_columns",
+    "predict",
+    "read_log",
+]

@@ -216,9 +216,17 @@ class Estimate:
     reason: str = ""
 
     def as_dict(self) -> dict[str, Any]:
-        return {"value": self.value, "ci_low": self.ci_low, "ci_high": self.ci_high,
-                "unit": self.unit, "identifiable": self.identifiable, "stage": self.stage,
-                "interval": self.interval, "std": self.std, "reason": self.reason or None}
+        return {
+            "value": self.value,
+            "ci_low": self.ci_low,
+            "ci_high": self.ci_high,
+            "unit": self.unit,
+            "identifiable": self.identifiable,
+            "stage": self.stage,
+            "interval": self.interval,
+            "std": self.std,
+            "reason": self.reason or None,
+        }
 
     @property
     def half_width(self) -> float | None:
@@ -250,8 +258,12 @@ class LogFit:
     biases: Mapping[str, Estimate] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
-        return {"nrmse": dict(self.nrmse), "vaf": dict(self.vaf), "samples": self.samples,
-                **{k: v.as_dict() for k, v in self.biases.items()}}
+        return {
+            "nrmse": dict(self.nrmse),
+            "vaf": dict(self.vaf),
+            "samples": self.samples,
+            **{k: v.as_dict() for k, v in self.biases.items()},
+        }
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -348,8 +360,9 @@ def _steering(seg: LogSegment, setup: Setup) -> np.ndarray | None:
     return None
 
 
-def _segments(logs: Sequence[LogRecord], setup: Setup, stage: str,
-              outputs: tuple[str, ...]) -> tuple[list[_Seg], list[str]]:
+def _segments(
+    logs: Sequence[LogRecord], setup: Setup, stage: str, outputs: tuple[str, ...]
+) -> tuple[list[_Seg], list[str]]:
     """The stretches each log gives a stage: inputs finite (and fast enough), long enough."""
     segs: list[_Seg] = []
     notes: list[str] = []
@@ -366,19 +379,34 @@ def _segments(logs: Sequence[LogRecord], setup: Setup, stage: str,
                 fin = np.isfinite(u) & np.isfinite(v)
                 ok = fin & (v >= MIN_SPEED)
                 slow += int(np.count_nonzero(fin & ~ok))
-            y = np.column_stack([np.asarray(seg.signals[o]) if o in seg.signals
-                                 else np.full(len(seg), np.nan) for o in outputs])
+            y = np.column_stack(
+                [
+                    np.asarray(seg.signals[o]) if o in seg.signals else np.full(len(seg), np.nan)
+                    for o in outputs
+                ]
+            )
             for a, b in _runs(ok):
                 if b - a < MIN_RUN:
                     continue
                 vv = None if v is None else v[a:b]
-                segs.append(_Seg(log=li, index=len(segs), time=seg.time[a:b], step=seg.step,
-                                 u=u[a:b], y=y[a:b], speed=vv,
-                                 blocks=[(0, b - a, 0.0)] if vv is None else _blocks(vv),
-                                 lines=seg.lines[a:b]))
+                segs.append(
+                    _Seg(
+                        log=li,
+                        index=len(segs),
+                        time=seg.time[a:b],
+                        step=seg.step,
+                        u=u[a:b],
+                        y=y[a:b],
+                        speed=vv,
+                        blocks=[(0, b - a, 0.0)] if vv is None else _blocks(vv),
+                        lines=seg.lines[a:b],
+                    )
+                )
         if slow:
-            notes.append(f"{log.path}: {slow} sample(s) slower than {MIN_SPEED:g} m/s are not "
-                         f"used by the {stage} fit (the model needs the vehicle rolling)")
+            notes.append(
+                f"{log.path}: {slow} sample(s) slower than {MIN_SPEED:g} m/s are not "
+                f"used by the {stage} fit (the model needs the vehicle rolling)"
+            )
     return segs, notes
 
 
@@ -400,8 +428,9 @@ class _Stage:
         (K, N, q, n_free) (``None`` without one)."""
         raise NotImplementedError
 
-    def derived(self, values: dict[str, float], cov: np.ndarray, names: list[str]
-                ) -> list[tuple[str, float, np.ndarray, str]]:
+    def derived(
+        self, values: dict[str, float], cov: np.ndarray, names: list[str]
+    ) -> list[tuple[str, float, np.ndarray, str]]:
         """Figures derived from the parameters: (name, value, gradient in SI, unit)."""
         return []
 
@@ -409,10 +438,15 @@ class _Stage:
 def _bicycle_inputs(setup: Setup, speeds: np.ndarray, cf: float, cr: float) -> PlantInputs:
     v = setup.vehicle
     S = speeds.size
-    return PlantInputs(speed=speeds, mass=np.full(S, v.mass), yaw_inertia=np.full(S,
-                       v.yaw_inertia), lf=np.full(S, v.lf), lr=np.full(S, v.lr),
-                       cornering_stiffness_front_axle=np.full(S, cf),
-                       cornering_stiffness_rear_axle=np.full(S, cr))
+    return PlantInputs(
+        speed=speeds,
+        mass=np.full(S, v.mass),
+        yaw_inertia=np.full(S, v.yaw_inertia),
+        lf=np.full(S, v.lf),
+        lr=np.full(S, v.lr),
+        cornering_stiffness_front_axle=np.full(S, cf),
+        cornering_stiffness_rear_axle=np.full(S, cr),
+    )
 
 
 class _Stiffness(_Stage):
@@ -421,8 +455,9 @@ class _Stiffness(_Stage):
     output_units = ("rad/s", "m/s^2")
     biases = ("gyro_bias", "accelerometer_bias")
 
-    def __init__(self, setup: Setup, start: tuple[float, float] | None = None,
-                 hold: str = "foh") -> None:
+    def __init__(
+        self, setup: Setup, start: tuple[float, float] | None = None, hold: str = "foh"
+    ) -> None:
         self.setup = setup
         self.hold = hold
         self.plant = PLANTS["dynamic"]
@@ -431,10 +466,20 @@ class _Stiffness(_Stage):
         self.n_free = len(keep)
         cf, cr = start if start is not None else setup.axle_stiffness
         self.params = [
-            Param(name="cornering_stiffness_front_axle", unit="N/rad", start=cf,
-                  lower=cf / 100, upper=cf * 100),
-            Param(name="cornering_stiffness_rear_axle", unit="N/rad", start=cr,
-                  lower=cr / 100, upper=cr * 100),
+            Param(
+                name="cornering_stiffness_front_axle",
+                unit="N/rad",
+                start=cf,
+                lower=cf / 100,
+                upper=cf * 100,
+            ),
+            Param(
+                name="cornering_stiffness_rear_axle",
+                unit="N/rad",
+                start=cr,
+                lower=cr / 100,
+                upper=cr * 100,
+            ),
         ]
 
     def simulate(self, z: np.ndarray, seg: _Seg) -> tuple[np.ndarray, np.ndarray]:
@@ -472,8 +517,9 @@ class _Stiffness(_Stage):
                     G[k, a:b, o, :] = np.einsum("i,kij->kj", C[i], X[:, :, 1:])
         return Y, G
 
-    def derived(self, values: dict[str, float], cov: np.ndarray, names: list[str]
-                ) -> list[tuple[str, float, np.ndarray, str]]:
+    def derived(
+        self, values: dict[str, float], cov: np.ndarray, names: list[str]
+    ) -> list[tuple[str, float, np.ndarray, str]]:
         v = self.setup.vehicle
         cf = values["cornering_stiffness_front_axle"]
         cr = values["cornering_stiffness_rear_axle"]
@@ -494,40 +540,87 @@ class _Grip(_Stage):
     biases = ("gyro_bias", "accelerometer_bias")
     n_free = 0
 
-    def __init__(self, setup: Setup, segs: list[_Seg], start: tuple[float, float] | None,
-                 peak_ay: float, hold: str = "foh") -> None:
+    def __init__(
+        self,
+        setup: Setup,
+        segs: list[_Seg],
+        start: tuple[float, float] | None,
+        peak_ay: float,
+        hold: str = "foh",
+    ) -> None:
         self.setup = setup
         self.hold = hold
         self.tire = tire_model_of(setup)
         if isinstance(self.tire, Linear):
-            raise FitError('--fit grip: the vehicle\'s tire model is "linear", which has no '
-                           'friction limit to fit; give a vehicle with [tires] model = "fiala" '
-                           'or "magic-formula"')
+            raise FitError(
+                '--fit grip: the vehicle\'s tire model is "linear", which has no '
+                'friction limit to fit; give a vehicle with [tires] model = "fiala" '
+                'or "magic-formula"'
+            )
         cf, cr = start if start is not None else setup.axle_stiffness
         mu0 = max(friction_of(setup), 1.05 * peak_ay / GRAVITY)
         self.params = [
-            Param(name="friction", unit="-", start=mu0, lower=max(0.02, peak_ay / GRAVITY * 0.9),
-                  upper=3.0),
-            Param(name="cornering_stiffness_front_axle", unit="N/rad", start=cf,
-                  lower=cf / 100, upper=cf * 100),
-            Param(name="cornering_stiffness_rear_axle", unit="N/rad", start=cr,
-                  lower=cr / 100, upper=cr * 100),
+            Param(
+                name="friction",
+                unit="-",
+                start=mu0,
+                lower=max(0.02, peak_ay / GRAVITY * 0.9),
+                upper=3.0,
+            ),
+            Param(
+                name="cornering_stiffness_front_axle",
+                unit="N/rad",
+                start=cf,
+                lower=cf / 100,
+                upper=cf * 100,
+            ),
+            Param(
+                name="cornering_stiffness_rear_axle",
+                unit="N/rad",
+                start=cr,
+                lower=cr / 100,
+                upper=cr * 100,
+            ),
         ]
         if isinstance(self.tire, MagicFormula):
-            self.params.append(Param(name="magic_formula_shape", unit="-",
-                                     start=self.tire.shape, lower=1.0 + 1e-6,
-                                     upper=2.0 - 1e-6))
+            self.params.append(
+                Param(
+                    name="magic_formula_shape",
+                    unit="-",
+                    start=self.tire.shape,
+                    lower=1.0 + 1e-6,
+                    upper=2.0 - 1e-6,
+                )
+            )
         self.n_body = len(self.params)
         # each segment's initial state (v_y, r): nuisance parameters
         stiff = _Stiffness(setup, (cf, cr))
         for s in segs:
             x0 = _steady_state(stiff, s)
-            self.params.append(Param(name=f"vy0[{s.index}]", unit="m/s", start=x0[0],
-                                     kind="offset", lower=-20.0, upper=20.0, scale=0.1,
-                                     reported=False))
-            self.params.append(Param(name=f"r0[{s.index}]", unit="rad/s", start=x0[1],
-                                     kind="offset", lower=-5.0, upper=5.0, scale=0.01,
-                                     reported=False))
+            self.params.append(
+                Param(
+                    name=f"vy0[{s.index}]",
+                    unit="m/s",
+                    start=x0[0],
+                    kind="offset",
+                    lower=-20.0,
+                    upper=20.0,
+                    scale=0.1,
+                    reported=False,
+                )
+            )
+            self.params.append(
+                Param(
+                    name=f"r0[{s.index}]",
+                    unit="rad/s",
+                    start=x0[1],
+                    kind="offset",
+                    lower=-5.0,
+                    upper=5.0,
+                    scale=0.01,
+                    reported=False,
+                )
+            )
         self.seg_slot = {s.index: k for k, s in enumerate(segs)}
         v = setup.vehicle
         # RK4 substeps: |λ| h ≤ 0.3 for the fastest mode of the linear model at the lowest
@@ -537,36 +630,57 @@ class _Grip(_Stage):
             # RK4 substeps: |λ| h ≤ 0.6, |λ| bounded by the linear model's |trace| at the
             # segment's lowest speed (saturating tires only slow the modes)
             vmin = float(np.min(s.speed))
-            rate = ((cf + cr) / (v.mass * vmin)
-                    + (cf * v.lf**2 + cr * v.lr**2) / (v.yaw_inertia * vmin))
+            rate = (cf + cr) / (v.mass * vmin) + (cf * v.lf**2 + cr * v.lr**2) / (
+                v.yaw_inertia * vmin
+            )
             self.substeps[s.index] = max(1, math.ceil(rate * s.step / 0.6))
 
     def _body(self, z: np.ndarray) -> dict[str, Any]:
         v = self.setup.vehicle
-        cols = {p.name: p.from_z(z[:, i]) for i, p in enumerate(self.params[:self.n_body])}
+        cols = {p.name: p.from_z(z[:, i]) for i, p in enumerate(self.params[: self.n_body])}
         targs: tuple[Any, ...] = ()
         if isinstance(self.tire, MagicFormula):
             targs = (cols["magic_formula_shape"], np.full(z.shape[0], self.tire.curvature))
         else:
             targs = tuple(np.full(z.shape[0], a) for a in self.tire.kernel_arguments())
-        return {"mass": v.mass, "yaw_inertia": v.yaw_inertia, "lf": v.lf, "lr": v.lr,
-                "cf": cols["cornering_stiffness_front_axle"],
-                "cr": cols["cornering_stiffness_rear_axle"], "mu": cols["friction"],
-                "cg_height": cg_height_of(self.setup), "gravity": GRAVITY,
-                "load_exponent": 0.0, "v0": 1.0, "tire_args": targs}
+        return {
+            "mass": v.mass,
+            "yaw_inertia": v.yaw_inertia,
+            "lf": v.lf,
+            "lr": v.lr,
+            "cf": cols["cornering_stiffness_front_axle"],
+            "cr": cols["cornering_stiffness_rear_axle"],
+            "mu": cols["friction"],
+            "cg_height": cg_height_of(self.setup),
+            "gravity": GRAVITY,
+            "load_exponent": 0.0,
+            "v0": 1.0,
+            "tire_args": targs,
+        }
 
     def simulate(self, z: np.ndarray, seg: _Seg) -> tuple[np.ndarray, None]:
         body = self._body(z)
         slot = self.n_body + 2 * self.seg_slot[seg.index]
-        x0 = np.column_stack([self.params[slot].from_z(z[:, slot]),
-                              self.params[slot + 1].from_z(z[:, slot + 1])])
+        x0 = np.column_stack(
+            [self.params[slot].from_z(z[:, slot]), self.params[slot + 1].from_z(z[:, slot + 1])]
+        )
         accel = np.gradient(seg.speed, seg.step) if cg_height_of(self.setup) > 0 else None
-        r, ay = rk4_single_track(seg.u, seg.speed, seg.step, self.substeps[seg.index], body,
-                                 self.tire, x0, accel, self.hold)
+        r, ay = rk4_single_track(
+            seg.u,
+            seg.speed,
+            seg.step,
+            self.substeps[seg.index],
+            body,
+            self.tire,
+            x0,
+            accel,
+            self.hold,
+        )
         return np.stack([r, ay], axis=-1), None
 
-    def derived(self, values: dict[str, float], cov: np.ndarray, names: list[str]
-                ) -> list[tuple[str, float, np.ndarray, str]]:
+    def derived(
+        self, values: dict[str, float], cov: np.ndarray, names: list[str]
+    ) -> list[tuple[str, float, np.ndarray, str]]:
         return _Stiffness.derived(self, values, cov, names)  # type: ignore[arg-type]
 
 
@@ -603,15 +717,38 @@ class _Actuator(_Stage):
         self.hold = hold
         a = setup.actuator
         self.params = [
-            Param(name="motor_gain", unit="rad/s/V", start=a.motor_gain, lower=a.motor_gain / 100,
-                  upper=a.motor_gain * 100),
-            Param(name="mechanical_time_constant", unit="s", start=a.mechanical_time_constant,
-                  lower=a.mechanical_time_constant / 100,
-                  upper=a.mechanical_time_constant * 100),
-            Param(name="dead_band", unit="V", start=0.0, kind="offset", lower=0.0,
-                  upper=a.voltage_limit / 2, scale=0.02 * a.voltage_limit),
-            Param(name="delay", unit="s", start=0.0, kind="offset", lower=0.0, upper=0.5,
-                  scale=2 * step),
+            Param(
+                name="motor_gain",
+                unit="rad/s/V",
+                start=a.motor_gain,
+                lower=a.motor_gain / 100,
+                upper=a.motor_gain * 100,
+            ),
+            Param(
+                name="mechanical_time_constant",
+                unit="s",
+                start=a.mechanical_time_constant,
+                lower=a.mechanical_time_constant / 100,
+                upper=a.mechanical_time_constant * 100,
+            ),
+            Param(
+                name="dead_band",
+                unit="V",
+                start=0.0,
+                kind="offset",
+                lower=0.0,
+                upper=a.voltage_limit / 2,
+                scale=0.02 * a.voltage_limit,
+            ),
+            Param(
+                name="delay",
+                unit="s",
+                start=0.0,
+                kind="offset",
+                lower=0.0,
+                upper=0.5,
+                scale=2 * step,
+            ),
         ]
 
     def _ab(self, km: float, tm: float) -> tuple[np.ndarray, np.ndarray]:
@@ -645,8 +782,9 @@ class _Actuator(_Stage):
             G[k, :, 0, :] = X[:, 2, 1:]
         return Y, G
 
-    def derived(self, values: dict[str, float], cov: np.ndarray, names: list[str]
-                ) -> list[tuple[str, float, np.ndarray, str]]:
+    def derived(
+        self, values: dict[str, float], cov: np.ndarray, names: list[str]
+    ) -> list[tuple[str, float, np.ndarray, str]]:
         a = self.setup.actuator
         R, kt, kb = a.resistance, a.torque_constant, a.back_emf_constant
         km, tm = values["motor_gain"], values["mechanical_time_constant"]
@@ -656,8 +794,10 @@ class _Actuator(_Stage):
         gj = np.zeros(len(names))
         gj[ik] = -tm * kt / (km**2 * R)
         gj[it] = kt / (km * R)
-        return [("viscous_friction", (kt / km - kt * kb) / R, gb, "N m s/rad"),
-                ("rotor_inertia", tm * kt / (km * R), gj, "kg m^2")]
+        return [
+            ("viscous_friction", (kt / km - kt * kb) / R, gb, "N m s/rad"),
+            ("rotor_inertia", tm * kt / (km * R), gj, "kg m^2"),
+        ]
 
 
 # --- the output-error problem --------------------------------------------------------------
@@ -707,8 +847,7 @@ class _Problem:
             base = stage.n_free * len(ss)
             nb = 0
             for o in range(q):
-                has = stage.biases[o] is not None and any(self.masks[s.index][o].any()
-                                                          for s in ss)
+                has = stage.biases[o] is not None and any(self.masks[s.index][o].any() for s in ss)
                 cols.append(base + nb if has else None)
                 if has:
                     self.lin_names.append((li, str(stage.biases[o])))
@@ -739,7 +878,7 @@ class _Problem:
                     bs.append(w * (s.y[m, o][None, :] - Y[:, m, o]))
                     A = np.zeros((K, int(m.sum()), ncol))
                     if st.n_free:
-                        A[:, :, j * st.n_free:(j + 1) * st.n_free] = w * G[:, m, o, :]
+                        A[:, :, j * st.n_free : (j + 1) * st.n_free] = w * G[:, m, o, :]
                     c = self.bias_cols[li][o]
                     if c is not None:
                         A[:, :, c] = w
@@ -782,8 +921,9 @@ class _Problem:
             R = np.where(np.isfinite(R), R, 1e6)
         return ((R[1:] - R[0]) / h[:, None]).T.reshape(-1, p)
 
-    def full_jacobian(self, z: np.ndarray, betas: list[np.ndarray], rel: float = 1e-6
-                      ) -> np.ndarray:
+    def full_jacobian(
+        self, z: np.ndarray, betas: list[np.ndarray], rel: float = 1e-6
+    ) -> np.ndarray:
         """Jacobian of the output error in (z, β) at the optimum (central differences in z)."""
         p = z.size
         h = rel * np.maximum(np.abs(z), 1.0)
@@ -801,19 +941,24 @@ class _Problem:
             r = b - np.einsum("kmc,c->km", A, beta)
             Jz.append(((r[:p] - r[p:]) / span[:, None]).T)
             block = np.zeros((b0.shape[1], int(offsets[-1])))
-            block[:, offsets[li]:offsets[li + 1]] = -A0[0]
+            block[:, offsets[li] : offsets[li + 1]] = -A0[0]
             Jb.append(block)
         return np.hstack([np.vstack(Jz), np.vstack(Jb)])
 
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         ps = self.stage.params
-        return (np.array([p.to_z(p.lower) for p in ps]),
-                np.array([p.to_z(p.upper) for p in ps]))
+        return (np.array([p.to_z(p.lower) for p in ps]), np.array([p.to_z(p.upper) for p in ps]))
 
 
-def _solve(prob: _Problem, z0: np.ndarray, *, fixed: dict[int, float] | None = None,
-           max_nfev: int | None = None, tol: float = 1e-8) -> tuple[np.ndarray, float]:
+def _solve(
+    prob: _Problem,
+    z0: np.ndarray,
+    *,
+    fixed: dict[int, float] | None = None,
+    max_nfev: int | None = None,
+    tol: float = 1e-8,
+) -> tuple[np.ndarray, float]:
     """Least squares from z0 (with some coordinates held); the optimum and its squared error."""
     fixed = fixed or {}
     free = np.array([i for i in range(z0.size) if i not in fixed], dtype=int)
@@ -830,10 +975,18 @@ def _solve(prob: _Problem, z0: np.ndarray, *, fixed: dict[int, float] | None = N
     if free.size == 0:
         r = prob.fun(full(start))
         return full(start), float(r @ r)
-    res = least_squares(lambda zf: prob.fun(full(zf)), start,
-                        jac=lambda zf: prob.jac(full(zf))[:, free],
-                        bounds=(lo[free], hi[free]), method="trf", x_scale=1.0,
-                        xtol=tol * 10, ftol=tol, gtol=tol, max_nfev=max_nfev)
+    res = least_squares(
+        lambda zf: prob.fun(full(zf)),
+        start,
+        jac=lambda zf: prob.jac(full(zf))[:, free],
+        bounds=(lo[free], hi[free]),
+        method="trf",
+        x_scale=1.0,
+        xtol=tol * 10,
+        ftol=tol,
+        gtol=tol,
+        max_nfev=max_nfev,
+    )
     return full(res.x), float(2.0 * res.cost)
 
 
@@ -841,9 +994,15 @@ def _quantile(dof: int) -> float:
     return float(student_t.ppf(0.5 + CONFIDENCE / 2, max(dof, 1)))
 
 
-def fit_stage(stage_name: str, logs: Sequence[LogRecord], setup: Setup, *,
-              start: Mapping[str, float] | None = None, hold: str = "foh",
-              profile: bool = True) -> StageResult:
+def fit_stage(
+    stage_name: str,
+    logs: Sequence[LogRecord],
+    setup: Setup,
+    *,
+    start: Mapping[str, float] | None = None,
+    hold: str = "foh",
+    profile: bool = True,
+) -> StageResult:
     """Fit one stage to the logs.
 
     Parameters
@@ -877,9 +1036,11 @@ def fit_stage(stage_name: str, logs: Sequence[LogRecord], setup: Setup, *,
     start = dict(start or {})
     if hold not in ("foh", "zoh"):
         raise FitError(f"hold = {hold!r}: must be 'foh' or 'zoh'")
-    needs = {"stiffness": (("steering_angle", "motor_angle"), ("speed",), ("yaw_rate",)),
-             "grip": (("steering_angle", "motor_angle"), ("speed",), ("yaw_rate",)),
-             "actuator": (("motor_voltage",), ("motor_angle",))}[stage_name]
+    needs = {
+        "stiffness": (("steering_angle", "motor_angle"), ("speed",), ("yaw_rate",)),
+        "grip": (("steering_angle", "motor_angle"), ("speed",), ("yaw_rate",)),
+        "actuator": (("motor_voltage",), ("motor_angle",)),
+    }[stage_name]
     for log in logs:
         for group in needs:
             if not any(log.has(s) for s in group):
@@ -887,9 +1048,11 @@ def fit_stage(stage_name: str, logs: Sequence[LogRecord], setup: Setup, *,
 
                 cols = " or ".join(repr(SIGNALS[s].column) for s in group)
                 alt = " or give a constant speed with --speed" if group == ("speed",) else ""
-                raise FitError(f"{log.path}: the {stage_name} fit needs column {cols}, which "
-                               f"the log does not have (or has no number in); map it with "
-                               f"--columns{alt}")
+                raise FitError(
+                    f"{log.path}: the {stage_name} fit needs column {cols}, which "
+                    f"the log does not have (or has no number in); map it with "
+                    f"--columns{alt}"
+                )
     notes: list[str] = []
     if stage_name == "actuator":
         stage: _Stage = _Actuator(setup, min(log.step for log in logs), hold)
@@ -902,14 +1065,18 @@ def fit_stage(stage_name: str, logs: Sequence[LogRecord], setup: Setup, *,
         if stage_name == "stiffness":
             stage = _Stiffness(setup, first, hold)
         else:
-            peak = max((float(np.nanmax(np.abs(s.y[:, 1]))) for s in segs
-                        if np.isfinite(s.y[:, 1]).any()), default=0.0)
+            peak = max(
+                (float(np.nanmax(np.abs(s.y[:, 1]))) for s in segs if np.isfinite(s.y[:, 1]).any()),
+                default=0.0,
+            )
             stage = _Grip(setup, segs, first, peak, hold)
     notes += n
     if not segs:
-        raise FitError(f"the {stage_name} fit has no usable data: no log has {MIN_RUN} "
-                       "consecutive samples with its input"
-                       + (f" at {MIN_SPEED:g} m/s or faster" if stage_name != "actuator" else ""))
+        raise FitError(
+            f"the {stage_name} fit has no usable data: no log has {MIN_RUN} "
+            "consecutive samples with its input"
+            + (f" at {MIN_SPEED:g} m/s or faster" if stage_name != "actuator" else "")
+        )
     prob = _Problem(stage, segs, len(logs))
     ps = stage.params
     z0 = np.array([p.to_z(start.get(p.name, p.start)) for p in ps])
@@ -925,7 +1092,7 @@ def fit_stage(stage_name: str, logs: Sequence[LogRecord], setup: Setup, *,
             for o in range(len(stage.outputs)):
                 m = sum(int(prob.masks[s.index][o].sum()) for s in ss)
                 if m:
-                    rms = float(np.sqrt(np.mean(r[k:k + m] ** 2))) / prob.weights[li, o]
+                    rms = float(np.sqrt(np.mean(r[k : k + m] ** 2))) / prob.weights[li, o]
                     if rms > 0 and math.isfinite(rms):
                         prob.weights[li, o] = 1.0 / rms
                 k += m
@@ -935,8 +1102,10 @@ def fit_stage(stage_name: str, logs: Sequence[LogRecord], setup: Setup, *,
     p = z.size
     dof = prob.rows - p - prob.n_lin
     if dof < 1:
-        raise FitError(f"the {stage_name} fit has {prob.rows} residuals for {p + prob.n_lin} "
-                       "parameters: give a longer log")
+        raise FitError(
+            f"the {stage_name} fit has {prob.rows} residuals for {p + prob.n_lin} "
+            "parameters: give a longer log"
+        )
     s2 = ssr / dof
     tq = _quantile(dof)
     # covariance of (z, β): s² (JᵀJ)⁻¹, with the near null directions of z found on the
@@ -972,22 +1141,35 @@ def fit_stage(stage_name: str, logs: Sequence[LogRecord], setup: Setup, *,
             lo_z, hi_z, method = _interval_ends(prob, z, cov_z, i, tq, s2, ssr, profile)
         else:
             lo_z, hi_z, method = -math.inf, math.inf, "linearised"
-        estimates.append(_estimate(pp, z[i], lo_z, hi_z, std_z[i], method, stage_name,
-                                   bool(null[i])))
+        estimates.append(
+            _estimate(pp, z[i], lo_z, hi_z, std_z[i], method, stage_name, bool(null[i]))
+        )
     base = list(estimates)
     for name, value, grad, unit in stage.derived(values, cov_si, names):
         var = float(grad @ cov_si @ grad)
         bad = any(not e.identifiable for e in base if grad[names.index(e.field)] != 0)
         sd = math.sqrt(max(var, 0.0)) if not bad else math.inf
-        estimates.append(_derived(name, value, sd, tq, unit, stage_name,
-                                  positive=name != "understeer_gradient"))
+        estimates.append(
+            _derived(name, value, sd, tq, unit, stage_name, positive=name != "understeer_gradient")
+        )
     fits, traces = _fits(prob, z, betas, cov, tq, logs)
     if stage_name == "stiffness":
         notes += _linear_range_notes(prob, logs, setup)
-    return StageResult(stage=stage_name, estimates=tuple(estimates), fits=MappingProxyType(fits),
-                       traces=tuple(traces), values=MappingProxyType(values), covariance=cov_si,
-                       names=tuple(names), dof=int(dof), s2=float(s2), outputs=stage.outputs,
-                       notes=tuple(notes), logs=tuple(log.path for log in logs), hold=hold)
+    return StageResult(
+        stage=stage_name,
+        estimates=tuple(estimates),
+        fits=MappingProxyType(fits),
+        traces=tuple(traces),
+        values=MappingProxyType(values),
+        covariance=cov_si,
+        names=tuple(names),
+        dof=int(dof),
+        s2=float(s2),
+        outputs=stage.outputs,
+        notes=tuple(notes),
+        logs=tuple(log.path for log in logs),
+        hold=hold,
+    )
 
 
 def _linear_range_notes(prob: _Problem, logs: Sequence[LogRecord], setup: Setup) -> list[str]:
@@ -1000,10 +1182,12 @@ def _linear_range_notes(prob: _Problem, logs: Sequence[LogRecord], setup: Setup)
         peak = float(np.percentile(np.concatenate(ay), 99))
         use = peak / (mu * GRAVITY)
         if use > LINEAR_SHARE:
-            out.append(f"{logs[li].path}: |a_y| reaches {peak:.3g} m/s² ({use:.0%} of μ g with "
-                       f"μ = {mu:g}), where a Fiala tire's force is {_fiala_softening(use):.0%} "
-                       "below the linear one: a stiffness fitted on the linear model is low by "
-                       "up to that much; the grip fit (--fit grip) uses the nonlinear model")
+            out.append(
+                f"{logs[li].path}: |a_y| reaches {peak:.3g} m/s² ({use:.0%} of μ g with "
+                f"μ = {mu:g}), where a Fiala tire's force is {_fiala_softening(use):.0%} "
+                "below the linear one: a stiffness fitted on the linear model is low by "
+                "up to that much; the grip fit (--fit grip) uses the nonlinear model"
+            )
     return out
 
 
@@ -1016,8 +1200,16 @@ def _fiala_softening(use: float) -> float:
     return s - s * s / 3.0
 
 
-def _interval_ends(prob: _Problem, z: np.ndarray, cov_z: np.ndarray, i: int, tq: float,
-                   s2: float, ssr: float, profile: bool) -> tuple[float, float, str]:
+def _interval_ends(
+    prob: _Problem,
+    z: np.ndarray,
+    cov_z: np.ndarray,
+    i: int,
+    tq: float,
+    s2: float,
+    ssr: float,
+    profile: bool,
+) -> tuple[float, float, str]:
     """The ends of parameter i's interval (z coordinates) and how they were found.
 
     Each end is first the linearised one, z_i ± t σ_i. It is checked by evaluating the
@@ -1056,8 +1248,9 @@ def _interval_ends(prob: _Problem, z: np.ndarray, cov_z: np.ndarray, i: int, tq:
     return ends[0], ends[1], method
 
 
-def _profile(prob: _Problem, z: np.ndarray, i: int, target: float, ssr: float,
-             sd: float, sign: float) -> float:
+def _profile(
+    prob: _Problem, z: np.ndarray, i: int, target: float, ssr: float, sd: float, sign: float
+) -> float:
     """The profile-likelihood end of parameter i on one side: where the squared error, the
     other parameters refitted, has risen by ``target``; the bound where it does not."""
     lo, hi = prob.bounds
@@ -1095,8 +1288,16 @@ def _profile(prob: _Problem, z: np.ndarray, i: int, target: float, ssr: float,
     return 0.5 * (a + b)
 
 
-def _estimate(p: Param, z: float, lo_z: float, hi_z: float, std_z: float, method: str,
-              stage: str, singular: bool) -> Estimate:
+def _estimate(
+    p: Param,
+    z: float,
+    lo_z: float,
+    hi_z: float,
+    std_z: float,
+    method: str,
+    stage: str,
+    singular: bool,
+) -> Estimate:
     value = float(p.from_z(z))
     lo = float(p.from_z(lo_z)) if math.isfinite(lo_z) else -math.inf
     hi = float(p.from_z(hi_z)) if math.isfinite(hi_z) else math.inf
@@ -1109,24 +1310,45 @@ def _estimate(p: Param, z: float, lo_z: float, hi_z: float, std_z: float, method
     if singular:
         reason = "the logs do not excite it (its direction of the Jacobian is near null)"
     elif at_bound:
-        reason = (f"the fit ran to the end of its search, {value:.3g} {p.unit} (a factor "
-                  f"{p.upper / p.start:.3g} from the vehicle's value): the logs do not hold it")
+        reason = (
+            f"the fit ran to the end of its search, {value:.3g} {p.unit} (a factor "
+            f"{p.upper / p.start:.3g} from the vehicle's value): the logs do not hold it"
+        )
     elif p.kind == "scale" and not (lo > 0 and math.isfinite(hi) and hi / lo <= DECADE):
-        reason = (f"its {CONFIDENCE:.0%} interval spans more than a decade"
-                  + (f" ({lo:.3g} to {hi:.3g} {p.unit})" if math.isfinite(hi) and lo > 0
-                     else ""))
+        reason = f"its {CONFIDENCE:.0%} interval spans more than a decade" + (
+            f" ({lo:.3g} to {hi:.3g} {p.unit})" if math.isfinite(hi) and lo > 0 else ""
+        )
     elif p.kind == "offset" and not (max(value - lo, hi - value) <= p.scale):
-        reason = (f"its {CONFIDENCE:.0%} interval is wider than ±{p.scale:.3g} {p.unit}")
+        reason = f"its {CONFIDENCE:.0%} interval is wider than ±{p.scale:.3g} {p.unit}"
     if reason:
-        return Estimate(field=p.name, value=None, ci_low=None, ci_high=None, unit=p.unit,
-                        identifiable=False, stage=stage, interval=method, std=std,
-                        reason=reason)
-    return Estimate(field=p.name, value=value, ci_low=lo, ci_high=hi, unit=p.unit,
-                    identifiable=True, stage=stage, interval=method, std=std)
+        return Estimate(
+            field=p.name,
+            value=None,
+            ci_low=None,
+            ci_high=None,
+            unit=p.unit,
+            identifiable=False,
+            stage=stage,
+            interval=method,
+            std=std,
+            reason=reason,
+        )
+    return Estimate(
+        field=p.name,
+        value=value,
+        ci_low=lo,
+        ci_high=hi,
+        unit=p.unit,
+        identifiable=True,
+        stage=stage,
+        interval=method,
+        std=std,
+    )
 
 
-def _derived(name: str, value: float, sd: float, tq: float, unit: str, stage: str, *,
-             positive: bool) -> Estimate:
+def _derived(
+    name: str, value: float, sd: float, tq: float, unit: str, stage: str, *, positive: bool
+) -> Estimate:
     lo, hi = value - tq * sd, value + tq * sd
     reason = ""
     if not math.isfinite(sd):
@@ -1136,11 +1358,29 @@ def _derived(name: str, value: float, sd: float, tq: float, unit: str, stage: st
         if value <= 0:
             reason += f" (the estimate {value:.3g} {unit} is not positive)"
     if reason:
-        return Estimate(field=name, value=None, ci_low=None, ci_high=None, unit=unit,
-                        identifiable=False, stage=stage, interval="delta method",
-                        std=sd if math.isfinite(sd) else None, reason=reason)
-    return Estimate(field=name, value=value, ci_low=lo, ci_high=hi, unit=unit,
-                    identifiable=True, stage=stage, interval="delta method", std=sd)
+        return Estimate(
+            field=name,
+            value=None,
+            ci_low=None,
+            ci_high=None,
+            unit=unit,
+            identifiable=False,
+            stage=stage,
+            interval="delta method",
+            std=sd if math.isfinite(sd) else None,
+            reason=reason,
+        )
+    return Estimate(
+        field=name,
+        value=value,
+        ci_low=lo,
+        ci_high=hi,
+        unit=unit,
+        identifiable=True,
+        stage=stage,
+        interval="delta method",
+        std=sd,
+    )
 
 
 def _quality(y: np.ndarray, yhat: np.ndarray) -> tuple[float, float]:
@@ -1153,8 +1393,14 @@ def _quality(y: np.ndarray, yhat: np.ndarray) -> tuple[float, float]:
     return nrmse, vaf
 
 
-def _fits(prob: _Problem, z: np.ndarray, betas: list[np.ndarray], cov: np.ndarray, tq: float,
-          logs: Sequence[LogRecord]) -> tuple[dict[str, LogFit], list[Trace]]:
+def _fits(
+    prob: _Problem,
+    z: np.ndarray,
+    betas: list[np.ndarray],
+    cov: np.ndarray,
+    tq: float,
+    logs: Sequence[LogRecord],
+) -> tuple[dict[str, LogFit], list[Trace]]:
     """Fit quality, biases and traces per log, at the optimum (nuisance included)."""
     st = prob.stage
     q = len(st.outputs)
@@ -1171,7 +1417,7 @@ def _fits(prob: _Problem, z: np.ndarray, betas: list[np.ndarray], cov: np.ndarra
             Y, G = sims[s.index]
             yhat = Y[0].copy()
             if st.n_free:
-                yhat += np.einsum("noc,c->no", G[0], beta[j * st.n_free:(j + 1) * st.n_free])
+                yhat += np.einsum("noc,c->no", G[0], beta[j * st.n_free : (j + 1) * st.n_free])
             for o in range(q):
                 c = prob.bias_cols[li][o]
                 if c is not None:
@@ -1179,9 +1425,14 @@ def _fits(prob: _Problem, z: np.ndarray, betas: list[np.ndarray], cov: np.ndarra
                 m = prob.masks[s.index][o]
                 meas[o].append(s.y[m, o])
                 pred[o].append(yhat[m, o])
-            traces.append(Trace(log=logs[li].path, time=s.time,
-                                measured={st.outputs[o]: s.y[:, o] for o in range(q)},
-                                predicted={st.outputs[o]: yhat[:, o] for o in range(q)}))
+            traces.append(
+                Trace(
+                    log=logs[li].path,
+                    time=s.time,
+                    measured={st.outputs[o]: s.y[:, o] for o in range(q)},
+                    predicted={st.outputs[o]: yhat[:, o] for o in range(q)},
+                )
+            )
         nr, va = {}, {}
         n = 0
         for o in range(q):
@@ -1196,16 +1447,28 @@ def _fits(prob: _Problem, z: np.ndarray, betas: list[np.ndarray], cov: np.ndarra
                 sd = math.sqrt(max(cov[offset + c, offset + c], 0.0))
                 v = float(beta[c])
                 biases[str(st.biases[o])] = Estimate(
-                    field=str(st.biases[o]), value=v, ci_low=v - tq * sd, ci_high=v + tq * sd,
-                    unit=st.output_units[o], identifiable=True, stage=st.name, std=sd)
+                    field=str(st.biases[o]),
+                    value=v,
+                    ci_low=v - tq * sd,
+                    ci_high=v + tq * sd,
+                    unit=st.output_units[o],
+                    identifiable=True,
+                    stage=st.name,
+                    std=sd,
+                )
         offset += betas[li].shape[1]
-        fits[logs[li].path] = LogFit(nrmse=MappingProxyType(nr), vaf=MappingProxyType(va),
-                                     samples=n, biases=MappingProxyType(biases))
+        fits[logs[li].path] = LogFit(
+            nrmse=MappingProxyType(nr),
+            vaf=MappingProxyType(va),
+            samples=n,
+            biases=MappingProxyType(biases),
+        )
     return fits, traces
 
 
-def predict(result: StageResult, logs: Sequence[LogRecord], setup: Setup
-            ) -> tuple[dict[str, LogFit], list[Trace]]:
+def predict(
+    result: StageResult, logs: Sequence[LogRecord], setup: Setup
+) -> tuple[dict[str, LogFit], list[Trace]]:
     """Predict other logs with a stage's fitted parameters (cross-validation).
 
     The model's parameters are held at ``result``'s values; only each log's nuisance (the
@@ -1219,15 +1482,17 @@ def predict(result: StageResult, logs: Sequence[LogRecord], setup: Setup
         segs, _ = _segments(logs, setup, name, stage.outputs)
     else:
         segs, _ = _segments(logs, setup, name, _Stiffness.outputs)
-        cf, cr = (values["cornering_stiffness_front_axle"],
-                  values["cornering_stiffness_rear_axle"])
+        cf, cr = (values["cornering_stiffness_front_axle"], values["cornering_stiffness_rear_axle"])
         if name == "stiffness":
             stage = _Stiffness(setup, (cf, cr), result.hold)
         else:
-            peak = max((float(np.nanmax(np.abs(s.y[:, 1]))) for s in segs
-                        if np.isfinite(s.y[:, 1]).any()), default=0.0)
-            stage = _Grip(setup, segs, (cf, cr), min(peak, values["friction"] * GRAVITY),
-                          result.hold)
+            peak = max(
+                (float(np.nanmax(np.abs(s.y[:, 1]))) for s in segs if np.isfinite(s.y[:, 1]).any()),
+                default=0.0,
+            )
+            stage = _Grip(
+                setup, segs, (cf, cr), min(peak, values["friction"] * GRAVITY), result.hold
+            )
     if not segs:
         return {}, []
     prob = _Problem(stage, segs, len(logs))
@@ -1241,4 +1506,3 @@ def predict(result: StageResult, logs: Sequence[LogRecord], setup: Setup
         _, betas = prob.residuals(z[None, :])
     cov = np.zeros((z.size + prob.n_lin,) * 2)
     return _fits(prob, z, betas, cov, 0.0, logs)
-

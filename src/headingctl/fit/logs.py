@@ -125,24 +125,64 @@ def _units(**extra: float) -> Mapping[str, float]:
 
 
 #: The signals a log may hold, by name.
-SIGNALS: Mapping[str, SignalSpec] = MappingProxyType({s.name: s for s in (
-    SignalSpec("time", "time_s", "s", _units(s=1.0, ms=1e-3, us=1e-6), "time"),
-    SignalSpec("speed", "speed_m_per_s", "m/s", _units(**{"m/s": 1.0, "km/h": 1 / 3.6}),
-               "longitudinal speed"),
-    SignalSpec("steering_angle", "steering_angle_rad", "rad", _units(rad=1.0, deg=DEG),
-               "front-wheel steering angle"),
-    SignalSpec("motor_angle", "motor_angle_rad", "rad",
-               _units(rad=1.0, deg=DEG, rev=2 * math.pi), "steering motor angle"),
-    SignalSpec("yaw_rate", "yaw_rate_rad_per_s", "rad/s",
-               _units(**{"rad/s": 1.0, "deg/s": DEG}), "yaw rate (gyro)"),
-    SignalSpec("lateral_acceleration", "lateral_acceleration_m_per_s2", "m/s^2",
-               _units(**{"m/s^2": 1.0, "g": GRAVITY}), "lateral acceleration"),
-    SignalSpec("heading", "heading_rad", "rad", _units(rad=1.0, deg=DEG), "heading"),
-    SignalSpec("motor_voltage", "motor_voltage_V", "V", _units(V=1.0, mV=1e-3),
-               "steering motor voltage"),
-    SignalSpec("motor_current", "motor_current_A", "A", _units(A=1.0, mA=1e-3),
-               "steering motor current"),
-)})
+SIGNALS: Mapping[str, SignalSpec] = MappingProxyType(
+    {
+        s.name: s
+        for s in (
+            SignalSpec("time", "time_s", "s", _units(s=1.0, ms=1e-3, us=1e-6), "time"),
+            SignalSpec(
+                "speed",
+                "speed_m_per_s",
+                "m/s",
+                _units(**{"m/s": 1.0, "km/h": 1 / 3.6}),
+                "longitudinal speed",
+            ),
+            SignalSpec(
+                "steering_angle",
+                "steering_angle_rad",
+                "rad",
+                _units(rad=1.0, deg=DEG),
+                "front-wheel steering angle",
+            ),
+            SignalSpec(
+                "motor_angle",
+                "motor_angle_rad",
+                "rad",
+                _units(rad=1.0, deg=DEG, rev=2 * math.pi),
+                "steering motor angle",
+            ),
+            SignalSpec(
+                "yaw_rate",
+                "yaw_rate_rad_per_s",
+                "rad/s",
+                _units(**{"rad/s": 1.0, "deg/s": DEG}),
+                "yaw rate (gyro)",
+            ),
+            SignalSpec(
+                "lateral_acceleration",
+                "lateral_acceleration_m_per_s2",
+                "m/s^2",
+                _units(**{"m/s^2": 1.0, "g": GRAVITY}),
+                "lateral acceleration",
+            ),
+            SignalSpec("heading", "heading_rad", "rad", _units(rad=1.0, deg=DEG), "heading"),
+            SignalSpec(
+                "motor_voltage",
+                "motor_voltage_V",
+                "V",
+                _units(V=1.0, mV=1e-3),
+                "steering motor voltage",
+            ),
+            SignalSpec(
+                "motor_current",
+                "motor_current_A",
+                "A",
+                _units(A=1.0, mA=1e-3),
+                "steering motor current",
+            ),
+        )
+    }
+)
 
 #: Signals checked for clipping: the inertial sensors. The inputs are not: a steering angle
 #: held at its largest value (a step steer) or a drive at its voltage limit sits at the
@@ -150,8 +190,9 @@ SIGNALS: Mapping[str, SignalSpec] = MappingProxyType({s.name: s for s in (
 _CLIP_CHECKED = ("yaw_rate", "lateral_acceleration")
 
 
-def parse_columns(text: str | None, *, option: str = "--columns") -> dict[str, tuple[str, float,
-                                                                                      str]]:
+def parse_columns(
+    text: str | None, *, option: str = "--columns"
+) -> dict[str, tuple[str, float, str]]:
     """A column mapping ``signal=column[:unit],...`` as {signal: (column, SI factor, unit)}.
 
     Raises
@@ -171,24 +212,30 @@ def parse_columns(text: str | None, *, option: str = "--columns") -> dict[str, t
         name, eq, rest = entry.partition("=")
         name, rest = name.strip(), rest.strip()
         if not eq or not name or not rest:
-            raise LogError(f"{option} {entry!r}: give signal=column or signal=column:unit, "
-                           "e.g. yaw_rate=gyro_z:deg/s")
+            raise LogError(
+                f"{option} {entry!r}: give signal=column or signal=column:unit, "
+                "e.g. yaw_rate=gyro_z:deg/s"
+            )
         spec = SIGNALS.get(name)
         if spec is None:
-            raise LogError(f"{option} {entry!r}: unknown signal {name!r} (signals: "
-                           f"{', '.join(SIGNALS)})")
+            raise LogError(
+                f"{option} {entry!r}: unknown signal {name!r} (signals: {', '.join(SIGNALS)})"
+            )
         column, colon, unit = rest.rpartition(":") if ":" in rest else (rest, "", spec.unit)
         column, unit = column.strip(), unit.strip()
         if not column:
             raise LogError(f"{option} {entry!r}: no column name before ':'")
         if colon and unit not in spec.units:
-            raise LogError(f"{option} {entry!r}: unit {unit!r} of {name}: must be one of "
-                           f"{', '.join(spec.units)}")
+            raise LogError(
+                f"{option} {entry!r}: unit {unit!r} of {name}: must be one of "
+                f"{', '.join(spec.units)}"
+            )
         if name in out:
             raise LogError(f"{option}: signal {name!r} is mapped twice")
         if column in used:
-            raise LogError(f"{option}: column {column!r} is mapped to both {used[column]!r} and "
-                           f"{name!r}")
+            raise LogError(
+                f"{option}: column {column!r} is mapped to both {used[column]!r} and {name!r}"
+            )
         used[column] = name
         out[name] = (column, spec.units[unit], unit)
     return out
@@ -257,8 +304,9 @@ class LogRecord:
 
     def has(self, signal: str) -> bool:
         """Whether the log holds ``signal`` with at least one usable sample."""
-        return any(signal in s.signals and np.isfinite(s.signals[signal]).any()
-                   for s in self.segments)
+        return any(
+            signal in s.signals and np.isfinite(s.signals[signal]).any() for s in self.segments
+        )
 
     def column(self, signal: str) -> str:
         """The column name of ``signal`` as written in the file (for messages)."""
@@ -275,9 +323,11 @@ class LogRecord:
         return float(sum(s.time[-1] - s.time[0] for s in self.segments))
 
     def __repr__(self) -> str:
-        return (f"LogRecord({self.path}: {self.samples} samples in {len(self.segments)} "
-                f"segment(s) at {self.step * 1e3:.4g} ms, signals {', '.join(self.columns)}, "
-                f"sha256 {self.sha256[:12]}…)")
+        return (
+            f"LogRecord({self.path}: {self.samples} samples in {len(self.segments)} "
+            f"segment(s) at {self.step * 1e3:.4g} ms, signals {', '.join(self.columns)}, "
+            f"sha256 {self.sha256[:12]}…)"
+        )
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -298,8 +348,13 @@ def _cell(text: str) -> float | None:
     return x
 
 
-def read_log(path: str | Path, *, columns: Mapping[str, tuple[str, float, str]] | None = None,
-             speed: float | None = None, require: tuple[str, ...] = ("time",)) -> LogRecord:
+def read_log(
+    path: str | Path,
+    *,
+    columns: Mapping[str, tuple[str, float, str]] | None = None,
+    speed: float | None = None,
+    require: tuple[str, ...] = ("time",),
+) -> LogRecord:
     """Read a logged drive.
 
     Parameters
@@ -337,15 +392,18 @@ def read_log(path: str | Path, *, columns: Mapping[str, tuple[str, float, str]] 
     rows = [r for r in csv.reader(text.splitlines())]
     first = next((i for i, r in enumerate(rows) if any(c.strip() for c in r)), None)
     if first is None:
-        raise LogError(f"{name}: empty; expected a header row ({SIGNALS['time'].column}, ...) "
-                       "and data rows")
+        raise LogError(
+            f"{name}: empty; expected a header row ({SIGNALS['time'].column}, ...) and data rows"
+        )
     header = [c.strip() for c in rows[first]]
     header_line = first + 1
     seen: dict[str, int] = {}
     for k, h in enumerate(header):
         if h in seen and h:
-            raise LogError(f"{name}: line {header_line}: column {h!r} appears twice "
-                           f"(fields {seen[h] + 1} and {k + 1})")
+            raise LogError(
+                f"{name}: line {header_line}: column {h!r} appears twice "
+                f"(fields {seen[h] + 1} and {k + 1})"
+            )
         seen[h] = k
     # which column holds each signal
     found: dict[str, tuple[int, float, str, str]] = {}  # signal -> (index, factor, unit, column)
@@ -353,45 +411,56 @@ def read_log(path: str | Path, *, columns: Mapping[str, tuple[str, float, str]] 
         if sig in columns:
             col, factor, unit = columns[sig]
             if col not in seen:
-                raise LogError(f"{name}: line {header_line}: no column {col!r} (mapped to {sig} "
-                               f"by --columns); the header has {', '.join(header)}")
+                raise LogError(
+                    f"{name}: line {header_line}: no column {col!r} (mapped to {sig} "
+                    f"by --columns); the header has {', '.join(header)}"
+                )
             found[sig] = (seen[col], factor, unit, col)
         elif spec.column in seen:
             found[sig] = (seen[spec.column], 1.0, spec.unit, spec.column)
     if speed is not None and "speed" in found:
-        raise LogError(f"{name}: has a speed column {found['speed'][3]!r}; --speed is for logs "
-                       "without one (drop --speed)")
+        raise LogError(
+            f"{name}: has a speed column {found['speed'][3]!r}; --speed is for logs "
+            "without one (drop --speed)"
+        )
     for sig in require:
         if sig == "speed" and speed is not None:
             continue
         if sig not in found:
             spec = SIGNALS[sig]
             alt = " (or a speed with --speed)" if sig == "speed" else ""
-            raise LogError(f"{name}: line {header_line}: missing column {spec.column!r} "
-                           f"({spec.description}, {spec.unit}){alt}; the header has "
-                           f"{', '.join(header)}; map another column with --columns "
-                           f"{sig}=NAME")
+            raise LogError(
+                f"{name}: line {header_line}: missing column {spec.column!r} "
+                f"({spec.description}, {spec.unit}){alt}; the header has "
+                f"{', '.join(header)}; map another column with --columns "
+                f"{sig}=NAME"
+            )
     if "time" not in found:
-        raise LogError(f"{name}: line {header_line}: missing column 'time_s' (time, s); the "
-                       f"header has {', '.join(header)}; map another column with --columns "
-                       "time=NAME")
+        raise LogError(
+            f"{name}: line {header_line}: missing column 'time_s' (time, s); the "
+            f"header has {', '.join(header)}; map another column with --columns "
+            "time=NAME"
+        )
     order = list(found)
     idx = [found[s][0] for s in order]
     data = np.full((len(rows) - first - 1, len(order)), np.nan)
     lines = np.zeros(len(rows) - first - 1, dtype=int)
     n = 0
     nonfinite: dict[str, list[int]] = {s: [] for s in order}
-    for lineno, row in enumerate(rows[first + 1:], start=first + 2):
+    for lineno, row in enumerate(rows[first + 1 :], start=first + 2):
         if not any(c.strip() for c in row):
             continue  # a blank line
         if len(row) != len(header):
-            raise LogError(f"{name}: line {lineno}: {len(row)} fields, the header has "
-                           f"{len(header)}")
+            raise LogError(
+                f"{name}: line {lineno}: {len(row)} fields, the header has {len(header)}"
+            )
         for j, (sig, k) in enumerate(zip(order, idx, strict=True)):
             x = _cell(row[k])
             if x is None:
-                raise LogError(f"{name}: line {lineno}: column {found[sig][3]!r}: "
-                               f"{row[k].strip()!r} is not a number")
+                raise LogError(
+                    f"{name}: line {lineno}: column {found[sig][3]!r}: "
+                    f"{row[k].strip()!r} is not a number"
+                )
             if not math.isfinite(x):
                 nonfinite[sig].append(lineno)
                 x = math.nan
@@ -402,15 +471,25 @@ def read_log(path: str | Path, *, columns: Mapping[str, tuple[str, float, str]] 
     warnings: list[str] = []
     for sig, bad in nonfinite.items():
         if bad and sig != "time" and len(bad) < n:
-            warnings.append(f"{name}: column {found[sig][3]!r}: {len(bad)} empty, NaN or "
-                            f"infinite value(s) (first at line {bad[0]}): those samples are not "
-                            "used")
-    return _assemble(name, sha, {s: data[:, j] for j, s in enumerate(order)}, lines,
-                     {s: (found[s][3], found[s][2]) for s in order}, speed, warnings)
+            warnings.append(
+                f"{name}: column {found[sig][3]!r}: {len(bad)} empty, NaN or "
+                f"infinite value(s) (first at line {bad[0]}): those samples are not "
+                "used"
+            )
+    return _assemble(
+        name,
+        sha,
+        {s: data[:, j] for j, s in enumerate(order)},
+        lines,
+        {s: (found[s][3], found[s][2]) for s in order},
+        speed,
+        warnings,
+    )
 
 
-def log_from_arrays(signals: Mapping[str, Any], *, name: str = "<arrays>",
-                    speed: float | None = None) -> LogRecord:
+def log_from_arrays(
+    signals: Mapping[str, Any], *, name: str = "<arrays>", speed: float | None = None
+) -> LogRecord:
     """A log from arrays in memory (signal name → values, SI; ``time`` required).
 
     The same checks and treatment as :func:`read_log` (NaN samples, gaps, irregular
@@ -437,46 +516,70 @@ def log_from_arrays(signals: Mapping[str, Any], *, name: str = "<arrays>",
     for sig, a in arrays.items():
         bad = np.flatnonzero(~np.isfinite(a))
         if sig != "time" and 0 < bad.size < n:
-            warnings.append(f"{name}: signal {sig!r}: {bad.size} NaN or infinite value(s) "
-                            f"(first at line {bad[0] + 2}): those samples are not used")
+            warnings.append(
+                f"{name}: signal {sig!r}: {bad.size} NaN or infinite value(s) "
+                f"(first at line {bad[0] + 2}): those samples are not used"
+            )
         arrays[sig] = np.where(np.isfinite(a), a, np.nan)
-    return _assemble(name, digest.hexdigest(), arrays, np.arange(n) + 2,
-                     {s: (s, SIGNALS[s].unit) for s in arrays}, speed, warnings)
+    return _assemble(
+        name,
+        digest.hexdigest(),
+        arrays,
+        np.arange(n) + 2,
+        {s: (s, SIGNALS[s].unit) for s in arrays},
+        speed,
+        warnings,
+    )
 
 
-def _assemble(name: str, sha: str, arrays: dict[str, np.ndarray], lines: np.ndarray,
-              found: Mapping[str, tuple[str, str]], speed: float | None,
-              warnings: list[str]) -> LogRecord:
+def _assemble(
+    name: str,
+    sha: str,
+    arrays: dict[str, np.ndarray],
+    lines: np.ndarray,
+    found: Mapping[str, tuple[str, str]],
+    speed: float | None,
+    warnings: list[str],
+) -> LogRecord:
     """The checks and the treatment of defects common to files and arrays (module notes)."""
     order = list(arrays)
     data = np.column_stack([arrays[s] for s in order])
     n = data.shape[0]
     if speed is not None and "speed" in arrays:
-        raise LogError(f"{name}: has a speed column {found['speed'][0]!r}; --speed is for logs "
-                       "without one (drop --speed)")
+        raise LogError(
+            f"{name}: has a speed column {found['speed'][0]!r}; --speed is for logs "
+            "without one (drop --speed)"
+        )
     for j, sig in enumerate(order):
         if n and not np.isfinite(data[:, j]).any():
-            raise LogError(f"{name}: column {found[sig][0]!r}: no number in any of the {n} rows "
-                           "(all empty or NaN)")
+            raise LogError(
+                f"{name}: column {found[sig][0]!r}: no number in any of the {n} rows "
+                "(all empty or NaN)"
+            )
     jt = order.index("time")
     tcol = found["time"][0]
     keep = np.isfinite(data[:, jt])
     if not keep.all():
         bad = lines[~keep]
-        warnings.append(f"{name}: column {tcol!r}: {bad.size} row(s) without a time "
-                        f"(first at line {bad[0]}) were dropped")
+        warnings.append(
+            f"{name}: column {tcol!r}: {bad.size} row(s) without a time "
+            f"(first at line {bad[0]}) were dropped"
+        )
         data, lines = data[keep], lines[keep]
     if data.shape[0] < MIN_SAMPLES:
-        raise LogError(f"{name}: {data.shape[0]} data row(s) with a time; at least {MIN_SAMPLES} "
-                       "are needed")
+        raise LogError(
+            f"{name}: {data.shape[0]} data row(s) with a time; at least {MIN_SAMPLES} are needed"
+        )
     t = data[:, jt]
     dt = np.diff(t)
     bad = np.flatnonzero(~(dt > 0))
     if bad.size:
         k = int(bad[0]) + 1
-        raise LogError(f"{name}: line {lines[k]}: column {tcol!r}: time {t[k]:.9g} s "
-                       f"does not increase (previous {t[k - 1]:.9g} s at line {lines[k - 1]}); "
-                       "the rows must be in time order")
+        raise LogError(
+            f"{name}: line {lines[k]}: column {tcol!r}: time {t[k]:.9g} s "
+            f"does not increase (previous {t[k - 1]:.9g} s at line {lines[k - 1]}); "
+            "the rows must be in time order"
+        )
     h = float(np.median(dt))
     # clipped sensors, on the rows as read
     for sig in _CLIP_CHECKED:
@@ -491,10 +594,12 @@ def _assemble(name: str, sha: str, arrays: dict[str, np.ndarray], lines: np.ndar
     # gaps: segments
     gaps = np.flatnonzero(dt > GAP_FACTOR * h)
     if gaps.size:
-        warnings.append(f"{name}: column {tcol!r}: {gaps.size} gap(s) longer than "
-                        f"{GAP_FACTOR:g} sampling steps ({h * 1e3:.4g} ms; the first at line "
-                        f"{lines[gaps[0] + 1]}, {dt[gaps[0]]:.4g} s): the log is split into "
-                        f"{gaps.size + 1} segments there")
+        warnings.append(
+            f"{name}: column {tcol!r}: {gaps.size} gap(s) longer than "
+            f"{GAP_FACTOR:g} sampling steps ({h * 1e3:.4g} ms; the first at line "
+            f"{lines[gaps[0] + 1]}, {dt[gaps[0]]:.4g} s): the log is split into "
+            f"{gaps.size + 1} segments there"
+        )
     bounds = [0, *(gaps + 1).tolist(), t.size]
     within = np.ones(dt.size, dtype=bool)
     within[gaps] = False
@@ -502,10 +607,12 @@ def _assemble(name: str, sha: str, arrays: dict[str, np.ndarray], lines: np.ndar
     resample = bool(jitter.any())
     if resample:
         k = int(np.flatnonzero(within)[np.flatnonzero(jitter)[0]]) + 1
-        warnings.append(f"{name}: column {tcol!r}: irregular sampling (steps "
-                        f"{dt[within].min() * 1e3:.4g} to {dt[within].max() * 1e3:.4g} ms, the "
-                        f"first off by more than {JITTER:.0%} at line {lines[k]}): resampled at "
-                        f"the median step {h * 1e3:.4g} ms by linear interpolation")
+        warnings.append(
+            f"{name}: column {tcol!r}: irregular sampling (steps "
+            f"{dt[within].min() * 1e3:.4g} to {dt[within].max() * 1e3:.4g} ms, the "
+            f"first off by more than {JITTER:.0%} at line {lines[k]}): resampled at "
+            f"the median step {h * 1e3:.4g} ms by linear interpolation"
+        )
     segments = []
     for a, b in itertools.pairwise(bounds):
         if b - a < 2:
@@ -527,17 +634,26 @@ def _assemble(name: str, sha: str, arrays: dict[str, np.ndarray], lines: np.ndar
             sigs["speed"] = _frozen(np.full(ts.size, float(speed)))
         lines_seg = np.array(ls, dtype=int)
         lines_seg.setflags(write=False)
-        segments.append(LogSegment(time=_frozen(ts), step=h, signals=MappingProxyType(sigs),
-                                   lines=lines_seg))
+        segments.append(
+            LogSegment(time=_frozen(ts), step=h, signals=MappingProxyType(sigs), lines=lines_seg)
+        )
     cols = {s: found[s][0] for s in order}
     units = {s: found[s][1] for s in order}
     if speed is not None:
         cols["speed"] = f"--speed {speed:g}"
         units["speed"] = "m/s"
-    return LogRecord(path=name, sha256=sha, rows=n, columns=MappingProxyType(cols),
-                     units=MappingProxyType(units), step=h, resampled=resample,
-                     segments=tuple(segments), warnings=tuple(warnings),
-                     constant_speed=None if speed is None else float(speed))
+    return LogRecord(
+        path=name,
+        sha256=sha,
+        rows=n,
+        columns=MappingProxyType(cols),
+        units=MappingProxyType(units),
+        step=h,
+        resampled=resample,
+        segments=tuple(segments),
+        warnings=tuple(warnings),
+        constant_speed=None if speed is None else float(speed),
+    )
 
 
 def _clip(x: np.ndarray, lines: np.ndarray, where: str) -> tuple[np.ndarray, str] | None:
@@ -577,9 +693,11 @@ def _clip(x: np.ndarray, lines: np.ndarray, where: str) -> tuple[np.ndarray, str
         return None
     first = min(found)
     values = " and ".join(f"{v:.6g}" for _, _, v in sorted(found, key=lambda f: f[2]))
-    return mask, (f"{where}: {int(mask.sum())} sample(s) at exactly {values} (its extreme; the "
-                  f"first at line {lines[first[0]]}) look clipped (a sensor at its full scale): "
-                  "not used")
+    return mask, (
+        f"{where}: {int(mask.sum())} sample(s) at exactly {values} (its extreme; the "
+        f"first at line {lines[first[0]]}) look clipped (a sensor at its full scale): "
+        "not used"
+    )
 
 
 def describe_signals() -> list[tuple[str, str, str, str]]:
@@ -588,7 +706,15 @@ def describe_signals() -> list[tuple[str, str, str, str]]:
 
 
 def _as_dict(log: LogRecord) -> dict[str, Any]:
-    return {"name": log.path, "sha256": log.sha256, "rows": log.rows,
-            "samples": log.samples, "segments": len(log.segments), "step": log.step,
-            "resampled": log.resampled, "columns": dict(log.columns),
-            "units": dict(log.units), "warnings": list(log.warnings)}
+    return {
+        "name": log.path,
+        "sha256": log.sha256,
+        "rows": log.rows,
+        "samples": log.samples,
+        "segments": len(log.segments),
+        "step": log.step,
+        "resampled": log.resampled,
+        "columns": dict(log.columns),
+        "units": dict(log.units),
+        "warnings": list(log.warnings),
+    }

@@ -20,14 +20,26 @@ from scipy.signal import lfilter
 
 from ..models.single_track import single_track_rhs
 
-__all__ = ["expm_small", "faddeev", "foh_batch", "lsim", "powers", "rk4_single_track", "shifted",
-           "zoh", "zoh_batch"]
+__all__ = [
+    "expm_small",
+    "faddeev",
+    "foh_batch",
+    "lsim",
+    "powers",
+    "rk4_single_track",
+    "shifted",
+    "zoh",
+    "zoh_batch",
+]
 
 
 #: Padé [6/6] coefficients of e^x: c_k = (12 − k)! 6! / (12! k! (6 − k)!).
-_PADE6 = tuple(math.factorial(12 - k) * math.factorial(6)
-               / (math.factorial(12) * math.factorial(k) * math.factorial(6 - k))
-               for k in range(7))
+_PADE6 = tuple(
+    math.factorial(12 - k)
+    * math.factorial(6)
+    / (math.factorial(12) * math.factorial(k) * math.factorial(6 - k))
+    for k in range(7)
+)
 
 
 def expm_small(M: np.ndarray) -> np.ndarray:
@@ -57,8 +69,9 @@ def expm_small(M: np.ndarray) -> np.ndarray:
     return E
 
 
-def zoh(A: np.ndarray, B: np.ndarray, h: float, delay: float = 0.0
-        ) -> tuple[np.ndarray, list[tuple[np.ndarray, int]]]:
+def zoh(
+    A: np.ndarray, B: np.ndarray, h: float, delay: float = 0.0
+) -> tuple[np.ndarray, list[tuple[np.ndarray, int]]]:
     """Exact discretisation of ẋ = A x + B u(t − τ) with u held over each sample step.
 
     Parameters
@@ -110,8 +123,7 @@ def zoh_batch(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.nd
     return E[:, :n, :n], E[:, :n, n]
 
 
-def foh_batch(A: np.ndarray, B: np.ndarray, h: float
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def foh_batch(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Exact discretisation of ẋ = A x + B u with u linear between the samples (first-order
     hold), for a batch: A (S, n, n), B (S, n).
 
@@ -169,7 +181,7 @@ def powers(Phi: np.ndarray, N: int) -> np.ndarray:
     m, cur = 1, Phi
     while m < N:
         k = min(m, N - m)
-        P[m:m + k] = P[:k] @ cur
+        P[m : m + k] = P[:k] @ cur
         cur = cur @ cur
         m *= 2
     return P
@@ -187,8 +199,9 @@ def shifted(u: np.ndarray, shift: int, before: float | None = None) -> np.ndarra
     return out
 
 
-def lsim(Phi: np.ndarray, inputs: list[tuple[np.ndarray, np.ndarray]], X0: np.ndarray
-         ) -> tuple[np.ndarray, np.ndarray]:
+def lsim(
+    Phi: np.ndarray, inputs: list[tuple[np.ndarray, np.ndarray]], X0: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Run x[k+1] = Φ x[k] + Σ_j Γ_j u_j[k] over one block, for several start states.
 
     Parameters
@@ -233,10 +246,17 @@ def lsim(Phi: np.ndarray, inputs: list[tuple[np.ndarray, np.ndarray]], X0: np.nd
     return X, X_end
 
 
-def rk4_single_track(delta: np.ndarray, speed: np.ndarray, step: float, substeps: int,
-                     params: dict[str, np.ndarray], tire: Any, x0: np.ndarray,
-                     accel: np.ndarray | None = None, hold: str = "foh"
-                     ) -> tuple[np.ndarray, np.ndarray]:
+def rk4_single_track(
+    delta: np.ndarray,
+    speed: np.ndarray,
+    step: float,
+    substeps: int,
+    params: dict[str, np.ndarray],
+    tire: Any,
+    x0: np.ndarray,
+    accel: np.ndarray | None = None,
+    hold: str = "foh",
+) -> tuple[np.ndarray, np.ndarray]:
     """Yaw rate and lateral acceleration of the nonlinear single-track body, a batch at once.
 
     The steering angle is linear between the samples (``hold="foh"``) or held
@@ -269,8 +289,19 @@ def rk4_single_track(delta: np.ndarray, speed: np.ndarray, step: float, substeps
     K = x0.shape[0]
     N = delta.size
     p = params
-    args = (p["mass"], p["yaw_inertia"], p["lf"], p["lr"], p["cf"], p["cr"], p["mu"],
-            p["cg_height"], p["gravity"], p["load_exponent"], p["v0"])
+    args = (
+        p["mass"],
+        p["yaw_inertia"],
+        p["lf"],
+        p["lr"],
+        p["cf"],
+        p["cr"],
+        p["mu"],
+        p["cg_height"],
+        p["gravity"],
+        p["load_exponent"],
+        p["v0"],
+    )
     kernel, targs = tire.kernel, p["tire_args"]
     vy = x0[:, 0].astype(float).copy()
     r = x0[:, 1].astype(float).copy()

@@ -56,8 +56,14 @@ from .estimate import (
 )
 from .logs import LogRecord
 
-__all__ = ["STEADY_SHARE", "UndersteerEstimate", "cross_validate", "plot_stage",
-           "plot_understeer", "understeer_from_log"]
+__all__ = [
+    "STEADY_SHARE",
+    "UndersteerEstimate",
+    "cross_validate",
+    "plot_stage",
+    "plot_understeer",
+    "understeer_from_log",
+]
 
 #: A sample is steady where the yaw-acceleration term is below this share of the log's
 #: largest |δ − l r / V| (its 99th percentile).
@@ -67,9 +73,12 @@ MIN_STEADY = 20
 MIN_SPREAD = 0.5
 
 
-def cross_validate(result: StageResult, logs: Sequence[LogRecord], setup: Setup,
-                   start: Mapping[str, float] | None = None
-                   ) -> tuple[dict[str, dict[str, Any]], list[Trace]]:
+def cross_validate(
+    result: StageResult,
+    logs: Sequence[LogRecord],
+    setup: Setup,
+    start: Mapping[str, float] | None = None,
+) -> tuple[dict[str, dict[str, Any]], list[Trace]]:
     """Leave one log out: each log predicted by the fit to the others.
 
     Returns
@@ -84,16 +93,20 @@ def cross_validate(result: StageResult, logs: Sequence[LogRecord], setup: Setup,
     for i, log in enumerate(logs):
         others = [g for j, g in enumerate(logs) if j != i]
         try:
-            res = fit_stage(result.stage, others, setup, start=start, hold=result.hold,
-                            profile=False)
+            res = fit_stage(
+                result.stage, others, setup, start=start, hold=result.hold, profile=False
+            )
             fits, tr = predict(res, [log], setup)
         except FitError as e:
             out[log.path] = {"fitted_on": [g.path for g in others], "error": str(e)}
             continue
         if log.path in fits:
             f: LogFit = fits[log.path]
-            out[log.path] = {"fitted_on": [g.path for g in others], "nrmse": dict(f.nrmse),
-                             "vaf": dict(f.vaf)}
+            out[log.path] = {
+                "fitted_on": [g.path for g in others],
+                "nrmse": dict(f.nrmse),
+                "vaf": dict(f.vaf),
+            }
             traces += tr
     return out, traces
 
@@ -132,15 +145,23 @@ class UndersteerEstimate:
     steer: np.ndarray
 
     def as_dict(self) -> dict[str, Any]:
-        return {"understeer_gradient": self.gradient.as_dict(), "steering_offset": self.offset,
-                "samples": self.samples, "speed_range": list(self.speed_range),
-                "slope_at_speed": self.slope, "through_origin": self.through_origin}
+        return {
+            "understeer_gradient": self.gradient.as_dict(),
+            "steering_offset": self.offset,
+            "samples": self.samples,
+            "speed_range": list(self.speed_range),
+            "slope_at_speed": self.slope,
+            "through_origin": self.through_origin,
+        }
 
 
-def understeer_from_log(log: LogRecord, setup: Setup, *,
-                        biases: Mapping[str, Estimate] | None = None,
-                        stiffness: tuple[float, float] | None = None
-                        ) -> UndersteerEstimate | str:
+def understeer_from_log(
+    log: LogRecord,
+    setup: Setup,
+    *,
+    biases: Mapping[str, Estimate] | None = None,
+    stiffness: tuple[float, float] | None = None,
+) -> UndersteerEstimate | str:
     """The understeer gradient from the steady samples of one log, or why there is none.
 
     Parameters
@@ -155,15 +176,15 @@ def understeer_from_log(log: LogRecord, setup: Setup, *,
     stiffness : (C_f, C_r), optional [N/rad]
     """
     need = ("yaw_rate", "lateral_acceleration", "speed")
-    if not all(log.has(s) for s in need) or not (log.has("steering_angle")
-                                                  or log.has("motor_angle")):
+    if not all(log.has(s) for s in need) or not (
+        log.has("steering_angle") or log.has("motor_angle")
+    ):
         return "the log lacks yaw rate, lateral acceleration, speed or steering"
     v = setup.vehicle
     cf, cr = stiffness if stiffness is not None else setup.axle_stiffness
     c_rdot = v.yaw_inertia / v.wheelbase * (1.0 / cf + 1.0 / cr)
     b_r = biases["gyro_bias"].value if biases and "gyro_bias" in biases else 0.0
-    b_a = (biases["accelerometer_bias"].value if biases and "accelerometer_bias" in biases
-           else 0.0)
+    b_a = biases["accelerometer_bias"].value if biases and "accelerometer_bias" in biases else 0.0
     pieces = []
     for seg in log.segments:
         d = _steering(seg, setup)
@@ -193,14 +214,18 @@ def understeer_from_log(log: LogRecord, setup: Setup, *,
     y = np.concatenate(ys) if ys else np.zeros(0)
     V = np.concatenate(vs) if vs else np.zeros(0)
     if x.size < MIN_STEADY:
-        return (f"only {x.size} steady sample(s) (yaw-acceleration term below "
-                f"{STEADY_SHARE:.0%} of the largest δ − l r / V); at least {MIN_STEADY} are "
-                "needed: drive a steady circle or a slow ramp steer")
+        return (
+            f"only {x.size} steady sample(s) (yaw-acceleration term below "
+            f"{STEADY_SHARE:.0%} of the largest δ − l r / V); at least {MIN_STEADY} are "
+            "needed: drive a steady circle or a slow ramp steer"
+        )
     spread = float(np.ptp(x))
     through = spread < max(MIN_SPREAD, 0.2 * float(np.mean(np.abs(x))))
     if through and float(np.mean(np.abs(x))) < MIN_SPREAD:
-        return (f"the steady samples' lateral acceleration is below {MIN_SPREAD:g} m/s²: too "
-                "little to read a gradient from")
+        return (
+            f"the steady samples' lateral acceleration is below {MIN_SPREAD:g} m/s²: too "
+            "little to read a gradient from"
+        )
     X = x[:, None] if through else np.column_stack([x, np.ones_like(x)])
     coef, *_ = np.linalg.lstsq(X, y, rcond=None)
     res = y - X @ coef
@@ -209,16 +234,32 @@ def understeer_from_log(log: LogRecord, setup: Setup, *,
     cov = s2 * np.linalg.inv(X.T @ X)
     tq = float(student_t.ppf(0.5 + CONFIDENCE / 2, dof))
     k, sd = float(coef[0]), math.sqrt(cov[0, 0])
-    grad = Estimate(field="understeer_gradient", value=k, ci_low=k - tq * sd,
-                    ci_high=k + tq * sd, unit="rad/(m/s^2)", identifiable=True,
-                    stage="steady state", interval="linear regression", std=sd)
+    grad = Estimate(
+        field="understeer_gradient",
+        value=k,
+        ci_low=k - tq * sd,
+        ci_high=k + tq * sd,
+        unit="rad/(m/s^2)",
+        identifiable=True,
+        stage="steady state",
+        interval="linear regression",
+        std=sd,
+    )
     vr = (float(V.min()), float(V.max()))
     slope = None
     if vr[1] <= 1.02 * vr[0]:
         slope = k + v.wheelbase / float(np.mean(V)) ** 2
-    return UndersteerEstimate(log=log.path, gradient=grad, offset=0.0 if through else
-                              float(coef[1]), samples=int(x.size), speed_range=vr, slope=slope,
-                              through_origin=bool(through), a_y=x, steer=y)
+    return UndersteerEstimate(
+        log=log.path,
+        gradient=grad,
+        offset=0.0 if through else float(coef[1]),
+        samples=int(x.size),
+        speed_range=vr,
+        slope=slope,
+        through_origin=bool(through),
+        a_y=x,
+        steer=y,
+    )
 
 
 def _runs(ok: np.ndarray) -> list[tuple[int, int]]:
@@ -236,8 +277,9 @@ _AXES = {
 }
 
 
-def plot_stage(result: StageResult, log: str, path: Any, *,
-               validation: Sequence[Trace] = ()) -> Any:
+def plot_stage(
+    result: StageResult, log: str, path: Any, *, validation: Sequence[Trace] = ()
+) -> Any:
     """Measured against predicted outputs of one log, and the residuals (one PNG).
 
     One column per output: above, the measured signal (grey), the fit (blue) and, where
@@ -249,28 +291,38 @@ def plot_stage(result: StageResult, log: str, path: Any, *,
     plt = pyplot()
     traces = [t for t in result.traces if t.log == log]
     vals = [t for t in validation if t.log == log]
-    outputs = [o for o in result.outputs
-               if any(np.isfinite(t.measured[o]).any() for t in traces)]
-    fig, axes = plt.subplots(2, len(outputs), figsize=(6.4 * len(outputs), 5.6), squeeze=False,
-                             sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    outputs = [o for o in result.outputs if any(np.isfinite(t.measured[o]).any() for t in traces)]
+    fig, axes = plt.subplots(
+        2,
+        len(outputs),
+        figsize=(6.4 * len(outputs), 5.6),
+        squeeze=False,
+        sharex=True,
+        gridspec_kw={"height_ratios": [2, 1]},
+    )
     for c, o in enumerate(outputs):
         label, unit, f = _AXES[o]
         top, bottom = axes[0, c], axes[1, c]
         for k, t in enumerate(traces):
             y, yh = t.measured[o] * f, t.predicted[o] * f
             top.plot(t.time, y, ".", color="0.55", ms=2.5, label="measured" if k == 0 else None)
-            top.plot(t.time, yh, "-", color="tab:blue", lw=1.3,
-                     label="fit" if k == 0 else None)
-            bottom.plot(t.time, y - yh, "-", color="tab:blue", lw=0.8,
-                        label="fit" if k == 0 else None)
+            top.plot(t.time, yh, "-", color="tab:blue", lw=1.3, label="fit" if k == 0 else None)
+            bottom.plot(
+                t.time, y - yh, "-", color="tab:blue", lw=0.8, label="fit" if k == 0 else None
+            )
         for k, t in enumerate(vals):
             y, yh = t.measured[o] * f, t.predicted[o] * f
-            top.plot(t.time, yh, "--", color="tab:orange", lw=1.2,
-                     label="predicted by the fit to the other logs" if k == 0 else None)
+            top.plot(
+                t.time,
+                yh,
+                "--",
+                color="tab:orange",
+                lw=1.2,
+                label="predicted by the fit to the other logs" if k == 0 else None,
+            )
             bottom.plot(t.time, y - yh, "--", color="tab:orange", lw=0.8)
         fit = result.fits.get(log)
-        q = (f" (NRMSE {fit.nrmse[o]:.3f}, VAF {fit.vaf[o]:.1f} %)" if fit and o in fit.nrmse
-             else "")
+        q = f" (NRMSE {fit.nrmse[o]:.3f}, VAF {fit.vaf[o]:.1f} %)" if fit and o in fit.nrmse else ""
         top.set_title(f"{label}{q}", fontsize=10)
         top.set_ylabel(f"{label} [{unit}]")
         bottom.set_ylabel(f"residual [{unit}]")
@@ -286,8 +338,7 @@ def plot_stage(result: StageResult, log: str, path: Any, *,
         return save_figure(fig, path, overwrite=True)
 
 
-def plot_understeer(est: UndersteerEstimate, path: Any, *,
-                    fitted: Estimate | None = None) -> Any:
+def plot_understeer(est: UndersteerEstimate, path: Any, *, fitted: Estimate | None = None) -> Any:
     """δ − l r / V against a_y of the steady samples, the regression line, and the gradient of
     the fitted stiffnesses (one PNG)."""
     from ..plots import pyplot, save_figure
@@ -297,14 +348,24 @@ def plot_understeer(est: UndersteerEstimate, path: Any, *,
     ax.plot(est.a_y, est.steer / DEG, ".", color="0.5", ms=3, label="steady samples")
     xs = np.linspace(min(0.0, float(est.a_y.min())), max(0.0, float(est.a_y.max())), 50)
     g = est.gradient
-    ax.plot(xs, (g.value * xs + est.offset) / DEG, "-", color="tab:blue",
-            label=f"steady-state fit: K = {g.value * 9.80665 / DEG:.3f} deg/g "
-                  f"[{g.ci_low * 9.80665 / DEG:.3f}, {g.ci_high * 9.80665 / DEG:.3f}]")
+    ax.plot(
+        xs,
+        (g.value * xs + est.offset) / DEG,
+        "-",
+        color="tab:blue",
+        label=f"steady-state fit: K = {g.value * 9.80665 / DEG:.3f} deg/g "
+        f"[{g.ci_low * 9.80665 / DEG:.3f}, {g.ci_high * 9.80665 / DEG:.3f}]",
+    )
     if fitted is not None and fitted.value is not None:
-        ax.plot(xs, (fitted.value * xs + est.offset) / DEG, "--", color="tab:orange",
-                label=f"fitted stiffnesses: K = {fitted.value * 9.80665 / DEG:.3f} deg/g "
-                      f"[{fitted.ci_low * 9.80665 / DEG:.3f}, "
-                      f"{fitted.ci_high * 9.80665 / DEG:.3f}]")
+        ax.plot(
+            xs,
+            (fitted.value * xs + est.offset) / DEG,
+            "--",
+            color="tab:orange",
+            label=f"fitted stiffnesses: K = {fitted.value * 9.80665 / DEG:.3f} deg/g "
+            f"[{fitted.ci_low * 9.80665 / DEG:.3f}, "
+            f"{fitted.ci_high * 9.80665 / DEG:.3f}]",
+        )
     ax.set_xlabel("lateral acceleration a_y [m/s²]")
     ax.set_ylabel("δ − l r / V [deg]")
     ax.set_title(f"understeer gradient (steady state): {est.log}", fontsize=10)

@@ -43,8 +43,12 @@ from ..params import Setup
 from .estimate import Estimate, friction_of
 from .logs import LogRecord
 
-__all__ = ["fitted_vehicle_text", "friction_key_available", "shape_key_available",
-           "vehicle_document"]
+__all__ = [
+    "fitted_vehicle_text",
+    "friction_key_available",
+    "shape_key_available",
+    "vehicle_document",
+]
 
 
 def friction_key_available() -> bool:
@@ -61,8 +65,9 @@ def shape_key_available() -> bool:
     return "shape" in paramfile._SECTIONS.get("tires.magic_formula", set())
 
 
-def vehicle_document(setup: Setup, vehicle: str | Path | None) -> tuple[dict[str, Any], str,
-                                                                         str | None]:
+def vehicle_document(
+    setup: Setup, vehicle: str | Path | None
+) -> tuple[dict[str, Any], str, str | None]:
     """The input vehicle as a TOML document, its source and its file's SHA-256.
 
     For the built-in paper vehicle (``vehicle`` None): the template's document (the same
@@ -77,14 +82,22 @@ def vehicle_document(setup: Setup, vehicle: str | Path | None) -> tuple[dict[str
 def _fmt(e: Estimate) -> str:
     if not e.identifiable or e.value is None:
         return f"{e.field}: not identifiable ({e.reason})"
-    return (f"{e.field} = {e.value:.6g} {e.unit}, {e.interval} 95 % interval "
-            f"[{e.ci_low:.6g}, {e.ci_high:.6g}]")
+    return (
+        f"{e.field} = {e.value:.6g} {e.unit}, {e.interval} 95 % interval "
+        f"[{e.ci_low:.6g}, {e.ci_high:.6g}]"
+    )
 
 
-def fitted_vehicle_text(setup: Setup, vehicle: str | Path | None,
-                        estimates: Mapping[str, Estimate], logs: Sequence[LogRecord], *,
-                        fit: str, fits: Mapping[str, Mapping[str, Any]] | None = None,
-                        out_name: str = "vehicle.toml") -> tuple[str, list[str]]:
+def fitted_vehicle_text(
+    setup: Setup,
+    vehicle: str | Path | None,
+    estimates: Mapping[str, Estimate],
+    logs: Sequence[LogRecord],
+    *,
+    fit: str,
+    fits: Mapping[str, Mapping[str, Any]] | None = None,
+    out_name: str = "vehicle.toml",
+) -> tuple[str, list[str]]:
     """The fitted vehicle's parameter file, and the keys it replaced.
 
     Parameters
@@ -128,31 +141,39 @@ def fitted_vehicle_text(setup: Setup, vehicle: str | Path | None,
             if e is not None:
                 replaced.append(f"[tires] {key}")
             else:
-                notes.append(f"[tires] {key} = {tires[key]:.6g} N/rad is the input's (its "
-                             "estimate is not identifiable)")
+                notes.append(
+                    f"[tires] {key} = {tires[key]:.6g} N/rad is the input's (its "
+                    "estimate is not identifiable)"
+                )
     mu = ok("friction")
     if mu is not None:
         if friction_key_available():
             tires["friction"] = float(mu.value)
             replaced.append("[tires] friction")
         else:
-            notes.append(f"friction μ = {mu.value:.4g} was fitted; this version's parameter "
-                         "files have no [tires] friction key yet, so it is not written")
+            notes.append(
+                f"friction μ = {mu.value:.4g} was fitted; this version's parameter "
+                "files have no [tires] friction key yet, so it is not written"
+            )
     shape = ok("magic_formula_shape")
     if shape is not None:
         if shape_key_available():
             tires.setdefault("magic_formula", {})["shape"] = float(shape.value)
             replaced.append("[tires.magic_formula] shape")
         else:
-            notes.append(f"the Magic Formula shape {shape.value:.4g} was fitted; this version's "
-                         "parameter files have no [tires.magic_formula] shape key yet")
+            notes.append(
+                f"the Magic Formula shape {shape.value:.4g} was fitted; this version's "
+                "parameter files have no [tires.magic_formula] shape key yet"
+            )
     act = doc.setdefault("actuator", {})
     for name in ("viscous_friction", "rotor_inertia"):
         e = ok(name)
         if e is not None:
             if e.value <= 0:
-                notes.append(f"[actuator] {name}: the estimate {e.value:.4g} is not positive; "
-                             "kept the input's")
+                notes.append(
+                    f"[actuator] {name}: the estimate {e.value:.4g} is not positive; "
+                    "kept the input's"
+                )
                 continue
             act[name] = float(e.value)
             replaced.append(f"[actuator] {name}")
@@ -161,9 +182,11 @@ def fitted_vehicle_text(setup: Setup, vehicle: str | Path | None,
         paramfile.parse_setup(tomllib.loads(body), source=out_name)
     except HeadingctlError as e:
         raise HeadingctlError(f"the fitted vehicle would not be valid: {e}") from None
-    head = [f"# Fitted vehicle: written by headingctl {__version__} (headingctl fit --fit {fit}).",
-            f"# Input vehicle: {source}" + (f" (sha256 {sha})" if sha else ""),
-            "# Logs:"]
+    head = [
+        f"# Fitted vehicle: written by headingctl {__version__} (headingctl fit --fit {fit}).",
+        f"# Input vehicle: {source}" + (f" (sha256 {sha})" if sha else ""),
+        "# Logs:",
+    ]
     head += [f"#   {log.path}  sha256 {log.sha256}" for log in logs]
     head.append("# Estimates (95 % intervals):")
     for e in estimates.values():
@@ -172,11 +195,16 @@ def fitted_vehicle_text(setup: Setup, vehicle: str | Path | None,
         head.append("# Fit quality (NRMSE per output):")
         for log, stages in fits.items():
             for stage, f in stages.items():
-                q = ", ".join(f"{k} {v:.3g}" for k, v in f.get("nrmse", {}).items()
-                              if isinstance(v, float) and math.isfinite(v))
+                q = ", ".join(
+                    f"{k} {v:.3g}"
+                    for k, v in f.get("nrmse", {}).items()
+                    if isinstance(v, float) and math.isfinite(v)
+                )
                 head.append(f"#   {log} ({stage}): {q}")
-    head.append("# Replaced: " + (", ".join(replaced) if replaced else "nothing (no estimate "
-                                  "was identifiable)"))
+    head.append(
+        "# Replaced: "
+        + (", ".join(replaced) if replaced else "nothing (no estimate was identifiable)")
+    )
     head += [f"# Note: {n}" for n in notes]
     if friction_key_available() is False and "[tires] friction" not in replaced:
         head.append(f"# The tires' friction used by the fit: μ = {friction_of(setup):g}")
