@@ -532,6 +532,20 @@ def test_the_actuator_from_voltage_to_motor_angle():
     assert b.interval == "delta method"
 
 
+def test_each_stage_takes_its_input_as_its_kind_is_by_default():
+    """Without --hold the motor voltage (a drive's command) is held over each sample and the
+    steering angle (a measured signal) is linear between samples; --hold sets both."""
+    motor = log_from_arrays(motor_log(0.002, band=0.0, delay=0.0, seed=4, n=200))
+    rep = run_fit([motor], SETUP, fit="actuator", validate=False)
+    assert rep.stages["actuator"].hold == "zoh"
+    assert report_dict(rep)["inputs"]["hold"] == {"actuator": "zoh"}
+    e = rep.estimates["motor_gain"]
+    assert e.ci_low < SETUP.actuator.motor_gain < e.ci_high
+    drive = log_from_arrays(truth_log())
+    assert run_fit([drive], SETUP, fit="stiffness").stages["stiffness"].hold == "foh"
+    assert run_fit([drive], SETUP, fit="stiffness", hold="zoh").stages["stiffness"].hold == "zoh"
+
+
 # ------------------------------------------------------------------------ logs
 
 

@@ -1506,13 +1506,15 @@ def fit_cmd(
         ),
     ] = None,
     hold: Annotated[
-        HoldChoice,
+        HoldChoice | None,
         typer.Option(
             "--hold",
             help="The logged input between samples: foh linear (a sampled continuous "
-            "signal), zoh held (a digital command).",
+            "signal), zoh held (a digital command) [default: foh for the steering angle of "
+            "the stiffness and grip fits, zoh for the motor voltage of the actuator fit].",
+            show_default=False,
         ),
-    ] = HoldChoice.foh,
+    ] = None,
     out: Annotated[
         Path | None,
         typer.Option(
@@ -1550,7 +1552,12 @@ def fit_cmd(
         with folder:
             logs = [read_log(p, columns=mapping, speed=speed) for p in log]
             report = run_fit(
-                logs, setup, fit=fit.value, hold=hold.value, vehicle=vehicle, vehicle_sha256=sha
+                logs,
+                setup,
+                fit=fit.value,
+                hold=None if hold is None else hold.value,
+                vehicle=vehicle,
+                vehicle_sha256=sha,
             )
             written = write_outputs(report, out) if out is not None else []
     if json_out:

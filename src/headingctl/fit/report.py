@@ -55,6 +55,13 @@ __all__ = [
 #: The ``--fit`` choices.
 FIT_CHOICES = ("stiffness", "grip", "actuator", "all")
 
+#: How each stage takes its logged input between samples unless ``--hold`` says: the
+#: steering angle is a measured, continuous signal (linear between samples: foh); the
+#: motor voltage is a digital drive's command, held over each sample (zoh). Either
+#: model of the other kind of input lags or leads it by up to half a step, which biases
+#: what a log determines weakly (the actuator's time constant).
+DEFAULT_HOLD = {"stiffness": "foh", "grip": "foh", "actuator": "zoh"}
+
 #: The columns each stage needs: groups of alternatives.
 _NEEDS = {
     "stiffness": (("steering_angle", "motor_angle"), ("speed",), ("yaw_rate",)),
@@ -86,7 +93,9 @@ class FitReport:
     vehicle_sha256 : str or None
     fit : str
         The ``--fit`` asked for.
-    hold : str
+    hold : str or None
+        The ``--hold`` asked for (None: each stage's :data:`DEFAULT_HOLD`; each
+        :class:`StageResult` records the one it used).
     stages : mapping of str to StageResult
     skipped : mapping of str to str
         Stages not run under ``all``, and why.
@@ -106,7 +115,7 @@ class FitReport:
     vehicle: str | None
     vehicle_sha256: str | None
     fit: str
-    hold: str
+    hold: str | None
     stages: Mapping[str, StageResult]
     skipped: Mapping[str, str]
     validation: Mapping[str, Mapping[str, Mapping[str, Any]]]
@@ -147,7 +156,7 @@ def run_fit(
     setup: Setup,
     *,
     fit: str = "all",
-    hold: str = "foh",
+    hold: str | None = None,
     vehicle: str | Path | None = None,
     vehicle_sha256: str | None = None,
     validate: bool = True,
@@ -196,7 +205,7 @@ def run_fit(
                 for k, v in stages["stiffness"].values.items()
                 if k.startswith("cornering_stiffness")
             }
-        stages[stage] = fit_stage(stage, use, setup, start=start, hold=hold)
+        stages[stage] = fit_stage(stage, use, setup, start=start, hold=hold or DEFAULT_HOLD[stage])
         notes += list(stages[stage].notes)
     if not stages:
         log = logs[0]
@@ -329,7 +338,7 @@ def report_dict(r: FitReport) -> dict[str, Any]:
                     "sha256": r.vehicle_sha256,
                 },
                 "fit": r.fit,
-                "hold": r.hold,
+                "hold": r.hold or {name: res.hold for name, res in r.stages.items()},
                 "confidence": 0.95,
                 "version": __version__,
             },
@@ -354,10 +363,11 @@ def _value(e: Estimate) -> tuple[str, str]:
 
 def report_text(r: FitReport) -> str:
     """The fit as a few tables: estimates, fit and cross-validation per log, understeer."""
-    lines = [
-        f"vehicle: {r.vehicle or r.setup.source}; fit {r.fit}; input held "
-        f"{'linearly (foh)' if r.hold == 'foh' else 'constant (zoh)'} between samples"
-    ]
+    held = ", ".join(
+        f"{name} {'linear (foh)' if res.hold == 'foh' else 'held (zoh)'}"
+        for name, res in r.stages.items()
+    )
+    lines = [f"vehicle: {r.vehicle or r.setup.source}; fit {r.fit}; input between samples: {held}"]
     for log in r.logs:
         lines.append(
             f"log: {log.path}: {log.samples} samples in {len(log.segments)} "
