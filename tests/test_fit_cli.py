@@ -367,3 +367,28 @@ def test_overwrite_removes_another_fits_plots(good, tmp_path, capsys):
     assert "actuator-drive.png" not in names
     assert {"notes.txt", "vehicle.toml", "fit.json", "stiffness-drive.png"} <= names
     assert leftovers(tmp_path) == []
+
+
+def test_the_example_drives_give_the_true_stiffnesses(capsys):
+    """The README's example: examples/fit-drive-*.csv, made by examples/make_fit_logs.py with
+    the stiffnesses front +25 %, rear −25 % of the paper's, noise and a gyro bias of 0.01
+    rad/s: both intervals hold the truth, each log's bias interval holds 0.01 rad/s."""
+    root = Path(__file__).resolve().parents[1] / "examples"
+    logs = [str(root / f"fit-drive-{v}mps.csv") for v in (10, 15)]
+    argv = ["fit", "--fit", "stiffness", "--json"]
+    for p in logs:
+        argv += ["--log", p]
+    assert run(*argv) == 0
+    doc = json.loads(capsys.readouterr().out)
+    cf, cr = hc.paper_setup().axle_stiffness
+    for field, truth in (
+        ("cornering_stiffness_front_axle", 1.25 * cf),
+        ("cornering_stiffness_rear_axle", 0.75 * cr),
+    ):
+        e = doc["estimates"][field]
+        assert e["ci_low"] < truth < e["ci_high"], (field, e, truth)
+        assert abs(e["value"] / truth - 1) < 0.02
+    for p in logs:
+        b = doc["fit"][p]["stiffness"]["gyro_bias"]
+        assert b["ci_low"] < 0.01 < b["ci_high"]
+        assert doc["validation"][p]["stiffness"]["vaf"]["yaw_rate"] > 99
