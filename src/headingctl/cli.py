@@ -400,8 +400,11 @@ def identify(
         ("wheelbase", f"{i.wheelbase:.4f}", "m"),
         ("yaw inertia Iz", f"{i.yaw_inertia:.1f}", "kg m^2"),
     ]
-    rows += [(label, f"{x:.4f}", "m") for label, x in (
-        ("CG height", i.cg_height), ("track width", i.width)) if x is not None]
+    rows += [
+        (label, f"{x:.4f}", "m")
+        for label, x in (("CG height", i.cg_height), ("track width", i.width))
+        if x is not None
+    ]
     typer.echo(_table(f"Body ({how})", rows) + "\n")
     rows = [
         ("method used", i.stiffness_method, ""),
@@ -433,12 +436,21 @@ def identify(
     rows = [
         ("tire model", i.tire_model, f"({shape})" if shape else ""),
         ("friction coefficient mu", f"{i.friction:.3g}", ""),
-        ("grip-limited lateral acceleration mu g", f"{i.max_lateral_acceleration:.3f}",
-         f"m/s^2  ({i.friction:.3g} g)"),
-        ("peak lateral force mu Fz, front axle", f"{i.peak_lateral_force_front_axle:.0f}",
-         "N  (static axle load)"),
-        ("peak lateral force mu Fz, rear axle", f"{i.peak_lateral_force_rear_axle:.0f}",
-         "N  (static axle load)"),
+        (
+            "grip-limited lateral acceleration mu g",
+            f"{i.max_lateral_acceleration:.3f}",
+            f"m/s^2  ({i.friction:.3g} g)",
+        ),
+        (
+            "peak lateral force mu Fz, front axle",
+            f"{i.peak_lateral_force_front_axle:.0f}",
+            "N  (static axle load)",
+        ),
+        (
+            "peak lateral force mu Fz, rear axle",
+            f"{i.peak_lateral_force_rear_axle:.0f}",
+            "N  (static axle load)",
+        ),
     ]
     typer.echo(_table("Grip", rows) + "\n")
 
@@ -1652,8 +1664,11 @@ def main(argv: list[str] | None = None) -> int:
         # a fast kernel not compiled yet is compiled in the background while this command
         # runs its batches on the general kernel (see headingctl.sim.backends.fast)
         with compile_policy("background", announce):
-            code = run(args=_expand_multi(given, ("--speeds",)), prog_name="headingctl",
-                       standalone_mode=False)
+            code = run(
+                args=_expand_multi(given, ("--speeds",)),
+                prog_name="headingctl",
+                standalone_mode=False,
+            )
     except cx.NoArgsIsHelpError as e:
         typer.echo(e.ctx.get_help() if e.ctx is not None else "", err=True)
         return 2
