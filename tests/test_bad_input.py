@@ -801,7 +801,8 @@ def test_identify_json_of_the_examples_has_no_null_where_a_number_belongs():
             "belt_compression_modulus",
             "1e10",
             "[tires.hewson] belt_compression_modulus = 1e+10: "
-            "gives a cornering stiffness per tire (eq. 28) of 2.46e+07 N/rad, outside [1, 1e+07] N/rad",
+            "gives a cornering stiffness per tire (eq. 28) of 2.46e+07 N/rad, "
+            "outside [1, 1e+07] N/rad",
         ),
         (
             "resistance",
