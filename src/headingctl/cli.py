@@ -9,6 +9,7 @@ traceback).
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import math
@@ -1485,6 +1486,7 @@ def _design_inputs(
             "yaw_inertia": cases.yaw_inertia,
             "samples": cases.samples,
             "seed": cases.seed,
+            "source": cases.source,
         },
         "version": __version__,
     }
@@ -1534,6 +1536,7 @@ DurationOpt = Annotated[
         "continuous controller on the batch engine, which has no computation "
         "delay or sensors; " + _DEPLOYMENT_ELSEWHERE,
     ),
+    _Needs("uncertainty", ("robust",), "it is the uncertainty box of --robust"),
 )
 def design_cmd(
     speeds: Annotated[
@@ -1554,6 +1557,16 @@ def design_cmd(
         typer.Option(help="Vehicle model the design is verified on (always with the motor)."),
     ] = _DYNAMIC,
     vehicle: VehicleOpt = None,
+    uncertainty: Annotated[
+        Path | None,
+        typer.Option(
+            "--uncertainty",
+            help="With --robust: take the axle stiffnesses' uncertainty from a fit "
+            "(fit.json of headingctl fit --out, or its --json) instead of ±30 %.",
+            readable=False,
+            show_default=False,
+        ),
+    ] = None,
     json_out: JsonOpt = False,
     out: Annotated[
         Path | None,
@@ -1578,7 +1591,12 @@ def design_cmd(
     with _user_errors(_DESIGN_OPTIONS):
         setup = _load(vehicle)
         spec = DesignSpec(overshoot_percent=overshoot, duration=duration, plant=plant.value)
-        cases = Cases(samples=samples, seed=seed)
+        if uncertainty is not None:
+            from .design.robust import cases_from_fit
+
+            cases = cases_from_fit(uncertainty, setup, samples=samples, seed=seed)
+        else:
+            cases = Cases(samples=samples, seed=seed)
         speeds = list(dict.fromkeys(speeds))  # each speed once, in the order given
         ka = resolve_inner_gain(
             setup,
@@ -1671,7 +1689,10 @@ def design_cmd(
     if designs and designs[0].robust is not None:
         typer.echo(
             f"\nworst / meet / stable: over {designs[0].robust.cases} cases (nominal, "
-            f"16 corners of ±30 % axle stiffness and ±10 % mass and yaw inertia, "
+            f"16 corners of ±{cases.front_stiffness:.1%} front and "
+            f"±{cases.rear_stiffness:.1%} rear axle stiffness"
+            + (f" (from {cases.source})" if uncertainty is not None else "")
+            + f" and ±{cases.mass:.0%} mass and ±{cases.yaw_inertia:.0%} yaw inertia, "
             f"{samples} samples of seed {seed}); worst 'n/a': some case is unstable or "
             "does not settle"
         )
@@ -1819,6 +1840,125 @@ def schedule_cmd(
     if bad:
         typer.echo("note: the spec is not met at " + ", ".join(f"{v:.3g}" for v in bad) + " m/s")
     typer.echo(f"wrote {out}" + (f" and {plot}" if plot is not None else ""))
+
+
+class FitChoice(StrEnum):
+    stiffness = "stiffness"
+    grip = "grip"
+    actuator = "actuator"
+    all = "all"
+
+
+class HoldChoice(StrEnum):
+    foh = "foh"
+    zoh = "zoh"
+
+
+@app.command("fit")
+@_option_rules(_Needs("overwrite", ("out",), "it lets --out replace the fit's files"))
+def fit_cmd(
+    log: Annotated[
+        list[Path],
+        typer.Option(
+            "--log",
+            help="A logged drive (CSV with a header, SI units; see the README); give "
+            "--log once per file.",
+            readable=False,
+        ),
+    ],
+    vehicle: VehicleOpt = None,
+    fit: Annotated[
+        FitChoice,
+        typer.Option(
+            "--fit",
+            help="stiffness: C_f, C_r on the dynamic bicycle; grip: μ on the nonlinear "
+            "single-track model; actuator: the motor from voltage to motor angle; all: every "
+            "stage the logs can feed.",
+        ),
+    ] = FitChoice.all,
+    columns: Annotated[
+        str | None,
+        typer.Option(
+            "--columns",
+            help="Map signals to the log's columns, signal=column[:unit],... "
+            "(e.g. yaw_rate=gyro_z:deg/s,steering_angle=delta).",
+            show_default=False,
+        ),
+    ] = None,
+    speed: Annotated[
+        float | None,
+        typer.Option(
+            "--speed",
+            help="Constant speed, m/s, for logs without a speed column (as "
+            "simulate --csv writes them).",
+            show_default=False,
+        ),
+    ] = None,
+    hold: Annotated[
+        HoldChoice | None,
+        typer.Option(
+            "--hold",
+            help="The logged input between samples: foh linear (a sampled continuous "
+            "signal), zoh held (a digital command) [default: foh for the steering angle of "
+            "the stiffness and grip fits, zoh for the motor voltage of the actuator fit].",
+            show_default=False,
+        ),
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            help="Folder for the fitted vehicle (vehicle.toml), fit.json and the plots.",
+            show_default=False,
+        ),
+    ] = None,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Replace the fit's files in --out.")
+    ] = False,
+    json_out: JsonOpt = False,
+) -> None:
+    """Fit the plant and the actuator to logged drives, with 95 % confidence intervals."""
+    from . import ranges
+    from .fit.logs import parse_columns, read_log
+    from .fit.report import output_folder, report_dict, report_text, run_fit, write_outputs
+    from .fit.vehiclefile import vehicle_document
+
+    with _user_errors():
+        paths = [str(p) for p in log]
+        twice = sorted({p for p in paths if paths.count(p) > 1})
+        if twice:
+            raise HeadingctlError(f"--log {twice[0]}: given twice; give each log once")
+        if speed is not None:
+            ranges.SPEED.check("--speed", speed)
+        mapping = parse_columns(columns)
+        setup = _load(vehicle)
+        _, _, sha = vehicle_document(setup, vehicle)
+        folder = (
+            output_folder(out, paths, fit.value, overwrite=overwrite)
+            if out is not None
+            else contextlib.nullcontext()
+        )
+        with folder:
+            logs = [read_log(p, columns=mapping, speed=speed) for p in log]
+            report = run_fit(
+                logs,
+                setup,
+                fit=fit.value,
+                hold=None if hold is None else hold.value,
+                vehicle=vehicle,
+                vehicle_sha256=sha,
+            )
+            written = write_outputs(report, out) if out is not None else []
+    if json_out:
+        _print_json(report_dict(report))
+        return
+    typer.echo(report_text(report))
+    if written:
+        typer.echo(
+            f"\nwrote {len(written)} files to {out}/: the fitted vehicle "
+            f"{out / 'vehicle.toml'} (headingctl design --vehicle {out / 'vehicle.toml'}"
+            f" --robust --uncertainty {out / 'fit.json'} designs for it)"
+        )
 
 
 def _plot_axes(cfg: Any, axes: str | None) -> tuple[str, str]:
