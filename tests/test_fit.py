@@ -26,7 +26,7 @@ from headingctl.fit.logs import parse_columns
 from headingctl.fit.report import FitWarning, report_dict
 from headingctl.fit.report import run_fit as _run_fit
 from headingctl.fit.validate import cross_validate, understeer_from_log
-from headingctl.fit.vehiclefile import fitted_vehicle_text, friction_key_available
+from headingctl.fit.vehiclefile import fitted_vehicle_text
 from headingctl.models.single_track import SingleTrackParams, derivatives, outputs
 from headingctl.paper import paper_setup
 from headingctl.units import DEG
@@ -694,23 +694,24 @@ def test_the_fitted_vehicle_file_loads_and_carries_its_provenance(tmp_path):
     assert cf == rep.estimates["cornering_stiffness_front_axle"].value
     assert cr == rep.estimates["cornering_stiffness_rear_axle"].value
     assert fitted.vehicle == SETUP.vehicle and fitted.actuator == SETUP.actuator
-    # until the parameter files have [tires] friction, a fitted μ is a comment
-    if not friction_key_available():
-        from headingctl.fit.estimate import Estimate
+    # a fitted μ is written as [tires] friction and read back as the tires' friction
+    from headingctl.fit.estimate import Estimate
 
-        mu = Estimate(
-            field="friction",
-            value=0.7,
-            ci_low=0.68,
-            ci_high=0.72,
-            unit="-",
-            identifiable=True,
-            stage="grip",
-        )
-        text2, replaced2 = fitted_vehicle_text(
-            SETUP, None, {**rep.estimates, "friction": mu}, [log], fit="all"
-        )
-        assert "[tires] friction" not in replaced2 and "μ = 0.7 was fitted" in text2
+    mu = Estimate(
+        field="friction",
+        value=0.7,
+        ci_low=0.68,
+        ci_high=0.72,
+        unit="-",
+        identifiable=True,
+        stage="grip",
+    )
+    text2, replaced2 = fitted_vehicle_text(
+        SETUP, None, {**rep.estimates, "friction": mu}, [log], fit="all"
+    )
+    assert "[tires] friction" in replaced2
+    path.write_text(text2, encoding="utf-8")
+    assert hc.load_setup(path).tires.friction == 0.7
 
 
 def test_cases_from_a_fit(tmp_path):

@@ -71,7 +71,7 @@ from ..errors import HeadingctlError
 from ..models.actuator import motor_ab
 from ..models.blocks import PlantInputs
 from ..models.plants import PLANTS
-from ..models.tires import Fiala, Linear, MagicFormula, TireModel
+from ..models.tires import Linear, MagicFormula, TireModel
 from ..params import Setup, understeer_gradient_of
 from ..units import GRAVITY
 from .logs import LogRecord, LogSegment
@@ -124,15 +124,13 @@ class FitError(HeadingctlError):
 
 
 def friction_of(setup: Setup) -> float:
-    """μ of the set-up's tires (``Tires.friction``; 0.9, dry asphalt, until it exists)."""
-    mu = getattr(setup.tires, "friction", None)
-    return 0.9 if mu is None else float(mu)
+    """μ of the set-up's tires (``Tires.friction``)."""
+    return float(setup.tires.friction)
 
 
 def tire_model_of(setup: Setup) -> TireModel:
-    """The set-up's tire-model record (``Tires.model``; Fiala until it exists)."""
-    model = getattr(setup.tires, "model", None)
-    return Fiala() if model is None else model
+    """The set-up's tire-model record (``Tires.model``)."""
+    return setup.tires.model
 
 
 def cg_height_of(setup: Setup) -> float:

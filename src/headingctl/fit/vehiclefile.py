@@ -11,9 +11,8 @@ estimate                                      key
                                               ``front_axle``, ``rear_axle`` (an axle whose
                                               stiffness is not identifiable keeps the input's
                                               value)
-``friction``                                  ``[tires] friction`` (once the parameter files
-                                              have it: :func:`friction_key_available`)
-``magic_formula_shape``                       ``[tires.magic_formula] shape`` (likewise)
+``friction``                                  ``[tires] friction``
+``magic_formula_shape``                       ``[tires.magic_formula] shape``
 ``viscous_friction``                          ``[actuator] viscous_friction``
 ``rotor_inertia``                             ``[actuator] rotor_inertia``
 ============================================  =============================================
@@ -45,24 +44,8 @@ from .logs import LogRecord
 
 __all__ = [
     "fitted_vehicle_text",
-    "friction_key_available",
-    "shape_key_available",
     "vehicle_document",
 ]
-
-
-def friction_key_available() -> bool:
-    """Whether parameter files take ``[tires] friction`` (the records' ``Tires.friction``).
-
-    The switch for writing the fitted μ: until the parameter files have the key, μ is
-    written as a comment only.
-    """
-    return "friction" in paramfile._SECTIONS.get("tires", set())
-
-
-def shape_key_available() -> bool:
-    """Whether parameter files take ``[tires.magic_formula] shape``."""
-    return "shape" in paramfile._SECTIONS.get("tires.magic_formula", set())
 
 
 def vehicle_document(
@@ -147,24 +130,12 @@ def fitted_vehicle_text(
                 )
     mu = ok("friction")
     if mu is not None:
-        if friction_key_available():
-            tires["friction"] = float(mu.value)
-            replaced.append("[tires] friction")
-        else:
-            notes.append(
-                f"friction μ = {mu.value:.4g} was fitted; this version's parameter "
-                "files have no [tires] friction key yet, so it is not written"
-            )
+        tires["friction"] = float(mu.value)
+        replaced.append("[tires] friction")
     shape = ok("magic_formula_shape")
     if shape is not None:
-        if shape_key_available():
-            tires.setdefault("magic_formula", {})["shape"] = float(shape.value)
-            replaced.append("[tires.magic_formula] shape")
-        else:
-            notes.append(
-                f"the Magic Formula shape {shape.value:.4g} was fitted; this version's "
-                "parameter files have no [tires.magic_formula] shape key yet"
-            )
+        tires.setdefault("magic_formula", {})["shape"] = float(shape.value)
+        replaced.append("[tires.magic_formula] shape")
     act = doc.setdefault("actuator", {})
     for name in ("viscous_friction", "rotor_inertia"):
         e = ok(name)
@@ -206,6 +177,6 @@ def fitted_vehicle_text(
         + (", ".join(replaced) if replaced else "nothing (no estimate was identifiable)")
     )
     head += [f"# Note: {n}" for n in notes]
-    if friction_key_available() is False and "[tires] friction" not in replaced:
+    if "[tires] friction" not in replaced:
         head.append(f"# The tires' friction used by the fit: μ = {friction_of(setup):g}")
     return "\n".join(head) + "\n\n" + body, replaced
