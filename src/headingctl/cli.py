@@ -1125,6 +1125,26 @@ def schedule_cmd(
     typer.echo(f"wrote {out}" + (f" and {plot}" if plot is not None else ""))
 
 
+@app.command("serve")
+def serve_cmd(
+    vehicle: VehicleOpt = None,
+    port: Annotated[int, typer.Option("--port", help="TCP port (0: any free one).")] = 8765,
+    host: Annotated[str, typer.Option(
+        "--host", help="Address to listen on; another than this machine's loopback serves "
+        "the tuner to the network (with a warning).")] = "127.0.0.1",
+) -> None:
+    """Serve the live tuner: a page to move the gains and see the response (needs .[web])."""
+    with _user_errors({"port": "--port"}):
+        setup = _load(vehicle)
+        try:
+            from .web import bind, run
+        except ImportError as e:  # pragma: no cover - the web extra is not installed
+            raise HeadingctlError(f"headingctl serve needs the web extra: pip install "
+                                  f"\"headingctl[web]\" ({e})") from None
+        sock = bind(host, port)
+    run(setup, sock)
+
+
 def _plot_axes(cfg: Any, axes: str | None) -> tuple[str, str]:
     """The two grid axes of the maps: ``--axes X,Y`` or the config's first two."""
     from .errors import HeadingctlError
