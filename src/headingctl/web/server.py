@@ -4,7 +4,8 @@
 not this machine's, is one line before anything starts) and warns when the address is not
 a loopback one: the tuner has no authentication, and anyone who can reach the address can
 run simulations and designs on this machine. :func:`run` serves the application on that
-socket with uvicorn until Ctrl-C.
+socket with uvicorn until Ctrl-C. :func:`background` serves one on a free loopback port in a
+thread, for tests and benchmarks.
 """
 
 from __future__ import annotations
@@ -12,7 +13,11 @@ from __future__ import annotations
 import ipaddress
 import socket
 import sys
+import threading
+import time
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import uvicorn
@@ -22,7 +27,7 @@ from ..params import Setup
 from ..ranges import Range
 from .app import create_app
 
-__all__ = ["PORT", "bind", "is_loopback", "run", "url"]
+__all__ = ["PORT", "background", "bind", "is_loopback", "run", "url"]
 
 #: A TCP port (0: any free one, chosen by the system).
 PORT = Range("-", ge=0, le=65535, integer=True)
@@ -99,3 +104,32 @@ def run(setup: Setup, sock: socket.socket, *, announce: bool = True) -> None:
         )
     sys.stdout.flush()
     server.run(sockets=[sock])
+
+
+@contextmanager
+def background(app: Any, *, host: str = "127.0.0.1", timeout: float = 60.0) -> Iterator[str]:
+    """Serve ``app`` on a free port of ``host`` in a thread; yield the base URL (no slash).
+
+    The server has started (its start-up run) when the URL is yielded, and is shut down,
+    with the design worker, on exit.
+    """
+    sock = bind(host, 0)
+    server = uvicorn.Server(
+        uvicorn.Config(app, log_level="warning", access_log=False, lifespan="on")
+    )
+    thread = threading.Thread(
+        target=server.run, kwargs={"sockets": [sock]}, daemon=True, name="headingctl-serve"
+    )
+    thread.start()
+    t0 = time.monotonic()
+    while not server.started:
+        if not thread.is_alive() or time.monotonic() - t0 > timeout:
+            sock.close()
+            raise RuntimeError("the server did not start")
+        time.sleep(0.01)
+    try:
+        yield url(sock).rstrip("/")
+    finally:
+        server.should_exit = True
+        thread.join(timeout)
+        sock.close()

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import io
 import math
 import threading
@@ -806,10 +807,20 @@ def decimate(time: np.ndarray, signals: dict[str, np.ndarray | None], rows: int)
             second = np.where(lo_i <= hi_i, hi, lo)
             return np.column_stack([first, second]).ravel()
 
-    out: dict[str, Any] = {"time": jsonable(t), "samples": n, "rows": int(t.size)}
+    out: dict[str, Any] = {"time": _plain(t), "samples": n, "rows": int(t.size)}
     for name, a in signals.items():
-        out[name] = None if a is None else jsonable(_round(pick(np.asarray(a, float))))
+        out[name] = None if a is None else _plain(_round(pick(np.asarray(a, float))))
     return out
+
+
+def _plain(a: np.ndarray) -> list[Any]:
+    """A float array as a JSON list, ``None`` for a non-finite entry (fast: no walk per entry)."""
+    finite = np.isfinite(a)
+    if finite.all():
+        return a.tolist()
+    b = a.astype(object)
+    b[~finite] = None
+    return b.tolist()
 
 
 def _argext(b: np.ndarray, how: Any) -> np.ndarray:
@@ -838,17 +849,15 @@ def simulate_doc(setup: Setup, given: dict[str, Any], caps: Caps = CAPS) -> dict
     results, metrics, inputs = simulate_runs(setup, given, caps)
     runs = [
         {
-            "plant": r.scenario.plant,
-            "actuator": r.scenario.actuator,
-            **m.as_dict(),
+            **jsonable({"plant": r.scenario.plant, "actuator": r.scenario.actuator, **m.as_dict()}),
             "signals": _signals(r, caps.plot_rows),
-        }
+        }  # plain already: not walked again
         for r, m in zip(results, metrics, strict=True)
     ]
-    doc = (
+    inputs = jsonable(inputs)
+    return (
         {"inputs": inputs, "runs": runs} if given.get("compare") else {**runs[0], "inputs": inputs}
     )
-    return jsonable(doc)
 
 
 def csv_text(result: SimulationResult, block: int = 65_536) -> Iterator[str]:
@@ -888,21 +897,41 @@ _BOUND_MAP: dict[str, str | tuple[str, ...]] = {
 }
 
 
+#: The angle limit of the bound "without" it [rad]: just below 90°, the largest it takes.
+_NO_ANGLE_LIMIT = math.pi / 2 - 1e-3
+
+
+@functools.lru_cache(maxsize=64)
+def _bounds(setup: Setup, speed: float, step: float, plant: str, horizon: float) -> tuple[Any, Any]:
+    """The bound, and the bound with the angle limit lifted (cached: no gain changes them)."""
+    from ..design import setup_time_optimal_bound, time_optimal_bound
+
+    b = setup_time_optimal_bound(setup, speed, step=step, plant=plant, horizon=horizon)
+    free = time_optimal_bound(
+        setup.bicycle,
+        speed,
+        step=step,
+        steering_rate_limit=setup.actuator.max_steering_rate,
+        steering_limit=_NO_ANGLE_LIMIT,
+        plant=plant,
+        horizon=horizon,
+    )
+    return b, free
+
+
 def bound_doc(setup: Setup, given: dict[str, Any], caps: Caps = CAPS) -> dict[str, Any]:
     """``POST /bound``: the time-optimal bound, the limits that bind, its trajectory.
 
     The bound of :func:`~headingctl.design.setup_time_optimal_bound` with the actuator's
     steering-rate and angle limits, a 2 % band and the run's length as the horizon (at
-    most :data:`BOUND_HORIZON`).
+    most :data:`BOUND_HORIZON`). A limit *binds* where lifting it would shorten the bound:
+    the rate limit always does (the wheel cannot jump to an angle), the angle limit where
+    the bound without it (the wheel free up to 90°) is shorter by at least one sample.
     """
-    from ..design import setup_time_optimal_bound
-
     g = with_defaults(BOUND_FIELDS, given)
     horizon = min(float(g["duration"]), BOUND_HORIZON)
     with library_errors(_BOUND_MAP):
-        b = setup_time_optimal_bound(
-            setup, g["speed"], step=g["target_deg"], plant=g["plant"], horizon=horizon
-        )
+        b, free = _bounds(setup, float(g["speed"]), float(g["target_deg"]), g["plant"], horizon)
     doc: dict[str, Any] = {
         "time": b.time if b.feasible else None,
         "feasible": b.feasible,
@@ -914,42 +943,50 @@ def bound_doc(setup: Setup, given: dict[str, Any], caps: Caps = CAPS) -> dict[st
         "plant": b.plant,
         "steering_rate_limit": b.steering_rate_limit,
         "steering_limit": b.steering_limit,
+        "without_angle_limit": free.time if free.feasible else None,
     }
+    rho, dmax = b.steering_rate_limit / DEG, b.steering_limit / DEG
     if not b.feasible:
         doc["binding"] = {
             "limits": [],
             "text": (
                 f"a {abs(b.step) / DEG:g}° step cannot settle within {b.horizon:g} s at "
                 f"{b.speed:g} m/s, whatever the controller"
+                + (
+                    f" (without the ±{dmax:.4g}° angle limit it could, in {free.time:.4g} s)"
+                    if free.feasible
+                    else ""
+                )
             ),
         }
         doc["trajectory"] = None
         return jsonable(doc)
-    rate = np.abs(b.steering_rate) >= b.steering_rate_limit * (1 - 1e-6)
+    at_angle = bool(free.time <= b.time - b.dt * 0.5)
     peak = float(np.max(np.abs(b.steering_angle)))
-    at_angle = peak >= b.steering_limit * (1 - 1e-6)
     limits = ["steering rate"] + (["steering angle"] if at_angle else [])
-    rho, dmax = b.steering_rate_limit / DEG, b.steering_limit / DEG
     if at_angle:
         text = (
             f"the steering-rate limit ({rho:.4g}°/s) and the steering-angle limit "
-            f"(±{dmax:.4g}°) both bind"
+            f"(±{dmax:.4g}°) both bind: without the angle limit the bound would be "
+            f"{free.time:.4g} s"
         )
     else:
         text = (
-            f"the steering-rate limit ({rho:.4g}°/s) binds; the angle stays within "
-            f"{peak / DEG:.3g}° of the ±{dmax:.4g}° limit"
+            f"the steering-rate limit ({rho:.4g}°/s) binds; the angle limit (±{dmax:.4g}°) "
+            f"does not (the angle peaks at {peak / DEG:.3g}°)"
         )
+    rate = np.abs(b.steering_rate) >= b.steering_rate_limit * (1 - 1e-6)
     doc["binding"] = {
         "limits": limits,
         "text": text,
         "rate_share": float(rate.mean()) if rate.size else 0.0,
         "peak_steering_angle": peak,
     }
+    doc = jsonable(doc)
     doc["trajectory"] = decimate(
         b.t, {"heading": b.heading, "steering_angle": b.steering_angle}, caps.plot_rows
     )
-    return jsonable(doc)
+    return doc
 
 
 # --- the inner loop ---------------------------------------------------------------------------

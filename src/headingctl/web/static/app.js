@@ -245,12 +245,15 @@
     ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
     ctx.clearRect(0, 0, w, h);
     ctx.font = "11px system-ui, sans-serif";
+    ctx.textAlign = "left";
+    ctx.textBaseline = "alphabetic";
     const right = cfg.series.some((s) => s.axis === "right");
     const m = { l: 50, r: right ? 50 : 12, t: 30, b: 30 };
     const pw = w - m.l - m.r, ph = h - m.t - m.b;
     // legend (wrapping), units in every label
     let lx = m.l, ly = 12;
-    for (const s of [...cfg.series, ...cfg.hlines.filter((x) => x.label)]) {
+    const shown = (hl) => hl.label && (hl.include || hl.always);
+    for (const s of [...cfg.series, ...cfg.hlines.filter(shown)]) {
       const text = s.label;
       const tw = ctx.measureText(text).width + 26;
       if (lx + tw > w - 4) { lx = m.l; ly += 13; }
