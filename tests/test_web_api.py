@@ -27,8 +27,7 @@ from typer.testing import CliRunner
 import headingctl as hc
 from headingctl.cli import app as cli_app
 from headingctl.design import load_schedule
-from headingctl.web import create_app
-from headingctl.web import service
+from headingctl.web import create_app, service
 from headingctl.web.app import Limiter
 from headingctl.web.service import Caps
 from headingctl.web.validation import ApiError
@@ -62,21 +61,44 @@ def fields_of(response) -> list[str]:
 
 
 def test_simulate_answers_what_simulate_json_prints(client):
-    r = client.post("/simulate", json={"speed": 4, "kp": 0.8, "yaw_rate_gain": 0.05,
-                                       "target_deg": 15, "duration": 3})
+    r = client.post(
+        "/simulate",
+        json={"speed": 4, "kp": 0.8, "yaw_rate_gain": 0.05, "target_deg": 15, "duration": 3},
+    )
     assert r.status_code == 200, r.text
     api = r.json()
-    cli = cli_json("simulate", "--speed", "4", "--kp", "0.8", "--yaw-rate-gain", "0.05",
-                   "--target-deg", "15", "--duration", "3", "--json")
+    cli = cli_json(
+        "simulate",
+        "--speed",
+        "4",
+        "--kp",
+        "0.8",
+        "--yaw-rate-gain",
+        "0.05",
+        "--target-deg",
+        "15",
+        "--duration",
+        "3",
+        "--json",
+    )
     signals, warnings = api.pop("signals"), api.pop("warnings")
     assert api == cli  # the same keys and the same numbers, inputs included
     assert warnings == []
     # the decimated signals: at most 1000 rows, SI, every peak kept in value
     assert signals["samples"] == 3001 and signals["rows"] <= 1000
-    full = hc.simulate(hc.Scenario(
-        setup=hc.paper_setup(), speed=4.0, reference=hc.Reference.step(math.radians(15)),
-        duration=3.0, controller=hc.CascadedP(kp=0.8, yaw_rate_gain=0.05, inner_gain=hc.
-                                              inner_gain_critical(hc.paper_setup().actuator))))
+    full = hc.simulate(
+        hc.Scenario(
+            setup=hc.paper_setup(),
+            speed=4.0,
+            reference=hc.Reference.step(math.radians(15)),
+            duration=3.0,
+            controller=hc.CascadedP(
+                kp=0.8,
+                yaw_rate_gain=0.05,
+                inner_gain=hc.inner_gain_critical(hc.paper_setup().actuator),
+            ),
+        )
+    )
     for name in ("motor_current", "steering_rate", "heading"):
         peak = float(np.max(np.abs(getattr(full, name))))
         assert max(abs(v) for v in signals[name]) == pytest.approx(peak, rel=1e-5)  # 6 digits
@@ -87,8 +109,9 @@ def test_simulate_compare_answers_what_compare_json_prints(client):
     r = client.post("/simulate", json={"speed": 10, "kp": 0.1, "compare": True, "duration": 2})
     assert r.status_code == 200, r.text
     api = r.json()
-    cli = cli_json("simulate", "--speed", "10", "--kp", "0.1", "--compare", "--duration", "2",
-                   "--json")
+    cli = cli_json(
+        "simulate", "--speed", "10", "--kp", "0.1", "--compare", "--duration", "2", "--json"
+    )
     assert len(api["runs"]) == 4
     for run in api["runs"]:
         assert run.pop("signals")["rows"] <= 1000
@@ -102,8 +125,10 @@ def test_simulate_csv_is_the_file_simulate_csv_writes(client, tmp_path):
     assert r.status_code == 200 and r.headers["content-type"].startswith("text/csv")
     assert "run-dynamic-motor-4mps.csv" in r.headers["content-disposition"]
     path = tmp_path / "run.csv"
-    res = runner.invoke(cli_app, ["simulate", "--speed", "4", "--kp", "0.8", "--duration", "0.5",
-                                  "--csv", str(path)])
+    res = runner.invoke(
+        cli_app,
+        ["simulate", "--speed", "4", "--kp", "0.8", "--duration", "0.5", "--csv", str(path)],
+    )
     assert res.exit_code == 0, res.output
     assert r.content == path.read_bytes()  # byte for byte: the same columns, rows, digits
 
@@ -146,8 +171,10 @@ def test_inner_loop_from_a_damping_or_a_value(client):
 
 
 def test_gains_toml_is_a_schedule_simulate_reads(client, tmp_path):
-    r = client.post("/gains.toml", json={"speed": 10, "kp": 1.2114664855241253,
-                                         "yaw_rate_gain": 0.21926281443730913})
+    r = client.post(
+        "/gains.toml",
+        json={"speed": 10, "kp": 1.2114664855241253, "yaw_rate_gain": 0.21926281443730913},
+    )
     assert r.status_code == 200 and "gains-10mps.toml" in r.headers["content-disposition"]
     path = tmp_path / "gains.toml"
     path.write_bytes(r.content)
@@ -221,45 +248,113 @@ def test_page_docs_and_limits(client):
 
 BAD = [
     # (endpoint, raw JSON body, fields named, a fragment of the message)
-    ("/simulate", '{"speed": 4, "kp": NaN}', ["kp"],
-     "kp = nan: must be a finite number in (0, 10000] rad/rad"),
+    (
+        "/simulate",
+        '{"speed": 4, "kp": NaN}',
+        ["kp"],
+        "kp = nan: must be a finite number in (0, 10000] rad/rad",
+    ),
     ("/simulate", '{"speed": 4, "kp": Infinity}', ["kp"], "kp = inf: must be"),
-    ("/simulate", '{"speed": "4", "kp": 1}', ["speed"],
-     'speed = "4": must be a finite number in [0.1, 100] m/s'),
+    (
+        "/simulate",
+        '{"speed": "4", "kp": 1}',
+        ["speed"],
+        'speed = "4": must be a finite number in [0.1, 100] m/s',
+    ),
     ("/simulate", '{"speed": true, "kp": 1}', ["speed"], "speed = true: must be"),
     ("/simulate", '{"speed": [4], "kp": 1}', ["speed"], "speed = [4]: must be"),
     ("/simulate", '{"speed": 0, "kp": 1}', ["speed"], "speed = 0: must be"),
-    ("/simulate", '{"speed": 4, "kp": 1, "yaw_rate_gain": -1}', ["yaw_rate_gain"],
-     "yaw_rate_gain = -1: must be a finite number in [0, 10000] s"),
+    (
+        "/simulate",
+        '{"speed": 4, "kp": 1, "yaw_rate_gain": -1}',
+        ["yaw_rate_gain"],
+        "yaw_rate_gain = -1: must be a finite number in [0, 10000] s",
+    ),
     ("/simulate", '{"speed": 4}', ["kp"], "kp: missing"),
-    ("/simulate", '{"speed": 4, "kp": 1, "kpp": 2}', ["kpp"],
-     '"kpp": unknown field; did you mean "kp"?'),
-    ("/simulate", '{"speed": 4, "kp": 1, "plant": "bicycle"}', ["plant"],
-     'plant = "bicycle": must be one of "dynamic", "kinematic"'),
-    ("/simulate", '{"speed": 4, "kp": 1, "compare": "yes"}', ["compare"],
-     'compare = "yes": must be true or false'),
-    ("/simulate", '{"speed": 4, "kp": 1, "step": 1}', ["step"],
-     "step = 1: must be a finite number in [1e-06, 0.5] s (at most duration / 10"),
-    ("/simulate", '{"speed": 4, "kp": 1, "sample_rate": 5000}', ["sample_rate"],
-     "at most 1 / step"),
-    ("/simulate", '{"speed": 4, "kp": 1, "target_deg": 0}', ["target_deg"],
-     "target_deg = 0: must be a finite number with |x| in (0, 180] deg"),
-    ("/simulate", '{"speed": 4, "kp": 1, "duration": 100}', ["duration"],
-     "at most 60 s: the web API's cap per run"),
-    ("/simulate", '{"speed": 4, "kp": 1, "step": 1e-5}', ["duration", "step"],
-     "duration / step = 500000: must be at most 100000 steps per run"),
-    ("/simulate", '{"speed": 4, "kp": 1, "inner_gain": 1e13}', ["inner_gain"],
-     "inner_gain = 1e+13: must be a finite number in (0, 1e+12] V/rad"),
-    ("/simulate", '{"speed": 4, "kp": 1, "actuator": "ideal", "inner_gain": 2}',
-     ["inner_gain"], "the ideal actuator has no inner loop"),
-    ("/simulate", '{"speed": 4, "kp": 1, "compare": true, "plant": "dynamic"}',
-     ["compare", "plant"], "compare and plant cannot be used together"),
-    ("/simulate", '{"speed": 4, "kp": 1, "ramp_time": 2}', ["ramp_time"],
-     'ramp_time applies only with reference = "ramp"'),
-    ("/simulate", '{"speed": 4, "kp": 1, "reference": "ramp", "ramp_time": 9}', ["ramp_time"],
-     "ramp_time = 9"),
-    ("/simulate", '{"speed": 4, "kp": 10000000000000000000000000000000000000000}', ["kp"],
-     "kp = 1.000e+40 (an integer of 41 digits): must be"),
+    (
+        "/simulate",
+        '{"speed": 4, "kp": 1, "kpp": 2}',
+        ["kpp"],
+        '"kpp": unknown field; did you mean "kp"?',
+    ),
+    (
+        "/simulate",
+        '{"speed": 4, "kp": 1, "plant": "bicycle"}',
+        ["plant"],
+        'plant = "bicycle": must be one of "dynamic", "kinematic"',
+    ),
+    (
+        "/simulate",
+        '{"speed": 4, "kp": 1, "compare": "yes"}',
+        ["compare"],
+        'compare = "yes": must be true or false',
+    ),
+    (
+        "/simulate",
+        '{"speed": 4, "kp": 1, "step": 1}',
+        ["step"],
+        "step = 1.0: must be a finite number in [1e-06, 0.5] s (at most duration / 10",
+    ),
+    (
+        "/simulate",
+        '{"speed": 4, "kp": 1, "sample_rate": 5000}',
+        ["sample_rate"],
+        "at most 1 / step",
+    ),
+    (
+        "/simulate",
+        '{"speed": 4, "kp": 1, "target_deg": 0}',
+        ["target_deg"],
+        "target_deg = 0: must be a finite number with |x| in (0, 180] deg",
+    ),
+    (
+        "/simulate",
+        '{"speed": 4, "kp": 1, "duration": 100}',
+        ["duration"],
+        "at most 60 s: the web API's cap per run",
+    ),
+    (
+        "/simulate",
+        '{"speed": 4, "kp": 1, "step": 1e-5}',
+        ["duration", "step"],
+        "duration / step = 500000: must be at most 100000 steps per run",
+    ),
+    (
+        "/simulate",
+        '{"speed": 4, "kp": 1, "inner_gain": 1e13}',
+        ["inner_gain"],
+        "inner_gain = 1e+13: must be a finite number in (0, 1e+12] V/rad",
+    ),
+    (
+        "/simulate",
+        '{"speed": 4, "kp": 1, "actuator": "ideal", "inner_gain": 2}',
+        ["inner_gain"],
+        "the ideal actuator has no inner loop",
+    ),
+    (
+        "/simulate",
+        '{"speed": 4, "kp": 1, "compare": true, "plant": "dynamic"}',
+        ["compare", "plant"],
+        "compare and plant cannot be used together",
+    ),
+    (
+        "/simulate",
+        '{"speed": 4, "kp": 1, "ramp_time": 2}',
+        ["ramp_time"],
+        'ramp_time applies only with reference = "ramp"',
+    ),
+    (
+        "/simulate",
+        '{"speed": 4, "kp": 1, "reference": "ramp", "ramp_time": 9}',
+        ["ramp_time"],
+        "ramp_time = 9",
+    ),
+    (
+        "/simulate",
+        '{"speed": 4, "kp": 10000000000000000000000000000000000000000}',
+        ["kp"],
+        "kp = 1.000e+40 (an integer of 41 digits): must be",
+    ),
     ("/simulate", "[1, 2]", ["body"], "must be a JSON object"),
     ("/simulate", '{"speed": 4,', ["body"], "body: malformed JSON"),
     ("/simulate", "", ["body"], "body: empty"),
@@ -267,18 +362,34 @@ BAD = [
     ("/design", '{"speeds": []}', ["speeds"], "must be a list of 1 to 4 numbers"),
     ("/design", '{"speeds": [4, 5, 6, 7, 8]}', ["speeds"], "must be a list of 1 to 4 numbers"),
     ("/design", '{"speeds": [4, 0]}', ["speeds"], "speeds[1] = 0: must be a finite number in"),
-    ("/design", '{"speeds": [4], "overshoot": 0}', ["overshoot"],
-     "overshoot = 0: must be a finite number in (0, 100] %"),
-    ("/design", '{"speeds": [4], "samples": 2000}', ["samples"],
-     "samples = 2000: must be a whole number in [0, 1000] (the web API's cap per design)"),
+    (
+        "/design",
+        '{"speeds": [4], "overshoot": 0}',
+        ["overshoot"],
+        "overshoot = 0.0: must be a finite number in (0, 100] %",
+    ),
+    (
+        "/design",
+        '{"speeds": [4], "samples": 2000}',
+        ["samples"],
+        "samples = 2000: must be a whole number in [0, 1000] (the web API's cap per design)",
+    ),
     ("/design", '{"speeds": [4], "samples": 1.5}', ["samples"], "must be a whole number"),
     ("/design", '{"speeds": [4], "seed": -1}', ["seed"], "seed = -1: must be"),
     ("/design", '{"speeds": [4], "duration": 20}', ["duration"], "duration = 20"),
     ("/design", '{"speeds": [4], "structure": "pid"}', ["structure"], 'one of "p", "p-yawrate"'),
-    ("/design", '{"speeds": [4], "inner_gain": 500}', ["inner_gain"],
-     "the inner loop's stable range"),
-    ("/design", '{"speeds": [4], "inner_damping": 0.7, "inner_bandwidth": 50}',
-     ["inner_damping", "inner_bandwidth"], "give at most one of"),
+    (
+        "/design",
+        '{"speeds": [4], "inner_gain": 500}',
+        ["inner_gain"],
+        "the inner loop's stable range",
+    ),
+    (
+        "/design",
+        '{"speeds": [4], "inner_damping": 0.7, "inner_bandwidth": 50}',
+        ["inner_damping", "inner_bandwidth"],
+        "give at most one of",
+    ),
     ("/design", '{"speeds": [4], "inner_damping": -1}', ["inner_damping"], "inner_damping = -1"),
     ("/bound", '{"speed": 4, "plant": 1}', ["plant"], "plant = 1: must be one of"),
     ("/bound", '{"speed": -4}', ["speed"], "speed = -4: must be"),
@@ -289,8 +400,9 @@ BAD = [
 ]
 
 
-@pytest.mark.parametrize(("path", "text", "names", "fragment"), BAD,
-                         ids=[f"{p}:{t[:40]}" for p, t, _, _ in BAD])
+@pytest.mark.parametrize(
+    ("path", "text", "names", "fragment"), BAD, ids=[f"{p}:{t[:40]}" for p, t, _, _ in BAD]
+)
 def test_bad_values_are_422_naming_the_field(client, path, text, names, fragment):
     r = post_raw(client, path, text)
     assert r.status_code == 422, r.text
@@ -307,8 +419,9 @@ def test_friction_is_refused_until_the_tire_records_take_it(client):
     r = client.post("/simulate", json={"speed": 4, "kp": 1, "friction": 0.5})
     assert r.status_code == 422 and fields_of(r) == ["friction"]
     assert "μ is not a parameter of this version's plants yet" in r.json()["detail"][0]["msg"]
-    assert client.post("/simulate", json={"speed": 4, "kp": 1, "friction": None}).status_code \
-        == 200  # null: not given
+    assert (
+        client.post("/simulate", json={"speed": 4, "kp": 1, "friction": None}).status_code == 200
+    )  # null: not given
 
 
 def test_oversize_bodies(client):
@@ -327,10 +440,14 @@ def test_oversize_bodies(client):
 
 def test_a_bad_value_of_each_kind_for_every_field(client):
     """Every field of every endpoint refuses a value of the wrong kind, naming itself."""
-    for path, fields in [("/simulate", service.SIMULATE_FIELDS), ("/design", service.DESIGN_FIELDS),
-                         ("/bound", service.BOUND_FIELDS), ("/inner-loop", service.INNER_FIELDS),
-                         ("/gains.toml", service.GAINS_FIELDS),
-                         ("/vehicle", service.VEHICLE_FIELDS)]:
+    for path, fields in [
+        ("/simulate", service.SIMULATE_FIELDS),
+        ("/design", service.DESIGN_FIELDS),
+        ("/bound", service.BOUND_FIELDS),
+        ("/inner-loop", service.INNER_FIELDS),
+        ("/gains.toml", service.GAINS_FIELDS),
+        ("/vehicle", service.VEHICLE_FIELDS),
+    ]:
         for f in fields:
             wrong = {"text": 3, "choice": 3, "flag": "true", "numbers": "4"}.get(f.kind, "3")
             r = client.post(path, json={f.name: wrong})
@@ -341,12 +458,29 @@ def test_a_bad_value_of_each_kind_for_every_field(client):
 # --- never a 500: fuzzed bodies -----------------------------------------------------------
 
 _VALUES = st.one_of(
-    st.none(), st.booleans(), st.integers(-10**30, 10**30), st.integers(0, 12),
-    st.floats(allow_nan=True, allow_infinity=True), st.floats(0.0005, 50.0),
-    st.text(max_size=12), st.sampled_from(["dynamic", "kinematic", "motor", "ideal", "step",
-                                           "ramp", "target", "matlab", "p", "p-yawrate"]),
-    st.lists(st.floats(0.05, 30.0), max_size=6), st.dictionaries(st.text(max_size=3),
-                                                                 st.integers(), max_size=2),
+    st.none(),
+    st.booleans(),
+    st.integers(-(10**30), 10**30),
+    st.integers(0, 12),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.floats(0.0005, 50.0),
+    st.text(max_size=12),
+    st.sampled_from(
+        [
+            "dynamic",
+            "kinematic",
+            "motor",
+            "ideal",
+            "step",
+            "ramp",
+            "target",
+            "matlab",
+            "p",
+            "p-yawrate",
+        ]
+    ),
+    st.lists(st.floats(0.05, 30.0), max_size=6),
+    st.dictionaries(st.text(max_size=3), st.integers(), max_size=2),
 )
 
 
@@ -373,8 +507,11 @@ def test_fuzzed_simulate_bodies_are_answered_or_refused(client, body):
 @settings(max_examples=40, deadline=None)
 @given(body=_bodies(service.BOUND_FIELDS + service.INNER_FIELDS + service.GAINS_FIELDS))
 def test_fuzzed_bound_inner_and_gains_bodies(client, body):
-    for path, fields in (("/bound", service.BOUND_FIELDS), ("/inner-loop", service.INNER_FIELDS),
-                         ("/gains.toml", service.GAINS_FIELDS)):
+    for path, fields in (
+        ("/bound", service.BOUND_FIELDS),
+        ("/inner-loop", service.INNER_FIELDS),
+        ("/gains.toml", service.GAINS_FIELDS),
+    ):
         names = {f.name for f in fields}
         sub = {k: v for k, v in body.items() if k in names or k == "junk"}
         _check(client.post(path, content=json.dumps(sub)), sub, fields)
@@ -474,8 +611,9 @@ def test_simulations_beyond_the_cap_get_429(monkeypatch):
     monkeypatch.setattr(service, "simulate_doc", slow)
     with TestClient(app) as c:
         first = {}
-        t = threading.Thread(target=lambda: first.setdefault(
-            "r", c.post("/simulate", json={"speed": 4, "kp": 0.8})))
+        t = threading.Thread(
+            target=lambda: first.setdefault("r", c.post("/simulate", json={"speed": 4, "kp": 0.8}))
+        )
         t.start()
         assert entered.wait(30)
         r = c.post("/simulate", json={"speed": 4, "kp": 0.9})
@@ -501,8 +639,12 @@ def test_designs_beyond_one_running_and_one_waiting_get_429():
     app.state.worker.run = run
     with TestClient(app) as c:
         out = {}
-        threads = [threading.Thread(target=lambda k=k: out.setdefault(
-            k, c.post("/design", json={"speeds": [4 + k]}))) for k in range(2)]
+        threads = [
+            threading.Thread(
+                target=lambda k=k: out.setdefault(k, c.post("/design", json={"speeds": [4 + k]}))
+            )
+            for k in range(2)
+        ]
         for t in threads:
             t.start()
             time.sleep(0.3)  # the first runs, the second waits
@@ -535,24 +677,49 @@ def test_design_refusal_from_the_worker_names_the_field(client):
 
 
 def test_import_headingctl_does_not_import_the_web_framework():
-    code = ("import sys, headingctl, headingctl.cli, headingctl.web, headingctl.web.worker; "
-            "bad = [m for m in ('fastapi', 'starlette', 'uvicorn') if m in sys.modules]; "
-            "print(bad); sys.exit(1 if bad else 0)")
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         env={"PYTHONPATH": str(ROOT / "src"), "PATH": "/usr/bin:/bin"})
+    code = (
+        "import sys, headingctl, headingctl.cli, headingctl.web, headingctl.web.worker; "
+        "bad = [m for m in ('fastapi', 'starlette', 'uvicorn') if m in sys.modules]; "
+        "print(bad); sys.exit(1 if bad else 0)"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env={"PYTHONPATH": str(ROOT / "src"), "PATH": "/usr/bin:/bin"},
+    )
     assert res.returncode == 0, res.stdout + res.stderr
 
 
-def test_the_page_is_package_data_of_the_wheel(tmp_path):
-    """``pip install .`` ships the page: it is in the wheel setuptools builds."""
-    import zipfile
+def test_the_page_is_package_data_of_the_package(tmp_path):
+    """``pip install .`` ships the page: setuptools' build step copies it into the package.
+
+    ``build_py`` is the step of a wheel build that lays out the package's files (modules and
+    package data); it runs on a copy of the project, so nothing is written in the checkout.
+    """
+    import shutil
 
     pytest.importorskip("setuptools")
-    res = subprocess.run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps",
-                          "--no-build-isolation", "-q", "-w", str(tmp_path)],
-                         capture_output=True, text=True, timeout=300)
+    project = tmp_path / "project"
+    shutil.copytree(
+        ROOT / "src", project / "src", ignore=shutil.ignore_patterns("__pycache__", "*.egg-info")
+    )
+    shutil.copy(ROOT / "pyproject.toml", project)
+    shutil.copy(ROOT / "README.md", project)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "import setuptools; setuptools.setup()",
+            "build_py",
+            "--build-lib",
+            str(tmp_path / "lib"),
+        ],
+        cwd=project,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert res.returncode == 0, res.stderr
-    (wheel,) = tmp_path.glob("headingctl-*.whl")
-    names = set(zipfile.ZipFile(wheel).namelist())
     for f in ("index.html", "app.js", "style.css"):
-        assert f"headingctl/web/static/{f}" in names
+        assert (tmp_path / "lib" / "headingctl" / "web" / "static" / f).is_file()
