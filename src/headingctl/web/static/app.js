@@ -16,6 +16,7 @@
   const tuner = (window.tuner = {
     ready: false, latencies: [], redraws: 0, simulations: 0, designs: 0, uploads: 0,
     lastRun: null, lastBound: null, lastDesign: null,
+    plots: {},  // canvas id -> the axis labels and legend entries last drawn
   });
   const state = { vehicle: null, vehicleId: null, run: null, bound: null, innerKa: null,
                   innerDoc: null };
@@ -253,6 +254,11 @@
     // legend (wrapping), units in every label
     let lx = m.l, ly = 12;
     const shown = (hl) => hl.label && (hl.include || hl.always);
+    tuner.plots[canvas.id] = {
+      xlabel: cfg.xlabel, ylabel: cfg.ylabel, y2label: right ? cfg.y2label : null,
+      legend: [...cfg.series, ...cfg.hlines.filter(shown)].map((s) => s.label),
+      message: cfg.message || null,
+    };
     for (const s of [...cfg.series, ...cfg.hlines.filter(shown)]) {
       const text = s.label;
       const tw = ctx.measureText(text).width + 26;
