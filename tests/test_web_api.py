@@ -723,3 +723,49 @@ def test_the_page_is_package_data_of_the_package(tmp_path):
     assert res.returncode == 0, res.stderr
     for f in ("index.html", "app.js", "style.css"):
         assert (tmp_path / "lib" / "headingctl" / "web" / "static" / f).is_file()
+
+
+def test_a_design_is_cancelled_when_its_client_goes_away():
+    """A real server and worker: the client hangs up mid-design; the worker is killed."""
+    import os
+    import socket
+    from urllib.parse import urlsplit
+
+    import httpx
+
+    from headingctl.web.server import background
+
+    # long enough not to end by itself before the hang-up: 4 speeds, robust, 1000 samples
+    body = json.dumps({"speeds": [4, 8, 12, 16], "robust": True, "samples": 1000}).encode()
+    with background(create_app(warm=False)) as url:
+        u = urlsplit(url)
+        s = socket.create_connection((u.hostname, u.port))
+        s.sendall(
+            b"POST /design HTTP/1.1\r\nHost: %s\r\nContent-Type: application/json\r\n"
+            b"Content-Length: %d\r\n\r\n%s" % (u.netloc.encode(), len(body), body)
+        )
+        t0 = time.monotonic()
+        while True:  # until the worker has the job
+            lim = httpx.get(url + "/limits").json()
+            if lim["design"]["running"] == 1 and lim["last_design_pid"]:
+                break
+            assert time.monotonic() - t0 < 60, lim
+            time.sleep(0.02)
+        pid = lim["last_design_pid"]
+        os.kill(pid, 0)  # the worker runs
+        s.close()
+        closed = time.monotonic()
+        while True:
+            lim = httpx.get(url + "/limits").json()
+            if lim["designs_cancelled"] == 1 and lim["design"]["running"] == 0:
+                break
+            assert time.monotonic() - closed < 5, lim
+            time.sleep(0.01)
+        noticed = time.monotonic() - closed
+        assert lim["design_worker_pid"] is None
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)  # killed and reaped
+        print(f"design cancelled {noticed * 1e3:.0f} ms after the client went away")
+        assert noticed < 1.0  # polled every 50 ms
+        # the server goes on: a simulation is answered at once
+        assert httpx.post(url + "/simulate", json={"speed": 4, "kp": 0.8}).status_code == 200
