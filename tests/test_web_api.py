@@ -769,3 +769,27 @@ def test_a_design_is_cancelled_when_its_client_goes_away():
         assert noticed < 1.0  # polled every 50 ms
         # the server goes on: a simulation is answered at once
         assert httpx.post(url + "/simulate", json={"speed": 4, "kp": 0.8}).status_code == 200
+
+
+def test_an_upload_opens_no_file_and_writes_none(client, monkeypatch):
+    """The text is parsed in memory: no file is opened while an upload is checked, even one
+    whose name is a path (the name is only a label for messages)."""
+    import builtins
+    import io
+    import os
+
+    text = PAPER_TOML.read_text()
+    opened = []
+
+    def refuse(*args, **kw):
+        opened.append(args[0] if args else kw)
+        raise AssertionError(f"a file was opened: {args[:1]}")
+
+    for owner, name in ((builtins, "open"), (io, "open"), (os, "open")):
+        monkeypatch.setattr(owner, name, refuse)
+    r = client.post("/vehicle", json={"name": "/etc/passwd", "text": text})
+    bad = client.post("/vehicle", json={"name": "/etc/shadow", "text": text + "\nmass = 3"})
+    monkeypatch.undo()
+    assert opened == []
+    assert r.status_code == 200 and r.json()["source"] == "/etc/passwd"
+    assert bad.status_code == 422 and bad.json()["detail"][0]["msg"].startswith("/etc/shadow: ")
