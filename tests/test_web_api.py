@@ -153,8 +153,10 @@ def test_bound_is_the_libraries_with_the_limit_that_binds(client):
 
 def test_bound_names_the_angle_limit_where_it_binds(client):
     # a large step at a low speed: the wheel goes to its 35° limit
-    d = client.post("/bound", json={"speed": 1.0, "target_deg": 90, "duration": 10}).json()
+    d = client.post("/bound", json={"speed": 1.0, "target_deg": 60, "duration": 5}).json()
     assert d["feasible"] and d["binding"]["limits"] == ["steering rate", "steering angle"]
+    # lifting the angle limit shortens the bound by at least a sample of the LP
+    assert d["without_angle_limit"] <= d["time"] - d["dt"] / 2
 
 
 def test_inner_loop_from_a_damping_or_a_value(client):

@@ -18,6 +18,7 @@ from pathlib import Path
 import httpx
 import pytest
 
+from headingctl.cli import main
 from headingctl.web import server
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -34,27 +35,28 @@ def serve(*args: str, **kw) -> subprocess.Popen:
     )  # fmt: skip
 
 
-def refused(*args: str) -> str:
-    p = serve(*args)
-    out, err = p.communicate(timeout=60)
-    assert p.returncode == 2 and out == "", (p.returncode, out, err)
+def refused(capsys, *args: str) -> str:
+    code = main(["serve", *args])
+    out, err = capsys.readouterr()
+    assert code == 2 and out == "", (code, out, err)
     assert err.count("\n") == 1 and err.startswith("error: "), err
     return err.strip()
 
 
-def test_bad_options_are_one_line():
+def test_bad_options_are_one_line(capsys):
     assert (
-        refused("--port", "70000") == "error: --port = 70000: must be a whole number in [0, 65535]"
+        refused(capsys, "--port", "70000")
+        == "error: --port = 70000: must be a whole number in [0, 65535]"
     )
-    assert refused("--host", "no-such-host.invalid").startswith(
+    assert refused(capsys, "--host", "no-such-host.invalid").startswith(
         "error: --host no-such-host.invalid: not an address of this machine"
     )
     with socket.create_server(("127.0.0.1", 0)) as taken:
         port = taken.getsockname()[1]
-        assert refused("--port", str(port)) == (
+        assert refused(capsys, "--port", str(port)) == (
             f"error: --host 127.0.0.1 --port {port}: cannot listen there (Address already in use)"
         )
-    assert "does-not-exist.toml" in refused("--vehicle", "does-not-exist.toml")
+    assert "does-not-exist.toml" in refused(capsys, "--vehicle", "does-not-exist.toml")
 
 
 def test_loopback_addresses():
