@@ -374,6 +374,8 @@ def identify(
         ("wheelbase", f"{i.wheelbase:.4f}", "m"),
         ("yaw inertia Iz", f"{i.yaw_inertia:.1f}", "kg m^2"),
     ]
+    rows += [(label, f"{x:.4f}", "m") for label, x in (
+        ("CG height", i.cg_height), ("track width", i.width)) if x is not None]
     typer.echo(_table(f"Body ({how})", rows) + "\n")
     rows = [
         ("method used", i.stiffness_method, ""),
@@ -389,6 +391,21 @@ def identify(
          "N/rad"),
     ]
     typer.echo(_table("Tires", rows) + "\n")
+    tire = setup.tires.model
+    shape = ", ".join(f"{k} {getattr(tire, k):g}" for k in type(tire).parameters())
+    if not math.isfinite(tire.peak_force(i.friction, 1.0)):  # a model without a peak
+        shape = "no grip limit in the model: mu Fz below is where it stops being valid"
+    rows = [
+        ("tire model", i.tire_model, f"({shape})" if shape else ""),
+        ("friction coefficient mu", f"{i.friction:.3g}", ""),
+        ("grip-limited lateral acceleration mu g", f"{i.max_lateral_acceleration:.3f}",
+         f"m/s^2  ({i.friction:.3g} g)"),
+        ("peak lateral force mu Fz, front axle", f"{i.peak_lateral_force_front_axle:.0f}",
+         "N  (static axle load)"),
+        ("peak lateral force mu Fz, rear axle", f"{i.peak_lateral_force_rear_axle:.0f}",
+         "N  (static axle load)"),
+    ]
+    typer.echo(_table("Grip", rows) + "\n")
 
     def grad(k: float | None) -> str:
         return "n/a" if k is None else f"{k:.4g} rad/(m/s^2) = {k * GRAVITY / DEG:.3f} deg/g"
@@ -1198,9 +1215,18 @@ def main(argv: list[str] | None = None) -> int:
     """
     given = list(argv if argv is not None else sys.argv[1:])
     run: Callable[..., Any] = app
+    from .sim.backends.fast import compile_policy
+
+    def announce(line: str) -> None:  # on a terminal only, as the progress bars
+        if sys.stderr.isatty():
+            typer.echo(f"note: {line}", err=True)
+
     try:
-        code = run(args=_expand_multi(given, ("--speeds",)), prog_name="headingctl",
-                   standalone_mode=False)
+        # a fast kernel not compiled yet is compiled in the background while this command
+        # runs its batches on the general kernel (see headingctl.sim.backends.fast)
+        with compile_policy("background", announce):
+            code = run(args=_expand_multi(given, ("--speeds",)), prog_name="headingctl",
+                       standalone_mode=False)
     except cx.NoArgsIsHelpError as e:
         typer.echo(e.ctx.get_help() if e.ctx is not None else "", err=True)
         return 2
