@@ -70,8 +70,11 @@ def main() -> None:
     V, K, F, R = grid(args.scenarios)
     S = V.size
     params = LoopParams.from_setup(
-        setup, V, cornering_stiffness_front_axle=base.cornering_stiffness_front_axle * F,
-        cornering_stiffness_rear_axle=base.cornering_stiffness_rear_axle * R)
+        setup,
+        V,
+        cornering_stiffness_front_axle=base.cornering_stiffness_front_axle * F,
+        cornering_stiffness_rear_axle=base.cornering_stiffness_rear_axle * R,
+    )
     simulate_batch(params.take(slice(0, 64)), kp=K[:64], inner_gain=ka)  # compile / load cache
     # the median of three runs: this machine's timings vary by several per cent run to run.
     # The peak is measured before, between and after them, and the largest taken: a share
@@ -92,16 +95,30 @@ def main() -> None:
         p = params.take(int(i))
         from dataclasses import replace
 
-        b = replace(base, cornering_stiffness_front_axle=float(p.cornering_stiffness_front_axle[0]),
-                    cornering_stiffness_rear_axle=float(p.cornering_stiffness_rear_axle[0]))
+        b = replace(
+            base,
+            cornering_stiffness_front_axle=float(p.cornering_stiffness_front_axle[0]),
+            cornering_stiffness_rear_axle=float(p.cornering_stiffness_rear_axle[0]),
+        )
         f = loop_rhs(b, setup.actuator, float(V[i]), float(K[i]), ka)
-        ref = solve_ivp(lambda tt, x, f=f: f(tt, x, TARGET), (0, DURATION), np.zeros(6),
-                        method="Radau",
-                        rtol=1e-10, atol=1e-12, t_eval=t).y[2]
-        ours = simulate_batch(p, kp=K[i:i + 1], inner_gain=ka, trace_every=1)
+        ref = solve_ivp(
+            lambda tt, x, f=f: f(tt, x, TARGET),
+            (0, DURATION),
+            np.zeros(6),
+            method="Radau",
+            rtol=1e-10,
+            atol=1e-12,
+            t_eval=t,
+        ).y[2]
+        ours = simulate_batch(p, kp=K[i : i + 1], inner_gain=ka, trace_every=1)
         err_ours.append(np.max(np.abs(ours.traces[0, :, 0] - ref)))
-        sys = control.nlsys(lambda tt, x, u, params, f=f: f(tt, x, u[0]),
-                            lambda tt, x, u, params: x[2:3], states=6, inputs=1, outputs=1)
+        sys = control.nlsys(
+            lambda tt, x, u, params, f=f: f(tt, x, u[0]),
+            lambda tt, x, u, params: x[2:3],
+            states=6,
+            inputs=1,
+            outputs=1,
+        )
         t1 = time.perf_counter()
         io = control.input_output_response(sys, T=t, U=np.full((1, t.size), TARGET))
         t_io.append(time.perf_counter() - t1)
@@ -110,11 +127,19 @@ def main() -> None:
             warnings.simplefilter("ignore")
             loop = assemble(p, controller=CascadedP(kp=float(K[i]), inner_gain=ka), warn=False)
         lay = loop.layout
-        x = [lay.index(nm) for nm in ("lateral_velocity", "yaw_rate", "heading",
-                                      "motor_current", "motor_speed", "motor_angle")]
+        x = [
+            lay.index(nm)
+            for nm in (
+                "lateral_velocity",
+                "yaw_rate",
+                "heading",
+                "motor_current",
+                "motor_speed",
+                "motor_angle",
+            )
+        ]
         M = loop.mode_matrices()[0, 4]  # both channels linear: the linearised loop
-        lin = control.ss(M[np.ix_(x, x)], M[x, lay.index("reference")][:, None],
-                         np.eye(6)[2:3], 0)
+        lin = control.ss(M[np.ix_(x, x)], M[x, lay.index("reference")][:, None], np.eye(6)[2:3], 0)
         t1 = time.perf_counter()
         fr = control.forced_response(lin, T=t, U=np.full(t.size, TARGET))
         t_fr.append(time.perf_counter() - t1)
@@ -130,30 +155,46 @@ def main() -> None:
     flops = 2 * nx * nx + 2 * nch * nx
     gf = flops * S * (t.size - 1) / t_batch / 1e9
     peak = max(peaks)
-    print(f"{S} scenarios × {t.size - 1} steps (dynamic + motor + double loop, 5 s at 1 ms); "
-          f"python-control timed on {len(pick)} of them")
-    print(f"{'method':52s} {'time for all':>14s} {'max error [rad]':>16s} {'ratio':>10s} "
-          f"{'target':>8s}")
-    print(f"{'headingctl batch engine (median of 3 runs)':52s} {t_batch:12.2f} s "
-          f"{max(err_ours):16.2e} {'1x':>10s} {'':>8s}")
-    print(f"{'(a) control.input_output_response (extrapolated)':52s} {io_total:12.0f} s "
-          f"{max(err_io):16.2e} {io_total / t_batch:9.0f}x {'>= 1e4x':>8s}")
-    print(f"{'(b) control.forced_response, linear (extrapolated)':52s} {fr_total:12.0f} s "
-          f"{max(err_fr):16.2e} {fr_total / t_batch:9.0f}x {'>= 100x':>8s}")
-    print(f"(c) float64 matmul peak {peak:.1f} GFLOP/s (the largest of "
-          f"{', '.join(f'{p:.1f}' for p in peaks)}); engine {gf:.1f} GFLOP/s counting "
-          f"{flops} flops per scenario-step = {100 * gf / peak:.1f} % of peak (target >= 30 %)")
+    print(
+        f"{S} scenarios × {t.size - 1} steps (dynamic + motor + double loop, 5 s at 1 ms); "
+        f"python-control timed on {len(pick)} of them"
+    )
+    print(
+        f"{'method':52s} {'time for all':>14s} {'max error [rad]':>16s} {'ratio':>10s} "
+        f"{'target':>8s}"
+    )
+    print(
+        f"{'headingctl batch engine (median of 3 runs)':52s} {t_batch:12.2f} s "
+        f"{max(err_ours):16.2e} {'1x':>10s} {'':>8s}"
+    )
+    print(
+        f"{'(a) control.input_output_response (extrapolated)':52s} {io_total:12.0f} s "
+        f"{max(err_io):16.2e} {io_total / t_batch:9.0f}x {'>= 1e4x':>8s}"
+    )
+    print(
+        f"{'(b) control.forced_response, linear (extrapolated)':52s} {fr_total:12.0f} s "
+        f"{max(err_fr):16.2e} {fr_total / t_batch:9.0f}x {'>= 100x':>8s}"
+    )
+    print(
+        f"(c) float64 matmul peak {peak:.1f} GFLOP/s (the largest of "
+        f"{', '.join(f'{p:.1f}' for p in peaks)}); engine {gf:.1f} GFLOP/s counting "
+        f"{flops} flops per scenario-step = {100 * gf / peak:.1f} % of peak (target >= 30 %)"
+    )
     # what the metrics compute per step besides: lateral acceleration (v̇_y + V r reads v_y,
     # r and the steering angle: 3 products, 2 additions), the normalised heading and the
     # error (2), and the error integral's sum (1); the peak steering angle and rate are
     # peaks of motor states, scaled once at the end
     full = flops + 5 + 2 + 1
-    print(f"    counting also the outputs the metrics read ({full} flops): "
-          f"{100 * gf * full / flops / peak:.1f} % of peak")
-    print(f"    (runs: {', '.join(f'{r:.2f} s' for r in runs)}; {per * 1e6:.1f} us per scenario; "
-          f"stable {np.mean(res.metrics['stable']):.1%}, "
-          f"settled {np.mean(res.metrics['settled']):.1%}; forced_response ignores the "
-          "saturations, hence its error)")
+    print(
+        f"    counting also the outputs the metrics read ({full} flops): "
+        f"{100 * gf * full / flops / peak:.1f} % of peak"
+    )
+    print(
+        f"    (runs: {', '.join(f'{r:.2f} s' for r in runs)}; {per * 1e6:.1f} us per scenario; "
+        f"stable {np.mean(res.metrics['stable']):.1%}, "
+        f"settled {np.mean(res.metrics['settled']):.1%}; forced_response ignores the "
+        "saturations, hence its error)"
+    )
 
 
 if __name__ == "__main__":

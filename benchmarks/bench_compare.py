@@ -62,8 +62,9 @@ else:
 
 
 def _python(src: str, args: list[str], env: dict[str, str]) -> float:
-    out = subprocess.run([sys.executable, "-c", _TIMED, *args], env=env, capture_output=True,
-                         text=True)
+    out = subprocess.run(
+        [sys.executable, "-c", _TIMED, *args], env=env, capture_output=True, text=True
+    )
     if out.returncode:
         sys.exit(f"{src}: the timed run failed:\n{out.stderr}")
     return float(out.stdout.strip().splitlines()[-1])
@@ -80,8 +81,12 @@ def _design(src: str, cache: str) -> float:
     env = _env(src, cache)
     t0 = time.perf_counter()
     cmd = "import sys; from headingctl.cli import main; sys.argv[0] = 'headingctl'; main()"
-    subprocess.run([sys.executable, "-c", cmd, "design", "--speeds", "4", "10", "20", "--json"],
-                   env=env, check=True, capture_output=True)
+    subprocess.run(
+        [sys.executable, "-c", cmd, "design", "--speeds", "4", "10", "20", "--json"],
+        env=env,
+        check=True,
+        capture_output=True,
+    )
     return time.perf_counter() - t0
 
 
@@ -104,11 +109,14 @@ def main() -> None:
         warm: dict[str, list[float]] = {k: [] for k in trees}
         for _ in range(a.rounds):  # (a), compiled kernels from (b)'s caches
             for name, src in trees.items():
-                warm[name].append(_python(src, [str(a.scenarios), "warm"],
-                                          _env(src, f"{tmp}/{name}-b")))
+                warm[name].append(
+                    _python(src, [str(a.scenarios), "warm"], _env(src, f"{tmp}/{name}-b"))
+                )
     med = {k: statistics.median(v) for k, v in warm.items()}
-    print(f"(a) batch of {a.scenarios} scenarios, compiled (median of {a.rounds} rounds, taking "
-          "turns):")
+    print(
+        f"(a) batch of {a.scenarios} scenarios, compiled (median of {a.rounds} rounds, taking "
+        "turns):"
+    )
     for k in trees:
         print(f"    {k}: {med[k]:7.2f} s   rounds {', '.join(f'{x:.2f}' for x in warm[k])}")
     print(f"    new / old = {med['new'] / med['old']:.3f}")

@@ -49,36 +49,61 @@ def main() -> None:
     args = ap.parse_args()
     setup = paper_setup()
     ka = inner_gain_critical(setup.actuator)
-    sc = Scenario(setup=setup, speed=SPEED, controller=CascadedP(kp=KP, inner_gain=ka),
-                  duration=DURATION, step=STEP)
+    sc = Scenario(
+        setup=setup,
+        speed=SPEED,
+        controller=CascadedP(kp=KP, inner_gain=ka),
+        duration=DURATION,
+        step=STEP,
+    )
     simulate(sc)  # compile (cached on disk after the first run)
     ours, t_ours = timed(lambda: simulate(sc), max(args.repeat, 20))
     t = ours.time
     f = loop_rhs(setup.bicycle, setup.actuator, SPEED, KP, ka)
-    ref = solve_ivp(lambda tt, x: f(tt, x, TARGET), (0, DURATION), np.zeros(6), method="Radau",
-                    rtol=1e-10, atol=1e-12, t_eval=t).y[2]
+    ref = solve_ivp(
+        lambda tt, x: f(tt, x, TARGET),
+        (0, DURATION),
+        np.zeros(6),
+        method="Radau",
+        rtol=1e-10,
+        atol=1e-12,
+        t_eval=t,
+    ).y[2]
 
-    sys = control.nlsys(lambda tt, x, u, params: f(tt, x, u[0]),
-                        lambda tt, x, u, params: x[2:3], states=6, inputs=1, outputs=1)
+    sys = control.nlsys(
+        lambda tt, x, u, params: f(tt, x, u[0]),
+        lambda tt, x, u, params: x[2:3],
+        states=6,
+        inputs=1,
+        outputs=1,
+    )
     U = np.full((1, t.size), TARGET)
     rows = [("headingctl simulate", t_ours, float(np.max(np.abs(ours.heading - ref))))]
     for label, kw, rep in [
         ("python-control input_output_response (RK45, default)", {}, 1),
-        ("python-control input_output_response (Radau, rtol 1e-8)",
-         {"solve_ivp_method": "Radau", "solve_ivp_kwargs": {"rtol": 1e-8, "atol": 1e-10}}, 1),
+        (
+            "python-control input_output_response (Radau, rtol 1e-8)",
+            {"solve_ivp_method": "Radau", "solve_ivp_kwargs": {"rtol": 1e-8, "atol": 1e-10}},
+            1,
+        ),
     ]:
-        resp, dt = timed(lambda kw=kw: control.input_output_response(sys, T=t, U=U, **kw),
-                         max(1, min(rep, args.repeat)))
+        resp, dt = timed(
+            lambda kw=kw: control.input_output_response(sys, T=t, U=U, **kw),
+            max(1, min(rep, args.repeat)),
+        )
         rows.append((label, dt, float(np.max(np.abs(resp.outputs - ref)))))
 
-    print(f"One {DURATION:g} s simulation of the paper's {SPEED:g} m/s case "
-          f"(Kp {KP}, motor, 1 ms grid); accuracy = max |heading error| vs Radau rtol 1e-10")
+    print(
+        f"One {DURATION:g} s simulation of the paper's {SPEED:g} m/s case "
+        f"(Kp {KP}, motor, 1 ms grid); accuracy = max |heading error| vs Radau rtol 1e-10"
+    )
     print(f"{'method':58s} {'time [s]':>10s} {'max error [rad]':>16s} {'ratio':>9s}")
     for label, dt, err in rows:
         print(f"{label:58s} {dt:10.4g} {err:16.3g} {dt / t_ours:8.0f}x")
     best_ct = min(dt for _, dt, _ in rows[1:])
-    print(f"\nspeed-up over the fastest python-control run: {best_ct / t_ours:.0f}x "
-          "(target >= 50x)")
+    print(
+        f"\nspeed-up over the fastest python-control run: {best_ct / t_ours:.0f}x (target >= 50x)"
+    )
 
 
 if __name__ == "__main__":

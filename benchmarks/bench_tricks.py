@@ -35,8 +35,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
 
         def env(s: str) -> dict[str, str]:
-            return dict(os.environ, PYTHONPATH=src, NUMBA_CACHE_DIR=f"{tmp}/{s}",
-                        HEADINGCTL_FAST_TRICKS=s)
+            return dict(
+                os.environ, PYTHONPATH=src, NUMBA_CACHE_DIR=f"{tmp}/{s}", HEADINGCTL_FAST_TRICKS=s
+            )
 
         for s in SETS:  # compile each set once, into its own cache
             _python(src, ["64", "first"], env(s))

@@ -21,14 +21,16 @@ def loop_rhs(bicycle, actuator, speed: float, kp: float, ka: float):
         d = thm / N
         dc = min(max(kp * (ref - th), -a.steering_limit), a.steering_limit)
         u = min(max(ka * (N * dc - thm), -a.voltage_limit), a.voltage_limit)
-        return np.array([
-            (-(cf + cr) / V * vy - (m * V + (cf * lf - cr * lr) / V) * r + cf * d) / m,
-            (-(cf * lf - cr * lr) / V * vy - (cf * lf**2 + cr * lr**2) / V * r
-             + cf * lf * d) / iz,
-            r,
-            (u - a.resistance * i - a.back_emf_constant * w) / a.inductance,
-            (a.torque_constant * i - a.viscous_friction * w) / a.rotor_inertia,
-            w,
-        ])
+        return np.array(
+            [
+                (-(cf + cr) / V * vy - (m * V + (cf * lf - cr * lr) / V) * r + cf * d) / m,
+                (-(cf * lf - cr * lr) / V * vy - (cf * lf**2 + cr * lr**2) / V * r + cf * lf * d)
+                / iz,
+                r,
+                (u - a.resistance * i - a.back_emf_constant * w) / a.inductance,
+                (a.torque_constant * i - a.viscous_friction * w) / a.rotor_inertia,
+                w,
+            ]
+        )
 
     return f

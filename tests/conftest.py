@@ -12,10 +12,20 @@ from headingctl.paper import paper_setup
 from headingctl.params import BicycleParams
 from headingctl.units import GRAVITY
 
-settings.register_profile("ci", max_examples=60, deadline=None,
-                          suppress_health_check=[HealthCheck.too_slow], derandomize=True)
-settings.register_profile("dev", max_examples=60, deadline=None,
-                          suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+settings.register_profile(
+    "ci",
+    max_examples=60,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow],
+    derandomize=True,
+)
+settings.register_profile(
+    "dev",
+    max_examples=60,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow],
+    derandomize=True,
+)
 settings.load_profile("ci" if os.environ.get("CI") else "dev")
 
 
@@ -43,5 +53,11 @@ def bicycle_params(draw, *, oversteer: bool | None = None) -> BicycleParams:
     if oversteer is False and mu_f >= mu_r:
         mu_r = mu_f * 1.2
     cf, cr = mu_f * load_f, mu_r * load_r
-    return BicycleParams(mass=m, yaw_inertia=iz, lf=lf, lr=lr,
-                         cornering_stiffness_front_axle=cf, cornering_stiffness_rear_axle=cr)
+    return BicycleParams(
+        mass=m,
+        yaw_inertia=iz,
+        lf=lf,
+        lr=lr,
+        cornering_stiffness_front_axle=cf,
+        cornering_stiffness_rear_axle=cr,
+    )

@@ -19,9 +19,14 @@ PAPER = paper_setup()
 
 
 def _records():
-    run = simulate(Scenario(setup=PAPER, speed=4.0, duration=2.0,
-                            controller=CascadedP(kp=0.8,
-                                                 inner_gain=inner_gain_critical(PAPER.actuator))))
+    run = simulate(
+        Scenario(
+            setup=PAPER,
+            speed=4.0,
+            duration=2.0,
+            controller=CascadedP(kp=0.8, inner_gain=inner_gain_critical(PAPER.actuator)),
+        )
+    )
     return {
         "Setup": PAPER,
         "Identification": identify(PAPER),
@@ -32,8 +37,17 @@ def _records():
     }
 
 
-@pytest.mark.parametrize("kind", ["Setup", "Identification", "SimulationResult", "StepMetrics",
-                                  "TimeOptimalBound", "GainSchedule"])
+@pytest.mark.parametrize(
+    "kind",
+    [
+        "Setup",
+        "Identification",
+        "SimulationResult",
+        "StepMetrics",
+        "TimeOptimalBound",
+        "GainSchedule",
+    ],
+)
 def test_records_print_as_a_short_summary_with_units(kind):
     text = repr(_records()[kind])
     assert text.startswith(f"{kind}(") and text.endswith(")")
@@ -62,13 +76,19 @@ def test_import_headingctl_is_light_and_every_public_name_resolves():
     import subprocess
     import sys
 
-    code = ("import sys, headingctl\n"
-            "heavy = [m for m in ('numba', 'matplotlib', 'dask', 'distributed', 'control', "
-            "'casadi', 'fastapi', 'pyarrow') if m in sys.modules]\n"
-            "print(heavy)\n"
-            "missing = [n for n in headingctl.__all__ if not hasattr(headingctl, n)]\n"
-            "print(missing)\n")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         env={**__import__("os").environ, "PYTHONPATH": str(ROOT / "src")},
-                         check=True).stdout.splitlines()
+    code = (
+        "import sys, headingctl\n"
+        "heavy = [m for m in ('numba', 'matplotlib', 'dask', 'distributed', 'control', "
+        "'casadi', 'fastapi', 'pyarrow') if m in sys.modules]\n"
+        "print(heavy)\n"
+        "missing = [n for n in headingctl.__all__ if not hasattr(headingctl, n)]\n"
+        "print(missing)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env={**__import__("os").environ, "PYTHONPATH": str(ROOT / "src")},
+        check=True,
+    ).stdout.splitlines()
     assert out == ["[]", "[]"], out

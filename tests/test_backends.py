@@ -143,8 +143,12 @@ def test_the_fast_path_lowers_every_accumulator_and_declines_what_it_cannot():
     assert fast.FastBackend().supports(motor_step) is None
     for family, why in (
         (replace(motor_step, digital=True), "digital"),
-        (backends.Family.of("dynamic", "ideal", digital=False, constant_reference=True,
-                            traces=False), "ideal"),
+        (
+            backends.Family.of(
+                "dynamic", "ideal", digital=False, constant_reference=True, traces=False
+            ),
+            "ideal",
+        ),
         (replace(motor_step, constant_reference=False), "reference"),
         (replace(motor_step, traces=True), "traces"),
     ):
@@ -250,29 +254,52 @@ def test_the_batch_runs_any_registered_controller_as_the_single_runs_do():
     speeds, kp, ki = np.array([4.0, 10.0]), np.array([0.8, 0.5]), np.array([0.5, 0.3])
     params = LoopParams.from_setup(setup, speeds)
     for fast_path in (True, False):
-        res = simulate_batch(params, kp=kp, inner_gain=ka, yaw_rate_gain=0.1,
-                             controller="cascaded-pi", gains={"ki": ki}, duration=6.0,
-                             use_fast_path=fast_path)
+        res = simulate_batch(
+            params,
+            kp=kp,
+            inner_gain=ka,
+            yaw_rate_gain=0.1,
+            controller="cascaded-pi",
+            gains={"ki": ki},
+            duration=6.0,
+            use_fast_path=fast_path,
+        )
         for s in range(2):
-            one = step_metrics(simulate(Scenario(
-                setup=setup, speed=float(speeds[s]), duration=6.0,
-                controller=CascadedPI(kp=float(kp[s]), ki=float(ki[s]), inner_gain=ka,
-                                      yaw_rate_gain=0.1))),
-                convention="target")
+            one = step_metrics(
+                simulate(
+                    Scenario(
+                        setup=setup,
+                        speed=float(speeds[s]),
+                        duration=6.0,
+                        controller=CascadedPI(
+                            kp=float(kp[s]), ki=float(ki[s]), inner_gain=ka, yaw_rate_gain=0.1
+                        ),
+                    )
+                ),
+                convention="target",
+            )
             assert one.settled and res.metrics["settled"][s]
             assert res.metrics["reason"][s] == one.reason
             for name in ("settling_time", "overshoot_percent", "peak_voltage", "iae"):
-                assert res.metrics[name][s] == pytest.approx(getattr(one, name), rel=1e-9,
-                                                             abs=1e-12), (name, fast_path)
+                assert res.metrics[name][s] == pytest.approx(
+                    getattr(one, name), rel=1e-9, abs=1e-12
+                ), (name, fast_path)
     with pytest.raises(ParameterError, match="ki"):
         simulate_batch(params, kp=kp, inner_gain=ka, gains={"ki": -1.0}, controller="cascaded-pi")
     with pytest.raises(ParameterError, match="sample_rate"):
-        simulate_batch(params, kp=kp, inner_gain=ka, controller="cascaded-pi",
-                       gains={"ki": ki}, sample_rate=100.0)
+        simulate_batch(
+            params,
+            kp=kp,
+            inner_gain=ka,
+            controller="cascaded-pi",
+            gains={"ki": ki},
+            sample_rate=100.0,
+        )
 
 
 def test_a_kernel_not_compiled_yet_is_left_to_the_background_and_the_run_stays_general(
-        monkeypatch, tmp_path):
+    monkeypatch, tmp_path
+):
     # the command line's policy: a fast kernel that is not in numba's cache is compiled by
     # another process; this process runs every batch of the family on the general kernel
     # (no warning, the general kernel's bits), and starts that compilation once
@@ -285,8 +312,11 @@ def test_a_kernel_not_compiled_yet_is_left_to_the_background_and_the_run_stays_g
     started = []
     monkeypatch.setattr(fast, "_kernel", lambda family: NotCompiled())
     monkeypatch.setattr(fast, "compiled_marker", lambda family, args: tmp_path / "k.ready")
-    monkeypatch.setattr(fast, "_background", lambda family, args, marker: started.append(
-        family) or "being compiled elsewhere")
+    monkeypatch.setattr(
+        fast,
+        "_background",
+        lambda family, args, marker: started.append(family) or "being compiled elsewhere",
+    )
     monkeypatch.setattr(fast, "_PENDING", {})
     lines = []
     with warnings.catch_warnings(), fast.compile_policy("background", lines.append):
@@ -295,8 +325,9 @@ def test_a_kernel_not_compiled_yet_is_left_to_the_background_and_the_run_stays_g
     assert len(started) == 1 and fast._POLICY == "inline"
     for got in runs:
         for k in METRIC_NAMES:
-            np.testing.assert_array_equal(np.asarray(got.metrics[k]),
-                                          np.asarray(want.metrics[k]), err_msg=k)
+            np.testing.assert_array_equal(
+                np.asarray(got.metrics[k]), np.asarray(want.metrics[k]), err_msg=k
+            )
     # once the kernel is marked compiled, the library's inline policy compiles it here
     (tmp_path / "k.ready").touch()
     compiled = []

@@ -182,24 +182,55 @@ def test_other_stiffness_methods_are_valid_baselines(tmp_path: Path, method: str
         ("mass", "-1", "[vehicle] mass = -1", "a finite number in [10, 100000] kg"),
         ("lf", "0", "[vehicle] lf = 0", "a finite number in [0.01, 10] m"),
         ("lr", "-0.62", "[vehicle] lr = -0.62", "a finite number in [0.01, 10] m"),
-        ("yaw_inertia", "-inf", "[vehicle] yaw_inertia = -inf",
-         "a finite number in [0.05, 2e+06] kg m^2"),
-        ("belt_thickness", "0.0", "[tires.hewson] belt_thickness = 0.0",
-         "a finite number in [0.0005, 0.05] m"),
-        ("belt_compression_modulus", "nan", "[tires.hewson] belt_compression_modulus = nan",
-         "a finite number in [100000, 2e+11] N/m^2"),
-        ("wheel_radius", "inf", "[tires.hewson] wheel_radius = inf",
-         "a finite number in [0.02, 1] m"),
-        ("cornering_coefficient_per_deg", "-0.3",
-         "[tires.vertical_load] cornering_coefficient_per_deg = -0.3",
-         "a finite number in [0.01, 1] 1/deg"),
-        ("resistance", "nan", "[actuator] resistance = nan",
-         "a finite number in [0.001, 1000] ohm"),
+        (
+            "yaw_inertia",
+            "-inf",
+            "[vehicle] yaw_inertia = -inf",
+            "a finite number in [0.05, 2e+06] kg m^2",
+        ),
+        (
+            "belt_thickness",
+            "0.0",
+            "[tires.hewson] belt_thickness = 0.0",
+            "a finite number in [0.0005, 0.05] m",
+        ),
+        (
+            "belt_compression_modulus",
+            "nan",
+            "[tires.hewson] belt_compression_modulus = nan",
+            "a finite number in [100000, 2e+11] N/m^2",
+        ),
+        (
+            "wheel_radius",
+            "inf",
+            "[tires.hewson] wheel_radius = inf",
+            "a finite number in [0.02, 1] m",
+        ),
+        (
+            "cornering_coefficient_per_deg",
+            "-0.3",
+            "[tires.vertical_load] cornering_coefficient_per_deg = -0.3",
+            "a finite number in [0.01, 1] 1/deg",
+        ),
+        (
+            "resistance",
+            "nan",
+            "[actuator] resistance = nan",
+            "a finite number in [0.001, 1000] ohm",
+        ),
         ("inductance", "inf", "[actuator] inductance = inf", "a finite number in [1e-06, 1] H"),
-        ("torque_constant", "0", "[actuator] torque_constant = 0",
-         "a finite number in [0.001, 10] N m/A"),
-        ("viscous_friction", "-1e-6", "[actuator] viscous_friction = -1e-06",
-         "a finite number in [0, 1] N m s/rad"),
+        (
+            "torque_constant",
+            "0",
+            "[actuator] torque_constant = 0",
+            "a finite number in [0.001, 10] N m/A",
+        ),
+        (
+            "viscous_friction",
+            "-1e-6",
+            "[actuator] viscous_friction = -1e-06",
+            "a finite number in [0, 1] N m s/rad",
+        ),
         ("voltage_limit", "0", "[actuator] voltage_limit = 0", "a finite number in [1, 1000] V"),
     ],
 )
@@ -212,8 +243,9 @@ def test_non_positive_nan_or_infinite_value_is_refused(
 
 def test_non_positive_corner_mass_is_refused(tmp_path: Path) -> None:
     path = write(tmp_path, with_value("front_left", "0", base=CORNER_TEXT))
-    assert_rejected(path, "[vehicle.corner_masses] front_left = 0",
-                    "must be a finite number in [0.5, 50000] kg")
+    assert_rejected(
+        path, "[vehicle.corner_masses] front_left = 0", "must be a finite number in [0.5, 50000] kg"
+    )
 
 
 def test_zero_viscous_friction_is_allowed(tmp_path: Path) -> None:
@@ -228,18 +260,42 @@ def test_zero_viscous_friction_is_allowed(tmp_path: Path) -> None:
     ("key", "value", "shown", "allowed"),
     [
         ("mass", '"heavy"', '[vehicle] mass = "heavy"', "must be a finite number in [10, "),
-        ("yaw_inertia", '"748"', '[vehicle] yaw_inertia = "748"',
-         "must be a finite number in [0.05, 2e+06] kg m^2"),
-        ("resistance", "true", "[actuator] resistance = true",
-         "must be a finite number in [0.001, 1000] ohm"),
-        ("sidewall_deflection", "false", "[tires.hewson] sidewall_deflection = false",
-         "must be a finite number in [0.01, 0.5]"),
-        ("tires_per_axle", "2.0", "[tires] tires_per_axle = 2.0",
-         "must be a whole number in [1, 8]"),
-        ("gear_ratios", '[156, "x"]', '[actuator] gear_ratios[1] = "x"',
-         "must be a finite number in [0.1, 1000]"),
-        ("gear_ratios", "[]", "[actuator] gear_ratios = []",
-         "must be a list of [1, 10] numbers, each a finite number in [0.1, 1000]"),
+        (
+            "yaw_inertia",
+            '"748"',
+            '[vehicle] yaw_inertia = "748"',
+            "must be a finite number in [0.05, 2e+06] kg m^2",
+        ),
+        (
+            "resistance",
+            "true",
+            "[actuator] resistance = true",
+            "must be a finite number in [0.001, 1000] ohm",
+        ),
+        (
+            "sidewall_deflection",
+            "false",
+            "[tires.hewson] sidewall_deflection = false",
+            "must be a finite number in [0.01, 0.5]",
+        ),
+        (
+            "tires_per_axle",
+            "2.0",
+            "[tires] tires_per_axle = 2.0",
+            "must be a whole number in [1, 8]",
+        ),
+        (
+            "gear_ratios",
+            '[156, "x"]',
+            '[actuator] gear_ratios[1] = "x"',
+            "must be a finite number in [0.1, 1000]",
+        ),
+        (
+            "gear_ratios",
+            "[]",
+            "[actuator] gear_ratios = []",
+            "must be a list of [1, 10] numbers, each a finite number in [0.1, 1000]",
+        ),
     ],
 )
 def test_string_or_boolean_where_a_number_belongs_is_refused(
@@ -260,19 +316,35 @@ def test_gear_ratio_above_limit_is_refused_naming_the_file(tmp_path: Path) -> No
 @pytest.mark.parametrize(
     ("text", "where", "hint"),
     [
-        (edited("mass = 924.0", "mas = 924"), "[vehicle] mas: unknown key",
-         "did you mean 'mass'?"),
-        (edited("[vehicle]\n", "[vehicel]\n"), "[vehicel]: unknown section",
-         "did you mean 'vehicle'?"),
-        (edited("belt_width = 0.205", "belt_widht = 0.205"),
-         "[tires.hewson] belt_widht: unknown key", "did you mean 'belt_width'?"),
-        (edited("resistance = 0.317", "resistence = 0.317"),
-         "[actuator] resistence: unknown key", "did you mean 'resistance'?"),
-        (edited("tires_per_axle = 2", "tyres_per_axle = 2"),
-         "[tires] tyres_per_axle: unknown key", "did you mean 'tires_per_axle'?"),
+        (edited("mass = 924.0", "mas = 924"), "[vehicle] mas: unknown key", "did you mean 'mass'?"),
+        (
+            edited("[vehicle]\n", "[vehicel]\n"),
+            "[vehicel]: unknown section",
+            "did you mean 'vehicle'?",
+        ),
+        (
+            edited("belt_width = 0.205", "belt_widht = 0.205"),
+            "[tires.hewson] belt_widht: unknown key",
+            "did you mean 'belt_width'?",
+        ),
+        (
+            edited("resistance = 0.317", "resistence = 0.317"),
+            "[actuator] resistence: unknown key",
+            "did you mean 'resistance'?",
+        ),
+        (
+            edited("tires_per_axle = 2", "tyres_per_axle = 2"),
+            "[tires] tyres_per_axle: unknown key",
+            "did you mean 'tires_per_axle'?",
+        ),
     ],
-    ids=["vehicle-mas", "section-vehicel", "hewson-belt_widht", "actuator-resistence",
-         "tires-tyres_per_axle"],
+    ids=[
+        "vehicle-mas",
+        "section-vehicel",
+        "hewson-belt_widht",
+        "actuator-resistence",
+        "tires-tyres_per_axle",
+    ],
 )
 def test_unknown_key_is_refused_with_closest_valid_key(
     tmp_path: Path, text: str, where: str, hint: str
@@ -284,7 +356,8 @@ def test_unknown_key_is_refused_with_closest_valid_key(
 def test_unknown_key_without_close_match_lists_valid_keys(tmp_path: Path) -> None:
     path = write(tmp_path, edited("[vehicle]\n", '[vehicle]\ndriver = "Ann"\n'))
     message = assert_rejected(
-        path, "[vehicle] driver: unknown key",
+        path,
+        "[vehicle] driver: unknown key",
         "(valid: cg_height, corner_masses, lf, lr, mass, wheelbase, width, yaw_inertia)",
     )
     assert "did you mean" not in message
@@ -297,7 +370,8 @@ def test_unknown_key_without_close_match_lists_valid_keys(tmp_path: Path) -> Non
 def test_wheelbase_disagreeing_with_lf_plus_lr_is_refused(tmp_path: Path, wheelbase: str) -> None:
     path = write(tmp_path, edited("# wheelbase = 1.93", f"wheelbase = {wheelbase}"))
     assert_rejected(
-        path, f"[vehicle] wheelbase = {float(wheelbase):g}",
+        path,
+        f"[vehicle] wheelbase = {float(wheelbase):g}",
         "disagrees with lf + lr = 1.93 m by more than 0.5%",
     )
 
@@ -317,7 +391,8 @@ def test_wheelbase_within_half_a_percent_of_lf_plus_lr_is_accepted(
 def test_mass_disagreeing_with_corner_masses_is_refused(tmp_path: Path) -> None:
     path = write(tmp_path, with_value("mass", "1000.0", base=CORNER_TEXT))
     assert_rejected(
-        path, "[vehicle] mass = 1000",
+        path,
+        "[vehicle] mass = 1000",
         "disagrees with the corner masses, which sum to 924 kg (allowed difference 0.5%)",
     )
 
@@ -331,17 +406,20 @@ def test_mass_within_half_a_percent_of_corner_masses_is_accepted(tmp_path: Path)
 
 
 def test_lf_lr_together_with_corner_masses_is_refused(tmp_path: Path) -> None:
-    text = uncommented("[vehicle.corner_masses]", "front_left", "front_right", "rear_left",
-                       "rear_right")
+    text = uncommented(
+        "[vehicle.corner_masses]", "front_left", "front_right", "rear_left", "rear_right"
+    )
     assert_rejected(
-        write(tmp_path, text), "[vehicle]: give either lf and lr",
+        write(tmp_path, text),
+        "[vehicle]: give either lf and lr",
         "or [vehicle.corner_masses] (with wheelbase), not both",
     )
 
 
 def test_neither_lf_lr_nor_corner_masses_is_refused(tmp_path: Path) -> None:
     assert_rejected(
-        write(tmp_path, without_lines("lf", "lr")), "[vehicle]: give either lf and lr",
+        write(tmp_path, without_lines("lf", "lr")),
+        "[vehicle]: give either lf and lr",
         "or [vehicle.corner_masses] (with wheelbase); neither is there",
     )
 
@@ -355,8 +433,10 @@ def test_given_stiffness_without_axle_stiffnesses_is_refused(tmp_path: Path) -> 
 
 def test_given_stiffness_with_front_axle_only_is_refused(tmp_path: Path) -> None:
     text = uncommented("front_axle", base=with_value("stiffness", '"given"'))
-    assert_rejected(write(tmp_path, text),
-                    '[tires] rear_axle: missing key (N/rad), needed with stiffness = "given"')
+    assert_rejected(
+        write(tmp_path, text),
+        '[tires] rear_axle: missing key (N/rad), needed with stiffness = "given"',
+    )
 
 
 def test_front_axle_with_hewson_stiffness_is_refused(tmp_path: Path) -> None:
@@ -367,15 +447,18 @@ def test_front_axle_with_hewson_stiffness_is_refused(tmp_path: Path) -> None:
 
 
 def test_hewson_stiffness_without_hewson_section_is_refused(tmp_path: Path) -> None:
-    assert_rejected(write(tmp_path, without_section("tires.hewson")),
-                    '[tires.hewson]: missing section, needed with stiffness = "hewson"')
+    assert_rejected(
+        write(tmp_path, without_section("tires.hewson")),
+        '[tires.hewson]: missing section, needed with stiffness = "hewson"',
+    )
 
 
 def test_vertical_load_stiffness_without_its_section_is_refused(tmp_path: Path) -> None:
     base = with_value("stiffness", '"vertical-load"')
-    assert_rejected(write(tmp_path, without_section("tires.vertical_load", base=base)),
-                    "[tires.vertical_load]: missing section, "
-                    'needed with stiffness = "vertical-load"')
+    assert_rejected(
+        write(tmp_path, without_section("tires.vertical_load", base=base)),
+        '[tires.vertical_load]: missing section, needed with stiffness = "vertical-load"',
+    )
 
 
 @pytest.mark.parametrize(
@@ -389,8 +472,9 @@ def test_vertical_load_stiffness_without_its_section_is_refused(tmp_path: Path) 
     ids=["magic", "capitalised", "number", "missing"],
 )
 def test_unknown_stiffness_method_is_refused(tmp_path: Path, text: str, shown: str) -> None:
-    assert_rejected(write(tmp_path, text), shown,
-                    'must be one of "hewson", "vertical-load", "given"')
+    assert_rejected(
+        write(tmp_path, text), shown, 'must be one of "hewson", "vertical-load", "given"'
+    )
 
 
 # ----------------------------------------------- 7. Hewson inputs outside its domain
@@ -418,12 +502,11 @@ def test_hewson_input_outside_formula_domain_is_refused(
 
 
 @pytest.mark.parametrize("limit", ["0", "0.5", "85.5", "90.0", "120", "-5"])
-def test_steering_limit_outside_one_to_85_degrees_is_refused(
-    tmp_path: Path, limit: str
-) -> None:
+def test_steering_limit_outside_one_to_85_degrees_is_refused(tmp_path: Path, limit: str) -> None:
     path = write(tmp_path, with_value("steering_limit_deg", limit))
-    assert_rejected(path, f"[actuator] steering_limit_deg = {limit}",
-                    "must be a finite number in [1, 85] deg")
+    assert_rejected(
+        path, f"[actuator] steering_limit_deg = {limit}", "must be a finite number in [1, 85] deg"
+    )
 
 
 @pytest.mark.parametrize("limit", [85.0, 1.0])
@@ -443,8 +526,9 @@ def test_model_command_refuses_non_positive_or_non_finite_speed(speed: str) -> N
 
 @pytest.mark.parametrize("speed", [0.0, -3.0, math.nan, math.inf, 1e300, 0.05, 101.0])
 def test_dynamic_model_refuses_non_positive_or_non_finite_speed(speed: float) -> None:
-    with pytest.raises(ParameterError, match=r"speed = .*must be a finite number in \[0.1, 100\]"
-                       ) as info:
+    with pytest.raises(
+        ParameterError, match=r"speed = .*must be a finite number in \[0.1, 100\]"
+    ) as info:
         dynamic_state_space(paper_setup().bicycle, speed)
     assert info.value.field == "speed"
 
@@ -482,8 +566,10 @@ def test_unreadable_file_is_refused_by_the_library(unreadable_file: Path) -> Non
 
 
 def test_unreadable_file_is_refused_by_the_cli_with_one_line(unreadable_file: Path) -> None:
-    assert_cli_error(["identify", "--vehicle", str(unreadable_file)],
-                     f"error: {unreadable_file}: cannot be read (")
+    assert_cli_error(
+        ["identify", "--vehicle", str(unreadable_file)],
+        f"error: {unreadable_file}: cannot be read (",
+    )
 
 
 def test_file_that_is_not_utf8_is_refused(tmp_path: Path) -> None:
@@ -513,7 +599,8 @@ def test_malformed_toml_on_fifth_line_reports_line_and_column(
 def test_malformed_toml_reports_the_line_of_an_unterminated_string(tmp_path: Path) -> None:
     text = edited('stiffness = "hewson" ', 'stiffness = "hewson ')
     line = 1 + text.splitlines().index(
-        next(x for x in text.splitlines() if x.startswith('stiffness = "hewson ')))
+        next(x for x in text.splitlines() if x.startswith('stiffness = "hewson '))
+    )
     assert_rejected(write(tmp_path, text), "malformed TOML: ", f"(at line {line}, column ")
 
 
@@ -559,27 +646,62 @@ def test_model_command_below_critical_speed_prints_no_warning() -> None:
 # ------------------------------------------- 13. issue 16's extreme numbers, through the CLI
 
 
-@pytest.mark.parametrize(("key", "value", "shown", "allowed"), [
-    ("mass", BIG, "[vehicle] mass = 1.000e+400 (an integer of 401 digits)",
-     "must be a finite number in [10, 100000] kg"),
-    ("sidewall_deflection", "1e-17", "[tires.hewson] sidewall_deflection = 1e-17",
-     "must be a finite number in [0.01, 0.5]"),
-    ("aspect_ratio", "1e-308", "[tires.hewson] aspect_ratio = 1e-308",
-     "must be a finite number in [0.2, 1.2]"),
-    ("gear_ratios", "[1e-170, 1e-170]", "[actuator] gear_ratios[0] = 1e-170",
-     "must be a finite number in [0.1, 1000]"),
-    ("gear_ratios", "[" + ", ".join(["1e6"] * 52) + "]",
-     "[actuator] gear_ratios = [1e+06, 1e+06, 1e+06, 1e+06, 1e+06, 1e+06, ... (52 entries)]",
-     "must be a list of [1, 10] numbers"),
-    ("belt_compression_modulus", "1e-308", "[tires.hewson] belt_compression_modulus = 1e-308",
-     "must be a finite number in [100000, 2e+11] N/m^2"),
-    ("belt_compression_modulus", "1e308", "[tires.hewson] belt_compression_modulus = 1e+308",
-     "must be a finite number in [100000, 2e+11] N/m^2"),
-    ("resistance", "1e308", "[actuator] resistance = 1e+308",
-     "must be a finite number in [0.001, 1000] ohm"),
-])
-def test_extreme_numbers_of_issue_16_are_refused_naming_the_key(tmp_path, key, value, shown,
-                                                                allowed):
+@pytest.mark.parametrize(
+    ("key", "value", "shown", "allowed"),
+    [
+        (
+            "mass",
+            BIG,
+            "[vehicle] mass = 1.000e+400 (an integer of 401 digits)",
+            "must be a finite number in [10, 100000] kg",
+        ),
+        (
+            "sidewall_deflection",
+            "1e-17",
+            "[tires.hewson] sidewall_deflection = 1e-17",
+            "must be a finite number in [0.01, 0.5]",
+        ),
+        (
+            "aspect_ratio",
+            "1e-308",
+            "[tires.hewson] aspect_ratio = 1e-308",
+            "must be a finite number in [0.2, 1.2]",
+        ),
+        (
+            "gear_ratios",
+            "[1e-170, 1e-170]",
+            "[actuator] gear_ratios[0] = 1e-170",
+            "must be a finite number in [0.1, 1000]",
+        ),
+        (
+            "gear_ratios",
+            "[" + ", ".join(["1e6"] * 52) + "]",
+            "[actuator] gear_ratios = [1e+06, 1e+06, 1e+06, 1e+06, 1e+06, 1e+06, ... (52 entries)]",
+            "must be a list of [1, 10] numbers",
+        ),
+        (
+            "belt_compression_modulus",
+            "1e-308",
+            "[tires.hewson] belt_compression_modulus = 1e-308",
+            "must be a finite number in [100000, 2e+11] N/m^2",
+        ),
+        (
+            "belt_compression_modulus",
+            "1e308",
+            "[tires.hewson] belt_compression_modulus = 1e+308",
+            "must be a finite number in [100000, 2e+11] N/m^2",
+        ),
+        (
+            "resistance",
+            "1e308",
+            "[actuator] resistance = 1e+308",
+            "must be a finite number in [0.001, 1000] ohm",
+        ),
+    ],
+)
+def test_extreme_numbers_of_issue_16_are_refused_naming_the_key(
+    tmp_path, key, value, shown, allowed
+):
     path = write(tmp_path, with_value(key, value))
     message = assert_rejected(path, f"{path}: {shown}: {allowed}")
     assert "inner_gain" not in message and "BicycleParams" not in message
@@ -591,31 +713,52 @@ def test_a_huge_wheelbase_with_corner_masses_is_refused_naming_the_key(tmp_path)
 
 
 def test_a_sample_rate_of_1e_minus_300_is_refused_naming_the_option():
-    assert_cli_error(["simulate", "--speed", "4", "--kp", "0.8", "--sample-rate", "1e-300"],
-                     "error: --sample-rate = 1e-300: must be a finite number in [1, 1000] Hz")
+    assert_cli_error(
+        ["simulate", "--speed", "4", "--kp", "0.8", "--sample-rate", "1e-300"],
+        "error: --sample-rate = 1e-300: must be a finite number in [1, 1000] Hz",
+    )
 
 
 @pytest.mark.parametrize("plant", ["kinematic", "dynamic"])
 def test_zero_speed_is_refused_for_both_plants(plant):
-    assert_cli_error(["simulate", "--speed", "0", "--kp", "0.8", "--plant", plant],
-                     "error: --speed = 0.0: must be a finite number in [0.1, 100] m/s")
+    assert_cli_error(
+        ["simulate", "--speed", "0", "--kp", "0.8", "--plant", plant],
+        "error: --speed = 0.0: must be a finite number in [0.1, 100] m/s",
+    )
 
 
-@pytest.mark.parametrize(("args", "line"), [
-    (["--sample-rate", "2000"], "--sample-rate = 2000.0: must be a finite number in [1, 1000] "
-     "Hz (at most 1 / step"),
-    (["--step", "1"], "--step = 1.0: must be a finite number in [1e-06, 0.5] s (at most "
-     "duration / 10"),
-    (["--duration", "1e-300"], "--duration = 1e-300: must be a finite number in [0.001, 100000]"),
-    (["--target-deg", "400"], "--target-deg = 400.0: must be a finite number with |x| in "
-     "(0, 180] deg"),
-    (["--reference", "ramp", "--ramp-time", "10"], "--ramp-time = 10.0: must be a finite "
-     "number in (0, 5] s (the ramp ends within the run)"),
-    (["--speed", "1e300"], "--speed = 1e+300: must be a finite number in [0.1, 100] m/s"),
-    (["--kp", "1e308"], "--kp = 1e+308: must be a finite number in (0, 10000] rad/rad"),
-    (["--inner-gain", "1e13"], "--inner-gain = 10000000000000.0: must be a finite number in "
-     "(0, 1e+12] V/rad"),
-])
+@pytest.mark.parametrize(
+    ("args", "line"),
+    [
+        (
+            ["--sample-rate", "2000"],
+            "--sample-rate = 2000.0: must be a finite number in [1, 1000] Hz (at most 1 / step",
+        ),
+        (
+            ["--step", "1"],
+            "--step = 1.0: must be a finite number in [1e-06, 0.5] s (at most duration / 10",
+        ),
+        (
+            ["--duration", "1e-300"],
+            "--duration = 1e-300: must be a finite number in [0.001, 100000]",
+        ),
+        (
+            ["--target-deg", "400"],
+            "--target-deg = 400.0: must be a finite number with |x| in (0, 180] deg",
+        ),
+        (
+            ["--reference", "ramp", "--ramp-time", "10"],
+            "--ramp-time = 10.0: must be a finite "
+            "number in (0, 5] s (the ramp ends within the run)",
+        ),
+        (["--speed", "1e300"], "--speed = 1e+300: must be a finite number in [0.1, 100] m/s"),
+        (["--kp", "1e308"], "--kp = 1e+308: must be a finite number in (0, 10000] rad/rad"),
+        (
+            ["--inner-gain", "1e13"],
+            "--inner-gain = 10000000000000.0: must be a finite number in (0, 1e+12] V/rad",
+        ),
+    ],
+)
 def test_simulation_options_out_of_range_name_the_option(args, line):
     base = {"--speed": "4", "--kp": "0.8"}
     for k in args[::2]:
@@ -628,8 +771,9 @@ def test_simulation_options_out_of_range_name_the_option(args, line):
 
 
 def test_a_digital_controller_at_the_step_rate_runs():
-    assert_cli_ok(["simulate", "--speed", "4", "--kp", "0.8", "--sample-rate", "1000",
-                   "--duration", "1"])
+    assert_cli_ok(
+        ["simulate", "--speed", "4", "--kp", "0.8", "--sample-rate", "1000", "--duration", "1"]
+    )
 
 
 def test_identify_json_of_the_examples_has_no_null_where_a_number_belongs():
@@ -637,8 +781,10 @@ def test_identify_json_of_the_examples_has_no_null_where_a_number_belongs():
 
     # (the paper gives no CG height and no track width)
     nulls = {"characteristic_speed", "cg_height", "width"}
-    for path, may_be_null in (("paper-vehicle.toml", nulls),
-                              ("paper-vehicle-corner-masses.toml", nulls)):
+    for path, may_be_null in (
+        ("paper-vehicle.toml", nulls),
+        ("paper-vehicle-corner-masses.toml", nulls),
+    ):
         res = invoke(["identify", "--vehicle", str(Path("examples") / path), "--json"])
         out = json.loads(res.stdout)
         assert {k for k, v in out.items() if v is None} == may_be_null
@@ -647,27 +793,61 @@ def test_identify_json_of_the_examples_has_no_null_where_a_number_belongs():
 # ----------------------------------------------- errors blame the key the user wrote
 
 
-@pytest.mark.parametrize(("key", "value", "message"), [
-    # each key alone within its range; the figure derived from it and the others is not
-    ("belt_compression_modulus", "1e10", "[tires.hewson] belt_compression_modulus = 1e+10: "
-     "gives a cornering stiffness per tire (eq. 28) of 2.46e+07 N/rad, outside [1, 1e+07] N/rad"),
-    ("resistance", "100", "[actuator] resistance = 100: gives an electrical time constant L/R "
-     "of 8.23e-07 s, outside [1e-06, 0.1] s"),
-    ("inductance", "0.05", "[actuator] inductance = 0.05: gives an electrical time constant "
-     "L/R of 0.158 s, outside [1e-06, 0.1] s"),
-    ("back_emf_constant", "0.1", "[actuator] back_emf_constant = 0.1: gives a ratio K_t / K_b "
-     "of 0.302, outside [0.5, 2]"),
-    ("gear_ratios", "[100.0, 100.0, 100.0]", "[actuator] gear_ratios = [100.0, 100.0, 100.0]: "
-     "gives a total gear ratio of 1e+06, outside [1, 100000]"),
-    ("voltage_limit", "1.0", "[actuator] voltage_limit = 1.0: gives a largest front-wheel "
-     "steering rate of 0.00927 rad/s, outside [0.01, 20] rad/s"),
-    ("mass", "40000", "[vehicle] mass = 40000: gives a dynamic index I_z / (m lf lr) of 0.023, "
-     "outside [0.2, 5]"),
-    ("tires_per_axle", "8", "[tires] tires_per_axle = 8: gives a front-axle cornering "
-     "stiffness per unit axle load of 3.18 1/deg, outside [0.01, 2] 1/deg"),
-])
-def test_a_derived_figure_out_of_range_names_the_key_and_the_figure(tmp_path, key, value,
-                                                                    message):
+@pytest.mark.parametrize(
+    ("key", "value", "message"),
+    [
+        # each key alone within its range; the figure derived from it and the others is not
+        (
+            "belt_compression_modulus",
+            "1e10",
+            "[tires.hewson] belt_compression_modulus = 1e+10: "
+            "gives a cornering stiffness per tire (eq. 28) of 2.46e+07 N/rad, outside [1, 1e+07] N/rad",
+        ),
+        (
+            "resistance",
+            "100",
+            "[actuator] resistance = 100: gives an electrical time constant L/R "
+            "of 8.23e-07 s, outside [1e-06, 0.1] s",
+        ),
+        (
+            "inductance",
+            "0.05",
+            "[actuator] inductance = 0.05: gives an electrical time constant "
+            "L/R of 0.158 s, outside [1e-06, 0.1] s",
+        ),
+        (
+            "back_emf_constant",
+            "0.1",
+            "[actuator] back_emf_constant = 0.1: gives a ratio K_t / K_b "
+            "of 0.302, outside [0.5, 2]",
+        ),
+        (
+            "gear_ratios",
+            "[100.0, 100.0, 100.0]",
+            "[actuator] gear_ratios = [100.0, 100.0, 100.0]: "
+            "gives a total gear ratio of 1e+06, outside [1, 100000]",
+        ),
+        (
+            "voltage_limit",
+            "1.0",
+            "[actuator] voltage_limit = 1.0: gives a largest front-wheel "
+            "steering rate of 0.00927 rad/s, outside [0.01, 20] rad/s",
+        ),
+        (
+            "mass",
+            "40000",
+            "[vehicle] mass = 40000: gives a dynamic index I_z / (m lf lr) of 0.023, "
+            "outside [0.2, 5]",
+        ),
+        (
+            "tires_per_axle",
+            "8",
+            "[tires] tires_per_axle = 8: gives a front-axle cornering "
+            "stiffness per unit axle load of 3.18 1/deg, outside [0.01, 2] 1/deg",
+        ),
+    ],
+)
+def test_a_derived_figure_out_of_range_names_the_key_and_the_figure(tmp_path, key, value, message):
     path = write(tmp_path, with_value(key, value))
     assert_rejected(path, f"{path}: {message}")
 
@@ -677,28 +857,47 @@ def test_a_key_that_does_not_move_the_figure_is_not_blamed(tmp_path):
     # Setting yaw_inertia back to the paper's would break the dynamic index, but it does
     # not move the load share: lr is the key to change
     text = with_value("stiffness", '"given"', base=uncommented("front_axle", "rear_axle"))
-    for key, value in (("mass", "10.0"), ("lf", "0.5"), ("lr", "0.02"), ("yaw_inertia", "0.05"),
-                       ("front_axle", "200.0"), ("rear_axle", "3000.0")):
+    for key, value in (
+        ("mass", "10.0"),
+        ("lf", "0.5"),
+        ("lr", "0.02"),
+        ("yaw_inertia", "0.05"),
+        ("front_axle", "200.0"),
+        ("rear_axle", "3000.0"),
+    ):
         text = with_value(key, value, base=text)
-    assert_rejected(write(tmp_path, text), "[vehicle] lr = 0.02: gives a front-axle load share "
-                    "lr / (lf + lr) of 0.0385, outside [0.05, 0.95]")
+    assert_rejected(
+        write(tmp_path, text),
+        "[vehicle] lr = 0.02: gives a front-axle load share "
+        "lr / (lf + lr) of 0.0385, outside [0.05, 0.95]",
+    )
 
 
 def test_two_changed_keys_blame_the_one_that_departs_most(tmp_path):
     # both E and b scale Hewson's stiffness; E is 37 times the paper's, b 1.3 times
-    text = with_value("belt_compression_modulus", "1e9",
-                      base=with_value("belt_thickness", "0.02"))
-    assert_rejected(write(tmp_path, text), "[tires.hewson] belt_compression_modulus = 1e+09: "
-                    "gives a front-axle cornering stiffness per unit axle load")
+    text = with_value("belt_compression_modulus", "1e9", base=with_value("belt_thickness", "0.02"))
+    assert_rejected(
+        write(tmp_path, text),
+        "[tires.hewson] belt_compression_modulus = 1e+09: "
+        "gives a front-axle cornering stiffness per unit axle load",
+    )
 
 
-@pytest.mark.parametrize(("edits", "message"), [
-    ({"wheelbase": "15.0"}, "[vehicle] wheelbase = 15.0: gives a CG-to-axle distance "
-     "(Vehicle.lf) of 10.2 m, outside [0.01, 10] m"),
-    ({"rear_left": "0.5", "rear_right": "0.5", "mass": "296.0"},
-     "[vehicle.corner_masses] rear_left = 0.5: gives a CG-to-axle distance (Vehicle.lf) of "
-     "0.00652 m, outside [0.01, 10] m"),
-])
+@pytest.mark.parametrize(
+    ("edits", "message"),
+    [
+        (
+            {"wheelbase": "15.0"},
+            "[vehicle] wheelbase = 15.0: gives a CG-to-axle distance "
+            "(Vehicle.lf) of 10.2 m, outside [0.01, 10] m",
+        ),
+        (
+            {"rear_left": "0.5", "rear_right": "0.5", "mass": "296.0"},
+            "[vehicle.corner_masses] rear_left = 0.5: gives a CG-to-axle distance (Vehicle.lf) of "
+            "0.00652 m, outside [0.01, 10] m",
+        ),
+    ],
+)
 def test_a_figure_identified_from_corner_masses_names_the_key(tmp_path, edits, message):
     text = CORNER_TEXT
     for key, value in edits.items():
@@ -720,12 +919,26 @@ def test_a_motor_without_breakaway_point_asks_for_the_inner_gain(tmp_path):
     # τ_e = 16 ms against τ_m = 4.8 ms: the default rule (critical damping) has no gain
     path = write(tmp_path, with_value("inductance", "5e-3"))
     assert_accepted(path)
-    line = assert_cli_error(["simulate", "--speed", "4", "--kp", "0.8", "--vehicle", str(path)],
-                            "error: --inner-gain = 'the default (critical damping)': must be "
-                            "given for this motor")
+    line = assert_cli_error(
+        ["simulate", "--speed", "4", "--kp", "0.8", "--vehicle", str(path)],
+        "error: --inner-gain = 'the default (critical damping)': must be given for this motor",
+    )
     assert "L = 0.005 H" in line
-    assert_cli_ok(["simulate", "--speed", "4", "--kp", "0.8", "--vehicle", str(path),
-                   "--inner-gain", "1", "--duration", "1"])
+    assert_cli_ok(
+        [
+            "simulate",
+            "--speed",
+            "4",
+            "--kp",
+            "0.8",
+            "--vehicle",
+            str(path),
+            "--inner-gain",
+            "1",
+            "--duration",
+            "1",
+        ]
+    )
 
 
 # ------------------------------ 14. issue 18's grip keys: friction, tire model, CG, width
@@ -742,8 +955,14 @@ def test_a_file_without_the_grip_keys_loads_with_the_defaults(tmp_path):
 
 @pytest.mark.parametrize("base", [PAPER_TEXT, CORNER_TEXT], ids=["lf-lr", "corner-masses"])
 def test_the_grip_keys_are_read(tmp_path, base):
-    text = uncommented("cg_height", "width", "[tires.magic_formula]", "shape", "curvature",
-                       base=with_value("model", '"magic-formula"', base=base))
+    text = uncommented(
+        "cg_height",
+        "width",
+        "[tires.magic_formula]",
+        "shape",
+        "curvature",
+        base=with_value("model", '"magic-formula"', base=base),
+    )
     text = with_value("friction", "0.6", base=with_value("shape", "1.55", base=text))
     text = with_value("curvature", "-0.4", base=text)
     setup = assert_accepted(write(tmp_path, text))
@@ -752,28 +971,55 @@ def test_the_grip_keys_are_read(tmp_path, base):
     assert setup.tires.model == MagicFormula(shape=1.55, curvature=-0.4)
 
 
-@pytest.mark.parametrize(("model", "expected"), [
-    ('"linear"', Linear()), ('"fiala"', Fiala()), ('"magic-formula"', MagicFormula()),
-])
+@pytest.mark.parametrize(
+    ("model", "expected"),
+    [
+        ('"linear"', Linear()),
+        ('"fiala"', Fiala()),
+        ('"magic-formula"', MagicFormula()),
+    ],
+)
 def test_each_tire_model_is_read_with_the_shape_table_optional(tmp_path, model, expected):
     setup = assert_accepted(write(tmp_path, with_value("model", model)))
     assert setup.tires.model == expected
     if model == '"magic-formula"':  # a table with one key: the other at its default
-        text = edited("# [tires.magic_formula]", "[tires.magic_formula]\ncurvature = 0.5\n#",
-                      base=with_value("model", model))
+        text = edited(
+            "# [tires.magic_formula]",
+            "[tires.magic_formula]\ncurvature = 0.5\n#",
+            base=with_value("model", model),
+        )
         assert assert_accepted(write(tmp_path, text)).tires.model == MagicFormula(curvature=0.5)
 
 
-@pytest.mark.parametrize(("model", "table", "message"), [
-    ('"fiala"', "shape = 1.5", '[tires.magic_formula] shape: is used only with [tires] model = '
-     '"magic-formula" (here "fiala"); drop it or change the model'),
-    ('"linear"', "curvature = 0.1", '[tires.magic_formula] curvature: is used only with [tires] '
-     'model = "magic-formula" (here "linear")'),
-    (None, "shape = 1.5", '[tires.magic_formula] shape: is used only with [tires] model = '
-     '"magic-formula" (here the default "fiala")'),
-    ('"fiala"', "", '[tires.magic_formula]: is used only with [tires] model = "magic-formula" '
-     '(here "fiala")'),
-])
+@pytest.mark.parametrize(
+    ("model", "table", "message"),
+    [
+        (
+            '"fiala"',
+            "shape = 1.5",
+            "[tires.magic_formula] shape: is used only with [tires] model = "
+            '"magic-formula" (here "fiala"); drop it or change the model',
+        ),
+        (
+            '"linear"',
+            "curvature = 0.1",
+            "[tires.magic_formula] curvature: is used only with [tires] "
+            'model = "magic-formula" (here "linear")',
+        ),
+        (
+            None,
+            "shape = 1.5",
+            "[tires.magic_formula] shape: is used only with [tires] model = "
+            '"magic-formula" (here the default "fiala")',
+        ),
+        (
+            '"fiala"',
+            "",
+            '[tires.magic_formula]: is used only with [tires] model = "magic-formula" '
+            '(here "fiala")',
+        ),
+    ],
+)
 def test_the_magic_formula_table_is_refused_with_another_model(tmp_path, model, table, message):
     text = PAPER_TEXT if model is not None else without_lines("model")
     if model is not None:
@@ -782,55 +1028,99 @@ def test_the_magic_formula_table_is_refused_with_another_model(tmp_path, model, 
     assert_rejected(write(tmp_path, text), message)
 
 
-@pytest.mark.parametrize(("key", "value", "shown", "allowed"), [
-    ("friction", "0", "[tires] friction = 0", "must be a finite number in [0.05, 2]"),
-    ("friction", "2.5", "[tires] friction = 2.5", "must be a finite number in [0.05, 2]"),
-    ("friction", "nan", "[tires] friction = nan", "must be a finite number in [0.05, 2]"),
-    ("friction", '"dry"', '[tires] friction = "dry"', "must be a finite number in [0.05, 2]"),
-    ("friction", "true", "[tires] friction = true", "must be a finite number in [0.05, 2]"),
-    ("model", '"Fiala"', '[tires] model = "Fiala"',
-     'must be one of "linear", "fiala", "magic-formula"'),
-    ("model", '"pacejka"', '[tires] model = "pacejka"',
-     'must be one of "linear", "fiala", "magic-formula"'),
-    ("model", "1", "[tires] model = 1", 'must be one of "linear", "fiala", "magic-formula"'),
-])
-def test_a_bad_friction_or_tire_model_is_refused_naming_the_key(tmp_path, key, value, shown,
-                                                                allowed):
+@pytest.mark.parametrize(
+    ("key", "value", "shown", "allowed"),
+    [
+        ("friction", "0", "[tires] friction = 0", "must be a finite number in [0.05, 2]"),
+        ("friction", "2.5", "[tires] friction = 2.5", "must be a finite number in [0.05, 2]"),
+        ("friction", "nan", "[tires] friction = nan", "must be a finite number in [0.05, 2]"),
+        ("friction", '"dry"', '[tires] friction = "dry"', "must be a finite number in [0.05, 2]"),
+        ("friction", "true", "[tires] friction = true", "must be a finite number in [0.05, 2]"),
+        (
+            "model",
+            '"Fiala"',
+            '[tires] model = "Fiala"',
+            'must be one of "linear", "fiala", "magic-formula"',
+        ),
+        (
+            "model",
+            '"pacejka"',
+            '[tires] model = "pacejka"',
+            'must be one of "linear", "fiala", "magic-formula"',
+        ),
+        ("model", "1", "[tires] model = 1", 'must be one of "linear", "fiala", "magic-formula"'),
+    ],
+)
+def test_a_bad_friction_or_tire_model_is_refused_naming_the_key(
+    tmp_path, key, value, shown, allowed
+):
     assert_rejected(write(tmp_path, with_value(key, value)), f"{shown}: {allowed}")
 
 
-@pytest.mark.parametrize(("key", "value", "allowed"), [
-    ("cg_height", "0", "must be a finite number in [0.01, 5] m"),
-    ("cg_height", "-0.5", "must be a finite number in [0.01, 5] m"),
-    ("cg_height", "6.0", "must be a finite number in [0.01, 5] m"),
-    ("cg_height", '"low"', "must be a finite number in [0.01, 5] m"),
-    ("width", "0.01", "must be a finite number in [0.05, 5] m"),
-    ("width", "inf", "must be a finite number in [0.05, 5] m"),
-    ("shape", "1.0", "must be a finite number in (1, 2)"),
-    ("shape", "2.0", "must be a finite number in (1, 2)"),
-    ("curvature", "1.0", "must be a finite number < 1"),
-])
+@pytest.mark.parametrize(
+    ("key", "value", "allowed"),
+    [
+        ("cg_height", "0", "must be a finite number in [0.01, 5] m"),
+        ("cg_height", "-0.5", "must be a finite number in [0.01, 5] m"),
+        ("cg_height", "6.0", "must be a finite number in [0.01, 5] m"),
+        ("cg_height", '"low"', "must be a finite number in [0.01, 5] m"),
+        ("width", "0.01", "must be a finite number in [0.05, 5] m"),
+        ("width", "inf", "must be a finite number in [0.05, 5] m"),
+        ("shape", "1.0", "must be a finite number in (1, 2)"),
+        ("shape", "2.0", "must be a finite number in (1, 2)"),
+        ("curvature", "1.0", "must be a finite number < 1"),
+    ],
+)
 def test_a_bad_cg_height_width_or_shape_is_refused_naming_the_key(tmp_path, key, value, allowed):
-    text = uncommented("cg_height", "width", "[tires.magic_formula]", "shape", "curvature",
-                       base=with_value("model", '"magic-formula"'))
+    text = uncommented(
+        "cg_height",
+        "width",
+        "[tires.magic_formula]",
+        "shape",
+        "curvature",
+        base=with_value("model", '"magic-formula"'),
+    )
     path = write(tmp_path, with_value(key, value, base=text))
     section = "tires.magic_formula" if key in ("shape", "curvature") else "vehicle"
     assert_rejected(path, f"[{section}] {key} = {value}: {allowed}")
 
 
-@pytest.mark.parametrize(("base", "edits", "message"), [
-    (PAPER_TEXT, {"cg_height": "2.5"}, "[vehicle] cg_height = 2.5: gives a CG height over "
-     "wheelbase cg_height / (lf + lr) of 1.3, outside [0, 1]"),
-    (CORNER_TEXT, {"cg_height": "2.5"}, "[vehicle] cg_height = 2.5: gives a CG height over "
-     "wheelbase cg_height / (lf + lr) of 1.3, outside [0, 1]"),
-    # a CG a car's height over a wheelbase of 0.4 m: the wheelbase is the key to change
-    (CORNER_TEXT, {"wheelbase": "0.4"}, "[vehicle] wheelbase = 0.4: gives a CG height over "
-     "wheelbase cg_height / (lf + lr) of 1.38, outside [0, 1]"),
-    (PAPER_TEXT, {"width": "0.15"}, "[vehicle] width = 0.15: gives a static stability factor "
-     "width / (2 cg_height) of 0.136, outside [0.15, inf)"),
-    (PAPER_TEXT, {"cg_height": "1.9", "width": "0.5"}, "[vehicle] cg_height = 1.9: gives a "
-     "static stability factor width / (2 cg_height) of 0.132, outside [0.15, inf)"),
-])
+@pytest.mark.parametrize(
+    ("base", "edits", "message"),
+    [
+        (
+            PAPER_TEXT,
+            {"cg_height": "2.5"},
+            "[vehicle] cg_height = 2.5: gives a CG height over "
+            "wheelbase cg_height / (lf + lr) of 1.3, outside [0, 1]",
+        ),
+        (
+            CORNER_TEXT,
+            {"cg_height": "2.5"},
+            "[vehicle] cg_height = 2.5: gives a CG height over "
+            "wheelbase cg_height / (lf + lr) of 1.3, outside [0, 1]",
+        ),
+        # a CG a car's height over a wheelbase of 0.4 m: the wheelbase is the key to change
+        (
+            CORNER_TEXT,
+            {"wheelbase": "0.4"},
+            "[vehicle] wheelbase = 0.4: gives a CG height over "
+            "wheelbase cg_height / (lf + lr) of 1.38, outside [0, 1]",
+        ),
+        (
+            PAPER_TEXT,
+            {"width": "0.15"},
+            "[vehicle] width = 0.15: gives a static stability factor "
+            "width / (2 cg_height) of 0.136, outside [0.15, inf)",
+        ),
+        (
+            PAPER_TEXT,
+            {"cg_height": "1.9", "width": "0.5"},
+            "[vehicle] cg_height = 1.9: gives a "
+            "static stability factor width / (2 cg_height) of 0.132, outside [0.15, inf)",
+        ),
+    ],
+)
 def test_a_cg_height_at_odds_with_the_body_names_the_key(tmp_path, base, edits, message):
     text = uncommented("cg_height", "width", base=base)
     for key, value in edits.items():

@@ -39,20 +39,33 @@ STEP = 20.0 * DEG
 LP_SLACK = 1e-7
 
 
-def kinematic(speed, wheelbase, rate, step, *, angle=1.5, band=0.0, terminal="rest",
-              horizon=None, dt=5e-3):
+def kinematic(
+    speed, wheelbase, rate, step, *, angle=1.5, band=0.0, terminal="rest", horizon=None, dt=5e-3
+):
     """Kinematic bound with a horizon long enough for the rest-to-rest move."""
     if horizon is None:  # long enough for the rest-to-rest move to (1 + band) Δθ
         far = step * (1 + band)
-        move = triangle(speed, wheelbase, rate, far) \
-            if triangle_peak(speed, wheelbase, rate, far) <= angle \
+        move = (
+            triangle(speed, wheelbase, rate, far)
+            if triangle_peak(speed, wheelbase, rate, far) <= angle
             else trapezoid(speed, wheelbase, rate, angle, far)
+        )
         # short: band 0 is decided by full-horizon programmes (see time_optimal_bound)
         dt = max(dt, (move + 0.25) / 1500)  # and small; the tolerances follow dt
         horizon = move + 0.25 + 4 * dt
-    return time_optimal_bound(None, speed, step=step, steering_rate_limit=rate,
-                              steering_limit=angle, plant="kinematic", wheelbase=wheelbase,
-                              band=band, horizon=horizon, dt=dt, terminal=terminal)
+    return time_optimal_bound(
+        None,
+        speed,
+        step=step,
+        steering_rate_limit=rate,
+        steering_limit=angle,
+        plant="kinematic",
+        wheelbase=wheelbase,
+        band=band,
+        horizon=horizon,
+        dt=dt,
+        terminal=terminal,
+    )
 
 
 def triangle(speed, wheelbase, rate, step):
@@ -97,8 +110,9 @@ def assert_extremal(b: TimeOptimalBound, A, B, i_theta, i_delta, rest):
     assert b.time == pytest.approx(N * b.dt, abs=1e-12)
     np.testing.assert_allclose(b.t, np.arange(n + 1) * b.dt, atol=1e-12)
     assert b.steering_rate.shape == (n,) and b.heading.shape == b.steering_angle.shape == (n + 1,)
-    Ad, Bd, *_ = cont2discrete((A, B, np.eye(A.shape[0]), np.zeros((A.shape[0], 1))), b.dt,
-                               method="zoh")
+    Ad, Bd, *_ = cont2discrete(
+        (A, B, np.eye(A.shape[0]), np.zeros((A.shape[0], 1))), b.dt, method="zoh"
+    )
     X = np.zeros((n + 1, A.shape[0]))
     for k in range(n):
         X[k + 1] = Ad @ X[k] + Bd[:, 0] * b.steering_rate[k]
@@ -118,12 +132,15 @@ def assert_extremal(b: TimeOptimalBound, A, B, i_theta, i_delta, rest):
 # 1. closed form: the rate limit alone (triangle), band 0, arrival at rest
 
 
-@pytest.mark.parametrize(("speed", "wheelbase", "rate", "step"), [
-    (4.0, 1.93, 0.18542800933718254, STEP),  # the paper's vehicle and actuator
-    (10.0, 2.5, 0.5, 0.2),
-    (20.0, 3.0, 1.0, 45 * DEG),
-    (1.5, 4.0, 0.1, 10 * DEG),
-])
+@pytest.mark.parametrize(
+    ("speed", "wheelbase", "rate", "step"),
+    [
+        (4.0, 1.93, 0.18542800933718254, STEP),  # the paper's vehicle and actuator
+        (10.0, 2.5, 0.5, 0.2),
+        (20.0, 3.0, 1.0, 45 * DEG),
+        (1.5, 4.0, 0.1, 10 * DEG),
+    ],
+)
 def test_kinematic_triangle_closed_form(speed, wheelbase, rate, step):
     # terminal "rest" with band 0 is arrival at rest, held (see time_optimal_bound). The
     # discrete optimum is ≥ T (it is one continuous history) and ≤ T + 2 dt: the triangle
@@ -137,12 +154,16 @@ def test_kinematic_triangle_closed_form(speed, wheelbase, rate, step):
     # and at least the mean (V/l)⁻¹ Δθ / T_bound
     peak = np.max(np.abs(b.steering_angle))
     assert step * wheelbase / (speed * b.time) - 1e-9 <= peak <= rate * b.time / 2 + 1e-9
-    assert np.all(np.abs(b.steering_angle[b.samples:]) <= 1e-9)  # arrived at rest, held
+    assert np.all(np.abs(b.steering_angle[b.samples :]) <= 1e-9)  # arrived at rest, held
 
 
 @settings(max_examples=12)
-@given(speed=st.floats(1.0, 30.0), wheelbase=st.floats(1.5, 4.0), rate=st.floats(0.05, 2.0),
-       step_deg=st.floats(5.0, 60.0))
+@given(
+    speed=st.floats(1.0, 30.0),
+    wheelbase=st.floats(1.5, 4.0),
+    rate=st.floats(0.05, 2.0),
+    step_deg=st.floats(5.0, 60.0),
+)
 def test_kinematic_triangle_closed_form_over_physical_ranges(speed, wheelbase, rate, step_deg):
     step = step_deg * DEG
     assume(triangle_peak(speed, wheelbase, rate, step) < 0.9 * 1.5)  # δ_max = 1.5 must not bind
@@ -155,11 +176,14 @@ def test_kinematic_triangle_closed_form_over_physical_ranges(speed, wheelbase, r
 # 2. closed form: the angle limit binds (trapezoid)
 
 
-@pytest.mark.parametrize(("speed", "wheelbase", "rate", "angle", "step"), [
-    (10.0, 2.5, 0.5, 0.05, 0.35),
-    (4.0, 1.93, 0.18542800933718254, 0.1, STEP),  # paper actuator, a tighter angle limit
-    (25.0, 3.5, 1.5, 0.02, 30 * DEG),
-])
+@pytest.mark.parametrize(
+    ("speed", "wheelbase", "rate", "angle", "step"),
+    [
+        (10.0, 2.5, 0.5, 0.05, 0.35),
+        (4.0, 1.93, 0.18542800933718254, 0.1, STEP),  # paper actuator, a tighter angle limit
+        (25.0, 3.5, 1.5, 0.02, 30 * DEG),
+    ],
+)
 def test_kinematic_trapezoid_closed_form(speed, wheelbase, rate, angle, step):
     # discrete ≥ continuous as above; ≤ T + 2 dt: ramps of m = ceil(τ/dt) samples at
     # δ_max/(m dt) ≤ ρ and a hold of h samples cover (V/l) δ_max (m + h) dt, enough with
@@ -177,10 +201,16 @@ def test_kinematic_trapezoid_closed_form(speed, wheelbase, rate, angle, step):
 
 
 @settings(max_examples=10)
-@given(speed=st.floats(1.0, 30.0), wheelbase=st.floats(1.5, 4.0), rate=st.floats(0.05, 2.0),
-       step_deg=st.floats(5.0, 60.0), fraction=st.floats(0.2, 0.9))
-def test_kinematic_trapezoid_closed_form_over_physical_ranges(speed, wheelbase, rate, step_deg,
-                                                              fraction):
+@given(
+    speed=st.floats(1.0, 30.0),
+    wheelbase=st.floats(1.5, 4.0),
+    rate=st.floats(0.05, 2.0),
+    step_deg=st.floats(5.0, 60.0),
+    fraction=st.floats(0.2, 0.9),
+)
+def test_kinematic_trapezoid_closed_form_over_physical_ranges(
+    speed, wheelbase, rate, step_deg, fraction
+):
     step = step_deg * DEG
     angle = fraction * triangle_peak(speed, wheelbase, rate, step)
     assume(1e-3 < angle < 1.5)
@@ -209,8 +239,7 @@ def band_closed_form(speed, wheelbase, rate, step, band):
 
 
 @pytest.mark.parametrize("terminal", ["free", "rest"])
-@pytest.mark.parametrize(("speed", "band"), [(4.0, 0.02), (10.0, 0.02), (20.0, 0.02),
-                                             (10.0, 0.1)])
+@pytest.mark.parametrize(("speed", "band"), [(4.0, 0.02), (10.0, 0.02), (20.0, 0.02), (10.0, 0.1)])
 def test_kinematic_band_closed_form(speed, band, terminal):
     # With band > 0 the band is met at the samples only (a relaxation of the continuous
     # problem, by O(a dt²) in θ, far below a sample in time here), so the discrete entry
@@ -228,8 +257,12 @@ def test_kinematic_band_closed_form(speed, band, terminal):
 
 def paper_bound(speed=10.0, **kw):
     s = paper_setup()
-    args = {"step": STEP, "steering_rate_limit": s.actuator.max_steering_rate,
-            "steering_limit": s.actuator.steering_limit, **kw}
+    args = {
+        "step": STEP,
+        "steering_rate_limit": s.actuator.max_steering_rate,
+        "steering_limit": s.actuator.steering_limit,
+        **kw,
+    }
     return time_optimal_bound(s.bicycle, speed, **args)
 
 
@@ -243,8 +276,10 @@ def test_non_increasing_in_band(plant):
 @pytest.mark.parametrize("plant", ["dynamic", "kinematic"])
 def test_non_increasing_in_rate_limit(plant):
     rho = paper_setup().actuator.max_steering_rate
-    n = [paper_bound(plant=plant, steering_rate_limit=f * rho).samples
-         for f in (0.5, 0.8, 1.0, 1.5, 3.0)]
+    n = [
+        paper_bound(plant=plant, steering_rate_limit=f * rho).samples
+        for f in (0.5, 0.8, 1.0, 1.5, 3.0)
+    ]
     assert n == sorted(n, reverse=True)
     assert n[0] > n[-1]
 
@@ -263,8 +298,12 @@ def test_free_is_not_longer_than_rest(plant, speed):
     free = paper_bound(speed, plant=plant, terminal="free")
     rest = paper_bound(speed, plant=plant, terminal="rest")
     assert free.time <= rest.time
-    assert_extremal(rest, *augmented(plant, speed, bicycle=paper_setup().bicycle,
-                                     wheelbase=paper_setup().vehicle.wheelbase))
+    assert_extremal(
+        rest,
+        *augmented(
+            plant, speed, bicycle=paper_setup().bicycle, wheelbase=paper_setup().vehicle.wheelbase
+        ),
+    )
 
 
 @pytest.mark.parametrize("speed", [4.0, 10.0, 20.0])
@@ -280,8 +319,7 @@ def test_band_zero_free_is_rest_or_one_sample_less(speed):
 
 
 @settings(max_examples=6)
-@given(p=bicycle_params(oversteer=False), speed=st.floats(2.0, 30.0),
-       rate=st.floats(0.1, 1.0))
+@given(p=bicycle_params(oversteer=False), speed=st.floats(2.0, 30.0), rate=st.floats(0.1, 1.0))
 def test_invariants_over_vehicles(p, speed, rate):
     args = {"step": STEP, "steering_rate_limit": rate, "steering_limit": 35 * DEG}
     free = time_optimal_bound(p, speed, **args)
@@ -346,8 +384,12 @@ def test_negative_step_is_the_mirror_image(plant):
     assert right.time == left.time and right.step == -STEP
     np.testing.assert_array_equal(right.heading, -left.heading)
     np.testing.assert_array_equal(right.steering_rate, -left.steering_rate)
-    assert_extremal(right, *augmented(plant, 10.0, bicycle=paper_setup().bicycle,
-                                      wheelbase=paper_setup().vehicle.wheelbase))
+    assert_extremal(
+        right,
+        *augmented(
+            plant, 10.0, bicycle=paper_setup().bicycle, wheelbase=paper_setup().vehicle.wheelbase
+        ),
+    )
 
 
 def test_unreachable_step_is_infinite_not_an_error():
@@ -372,8 +414,10 @@ def test_record_is_frozen_and_read_only():
 
 def test_setup_convenience_matches_explicit_call():
     s = paper_setup()
-    a, b = setup_time_optimal_bound(s, 20.0, plant="kinematic"), paper_bound(20.0,
-                                                                             plant="kinematic")
+    a, b = (
+        setup_time_optimal_bound(s, 20.0, plant="kinematic"),
+        paper_bound(20.0, plant="kinematic"),
+    )
     assert a == b
     np.testing.assert_array_equal(a.heading, b.heading)
 
@@ -387,43 +431,51 @@ def test_horizon_rounds_down_to_whole_samples():
 # 5. bad input
 
 
-@pytest.mark.parametrize(("override", "field"), [
-    ({"steering_rate_limit": -0.1}, "steering_rate_limit"),
-    ({"steering_rate_limit": 0.0}, "steering_rate_limit"),
-    ({"steering_rate_limit": math.nan}, "steering_rate_limit"),
-    ({"steering_limit": 0.0}, "steering_limit"),
-    ({"steering_limit": 1.6}, "steering_limit"),
-    ({"band": 1.0}, "band"),
-    ({"band": -0.01}, "band"),
-    ({"band": "2%"}, "band"),
-    ({"dt": 5.0}, "dt"),
-    ({"dt": 6.0}, "dt"),
-    ({"dt": 0.0}, "dt"),
-    ({"dt": 5.0 / (MAX_SAMPLES + 10)}, "dt"),
-    ({"horizon": 0.0}, "horizon"),
-    ({"horizon": -1.0}, "horizon"),
-    ({"horizon": math.inf}, "horizon"),
-    ({"step": 0.0}, "step"),
-    ({"step": 4.0}, "step"),
-    ({"step": math.nan}, "step"),
-    ({"step": True}, "step"),
-    ({"speed": 0.0}, "speed"),
-    ({"speed": -4.0}, "speed"),
-    ({"speed": 100.0}, "speed"),  # far above the critical speed: the LP would be hopeless
-    ({"plant": "bicycle"}, "plant"),
-    ({"terminal": "stop"}, "terminal"),
-    ({"bicycle": None}, "bicycle"),  # the dynamic plant needs one
-    ({"bicycle": "paper"}, "bicycle"),
-    ({"wheelbase": 2.5}, "wheelbase"),  # disagrees with the bicycle's 1.93 m
-    ({"wheelbase": -1.0}, "wheelbase"),
-    ({"plant": "kinematic", "bicycle": None}, "wheelbase"),  # kinematic without a wheelbase
-    ({"plant": "kinematic", "bicycle": None, "wheelbase": 0.0}, "wheelbase"),
-])
+@pytest.mark.parametrize(
+    ("override", "field"),
+    [
+        ({"steering_rate_limit": -0.1}, "steering_rate_limit"),
+        ({"steering_rate_limit": 0.0}, "steering_rate_limit"),
+        ({"steering_rate_limit": math.nan}, "steering_rate_limit"),
+        ({"steering_limit": 0.0}, "steering_limit"),
+        ({"steering_limit": 1.6}, "steering_limit"),
+        ({"band": 1.0}, "band"),
+        ({"band": -0.01}, "band"),
+        ({"band": "2%"}, "band"),
+        ({"dt": 5.0}, "dt"),
+        ({"dt": 6.0}, "dt"),
+        ({"dt": 0.0}, "dt"),
+        ({"dt": 5.0 / (MAX_SAMPLES + 10)}, "dt"),
+        ({"horizon": 0.0}, "horizon"),
+        ({"horizon": -1.0}, "horizon"),
+        ({"horizon": math.inf}, "horizon"),
+        ({"step": 0.0}, "step"),
+        ({"step": 4.0}, "step"),
+        ({"step": math.nan}, "step"),
+        ({"step": True}, "step"),
+        ({"speed": 0.0}, "speed"),
+        ({"speed": -4.0}, "speed"),
+        ({"speed": 100.0}, "speed"),  # far above the critical speed: the LP would be hopeless
+        ({"plant": "bicycle"}, "plant"),
+        ({"terminal": "stop"}, "terminal"),
+        ({"bicycle": None}, "bicycle"),  # the dynamic plant needs one
+        ({"bicycle": "paper"}, "bicycle"),
+        ({"wheelbase": 2.5}, "wheelbase"),  # disagrees with the bicycle's 1.93 m
+        ({"wheelbase": -1.0}, "wheelbase"),
+        ({"plant": "kinematic", "bicycle": None}, "wheelbase"),  # kinematic without a wheelbase
+        ({"plant": "kinematic", "bicycle": None, "wheelbase": 0.0}, "wheelbase"),
+    ],
+)
 def test_bad_input_raises_parameter_error(override, field):
     s = paper_setup()
-    args = {"bicycle": s.bicycle, "speed": 10.0, "step": STEP,
-            "steering_rate_limit": s.actuator.max_steering_rate,
-            "steering_limit": s.actuator.steering_limit, **override}
+    args = {
+        "bicycle": s.bicycle,
+        "speed": 10.0,
+        "step": STEP,
+        "steering_rate_limit": s.actuator.max_steering_rate,
+        "steering_limit": s.actuator.steering_limit,
+        **override,
+    }
     with pytest.raises(ParameterError) as info:
         time_optimal_bound(args.pop("bicycle"), args.pop("speed"), **args)
     e = info.value

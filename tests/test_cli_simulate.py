@@ -11,10 +11,21 @@ from headingctl.cli import app
 
 runner = CliRunner()
 
-METRIC_KEYS = {"rise_time", "settling_time", "overshoot_percent", "steady_state_error",
-               "peak_steering_angle", "peak_steering_rate", "peak_voltage",
-               "voltage_saturated_fraction", "peak_current", "peak_lateral_acceleration", "iae",
-               "stable", "settled"}
+METRIC_KEYS = {
+    "rise_time",
+    "settling_time",
+    "overshoot_percent",
+    "steady_state_error",
+    "peak_steering_angle",
+    "peak_steering_rate",
+    "peak_voltage",
+    "voltage_saturated_fraction",
+    "peak_current",
+    "peak_lateral_acceleration",
+    "iae",
+    "stable",
+    "settled",
+}
 
 
 def run(*args: str):
@@ -34,12 +45,24 @@ def test_json_has_the_documented_metric_keys_in_si():
 
 def test_compare_writes_one_figure_and_four_runs(tmp_path):
     fig = tmp_path / "cmp.png"
-    res = run("simulate", "--speed", "10", "--kp", "0.1", "--compare", "--json",
-              "--plot", str(fig), "--duration", "2")
+    res = run(
+        "simulate",
+        "--speed",
+        "10",
+        "--kp",
+        "0.1",
+        "--compare",
+        "--json",
+        "--plot",
+        str(fig),
+        "--duration",
+        "2",
+    )
     assert res.exit_code == 0, res.output
     runs = json.loads(res.stdout)["runs"]
     assert {(r["plant"], r["actuator"]) for r in runs} == {
-        (p, a) for p in ("dynamic", "kinematic") for a in ("motor", "ideal")}
+        (p, a) for p in ("dynamic", "kinematic") for a in ("motor", "ideal")
+    }
     assert fig.stat().st_size > 10_000
     assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -55,8 +78,18 @@ def test_csv_export_and_no_silent_overwrite(tmp_path):
     res = run("simulate", "--speed", "4", "--kp", "0.5", "--csv", str(out), "--duration", "1")
     assert res.exit_code == 2 and "exists" in res.stderr
     assert out.read_text() == before
-    res = run("simulate", "--speed", "4", "--kp", "0.5", "--csv", str(out), "--duration", "1",
-              "--overwrite")
+    res = run(
+        "simulate",
+        "--speed",
+        "4",
+        "--kp",
+        "0.5",
+        "--csv",
+        str(out),
+        "--duration",
+        "1",
+        "--overwrite",
+    )
     assert res.exit_code == 0 and out.read_text() != before
 
 
@@ -69,19 +102,22 @@ def test_reference_csv_is_followed(tmp_path):
     assert out["inputs"]["reference"]["kind"] == "series"
 
 
-@pytest.mark.parametrize(("args", "fragment"), [
-    (["--duration", "0"], "duration"),
-    (["--duration", "-2"], "duration"),
-    (["--sample-rate", "0"], "--sample-rate"),
-    (["--sample-rate", "-10"], "--sample-rate"),
-    (["--kp", "0"], "kp"),
-    (["--kp", "-0.5"], "kp"),
-    (["--inner-gain", "0"], "--inner-gain"),
-    (["--target-deg", "0"], "target"),
-    (["--speed", "0"], "speed"),
-    (["--speed", "-3"], "speed"),
-    (["--duration", "20000", "--step", "1e-3"], "steps"),
-])
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        (["--duration", "0"], "duration"),
+        (["--duration", "-2"], "duration"),
+        (["--sample-rate", "0"], "--sample-rate"),
+        (["--sample-rate", "-10"], "--sample-rate"),
+        (["--kp", "0"], "kp"),
+        (["--kp", "-0.5"], "kp"),
+        (["--inner-gain", "0"], "--inner-gain"),
+        (["--target-deg", "0"], "target"),
+        (["--speed", "0"], "speed"),
+        (["--speed", "-3"], "speed"),
+        (["--duration", "20000", "--step", "1e-3"], "steps"),
+    ],
+)
 def test_bad_input_is_one_line_exit_2(args, fragment):
     base = {"--speed": "4", "--kp": "0.8"}
     argv = ["simulate"]
@@ -95,14 +131,17 @@ def test_bad_input_is_one_line_exit_2(args, fragment):
     assert "Traceback" not in res.output
 
 
-@pytest.mark.parametrize(("content", "fragment"), [
-    ("time_s,heading_deg\n0,0\n0,5\n", "does not increase"),
-    ("t,h\n0,0\n1,5\n", "header"),
-    ("time_s,heading_deg\n0,abc\n1,5\n", "line 2"),
-    ("time_s,heading_deg\n0,0\n", "at least two rows"),
-    ("time_s,heading_deg\n1,0\n2,5\n", "first time must be 0"),
-    ("time_s,heading_deg\n0,0\n1,0\n", "nothing to track"),
-])
+@pytest.mark.parametrize(
+    ("content", "fragment"),
+    [
+        ("time_s,heading_deg\n0,0\n0,5\n", "does not increase"),
+        ("t,h\n0,0\n1,5\n", "header"),
+        ("time_s,heading_deg\n0,abc\n1,5\n", "line 2"),
+        ("time_s,heading_deg\n0,0\n", "at least two rows"),
+        ("time_s,heading_deg\n1,0\n2,5\n", "first time must be 0"),
+        ("time_s,heading_deg\n0,0\n1,0\n", "nothing to track"),
+    ],
+)
 def test_bad_reference_csv_is_one_line_exit_2(tmp_path, content, fragment):
     ref = tmp_path / "ref.csv"
     ref.write_text(content)
@@ -114,8 +153,9 @@ def test_bad_reference_csv_is_one_line_exit_2(tmp_path, content, fragment):
 
 
 def test_missing_reference_csv_is_one_line(tmp_path):
-    res = run("simulate", "--speed", "4", "--kp", "0.8", "--reference-csv",
-              str(tmp_path / "nope.csv"))
+    res = run(
+        "simulate", "--speed", "4", "--kp", "0.8", "--reference-csv", str(tmp_path / "nope.csv")
+    )
     assert res.exit_code == 2 and "no such file" in res.stderr
 
 
@@ -123,9 +163,17 @@ def test_usage_errors_are_one_line_through_the_entry_point():
     import subprocess
     import sys
 
-    proc = subprocess.run([sys.executable, "-c", "import sys; from headingctl.cli import main; "
-                           "sys.exit(main(['simulate', '--speed', '4', '--kpp', '0.8']))"],
-                          capture_output=True, text=True, check=False)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "import sys; from headingctl.cli import main; "
+            "sys.exit(main(['simulate', '--speed', '4', '--kpp', '0.8']))",
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "No such option: --kpp" in lines[0]
@@ -134,15 +182,26 @@ def test_usage_errors_are_one_line_through_the_entry_point():
 def test_compare_csv_refuses_to_overwrite_any_run_file(tmp_path):
     base = tmp_path / "f.csv"
     (tmp_path / "f-dynamic-motor.csv").write_text("mine")
-    res = run("simulate", "--speed", "4", "--kp", "0.8", "--compare", "--csv", str(base),
-              "--duration", "1")
+    res = run(
+        "simulate",
+        "--speed",
+        "4",
+        "--kp",
+        "0.8",
+        "--compare",
+        "--csv",
+        str(base),
+        "--duration",
+        "1",
+    )
     assert res.exit_code == 2 and "f-dynamic-motor.csv: exists" in res.stderr
     assert (tmp_path / "f-dynamic-motor.csv").read_text() == "mine"
     assert not (tmp_path / "f-dynamic-ideal.csv").exists()
 
 
-@pytest.mark.parametrize(("name", "fragment"), [("nope/x.png", "does not exist"),
-                                                ("x.txt", "unsupported file type")])
+@pytest.mark.parametrize(
+    ("name", "fragment"), [("nope/x.png", "does not exist"), ("x.txt", "unsupported file type")]
+)
 def test_bad_plot_paths_are_refused_before_any_work(tmp_path, name, fragment):
     res = run("simulate", "--speed", "4", "--kp", "0.8", "--plot", str(tmp_path / name))
     assert res.exit_code == 2 and fragment in res.stderr

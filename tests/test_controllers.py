@@ -27,12 +27,28 @@ KA = inner_gain_critical(PAPER.actuator)
 L = PAPER.bicycle.wheelbase
 
 
-def _run(controller, *, speed=4.0, step_deg=5.0, duration=6.0, actuator="ideal",
-         plant="kinematic", sample_rate=None):
-    return simulate(Scenario(setup=PAPER, speed=speed, plant=plant, actuator=actuator,
-                             controller=controller, reference=Reference.step(
-                                 math.radians(step_deg)), duration=duration,
-                             sample_rate=sample_rate))
+def _run(
+    controller,
+    *,
+    speed=4.0,
+    step_deg=5.0,
+    duration=6.0,
+    actuator="ideal",
+    plant="kinematic",
+    sample_rate=None,
+):
+    return simulate(
+        Scenario(
+            setup=PAPER,
+            speed=speed,
+            plant=plant,
+            actuator=actuator,
+            controller=controller,
+            reference=Reference.step(math.radians(step_deg)),
+            duration=duration,
+            sample_rate=sample_rate,
+        )
+    )
 
 
 def test_registry_holds_both_controllers():
@@ -46,8 +62,9 @@ def test_cascaded_p_follows_its_closed_loop_transfer_function():
     r = _run(CascadedP(kp=kp, inner_gain=KA), speed=speed)
     assert not r.steering_limited.any()
     a = kp * speed / L
-    np.testing.assert_allclose(r.heading, math.radians(5.0) * (1 - np.exp(-a * r.time)),
-                               rtol=0, atol=1e-10)
+    np.testing.assert_allclose(
+        r.heading, math.radians(5.0) * (1 - np.exp(-a * r.time)), rtol=0, atol=1e-10
+    )
 
 
 def test_cascaded_pi_follows_its_closed_loop_transfer_function():
@@ -67,11 +84,17 @@ def test_the_law_evaluates_its_channels_in_cascade_order():
     p = LoopParams.from_setup(PAPER, [10.0])
     c = CascadedP(kp=1.2, inner_gain=KA, yaw_rate_gain=0.2)
     loop = assemble(p, controller=c)
-    law = c.law(ControlContext(size=1, measurable=("reference", "heading", "yaw_rate",
-                                                   "motor_angle"),
-                               steering_limit=p.steering_limit, actuator_input="motor_voltage",
-                               input_limit=p.voltage_limit, position="motor_angle",
-                               position_scale=p.gear_ratio))
+    law = c.law(
+        ControlContext(
+            size=1,
+            measurable=("reference", "heading", "yaw_rate", "motor_angle"),
+            steering_limit=p.steering_limit,
+            actuator_input="motor_voltage",
+            input_limit=p.voltage_limit,
+            position="motor_angle",
+            position_scale=p.gear_ratio,
+        )
+    )
     assert law.channels == loop.layout.channels == ("steering_command", "motor_voltage")
     m = np.array([[0.3, 0.1, 0.05, 100.0]])  # reference, heading, yaw rate, motor angle
     q = law.outputs(np.zeros((1, 0)), m)
@@ -81,9 +104,15 @@ def test_the_law_evaluates_its_channels_in_cascade_order():
 
 
 def _integral(controller, step_deg, duration):
-    sc = Scenario(setup=PAPER, speed=4.0, plant="kinematic", actuator="ideal",
-                  controller=controller, reference=Reference.step(math.radians(step_deg)),
-                  duration=duration)
+    sc = Scenario(
+        setup=PAPER,
+        speed=4.0,
+        plant="kinematic",
+        actuator="ideal",
+        controller=controller,
+        reference=Reference.step(math.radians(step_deg)),
+        duration=duration,
+    )
     _, piece = advance(start(sc), reference=sc.reference, duration=duration)
     return piece
 
@@ -102,8 +131,9 @@ def test_anti_windup_keeps_the_integral_action_within_the_limit():
     i_aw, i_free = aw.signal("integral_action"), free.signal("integral_action")
     t = aw.time[sat & (aw.time < 1.0)]
     # while saturated: I = δ_max (1 − exp(−t K_i/K_p)), to the engine's accuracy
-    np.testing.assert_allclose(i_aw[sat & (aw.time < 1.0)], lim * (1 - np.exp(-t * 0.4)),
-                               rtol=0, atol=1e-9)
+    np.testing.assert_allclose(
+        i_aw[sat & (aw.time < 1.0)], lim * (1 - np.exp(-t * 0.4)), rtol=0, atol=1e-9
+    )
     assert i_aw.max() <= lim + 1e-9
     # without: I = K_i ∫e dt, about K_i e_0² / (2 V δ_max / l) = 1.0 rad by the time the
     # heading closes the gap at its largest rate: beyond the limit, which anti-windup forbids
@@ -116,8 +146,9 @@ def test_anti_windup_keeps_the_integral_action_within_the_limit():
 
 
 def test_a_pi_state_is_a_state_of_the_loop():
-    loop = assemble(LoopParams.from_setup(PAPER, [4.0]),
-                    controller=CascadedPI(kp=0.8, ki=0.3, inner_gain=KA))
+    loop = assemble(
+        LoopParams.from_setup(PAPER, [4.0]), controller=CascadedPI(kp=0.8, ki=0.3, inner_gain=KA)
+    )
     assert "integral_action" in loop.layout.states
     assert loop.layout.controller_states == ("integral_action",)
 
@@ -127,10 +158,15 @@ def test_a_digital_pi_is_refused_not_simulated_as_continuous():
         _run(CascadedPI(kp=0.8, ki=0.3, inner_gain=KA), sample_rate=100.0)
 
 
-@pytest.mark.parametrize("kw, field", [
-    ({"ki": 0.0}, "ki"), ({"ki": float("nan")}, "ki"), ({"tracking_time": -1.0}, "tracking_time"),
-    ({"kp": 0.0}, "kp"),
-])
+@pytest.mark.parametrize(
+    "kw, field",
+    [
+        ({"ki": 0.0}, "ki"),
+        ({"ki": float("nan")}, "ki"),
+        ({"tracking_time": -1.0}, "tracking_time"),
+        ({"kp": 0.0}, "kp"),
+    ],
+)
 def test_bad_pi_gains_name_the_gain(kw, field):
     args = {"kp": 0.8, "ki": 0.3, "inner_gain": KA, **kw}
     with pytest.raises(ParameterError) as info:

@@ -56,8 +56,7 @@ BOUND_TOL = 2 * 5e-3
 
 @pytest.fixture(scope="module")
 def designs():
-    return {(s, v): design_at(PAPER, v, structure=s) for s in ("p", "p-yawrate")
-            for v in SPEEDS}
+    return {(s, v): design_at(PAPER, v, structure=s) for s in ("p", "p-yawrate") for v in SPEEDS}
 
 
 @pytest.fixture(scope="module")
@@ -68,8 +67,16 @@ def bounds():
 def _rerun(speed, kp, yaw_rate_gain, inner_gain):
     """Gains on the single-scenario engine, independently of the search."""
     ctrl = CascadedP(kp=kp, inner_gain=inner_gain, yaw_rate_gain=yaw_rate_gain)
-    r = simulate(Scenario(setup=PAPER, speed=speed, controller=ctrl,
-                          reference=Reference.step(20 * DEG), duration=5.0, step=1e-3))
+    r = simulate(
+        Scenario(
+            setup=PAPER,
+            speed=speed,
+            controller=ctrl,
+            reference=Reference.step(20 * DEG),
+            duration=5.0,
+            step=1e-3,
+        )
+    )
     return step_metrics(r)
 
 
@@ -100,12 +107,20 @@ def test_yaw_rate_feedback_is_never_slower_than_p(designs):
 
 
 @settings(max_examples=25)
-@given(speed=st.sampled_from(SPEEDS), log_kp=st.floats(-2.0, 2.0),
-       lead=st.floats(0.0, 1.5), log_ka=st.floats(-0.5, 1.9))
+@given(
+    speed=st.sampled_from(SPEEDS),
+    log_kp=st.floats(-2.0, 2.0),
+    lead=st.floats(0.0, 1.5),
+    log_ka=st.floats(-0.5, 1.9),
+)
 def test_no_simulated_controller_beats_the_bound(bounds, speed, log_kp, lead, log_ka):
     kp = 10.0**log_kp
-    res = simulate_batch(LoopParams.from_setup(PAPER, np.array([speed])), kp=kp,
-                         yaw_rate_gain=kp * lead, inner_gain=10.0**log_ka)
+    res = simulate_batch(
+        LoopParams.from_setup(PAPER, np.array([speed])),
+        kp=kp,
+        yaw_rate_gain=kp * lead,
+        inner_gain=10.0**log_ka,
+    )
     m = res.metrics
     if m["settled"][0] and m["stable"][0]:
         assert m["settling_time"][0] >= bounds[speed].time - BOUND_TOL
@@ -116,9 +131,12 @@ def test_random_gain_batch_never_beats_the_bound(bounds):
     n = 3000
     v = rng.choice(SPEEDS, n)
     kp = 10.0 ** rng.uniform(-2, 2, n)
-    res = simulate_batch(LoopParams.from_setup(PAPER, v), kp=kp,
-                         yaw_rate_gain=kp * rng.uniform(0, 1.5, n),
-                         inner_gain=10.0 ** rng.uniform(-0.5, 1.9, n))
+    res = simulate_batch(
+        LoopParams.from_setup(PAPER, v),
+        kp=kp,
+        yaw_rate_gain=kp * rng.uniform(0, 1.5, n),
+        inner_gain=10.0 ** rng.uniform(-0.5, 1.9, n),
+    )
     m = res.metrics
     ok = m["settled"] & m["stable"]
     assert ok.sum() > 100  # the test says something
@@ -128,8 +146,10 @@ def test_random_gain_batch_never_beats_the_bound(bounds):
 
 @pytest.fixture(scope="module")
 def robust_designs():
-    return {v: design_at(PAPER, v, structure="p-yawrate", robust=True,
-                         robust_cases=Cases(samples=100)) for v in SPEEDS}
+    return {
+        v: design_at(PAPER, v, structure="p-yawrate", robust=True, robust_cases=Cases(samples=100))
+        for v in SPEEDS
+    }
 
 
 @pytest.mark.parametrize("speed", SPEEDS)
@@ -142,10 +162,14 @@ def test_robust_design_keeps_every_case_stable_and_within_5_percent(robust_desig
     assert math.isfinite(r.worst_settling_time)
     # an independent check of one corner: front stiffness +30 %, rear −30 %, mass and inertia +10 %
     b = PAPER.bicycle
-    p = LoopParams.from_setup(PAPER, np.array([speed]),
-                              cornering_stiffness_front_axle=b.cornering_stiffness_front_axle * 1.3,
-                              cornering_stiffness_rear_axle=b.cornering_stiffness_rear_axle * 0.7,
-                              mass=b.mass * 1.1, yaw_inertia=b.yaw_inertia * 1.1)
+    p = LoopParams.from_setup(
+        PAPER,
+        np.array([speed]),
+        cornering_stiffness_front_axle=b.cornering_stiffness_front_axle * 1.3,
+        cornering_stiffness_rear_axle=b.cornering_stiffness_rear_axle * 0.7,
+        mass=b.mass * 1.1,
+        yaw_inertia=b.yaw_inertia * 1.1,
+    )
     one = simulate_batch(p, kp=d.kp, yaw_rate_gain=d.yaw_rate_gain, inner_gain=d.inner_gain)
     assert one.metrics["stable"][0]
     assert one.metrics["overshoot_percent"][0] <= r.worst_overshoot_percent + 1e-9
@@ -160,8 +184,9 @@ def test_robust_summary_is_deterministic_and_seeded():
     c = evaluate(PAPER, 10.0, cases=Cases(samples=20, seed=4), **kw)
     assert a == b
     assert a.cases == c.cases == 37
-    assert Cases(samples=20, seed=3).factors().tolist() != Cases(samples=20, seed=4).factors(
-    ).tolist()
+    assert (
+        Cases(samples=20, seed=3).factors().tolist() != Cases(samples=20, seed=4).factors().tolist()
+    )
 
 
 def test_cases_cover_the_corners_and_stay_in_the_box():
@@ -176,9 +201,14 @@ def test_cases_cover_the_corners_and_stay_in_the_box():
 def test_robust_design_says_plainly_when_no_gain_meets_the_spec():
     # ±90 % stiffness at 20 m/s: some corners are far above their critical speed (rear
     # stiffness ×0.1), where no P gain holds the heading
-    d = design_at(PAPER, 20.0, structure="p", robust=True,
-                  spec=DesignSpec(overshoot_percent=0.5),
-                  robust_cases=Cases(samples=8, front_stiffness=0.9, rear_stiffness=0.9))
+    d = design_at(
+        PAPER,
+        20.0,
+        structure="p",
+        robust=True,
+        spec=DesignSpec(overshoot_percent=0.5),
+        robust_cases=Cases(samples=8, front_stiffness=0.9, rear_stiffness=0.9),
+    )
     assert not d.meets_spec
     assert d.robust.share_meeting_spec < 1.0
     assert "no p gains meet the 0.5 % overshoot spec" in d.note
@@ -199,15 +229,15 @@ def test_schedule_checks_its_midpoints_and_adds_designs_where_they_fail(coarse_s
     assert sched.info["added_design_speeds"] == len(ds) - 3 > 0
     assert list(sched.speeds) == sorted(d.speed for d in ds)
     # the check is what an independent run of the interpolated gains gives
-    for v, os_, ok in zip(check["speed_m_s"], check["overshoot_percent"], check["meets_spec"],
-                          strict=True):
+    for v, os_, ok in zip(
+        check["speed_m_s"], check["overshoot_percent"], check["meets_spec"], strict=True
+    ):
         kp, kr = sched.gains_at(v)
         m = _rerun(v, kp, kr, sched.inner_gain)
         assert m.overshoot_percent == pytest.approx(os_, abs=OVERSHOOT_ATOL)
         assert ok == (m.settled and m.overshoot_percent <= 2.0 + OVERSHOOT_ATOL)
     # a warning names exactly the midpoints that still miss the spec
-    missing = [v for v, ok in zip(check["speed_m_s"], check["meets_spec"], strict=True)
-               if not ok]
+    missing = [v for v, ok in zip(check["speed_m_s"], check["meets_spec"], strict=True) if not ok]
     assert bool(caught) == bool(missing)
     for v in missing:
         assert f"{v:.4g} m/s" in str(caught[0].message)
@@ -223,8 +253,9 @@ def test_schedule_round_trips_and_interpolates(tmp_path, coarse_schedule):
     assert back.inner_gain == sched.inner_gain
     for d in ds:  # at the nodes the schedule gives the designs' gains
         kp, kr = back.gains_at(d.speed)
-        assert kp == pytest.approx(d.kp, rel=1e-12) and kr == pytest.approx(d.yaw_rate_gain,
-                                                                            abs=1e-12)
+        assert kp == pytest.approx(d.kp, rel=1e-12) and kr == pytest.approx(
+            d.yaw_rate_gain, abs=1e-12
+        )
     v = back.speeds  # log-linear between nodes
     x = 0.5 * (v[0] + v[1])
     kp_mid, _ = back.gains_at(float(x))
@@ -241,17 +272,26 @@ def test_schedule_warns_at_or_above_the_critical_speed():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ScheduleWarning)
         with pytest.warns(CriticalSpeedWarning, match="critical speed"):
-            build_schedule(PAPER, [20.0, 28.0], structure="p-yawrate",
-                           spec=DesignSpec(duration=3.0))
+            build_schedule(
+                PAPER, [20.0, 28.0], structure="p-yawrate", spec=DesignSpec(duration=3.0)
+            )
 
 
 def test_schedule_validates_its_points():
     with pytest.raises(ParameterError, match="increasing"):
-        GainSchedule(speeds=np.array([4.0, 2.0]), kp=np.array([1.0, 1.0]),
-                     yaw_rate_gain=np.zeros(2), inner_gain=1.0, structure="p",
-                     meets_spec=np.ones(2, bool), settling_time=np.zeros(2),
-                     time_optimal_bound=np.zeros(2), overshoot_percent=np.zeros(2),
-                     critical_speed=None, info={})
+        GainSchedule(
+            speeds=np.array([4.0, 2.0]),
+            kp=np.array([1.0, 1.0]),
+            yaw_rate_gain=np.zeros(2),
+            inner_gain=1.0,
+            structure="p",
+            meets_spec=np.ones(2, bool),
+            settling_time=np.zeros(2),
+            time_optimal_bound=np.zeros(2),
+            overshoot_percent=np.zeros(2),
+            critical_speed=None,
+            info={},
+        )
 
 
 def test_bad_design_input_names_the_field():
@@ -265,9 +305,20 @@ def test_bad_design_input_names_the_field():
 
 # --- CLI -------------------------------------------------------------------------------
 
-JSON_KEYS = {"speed", "kp", "yaw_rate_gain", "inner_gain", "settling_time", "overshoot_percent",
-             "peak_steering_angle", "peak_steering_rate", "time_optimal_bound", "bound_ratio",
-             "robust", "robustness_note"}
+JSON_KEYS = {
+    "speed",
+    "kp",
+    "yaw_rate_gain",
+    "inner_gain",
+    "settling_time",
+    "overshoot_percent",
+    "peak_steering_angle",
+    "peak_steering_rate",
+    "time_optimal_bound",
+    "bound_ratio",
+    "robust",
+    "robustness_note",
+}
 
 
 def test_cli_design_json_has_the_documented_keys(capsys):
@@ -276,8 +327,9 @@ def test_cli_design_json_has_the_documented_keys(capsys):
     assert [d["speed"] for d in doc["designs"]] == [4.0, 10.0]
     for d in doc["designs"]:
         assert set(d) >= JSON_KEYS
-        assert {"worst_settling_time", "worst_overshoot_percent",
-                "share_meeting_spec"} <= set(d["robust"])
+        assert {"worst_settling_time", "worst_overshoot_percent", "share_meeting_spec"} <= set(
+            d["robust"]
+        )
         assert d["overshoot_percent"] <= 2.0
     assert doc["inputs"]["version"]
 
@@ -286,8 +338,14 @@ def test_cli_design_out_writes_the_page_and_refuses_to_overwrite(tmp_path, capsy
     out = tmp_path / "d"
     assert main(["design", "--speeds", "10", "--structure", "p", "--out", str(out)]) == 0
     names = {p.name for p in out.iterdir()}
-    assert {"design.html", "designs.json", "responses.png", "poles_vs_speed.png",
-            "root_locus_10mps.png", "bode_10mps.png"} <= names
+    assert {
+        "design.html",
+        "designs.json",
+        "responses.png",
+        "poles_vs_speed.png",
+        "root_locus_10mps.png",
+        "bode_10mps.png",
+    } <= names
     html = (out / "design.html").read_text()
     assert "time-optimal bound" in html and "data:image/png;base64" in html
     capsys.readouterr()
@@ -311,17 +369,23 @@ def test_cli_schedule_then_simulate_with_it(tmp_path, capsys):
     assert main(["schedule", "--speed-range", "4:12", "--points", "3", "--out", str(out)]) == 2
 
 
-@pytest.mark.parametrize("argv, needle", [
-    (["schedule", "--speed-range", "25:2"], "LOW < HIGH"),
-    (["schedule", "--speed-range", "abc"], "LOW:HIGH"),
-    (["schedule", "--points", "1"], "--points"),
-    (["design", "--speeds", "10", "--overshoot", "-2"], "--overshoot = -2.0"),
-    (["design", "--speeds", "0.1"], "--speeds = 0.1"),
-    (["design", "--speeds", "10", "--samples", "-1"], "--samples"),
-    (["design", "--speeds", "10", "--inner-gain", "500"], "stable range"),
-    (["design", "--speeds", "10", "--inner-damping", "0.7", "--inner-gain", "2"], "at most one"),
-    (["simulate", "--speed", "10"], "--kp"),
-])
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["schedule", "--speed-range", "25:2"], "LOW < HIGH"),
+        (["schedule", "--speed-range", "abc"], "LOW:HIGH"),
+        (["schedule", "--points", "1"], "--points"),
+        (["design", "--speeds", "10", "--overshoot", "-2"], "--overshoot = -2.0"),
+        (["design", "--speeds", "0.1"], "--speeds = 0.1"),
+        (["design", "--speeds", "10", "--samples", "-1"], "--samples"),
+        (["design", "--speeds", "10", "--inner-gain", "500"], "stable range"),
+        (
+            ["design", "--speeds", "10", "--inner-damping", "0.7", "--inner-gain", "2"],
+            "at most one",
+        ),
+        (["simulate", "--speed", "10"], "--kp"),
+    ],
+)
 def test_cli_bad_input_is_one_line(argv, needle, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(argv) == 2
@@ -343,8 +407,21 @@ def test_example_schedule_is_a_valid_verified_schedule():
 
 def test_cli_design_on_the_kinematic_plant(tmp_path, capsys):
     # kinematic plant + motor: the bound is the kinematic one, and the design meets its spec
-    assert main(["design", "--speeds", "10", "--plant", "kinematic", "--json",
-                 "--out", str(tmp_path / "k")]) == 0
+    assert (
+        main(
+            [
+                "design",
+                "--speeds",
+                "10",
+                "--plant",
+                "kinematic",
+                "--json",
+                "--out",
+                str(tmp_path / "k"),
+            ]
+        )
+        == 0
+    )
     d = json.loads(capsys.readouterr().out)["designs"][0]
     b = setup_time_optimal_bound(PAPER, 10.0, plant="kinematic")
     assert d["time_optimal_bound"] == pytest.approx(b.time)
@@ -392,8 +469,13 @@ def test_utility_vehicle_schedule_is_smooth_and_every_design_near_best(utility_s
         assert d.overshoot_percent <= 2.0
         # and it is verified independently, on the single-scenario engine
         ctrl = CascadedP(kp=d.kp, inner_gain=d.inner_gain, yaw_rate_gain=d.yaw_rate_gain)
-        m = step_metrics(simulate(Scenario(setup=setup, speed=d.speed, controller=ctrl,
-                                           reference=Reference.step(20 * DEG))))
+        m = step_metrics(
+            simulate(
+                Scenario(
+                    setup=setup, speed=d.speed, controller=ctrl, reference=Reference.step(20 * DEG)
+                )
+            )
+        )
         assert m.settled and m.overshoot_percent <= 2.0 + OVERSHOOT_ATOL
 
 
@@ -420,8 +502,24 @@ def test_schedule_figure_shows_the_gains_against_speed(coarse_schedule):
 
 def test_cli_schedule_prints_the_gains_and_writes_the_figure(tmp_path, capsys):
     out, png = tmp_path / "s.toml", tmp_path / "s.png"
-    assert main(["schedule", "--speed-range", "8:12", "--points", "2", "--structure", "p",
-                 "--out", str(out), "--plot", str(png)]) == 0
+    assert (
+        main(
+            [
+                "schedule",
+                "--speed-range",
+                "8:12",
+                "--points",
+                "2",
+                "--structure",
+                "p",
+                "--out",
+                str(out),
+                "--plot",
+                str(png),
+            ]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     sched = load_schedule(out)
     assert png.stat().st_size > 10_000
@@ -459,12 +557,16 @@ class _TTY(io.StringIO):
         return True
 
 
-@pytest.mark.parametrize("argv, bar", [
-    (["design", "--speeds", "10", "--structure", "p", "--samples", "0"], "design"),
-    (["schedule", "--speed-range", "8:10", "--points", "2", "--structure", "p"], "schedule"),
-])
-def test_progress_bar_on_a_terminal_only_and_never_with_json(argv, bar, tmp_path, monkeypatch,
-                                                             capsys):
+@pytest.mark.parametrize(
+    "argv, bar",
+    [
+        (["design", "--speeds", "10", "--structure", "p", "--samples", "0"], "design"),
+        (["schedule", "--speed-range", "8:10", "--points", "2", "--structure", "p"], "schedule"),
+    ],
+)
+def test_progress_bar_on_a_terminal_only_and_never_with_json(
+    argv, bar, tmp_path, monkeypatch, capsys
+):
     monkeypatch.chdir(tmp_path)
     runs = [("tty", _TTY(), argv)]
     runs.append(("pipe", io.StringIO(), [*argv, "--overwrite"] if bar == "schedule" else argv))
@@ -488,13 +590,15 @@ def test_gains_print_to_four_significant_figures_in_figures():
     fig = bode_figure(PAPER, 10.0, kp=1.2113456, yaw_rate_gain=0.670008)
     title = fig.axes[0].get_title()
     assert "K_p = 1.211," in title and "K_r = 0.67 s" in title and "0.670008" not in title
-    fig = root_locus_figure(PAPER, 10.0, kp_range=(0.1, 10.0), yaw_rate_gain=0.670008,
-                            mark_kp=1.2113456, points=20)
+    fig = root_locus_figure(
+        PAPER, 10.0, kp_range=(0.1, 10.0), yaw_rate_gain=0.670008, mark_kp=1.2113456, points=20
+    )
     assert "K_r = 0.67 s" in fig.get_suptitle() and "0.670008" not in fig.get_suptitle()
 
 
-@pytest.mark.parametrize("speed, kp, kr", [(4.0, 0.9984, 0.00195), (10.0, 1.211, 0.2193),
-                                           (20.0, 0.7049, 0.1698)])
+@pytest.mark.parametrize(
+    "speed, kp, kr", [(4.0, 0.9984, 0.00195), (10.0, 1.211, 0.2193), (20.0, 0.7049, 0.1698)]
+)
 def test_bode_margin_labels_sit_clear_of_the_curves(speed, kp, kr):
     from matplotlib.text import Text
 
@@ -514,20 +618,37 @@ def test_bode_margin_labels_sit_clear_of_the_curves(speed, kp, kr):
                 x, y = line.get_xdata(), line.get_ydata()
                 if len(x) < 2:
                     continue
-                xs = np.geomspace(min(x), max(x), 2000) if min(x) > 0 else np.linspace(
-                    min(x), max(x), 2000)
-                pts = ax.transData.transform(np.column_stack([xs, np.interp(
-                    np.log(xs), np.log(x), y) if min(x) > 0 else np.interp(xs, x, y)]))
-                inside = ((pts[:, 0] > box.x0) & (pts[:, 0] < box.x1)
-                          & (pts[:, 1] > box.y0) & (pts[:, 1] < box.y1))
+                xs = (
+                    np.geomspace(min(x), max(x), 2000)
+                    if min(x) > 0
+                    else np.linspace(min(x), max(x), 2000)
+                )
+                pts = ax.transData.transform(
+                    np.column_stack(
+                        [
+                            xs,
+                            np.interp(np.log(xs), np.log(x), y)
+                            if min(x) > 0
+                            else np.interp(xs, x, y),
+                        ]
+                    )
+                )
+                inside = (
+                    (pts[:, 0] > box.x0)
+                    & (pts[:, 0] < box.x1)
+                    & (pts[:, 1] > box.y0)
+                    & (pts[:, 1] < box.y1)
+                )
                 assert not inside.any(), (t.get_text(), line.get_label())
     assert labelled == 2
 
 
 def test_design_page_tables_scroll_instead_of_being_cut_off(tmp_path):
     out = tmp_path / "d"
-    assert main(["design", "--speeds", "10", "--structure", "p", "--samples", "4",
-                 "--out", str(out)]) == 0
+    assert (
+        main(["design", "--speeds", "10", "--structure", "p", "--samples", "4", "--out", str(out)])
+        == 0
+    )
     page = (out / "design.html").read_text()
     assert "name='viewport'" in page
     assert re.search(r"\.wide\{overflow-x:auto", page)

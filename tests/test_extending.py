@@ -59,9 +59,17 @@ def test_simulate_runs_it_and_follows_its_transfer_function(first_order):
     # with the ideal actuator and a gain small enough that the steering never saturates,
     # δ = K_p (θ_ref − θ) and τ ṙ = (V/l) δ − r give θ/θ_ref = g / (τ s² + s + g), g = K_p V/l
     speed, kp = 4.0, 0.5
-    r = simulate(Scenario(setup=PAPER, speed=speed, plant="first-order", actuator="ideal",
-                          controller=CascadedP(kp=kp, inner_gain=KA),
-                          reference=Reference.step(np.radians(20.0)), duration=4.0))
+    r = simulate(
+        Scenario(
+            setup=PAPER,
+            speed=speed,
+            plant="first-order",
+            actuator="ideal",
+            controller=CascadedP(kp=kp, inner_gain=KA),
+            reference=Reference.step(np.radians(20.0)),
+            duration=4.0,
+        )
+    )
     assert not r.steering_limited.any()
     g = kp * speed / PAPER.bicycle.wheelbase
     _, y = signal.step(([g], [first_order.lag, 1.0, g]), T=r.time)
@@ -73,14 +81,27 @@ def test_simulate_runs_it_and_follows_its_transfer_function(first_order):
 def test_simulate_batch_runs_it_as_a_loop_of_single_runs(first_order, actuator):
     speeds = np.array([3.0, 8.0, 15.0])
     kps = np.array([0.4, 0.8, 1.5])
-    b = simulate_batch(LoopParams.from_setup(PAPER, speeds), kp=kps, inner_gain=KA,
-                       plant="first-order", actuator=actuator, duration=3.0)
+    b = simulate_batch(
+        LoopParams.from_setup(PAPER, speeds),
+        kp=kps,
+        inner_gain=KA,
+        plant="first-order",
+        actuator=actuator,
+        duration=3.0,
+    )
     for i in range(len(speeds)):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            r = simulate(Scenario(setup=PAPER, speed=float(speeds[i]), plant="first-order",
-                                  actuator=actuator, duration=3.0,
-                                  controller=CascadedP(kp=float(kps[i]), inner_gain=KA)))
+            r = simulate(
+                Scenario(
+                    setup=PAPER,
+                    speed=float(speeds[i]),
+                    plant="first-order",
+                    actuator=actuator,
+                    duration=3.0,
+                    controller=CascadedP(kp=float(kps[i]), inner_gain=KA),
+                )
+            )
         m = step_metrics(r)
         assert bool(b.metrics["stable"][i]) == m.stable
         for key in ("settling_time", "overshoot_percent", "peak_steering_angle", "iae"):
@@ -93,10 +114,13 @@ def test_simulate_batch_runs_it_as_a_loop_of_single_runs(first_order, actuator):
 
 def test_sweep_runs_it_from_a_config(first_order, tmp_path):
     cfg = tmp_path / "s.toml"
-    cfg.write_text('[loop]\nplant = "first-order"\nactuator = "motor"\nduration = 2.0\n'
-                   "[grid]\nspeed = [4.0, 10.0]\nkp = [0.3, 0.6]\n")
-    res = CliRunner().invoke(app, ["sweep", "--config", str(cfg), "--out",
-                                   str(tmp_path / "s.parquet")])
+    cfg.write_text(
+        '[loop]\nplant = "first-order"\nactuator = "motor"\nduration = 2.0\n'
+        "[grid]\nspeed = [4.0, 10.0]\nkp = [0.3, 0.6]\n"
+    )
+    res = CliRunner().invoke(
+        app, ["sweep", "--config", str(cfg), "--out", str(tmp_path / "s.parquet")]
+    )
     assert res.exit_code == 0, res.output
     t = pq.read_table(tmp_path / "s.parquet").to_pydict()
     assert len(t["scenario_id"]) == 4 and all(t["stable"])

@@ -38,8 +38,9 @@ def test_table2_reproduced_from_corner_masses():
 def test_corner_mass_identification_is_a_moment_balance():
     # The CG found by eq. (23) balances the axle masses: m_f lf = m_r lr.
     v = Vehicle.from_corner_masses(CORNER_MASSES, wheelbase=1.93)
-    assert CORNER_MASSES.front_axle * v.lf == pytest.approx(CORNER_MASSES.rear_axle * v.lr,
-                                                            rel=1e-14)
+    assert CORNER_MASSES.front_axle * v.lf == pytest.approx(
+        CORNER_MASSES.rear_axle * v.lr, rel=1e-14
+    )
     assert v.front_axle_mass == pytest.approx(CORNER_MASSES.front_axle, rel=1e-14)
 
 
@@ -70,11 +71,16 @@ def test_hewson_stiffness_is_proportional_to_modulus_times_belt_thickness(k):
     # Eq. (28): C ∝ E b with the geometry (and so L) fixed; scaling both by k scales C by k².
     t = paper_hewson_tire()
     scaled = HewsonTire(
-        aspect_ratio=t.aspect_ratio, belt_thickness=t.belt_thickness * k,
-        belt_compression_modulus=t.belt_compression_modulus * k, wheel_radius=t.wheel_radius,
-        belt_width=t.belt_width, sidewall_deflection=t.sidewall_deflection)
+        aspect_ratio=t.aspect_ratio,
+        belt_thickness=t.belt_thickness * k,
+        belt_compression_modulus=t.belt_compression_modulus * k,
+        wheel_radius=t.wheel_radius,
+        belt_width=t.belt_width,
+        sidewall_deflection=t.sidewall_deflection,
+    )
     assert scaled.cornering_stiffness_per_tire == pytest.approx(
-        k * k * t.cornering_stiffness_per_tire, rel=1e-12)
+        k * k * t.cornering_stiffness_per_tire, rel=1e-12
+    )
 
 
 def test_table4_vertical_load_stiffness_and_neutral_steer(paper):
@@ -136,22 +142,34 @@ def test_actuator_time_constants_and_steering_rate(paper):
 def test_identify_json_keys_are_the_documented_ones(paper):
     keys = set(identify(paper).as_dict())
     required = {
-        "mass", "front_axle_mass", "rear_axle_mass", "lf", "lr", "wheelbase", "yaw_inertia",
-        "cornering_stiffness_front_axle", "cornering_stiffness_rear_axle",
-        "hewson_stiffness_per_tire", "vertical_load_stiffness_front_axle",
-        "vertical_load_stiffness_rear_axle", "understeer_gradient", "critical_speed",
-        "characteristic_speed", "gear_ratio", "max_steering_rate",
+        "mass",
+        "front_axle_mass",
+        "rear_axle_mass",
+        "lf",
+        "lr",
+        "wheelbase",
+        "yaw_inertia",
+        "cornering_stiffness_front_axle",
+        "cornering_stiffness_rear_axle",
+        "hewson_stiffness_per_tire",
+        "vertical_load_stiffness_front_axle",
+        "vertical_load_stiffness_rear_axle",
+        "understeer_gradient",
+        "critical_speed",
+        "characteristic_speed",
+        "gear_ratio",
+        "max_steering_rate",
     }
     assert required <= keys
 
 
 def _with(setup, *, friction=None, model=None, **vehicle):
-    tires = setup.tires if friction is None else dataclasses.replace(setup.tires,
-                                                                      friction=friction)
+    tires = setup.tires if friction is None else dataclasses.replace(setup.tires, friction=friction)
     if model is not None:
         tires = dataclasses.replace(tires, model=model)
-    return dataclasses.replace(setup, tires=tires,
-                               vehicle=dataclasses.replace(setup.vehicle, **vehicle))
+    return dataclasses.replace(
+        setup, tires=tires, vehicle=dataclasses.replace(setup.vehicle, **vehicle)
+    )
 
 
 @pytest.mark.parametrize("mu", [0.05, 0.3, 0.8, 0.9, 1.7, 2.0])
@@ -164,10 +182,12 @@ def test_the_grip_limit_is_mu_g_exactly(paper, mu):
 def test_the_peak_lateral_force_per_axle_is_mu_times_the_static_axle_load(paper):
     # F_zf = m g lr / l, F_zr = m g lf / l; with the corner masses, the axle sums of Table 2
     i = identify(_with(paper, friction=0.8))
-    assert i.peak_lateral_force_front_axle == pytest.approx(0.8 * 924.0 * GRAVITY * 0.62 / 1.93,
-                                                            rel=1e-15)
-    assert i.peak_lateral_force_rear_axle == pytest.approx(0.8 * 924.0 * GRAVITY * 1.31 / 1.93,
-                                                           rel=1e-15)
+    assert i.peak_lateral_force_front_axle == pytest.approx(
+        0.8 * 924.0 * GRAVITY * 0.62 / 1.93, rel=1e-15
+    )
+    assert i.peak_lateral_force_rear_axle == pytest.approx(
+        0.8 * 924.0 * GRAVITY * 1.31 / 1.93, rel=1e-15
+    )
     c = identify(paper_corner_mass_setup())
     assert c.peak_lateral_force_front_axle == pytest.approx(0.9 * 295.0 * GRAVITY, rel=1e-14)
     assert c.peak_lateral_force_rear_axle == pytest.approx(0.9 * 629.0 * GRAVITY, rel=1e-14)
@@ -186,10 +206,9 @@ def test_identify_reports_the_tire_model_cg_height_and_width(paper):
 
 def test_every_identify_json_key_is_documented_in_the_readme(paper):
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
-    section = readme[readme.index("`identify --json`:"):readme.index("`model --json`:")]
+    section = readme[readme.index("`identify --json`:") : readme.index("`model --json`:")]
     documented = set(re.findall(r"[a-z_]+", " ".join(re.findall(r"`([^`]+)`", section))))
-    assert set(identify(paper).as_dict()) <= documented, \
-        set(identify(paper).as_dict()) - documented
+    assert set(identify(paper).as_dict()) <= documented, set(identify(paper).as_dict()) - documented
 
 
 def test_identify_prints_the_grip_figures(tmp_path):
@@ -203,12 +222,14 @@ def test_identify_prints_the_grip_figures(tmp_path):
     path.write_text(text, encoding="utf-8")
     out = CliRunner().invoke(app, ["identify", "--vehicle", str(path)]).stdout
     assert "  CG height              0.5500  m" in out
-    grip = out[out.index("Grip\n"):out.index("Handling")]
-    for line in ("tire model                              fiala",
-                 "friction coefficient mu                   0.8",
-                 f"grip-limited lateral acceleration mu g  {0.8 * GRAVITY:.3f}  m/s^2  (0.8 g)",
-                 f"peak lateral force mu Fz, front axle     {0.8 * 924 * GRAVITY * 0.62 / 1.93:.0f}"
-                 "  N  (static axle load)"):
+    grip = out[out.index("Grip\n") : out.index("Handling")]
+    for line in (
+        "tire model                              fiala",
+        "friction coefficient mu                   0.8",
+        f"grip-limited lateral acceleration mu g  {0.8 * GRAVITY:.3f}  m/s^2  (0.8 g)",
+        f"peak lateral force mu Fz, front axle     {0.8 * 924 * GRAVITY * 0.62 / 1.93:.0f}"
+        "  N  (static axle load)",
+    ):
         assert line in grip, (line, grip)
 
 
@@ -218,10 +239,13 @@ def test_import_headingctl_loads_no_heavy_or_optional_package():
 
     # a set-up, built in or read from a file, builds its tire model: without scipy either
     example = Path(__file__).resolve().parents[1] / "examples" / "paper-vehicle.toml"
-    code = ("import sys, headingctl; headingctl.paper_setup(); "
-            f"headingctl.load_setup({str(example)!r}); "
-            "heavy = [m for m in ('numba', 'matplotlib', 'control', 'scipy', "
-            "'pyarrow', 'dask', 'tqdm') if m in sys.modules]; print(heavy)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True).stdout.strip()
+    code = (
+        "import sys, headingctl; headingctl.paper_setup(); "
+        f"headingctl.load_setup({str(example)!r}); "
+        "heavy = [m for m in ('numba', 'matplotlib', 'control', 'scipy', "
+        "'pyarrow', 'dask', 'tqdm') if m in sys.modules]; print(heavy)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout.strip()
     assert out == "[]"

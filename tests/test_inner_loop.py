@@ -51,8 +51,12 @@ def test_stability_limit_is_routh_hurwitz(paper):
     assert np.roots(inner_characteristic_polynomial(a, 1.001 * kmax)).real.max() > 0
 
 
-@given(kp=st.floats(0.05, 3.0), speed=st.floats(2.0, 25.0), kr=st.floats(0.0, 0.2),
-       plant=st.sampled_from(["dynamic", "kinematic"]))
+@given(
+    kp=st.floats(0.05, 3.0),
+    speed=st.floats(2.0, 25.0),
+    kr=st.floats(0.0, 0.2),
+    plant=st.sampled_from(["dynamic", "kinematic"]),
+)
 def test_no_run_turns_the_wheel_faster_than_the_motor_allows(kp, speed, kr, plant):
     paper = PAPER
     ctrl = CascadedP(kp=kp, inner_gain=inner_gain_critical(paper.actuator), yaw_rate_gain=kr)
@@ -89,8 +93,15 @@ def motors(draw):
     b = draw(st.floats(0.0, 1e-3))
     L = draw(st.floats(3e-5, 2e-2)) * R
     J = draw(st.floats(1e-3, 0.1)) * (R * b + kt * kt) / R
-    return replace(PAPER.actuator, resistance=R, inductance=L, torque_constant=kt,
-                   back_emf_constant=kt, rotor_inertia=J, viscous_friction=b)
+    return replace(
+        PAPER.actuator,
+        resistance=R,
+        inductance=L,
+        torque_constant=kt,
+        back_emf_constant=kt,
+        rotor_inertia=J,
+        viscous_friction=b,
+    )
 
 
 def _has_breakaway(a) -> bool:
@@ -108,8 +119,11 @@ def _damping_gain_closed_form(a, zeta: float) -> float:
     c3, c2, c1, _ = inner_characteristic_polynomial(a, 0.0)
     s, q = c2 / c3, c1 / c3
     ub = (s - math.sqrt(s * s - 3 * q)) / 3  # the breakaway point
-    u = [r.real for r in np.roots([1 - 4 * zeta**2, 2 * zeta**2 * s, -(zeta**2) * q])
-         if abs(r.imag) < 1e-9 * abs(r) and 0 < r.real <= ub * (1 + 1e-9)]
+    u = [
+        r.real
+        for r in np.roots([1 - 4 * zeta**2, 2 * zeta**2 * s, -(zeta**2) * q])
+        if abs(r.imag) < 1e-9 * abs(r) and 0 < r.real <= ub * (1 + 1e-9)
+    ]
     assert len(u) == 1
     u0 = u[0]
     return -c3 * (2 * u0 - s) * (q - 2 * u0 * s + 4 * u0**2) / a.torque_constant
@@ -149,10 +163,10 @@ def test_inner_report_agrees_with_python_control(ka):
     gm, pm, wpc, wgc = control.margin(loop)
     r = inner_loop_report(a, ka)
     assert (r.gain_margin, r.phase_margin, r.phase_crossover, r.gain_crossover) == pytest.approx(
-        (gm, pm, wpc, wgc), rel=1e-6)
+        (gm, pm, wpc, wgc), rel=1e-6
+    )
     closed = control.feedback(loop, 1)
-    assert r.bandwidth == pytest.approx(control.bandwidth(closed, dbdrop=HALF_POWER_DB),
-                                        rel=1e-6)
+    assert r.bandwidth == pytest.approx(control.bandwidth(closed, dbdrop=HALF_POWER_DB), rel=1e-6)
     ref = np.sort_complex(control.poles(closed))
     got = np.sort_complex(np.array(r.poles))
     # near the breakaway the pair is a near-double root: compare each pole to its nearest
@@ -182,18 +196,21 @@ def test_bandwidth_target_round_trips_on_the_paper_motor():
     assert inner_gain_for(a, bandwidth=inner_bandwidth(a, crit)) == pytest.approx(crit, rel=1e-10)
 
 
-@pytest.mark.parametrize("kwargs, needle", [
-    ({}, "exactly one target"),
-    ({"damping": 0.7, "bandwidth": 50.0}, "exactly one target"),
-    ({"damping": 0.0}, "(0, 1]"),
-    ({"damping": 1.2}, "(0, 1]"),
-    ({"damping": float("nan")}, "(0, 1]"),
-    ({"damping": True}, "(0, 1]"),
-    ({"bandwidth": -1.0}, "> 0 rad/s"),
-    ({"bandwidth": float("inf")}, "> 0 rad/s"),
-    ({"bandwidth": 1400.0}, "(0, 1371.82) rad/s"),
-    ({"bandwidth": 1e5}, "K_a < 116.931 V/rad"),
-])
+@pytest.mark.parametrize(
+    "kwargs, needle",
+    [
+        ({}, "exactly one target"),
+        ({"damping": 0.7, "bandwidth": 50.0}, "exactly one target"),
+        ({"damping": 0.0}, "(0, 1]"),
+        ({"damping": 1.2}, "(0, 1]"),
+        ({"damping": float("nan")}, "(0, 1]"),
+        ({"damping": True}, "(0, 1]"),
+        ({"bandwidth": -1.0}, "> 0 rad/s"),
+        ({"bandwidth": float("inf")}, "> 0 rad/s"),
+        ({"bandwidth": 1400.0}, "(0, 1371.82) rad/s"),
+        ({"bandwidth": 1e5}, "K_a < 116.931 V/rad"),
+    ],
+)
 def test_unreachable_targets_are_refused_clearly(kwargs, needle):
     with pytest.raises(ParameterError) as e:
         inner_gain_for(PAPER.actuator, **kwargs)

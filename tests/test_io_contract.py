@@ -258,7 +258,8 @@ def test_a_fifo_as_any_input_is_refused_at_once(tmp_path):
     assert blocked is None, f"{blocked}: blocked on the FIFO or failed ({err.strip()[-300:]})"
     for k, (code, text) in results.items():
         what = {"--reference-csv": "a CSV file", "--config": "a sweep config (TOML)"}.get(
-            k, "a TOML file")
+            k, "a TOML file"
+        )
         assert code == 2 and text == f"error: {fifo}: is a named pipe (FIFO), not {what}\n", (
             k,
             text,

@@ -38,17 +38,23 @@ from .conftest import bicycle_params
 
 PAPER = paper_setup()
 KA = inner_gain_critical(PAPER.actuator)
-PHYSICAL = ("lateral_velocity", "yaw_rate", "heading", "motor_current", "motor_speed",
-            "motor_angle")
-KINDS = [("dynamic", "motor"), ("dynamic", "ideal"), ("kinematic", "motor"),
-         ("kinematic", "ideal")]
+PHYSICAL = (
+    "lateral_velocity",
+    "yaw_rate",
+    "heading",
+    "motor_current",
+    "motor_speed",
+    "motor_angle",
+)
+KINDS = [("dynamic", "motor"), ("dynamic", "ideal"), ("kinematic", "motor"), ("kinematic", "ideal")]
 
 
 def loop_tf(setup, speed, kp, kr, ka, plant, actuator):
     """L(s) = (K_p + K_r s) · T_act(s) · G_δ^θ(s), built with python-control from the TFs."""
     p, a = setup.bicycle, setup.actuator
-    g = (heading_tf(p, speed) if plant == "dynamic"
-         else kinematic_heading_tf(p.wheelbase, speed)).to_control()
+    g = (
+        heading_tf(p, speed) if plant == "dynamic" else kinematic_heading_tf(p.wheelbase, speed)
+    ).to_control()
     t = control.feedback(ka * motor_tf_full(a).to_control(), 1) if actuator == "motor" else 1
     return control.tf([kr, kp], [1]) * t * g
 
@@ -68,9 +74,17 @@ def assert_same_poles(got, ref, rtol):
 @given(kp=st.floats(0.01, 5.0), speed=st.floats(0.5, 60.0), l=st.floats(1.5, 4.0))
 def test_kinematic_ideal_loop_is_an_integrator(kp, speed, l):
     # L(s) = K_p V/(l s): phase margin 90° at ω_c = K_p V/l, no phase crossover
-    setup = (BicycleParams(mass=924.0, yaw_inertia=748.0, lf=0.4 * l, lr=0.6 * l,
-                           cornering_stiffness_front_axle=1e5, cornering_stiffness_rear_axle=1e5),
-             PAPER.actuator)
+    setup = (
+        BicycleParams(
+            mass=924.0,
+            yaw_inertia=748.0,
+            lf=0.4 * l,
+            lr=0.6 * l,
+            cornering_stiffness_front_axle=1e5,
+            cornering_stiffness_rear_axle=1e5,
+        ),
+        PAPER.actuator,
+    )
     m = outer_loop_margins(setup, speed, kp=kp, plant="kinematic", actuator="ideal")
     wc = kp * speed / l
     assert m.phase_margin == pytest.approx(90.0, abs=1e-9)
@@ -87,17 +101,18 @@ def test_kinematic_ideal_loop_with_yaw_rate_feedback(kp, kr, speed):
     # L(s) = (K_p + K_r s) V/(l s) = a/s + d with a = K_p V/l, d = K_r V/l (a feed-through)
     l = PAPER.vehicle.wheelbase
     a, d = kp * speed / l, kr * speed / l
-    m = outer_loop_margins(PAPER, speed, kp=kp, yaw_rate_gain=kr, plant="kinematic",
-                           actuator="ideal")
+    m = outer_loop_margins(
+        PAPER, speed, kp=kp, yaw_rate_gain=kr, plant="kinematic", actuator="ideal"
+    )
     if d < 1 - 1e-6:  # |L|² = a²/ω² + d² crosses 1 once
         wc = a / math.sqrt(1 - d * d)
         assert m.gain_crossover == pytest.approx(wc, rel=1e-9)
-        assert m.phase_margin == pytest.approx(90 + math.degrees(math.atan2(d * wc, a)),
-                                               abs=1e-7)
+        assert m.phase_margin == pytest.approx(90 + math.degrees(math.atan2(d * wc, a)), abs=1e-7)
     elif d > 1 + 1e-6:
         assert m.phase_margin == math.inf and math.isnan(m.gain_crossover)
-    poles = closed_loop_poles(PAPER, speed, kp=kp, yaw_rate_gain=kr, plant="kinematic",
-                              actuator="ideal")
+    poles = closed_loop_poles(
+        PAPER, speed, kp=kp, yaw_rate_gain=kr, plant="kinematic", actuator="ideal"
+    )
     assert poles == pytest.approx([-a / (1 + d)], rel=1e-12)
 
 
@@ -106,15 +121,20 @@ def test_ideal_actuator_loop_is_the_plant_heading_response():
     for speed in (3.0, 12.0):
         loop = outer_loop_open(PAPER, speed, kp=0.3, actuator="ideal")
         w = np.logspace(-2, 3, 30)
-        assert frequency_response(loop, w) == pytest.approx(0.3 * heading_tf(p, speed)(1j * w),
-                                                            rel=1e-10)
+        assert frequency_response(loop, w) == pytest.approx(
+            0.3 * heading_tf(p, speed)(1j * w), rel=1e-10
+        )
 
 
 # --- python-control as the oracle ------------------------------------------------------------
 
 
 CASES = [(speed, kp, kr) for speed, kp in PAPER_SPEEDS for kr in (0.0, 0.05)] + [
-    (2.0, 2.0, 0.0), (15.0, 0.4, 0.1), (25.0, 0.05, 0.0), (35.0, 0.3, 0.02)]
+    (2.0, 2.0, 0.0),
+    (15.0, 0.4, 0.1),
+    (25.0, 0.05, 0.0),
+    (35.0, 0.3, 0.02),
+]
 
 
 @pytest.mark.parametrize("plant, actuator", KINDS)
@@ -149,8 +169,13 @@ def test_paper_design_margins():
     }
     for speed, kp in PAPER_SPEEDS:
         m = outer_loop_margins(PAPER, speed, kp=kp, inner_gain=KA)
-        got = (m.gain_margin_db, m.phase_crossover, m.phase_margin, m.gain_crossover,
-               m.delay_margin)
+        got = (
+            m.gain_margin_db,
+            m.phase_crossover,
+            m.phase_margin,
+            m.gain_crossover,
+            m.delay_margin,
+        )
         assert got == pytest.approx(expected[speed], rel=1e-5)
         assert m.closed_loop_stable and m.open_loop_unstable_poles == 0
 
@@ -180,27 +205,34 @@ def _assembled_linear_block(params, ctrl, plant, actuator):
     return M[np.ix_(idx, idx)]
 
 
-@given(p=bicycle_params(), speed=st.floats(1.0, 40.0), kp=st.floats(0.01, 3.0),
-       kr=st.floats(0.0, 0.3), zeta=st.floats(0.3, 1.0),
-       kinds=st.sampled_from(KINDS[:3]))
+@given(
+    p=bicycle_params(),
+    speed=st.floats(1.0, 40.0),
+    kp=st.floats(0.01, 3.0),
+    kr=st.floats(0.0, 0.3),
+    zeta=st.floats(0.3, 1.0),
+    kinds=st.sampled_from(KINDS[:3]),
+)
 def test_poles_are_the_simulators_all_linear_mode(p, speed, kp, kr, zeta, kinds):
     plant, actuator = kinds
     setup = (p, PAPER.actuator)
     ka = inner_gain_for(PAPER.actuator, damping=zeta)
-    loop = outer_loop_open(setup, speed, kp=kp, yaw_rate_gain=kr, inner_gain=ka, plant=plant,
-                           actuator=actuator)
+    loop = outer_loop_open(
+        setup, speed, kp=kp, yaw_rate_gain=kr, inner_gain=ka, plant=plant, actuator=actuator
+    )
     params = LoopParams.build(p, PAPER.actuator, speed)
-    M = _assembled_linear_block(params, CascadedP(kp=kp, inner_gain=ka, yaw_rate_gain=kr),
-                                plant, actuator)
+    M = _assembled_linear_block(
+        params, CascadedP(kp=kp, inner_gain=ka, yaw_rate_gain=kr), plant, actuator
+    )
     Acl = loop.A - loop.B @ loop.C
     assert np.allclose(Acl, M, rtol=1e-12, atol=1e-12 * np.abs(M).max())
-    poles = closed_loop_poles(setup, speed, kp=kp, yaw_rate_gain=kr, inner_gain=ka,
-                              plant=plant, actuator=actuator)
+    poles = closed_loop_poles(
+        setup, speed, kp=kp, yaw_rate_gain=kr, inner_gain=ka, plant=plant, actuator=actuator
+    )
     assert_same_poles(poles, np.linalg.eigvals(M), 1e-9)
 
 
-@given(speed=st.floats(2.0, 26.0), kp=st.floats(0.02, 2.0),
-       kinds=st.sampled_from(KINDS[:3]))
+@given(speed=st.floats(2.0, 26.0), kp=st.floats(0.02, 2.0), kinds=st.sampled_from(KINDS[:3]))
 def test_gain_margin_puts_a_pole_on_the_imaginary_axis(speed, kp, kinds):
     plant, actuator = kinds
     kw = {"inner_gain": KA, "plant": plant, "actuator": actuator}
@@ -215,12 +247,17 @@ def test_gain_margin_puts_a_pole_on_the_imaginary_axis(speed, kp, kinds):
     assert m.gain_margin < 1 or m.closed_loop_stable
 
 
-@given(speed=st.floats(2.0, 26.0), kp=st.floats(0.02, 2.0), kr=st.floats(0.0, 0.2),
-       kinds=st.sampled_from(KINDS[:3]))
+@given(
+    speed=st.floats(2.0, 26.0),
+    kp=st.floats(0.02, 2.0),
+    kr=st.floats(0.0, 0.2),
+    kinds=st.sampled_from(KINDS[:3]),
+)
 def test_crossings_and_delay_margin_are_consistent(speed, kp, kr, kinds):
     plant, actuator = kinds
-    loop = outer_loop_open(PAPER, speed, kp=kp, yaw_rate_gain=kr, inner_gain=KA, plant=plant,
-                           actuator=actuator)
+    loop = outer_loop_open(
+        PAPER, speed, kp=kp, yaw_rate_gain=kr, inner_gain=KA, plant=plant, actuator=actuator
+    )
     m = margins(loop)
     if m.gain_crossovers:
         Lc = frequency_response(loop, np.array(m.gain_crossovers))
@@ -230,8 +267,10 @@ def test_crossings_and_delay_margin_are_consistent(speed, kp, kr, kinds):
         assert np.all(Lp.real < 0) and np.all(np.abs(Lp.imag) <= 1e-9 * np.abs(Lp))
     if m.closed_loop_stable and math.isfinite(m.delay_margin):
         # the delay margin turns the worst crossover's L(jω_c) into −1
-        delays = [math.radians(pm % 360) / w for pm, w in
-                  zip(m.phase_margins, m.gain_crossovers, strict=True)]
+        delays = [
+            math.radians(pm % 360) / w
+            for pm, w in zip(m.phase_margins, m.gain_crossovers, strict=True)
+        ]
         w = m.gain_crossovers[int(np.argmin(delays))]
         z = frequency_response(loop, w) * np.exp(-1j * w * m.delay_margin)
         assert z == pytest.approx(-1.0, abs=1e-9)
@@ -282,8 +321,9 @@ def test_frequency_response_shapes_and_mimo():
     rng = np.random.default_rng(0)
     A = rng.normal(size=(4, 4)) - 3 * np.eye(4)
     B, C, D = rng.normal(size=(4, 2)), rng.normal(size=(3, 4)), rng.normal(size=(3, 2))
-    ss = StateSpace(A=A, B=B, C=C, D=D, states=tuple("abcd"), inputs=("u", "v"),
-                    outputs=("x", "y", "z"))
+    ss = StateSpace(
+        A=A, B=B, C=C, D=D, states=tuple("abcd"), inputs=("u", "v"), outputs=("x", "y", "z")
+    )
     w = np.array([0.1, 1.0, 10.0])
     G = frequency_response(ss, w)
     assert G.shape == (3, 3, 2)
@@ -293,17 +333,20 @@ def test_frequency_response_shapes_and_mimo():
         margins(ss)
 
 
-@pytest.mark.parametrize("kwargs, field", [
-    ({"speed": 0.0}, "speed"),
-    ({"speed": -1.0, "plant": "kinematic"}, "speed"),
-    ({"speed": float("nan")}, "speed"),
-    ({"kp": -0.1}, "kp"),
-    ({"yaw_rate_gain": -0.1}, "yaw_rate_gain"),
-    ({"inner_gain": 0.0}, "inner_gain"),
-    ({"plant": "kinetic"}, "plant"),
-    ({"actuator": "servo"}, "actuator"),
-    ({"kp": [0.1, 0.2]}, "speed/kp/yaw_rate_gain"),
-])
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"speed": 0.0}, "speed"),
+        ({"speed": -1.0, "plant": "kinematic"}, "speed"),
+        ({"speed": float("nan")}, "speed"),
+        ({"kp": -0.1}, "kp"),
+        ({"yaw_rate_gain": -0.1}, "yaw_rate_gain"),
+        ({"inner_gain": 0.0}, "inner_gain"),
+        ({"plant": "kinetic"}, "plant"),
+        ({"actuator": "servo"}, "actuator"),
+        ({"kp": [0.1, 0.2]}, "speed/kp/yaw_rate_gain"),
+    ],
+)
 def test_bad_input_names_the_field(kwargs, field):
     kw = {"speed": 10.0, "kp": 0.1, **kwargs}
     speed = kw.pop("speed")
@@ -322,10 +365,13 @@ def test_other_bad_input():
 
 
 def test_linear_analysis_imports_neither_matplotlib_nor_control():
-    code = ("import sys, headingctl.analysis.linear; "
-            "print([m for m in ('matplotlib', 'control') if m in sys.modules])")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True).stdout.strip()
+    code = (
+        "import sys, headingctl.analysis.linear; "
+        "print([m for m in ('matplotlib', 'control') if m in sys.modules])"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout.strip()
     assert out == "[]"
 
 
@@ -348,8 +394,9 @@ def _labels(ax):
 def test_root_locus_figure(plt):
     from headingctl.plots import root_locus_figure
 
-    fig = root_locus_figure(PAPER, 10.0, kp_range=(0.01, 30.0), yaw_rate_gain=0.0,
-                            inner_gain=KA, mark_kp=0.1, points=60)
+    fig = root_locus_figure(
+        PAPER, 10.0, kp_range=(0.01, 30.0), yaw_rate_gain=0.0, inner_gain=KA, mark_kp=0.1, points=60
+    )
     fig.canvas.draw()
     axes = fig.get_axes()
     assert len(axes) == 2
@@ -360,8 +407,9 @@ def test_root_locus_figure(plt):
     assert "design K_p = 0.1" in legend and "open loop (K_p = 0)" in legend
     assert "V = 10 m/s" in fig._suptitle.get_text()
     # a locus given as gains, the kinematic plant, and no design mark
-    root_locus_figure(PAPER, 5.0, kp_range=[0.0, 0.1, 0.5, 1.0], yaw_rate_gain=0.02,
-                      plant="kinematic").canvas.draw()
+    root_locus_figure(
+        PAPER, 5.0, kp_range=[0.0, 0.1, 0.5, 1.0], yaw_rate_gain=0.02, plant="kinematic"
+    ).canvas.draw()
 
 
 def test_poles_vs_speed_figure(plt):

@@ -52,8 +52,9 @@ def test_first_order_closed_forms(paper):
     # Kinematic + ideal: θ = θr (1 − e^{−t/τ}). Rise 10–90 % = τ ln 9; 2 % settling = τ ln 50;
     # IAE = θr τ (1 − e^{−T/τ}); no overshoot; steering peaks at Kp θr.
     kp, speed = 0.8, 4.0
-    r = simulate(scenario(paper, kp=kp, speed=speed, plant="kinematic", actuator="ideal",
-                          step=1e-4))
+    r = simulate(
+        scenario(paper, kp=kp, speed=speed, plant="kinematic", actuator="ideal", step=1e-4)
+    )
     tau = paper.vehicle.wheelbase / (kp * speed)
     m = step_metrics(r)
     assert m.rise_time == pytest.approx(tau * np.log(9), abs=1e-6)
@@ -96,8 +97,11 @@ def test_diverging_run_is_flagged_with_no_numbers(paper):
         r = simulate(scenario(paper, speed=35.0, kp=0.01, actuator="ideal"))
     m = step_metrics(r)
     assert not m.stable and not m.settled and "diverged" in m.reason
-    numbers = [v for k, v in m.as_dict().items()
-               if k not in ("stable", "settled", "reason", "convention", "band")]
+    numbers = [
+        v
+        for k, v in m.as_dict().items()
+        if k not in ("stable", "settled", "reason", "convention", "band")
+    ]
     assert all(v is None for v in numbers)
 
 
@@ -123,8 +127,9 @@ def test_negative_steps_are_measured_in_their_direction(paper):
     from headingctl.sim import Reference
 
     up = step_metrics(simulate(scenario(paper, speed=20.0, kp=0.3)))
-    down = step_metrics(simulate(scenario(paper, speed=20.0, kp=0.3,
-                                          reference=Reference.step(-20 * DEG))))
+    down = step_metrics(
+        simulate(scenario(paper, speed=20.0, kp=0.3, reference=Reference.step(-20 * DEG)))
+    )
     assert down.overshoot_percent == pytest.approx(up.overshoot_percent, rel=1e-9)
     assert down.settling_time == pytest.approx(up.settling_time, rel=1e-9)
 
@@ -137,8 +142,7 @@ def test_slow_digital_controller_is_flagged_as_chattering(paper):
 def test_series_reference_with_a_late_change_is_judged_on_its_own_terms(paper):
     from headingctl.sim import Reference
 
-    ref = Reference(kind="series", times=[0.0, 4.0, 4.001], values=[10 * DEG, 10 * DEG,
-                                                                      20 * DEG])
+    ref = Reference(kind="series", times=[0.0, 4.0, 4.001], values=[10 * DEG, 10 * DEG, 20 * DEG])
     m = step_metrics(simulate(scenario(paper, reference=ref, duration=10.0)))
     assert m.stable and m.settled
 

@@ -57,16 +57,20 @@ def test_closed_form_eq15_equals_state_space(p, speed):
     tf = yaw_rate_tf(p, speed)
     np.testing.assert_allclose(tf.den, np.poly(A), rtol=1e-9)
     # numerator of C (sI - A)^-1 B with C = [0 1]: B1 s + (A10 B0 - A00 B1)
-    np.testing.assert_allclose(tf.num, [B[1, 0], A[1, 0] * B[0, 0] - A[0, 0] * B[1, 0]],
-                               rtol=1e-9)
+    np.testing.assert_allclose(tf.num, [B[1, 0], A[1, 0] * B[0, 0] - A[0, 0] * B[1, 0]], rtol=1e-9)
 
 
 def test_eq25_holds_at_5_m_per_s_with_the_papers_stiffness(paper):
     # Eq. (25): G = (232.227 s + 9819.75) / (s (s^2 + 131.87 s + 3667.68)), with Table 2 and
     # C = 132600 N/rad per axle. It holds at V = 5 m/s (at 4 m/s the constant is 12274.7).
-    p = BicycleParams(mass=924.0, yaw_inertia=748.0, lf=1.31, lr=0.62,
-                      cornering_stiffness_front_axle=132600.0,
-                      cornering_stiffness_rear_axle=132600.0)
+    p = BicycleParams(
+        mass=924.0,
+        yaw_inertia=748.0,
+        lf=1.31,
+        lr=0.62,
+        cornering_stiffness_front_axle=132600.0,
+        cornering_stiffness_rear_axle=132600.0,
+    )
     tf = heading_tf(p, 5.0)
     assert tf.num == pytest.approx([232.227, 9819.75], abs=1e-2)  # printed truncated
     assert tf.den[1] == pytest.approx(131.87, abs=5e-3)
@@ -94,22 +98,38 @@ def test_steady_yaw_gain_tends_to_kinematic_as_stiffness_grows(paper, speed):
     kin = speed / p0.wheelbase
     errors = []
     for scale in (1.0, 10.0, 100.0):  # up to 1.3e7 N/rad, within the physical range
-        p = BicycleParams(mass=p0.mass, yaw_inertia=p0.yaw_inertia, lf=p0.lf, lr=p0.lr,
-                          cornering_stiffness_front_axle=scale * p0.cornering_stiffness_front_axle,
-                          cornering_stiffness_rear_axle=scale * p0.cornering_stiffness_rear_axle)
+        p = BicycleParams(
+            mass=p0.mass,
+            yaw_inertia=p0.yaw_inertia,
+            lf=p0.lf,
+            lr=p0.lr,
+            cornering_stiffness_front_axle=scale * p0.cornering_stiffness_front_axle,
+            cornering_stiffness_rear_axle=scale * p0.cornering_stiffness_rear_axle,
+        )
         errors.append(abs(yaw_rate_tf(p, speed)(0.0) - kin) / kin)
     # K ∝ 1/C, so the relative error falls tenfold per decade of stiffness
     assert errors[-1] < 1e-2 * errors[0] * 1.01
     assert all(b < a for a, b in itertools.pairwise(errors))
 
 
-@given(m=st.floats(300, 3000), l=st.floats(1.5, 4.0), frac=st.floats(0.3, 0.7),
-       mu=st.floats(5.0, 30.0), speed=st.floats(1.0, 40.0))
+@given(
+    m=st.floats(300, 3000),
+    l=st.floats(1.5, 4.0),
+    frac=st.floats(0.3, 0.7),
+    mu=st.floats(5.0, 30.0),
+    speed=st.floats(1.0, 40.0),
+)
 def test_stiffness_proportional_to_axle_load_is_exactly_neutral(m, l, frac, mu, speed):
     lf, lr = frac * l, (1 - frac) * l
     cf, cr = mu * GRAVITY * m * lr / l, mu * GRAVITY * m * lf / l
-    p = BicycleParams(mass=m, yaw_inertia=0.2 * m * l**2, lf=lf, lr=lr,
-                      cornering_stiffness_front_axle=cf, cornering_stiffness_rear_axle=cr)
+    p = BicycleParams(
+        mass=m,
+        yaw_inertia=0.2 * m * l**2,
+        lf=lf,
+        lr=lr,
+        cornering_stiffness_front_axle=cf,
+        cornering_stiffness_rear_axle=cr,
+    )
     scale = m / l * (lr / cf)
     assert abs(understeer_gradient(p)) <= 1e-12 * scale
     assert critical_speed(p) is None
@@ -164,8 +184,10 @@ def test_full_actuator_tends_to_reduced_as_inductance_vanishes(paper):
     a = paper.actuator
     red = motor_tf_reduced(a)
     s = np.array([1.0j, 10.0j, 100.0j])
-    errs = [np.max(np.abs(motor_tf_full(replace(a, inductance=a.inductance * f))(s) / red(s) - 1))
-            for f in (1.0, 0.1, 0.0125)]  # down to 1.03 µH, the physical range's end
+    errs = [
+        np.max(np.abs(motor_tf_full(replace(a, inductance=a.inductance * f))(s) / red(s) - 1))
+        for f in (1.0, 0.1, 0.0125)
+    ]  # down to 1.03 µH, the physical range's end
     # the first-order error term is τ_e s: it falls tenfold with L
     assert errs[1] == pytest.approx(errs[0] / 10, rel=0.05)
     assert errs[2] == pytest.approx(errs[1] / 8, rel=0.05)
@@ -173,8 +195,9 @@ def test_full_actuator_tends_to_reduced_as_inductance_vanishes(paper):
 
 def test_wheel_tf_is_motor_tf_over_gear_ratio(paper):
     a = paper.actuator
-    np.testing.assert_allclose(wheel_tf_full(a).num * a.gear_ratio, motor_tf_full(a).num,
-                               rtol=1e-14)
+    np.testing.assert_allclose(
+        wheel_tf_full(a).num * a.gear_ratio, motor_tf_full(a).num, rtol=1e-14
+    )
 
 
 def test_motor_speed_response_is_overdamped_so_rate_bound_is_a_maximum(paper):

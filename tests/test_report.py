@@ -55,17 +55,37 @@ def test_every_claim_has_a_verdict_and_the_required_ones_are_there(built):
     claims = json.loads((built / "results.json").read_text())["claims"]
     assert len(claims) >= 15
     for c in claims:
-        assert set(c) >= {"id", "section", "claim", "paper_value", "computed_value", "verdict",
-                          "note"}
+        assert set(c) >= {
+            "id",
+            "section",
+            "claim",
+            "paper_value",
+            "computed_value",
+            "verdict",
+            "note",
+        }
         assert c["verdict"] in VERDICTS
         assert c["location"], c["id"]
         if c["verdict"] == "differs":
             assert c["note"], f"{c['id']} differs without an explanation"
     ids = {c["id"] for c in claims}
-    required = {"gear-ratio", "eq20-numerator", "table2-mass", "table2-lf", "table2-yaw_inertia",
-                "hewson", "table4-vl_front", "table4-kus-vertical-load", "eq25-ar2",
-                "char-eq-s", "zeta-for-2pct", "settling-4", "fig7-dyn-ideal",
-                "time-to-steer-20", "kp-falls-with-speed"}
+    required = {
+        "gear-ratio",
+        "eq20-numerator",
+        "table2-mass",
+        "table2-lf",
+        "table2-yaw_inertia",
+        "hewson",
+        "table4-vl_front",
+        "table4-kus-vertical-load",
+        "eq25-ar2",
+        "char-eq-s",
+        "zeta-for-2pct",
+        "settling-4",
+        "fig7-dyn-ideal",
+        "time-to-steer-20",
+        "kp-falls-with-speed",
+    }
     assert required <= ids
 
 
@@ -78,8 +98,11 @@ def test_eq25_is_found_to_hold_at_5_m_per_s(rep):
 def heavy_rep():
     """Another vehicle body (heavier, more yaw inertia) with the paper's tires and motor."""
     s = paper_setup()
-    heavy = replace(s, vehicle=Vehicle(mass=1100.0, yaw_inertia=900.0, lf=1.2, lr=0.73),
-                    source="heavier test vehicle")
+    heavy = replace(
+        s,
+        vehicle=Vehicle(mass=1100.0, yaw_inertia=900.0, lf=1.2, lr=0.73),
+        source="heavier test vehicle",
+    )
     return reproduce(heavy)
 
 
@@ -88,8 +111,14 @@ def test_computed_values_follow_the_inputs_and_paper_values_do_not(rep, heavy_re
     # while the paper's values (quoted in PAPER) stay as printed.
     other = {c.id: c for c in heavy_rep.claims}
     base = {c.id: c for c in rep.claims}
-    for cid in ("eq25-ar1", "eq25-ar2", "char-eq-s", "table4-vl_front", "settling-4",
-                "fig7-dyn-motor"):
+    for cid in (
+        "eq25-ar1",
+        "eq25-ar2",
+        "char-eq-s",
+        "table4-vl_front",
+        "settling-4",
+        "fig7-dyn-motor",
+    ):
         assert other[cid].computed_value != base[cid].computed_value, cid
         assert other[cid].paper_value == base[cid].paper_value
 
@@ -111,9 +140,12 @@ def test_claims_about_another_vehicle_are_not_applicable(rep, heavy_rep, tmp_pat
     # the report says which vehicle it is about, in the page and in results.json
     write_reproduction(heavy_rep, tmp_path)
     doc = json.loads((tmp_path / "results.json").read_text())
-    assert doc["vehicle"] == {"source": "heavier test vehicle", "paper_vehicle": False,
-                              "differs_from_paper": ["vehicle"],
-                              "not_applicable": doc["claims_summary"]["not applicable"]}
+    assert doc["vehicle"] == {
+        "source": "heavier test vehicle",
+        "paper_vehicle": False,
+        "differs_from_paper": ["vehicle"],
+        "not_applicable": doc["claims_summary"]["not applicable"],
+    }
     assert doc["claims_summary"]["not applicable"] > 20
     assert all("depends_on" in c for c in doc["claims"])
     page = (tmp_path / "report.html").read_text()
@@ -128,12 +160,14 @@ def test_the_paper_vehicle_from_a_file_is_the_paper_vehicle(name):
     # as printed, so the paper's claims apply to it
     setup = load_setup(EXAMPLES / name)
     assert differs_from_paper(setup) == ()
-    assert differs_from_paper(replace(setup, actuator=replace(setup.actuator,
-                                                              resistance=0.3))) == ("actuator",)
+    assert differs_from_paper(replace(setup, actuator=replace(setup.actuator, resistance=0.3))) == (
+        "actuator",
+    )
     # the paper gives no friction and its models read none: another μ is still its vehicle
     assert differs_from_paper(replace(setup, tires=replace(setup.tires, friction=0.5))) == ()
-    assert differs_from_paper(replace(setup, tires=replace(setup.tires, tires_per_axle=1))
-                              ) == ("tires",)
+    assert differs_from_paper(replace(setup, tires=replace(setup.tires, tires_per_axle=1))) == (
+        "tires",
+    )
 
 
 def test_report_gain_design_is_what_design_finds(rep, built):
@@ -141,22 +175,30 @@ def test_report_gain_design_is_what_design_finds(rep, built):
     for row in rep.gain_scan:
         d = design_at(paper_setup(), row.speed, structure="p")
         assert (row.best_kp, row.settling_time, row.overshoot_percent) == (
-            d.kp, d.settling_time, d.overshoot_percent)
+            d.kp,
+            d.settling_time,
+            d.overshoot_percent,
+        )
         assert row.meets_spec and row.time_optimal_bound == d.time_optimal_bound
     claims = {c.id: c for c in rep.claims}
     assert claims["kp-falls-with-speed"].computed_value == ", ".join(
-        gain(r.best_kp) for r in rep.gain_scan)
+        gain(r.best_kp) for r in rep.gain_scan
+    )
     note = claims["settling-4"].note
     assert "no proportional gain reaches 2 s" not in note
     assert f"K_p = {gain(rep.gain_scan[0].best_kp)}" in note
     # and the command-line design prints the same figures as results.json
-    res = CliRunner().invoke(app, ["design", "--speeds", "4", "--structure", "p", "--samples",
-                                   "0", "--json"])
+    res = CliRunner().invoke(
+        app, ["design", "--speeds", "4", "--structure", "p", "--samples", "0", "--json"]
+    )
     assert res.exit_code == 0, res.output
     d = json.loads(res.stdout)["designs"][0]
     scan = json.loads((built / "results.json").read_text())["gain_scan"][0]
     assert (d["kp"], d["settling_time"], d["overshoot_percent"]) == (
-        scan["best_kp"], scan["settling_time"], scan["overshoot_percent"])
+        scan["best_kp"],
+        scan["settling_time"],
+        scan["overshoot_percent"],
+    )
 
 
 def test_report_prints_no_rounding_noise_and_no_unit_dash(built):
@@ -210,11 +252,27 @@ def test_cli_reproduce_writes_the_report(tmp_path):
 def test_report_renders_in_headless_chromium_without_console_errors(built, tmp_path):
     shot = tmp_path / "shot.png"
     proc = subprocess.run(
-        ["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-         "--no-first-run", "--disable-background-networking", "--disable-component-update",
-         "--disable-sync", f"--user-data-dir={tmp_path / 'profile'}", "--enable-logging=stderr",
-         "--v=0", "--window-size=1280,1000", f"--screenshot={shot}",
-         (built / "report.html").as_uri()],
-        capture_output=True, text=True, timeout=120, check=False)
+        [
+            "chromium",
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            f"--user-data-dir={tmp_path / 'profile'}",
+            "--enable-logging=stderr",
+            "--v=0",
+            "--window-size=1280,1000",
+            f"--screenshot={shot}",
+            (built / "report.html").as_uri(),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     assert shot.exists() and shot.stat().st_size > 10_000
     assert not re.search(r"CONSOLE.*(error|uncaught)", proc.stderr, re.IGNORECASE), proc.stderr

@@ -25,8 +25,7 @@ def scenario(paper, **kw):
     kp = kw.pop("kp", 0.8)
     kr = kw.pop("kr", 0.0)
     ka = kw.pop("ka", inner_gain_critical(paper.actuator))
-    return Scenario(setup=paper, controller=CascadedP(kp=kp, inner_gain=ka, yaw_rate_gain=kr),
-                    **kw)
+    return Scenario(setup=paper, controller=CascadedP(kp=kp, inner_gain=ka, yaw_rate_gain=kr), **kw)
 
 
 @pytest.mark.parametrize(("speed", "kp"), [(4.0, 0.8), (10.0, 0.1), (20.0, 0.08), (2.0, 1.5)])
@@ -65,8 +64,9 @@ def _reference_ode(paper, speed, kp, ka, kr=0.0):
         dc = np.clip(kp * (TARGET - th) - kr * r, -a.steering_limit, a.steering_limit)
         u = np.clip(ka * (N * dc - thm), -a.voltage_limit, a.voltage_limit)
         dvy = (-(cf + cr) / V * vy - (m * V + (cf * lf - cr * lr) / V) * r + cf * d) / m  # (12)
-        dr = (-(cf * lf - cr * lr) / V * vy - (cf * lf**2 + cr * lr**2) / V * r
-              + cf * lf * d) / iz  # (13)
+        dr = (
+            -(cf * lf - cr * lr) / V * vy - (cf * lf**2 + cr * lr**2) / V * r + cf * lf * d
+        ) / iz  # (13)
         di = (u - a.resistance * i - a.back_emf_constant * w) / a.inductance  # (18)
         dw = (a.torque_constant * i - a.viscous_friction * w) / a.rotor_inertia  # (17)
         return [dvy, dr, r, di, dw, w]
@@ -74,22 +74,33 @@ def _reference_ode(paper, speed, kp, ka, kr=0.0):
     return f
 
 
-@pytest.mark.parametrize(("speed", "kp", "kr"), [
-    (4.0, 0.8, 0.0),    # the paper's 4 m/s case: voltage saturates
-    (4.0, 3.0, 0.0),    # steering command saturates at 35° too
-    (20.0, 0.3, 0.05),  # with yaw-rate feedback
-])
+@pytest.mark.parametrize(
+    ("speed", "kp", "kr"),
+    [
+        (4.0, 0.8, 0.0),  # the paper's 4 m/s case: voltage saturates
+        (4.0, 3.0, 0.0),  # steering command saturates at 35° too
+        (20.0, 0.3, 0.05),  # with yaw-rate feedback
+    ],
+)
 def test_continuous_engine_matches_tight_tolerance_solution(paper, speed, kp, kr):
     # Radau at rtol 1e-9: its own error is ~1e-10 rad here, so 1e-8 leaves a wide margin
     # below the 1e-6 rad the engine promises.
     ka = inner_gain_critical(paper.actuator)
     r = simulate(scenario(paper, speed=speed, kp=kp, kr=kr, duration=3.0))
-    sol = solve_ivp(_reference_ode(paper, speed, kp, ka, kr), (0.0, 3.0), np.zeros(6),
-                    method="Radau", rtol=1e-9, atol=1e-11, t_eval=r.time)
+    sol = solve_ivp(
+        _reference_ode(paper, speed, kp, ka, kr),
+        (0.0, 3.0),
+        np.zeros(6),
+        method="Radau",
+        rtol=1e-9,
+        atol=1e-11,
+        t_eval=r.time,
+    )
     assert sol.success
     np.testing.assert_allclose(r.heading, sol.y[2], rtol=0, atol=1e-8)
-    np.testing.assert_allclose(r.motor_angle, sol.y[5], rtol=0,
-                               atol=1e-8 * paper.actuator.gear_ratio)
+    np.testing.assert_allclose(
+        r.motor_angle, sol.y[5], rtol=0, atol=1e-8 * paper.actuator.gear_ratio
+    )
     assert r.switches >= 2
 
 
@@ -112,14 +123,20 @@ def test_ladder_is_exp_to_rounding_in_every_mode(paper, speed, which):
     from headingctl.sim.stepping import LADDER_DEPTH
 
     params = LoopParams.from_setup(paper, np.array([speed]))
-    loop = assemble(params, controller=CascadedP(kp=0.8, inner_gain=inner_gain_critical(
-        paper.actuator), yaw_rate_gain=0.05), warn=False)
+    loop = assemble(
+        params,
+        controller=CascadedP(
+            kp=0.8, inner_gain=inner_gain_critical(paper.actuator), yaw_rate_gain=0.05
+        ),
+        warn=False,
+    )
     if which == "fast path":
         loop = loop.fold_reference(0.3)
 
         @numba.njit
         def ladder(M, h, J, out):  # the state size a constant, as the fast kernel has it
             ladder_into(M, h, J, out, ladder_scratch(7), 7)
+
     h, J = 1e-3, LADDER_DEPTH
     for M in loop.mode_matrices()[0]:
         n = M.shape[0]
@@ -255,8 +272,9 @@ def test_zoh_step_invariance_holds_for_any_output_step(paper):
 
 def test_ideal_actuator_still_obeys_the_steering_limit(paper):
     r = simulate(scenario(paper, kp=5.0, actuator="ideal"))
-    assert np.max(np.abs(r.steering_angle)) == pytest.approx(paper.actuator.steering_limit,
-                                                             rel=1e-12)
+    assert np.max(np.abs(r.steering_angle)) == pytest.approx(
+        paper.actuator.steering_limit, rel=1e-12
+    )
     assert r.steering_limited[0]
 
 
@@ -273,24 +291,28 @@ def test_outputs_are_read_only_records(paper):
         r.heading[0] = 1.0
 
 
-@pytest.mark.parametrize(("kw", "field"), [
-    ({"duration": 0.0}, "duration"),
-    ({"duration": -1.0}, "duration"),
-    ({"step": 0.0}, "step"),
-    ({"sample_rate": 0.0}, "sample_rate"),
-    ({"sample_rate": -5.0}, "sample_rate"),
-    ({"speed": 0.0}, "speed"),
-    ({"speed": -4.0}, "speed"),
-    ({"duration": 1e5, "step": 1e-3}, "duration / step"),
-])
+@pytest.mark.parametrize(
+    ("kw", "field"),
+    [
+        ({"duration": 0.0}, "duration"),
+        ({"duration": -1.0}, "duration"),
+        ({"step": 0.0}, "step"),
+        ({"sample_rate": 0.0}, "sample_rate"),
+        ({"sample_rate": -5.0}, "sample_rate"),
+        ({"speed": 0.0}, "speed"),
+        ({"speed": -4.0}, "speed"),
+        ({"duration": 1e5, "step": 1e-3}, "duration / step"),
+    ],
+)
 def test_bad_scenarios_are_refused_before_any_work(paper, kw, field):
     with pytest.raises(ParameterError) as info:
         scenario(paper, **kw)
     assert info.value.field == field
 
 
-@pytest.mark.parametrize(("kw", "field"), [({"kp": 0.0}, "kp"), ({"kp": -1.0}, "kp"),
-                                           ({"ka": 0.0}, "inner_gain")])
+@pytest.mark.parametrize(
+    ("kw", "field"), [({"kp": 0.0}, "kp"), ({"kp": -1.0}, "kp"), ({"ka": 0.0}, "inner_gain")]
+)
 def test_bad_gains_are_refused(paper, kw, field):
     with pytest.raises(ParameterError) as info:
         scenario(paper, **kw)

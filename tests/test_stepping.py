@@ -16,9 +16,13 @@ KA = inner_gain_critical(PAPER.actuator)
 
 
 def _scenario(**kw):
-    base = {"setup": PAPER, "speed": 10.0, "duration": 2.0,
-            "controller": CascadedP(kp=1.2, inner_gain=KA, yaw_rate_gain=0.2),
-            "reference": Reference.ramp(0.35, 0.7)}
+    base = {
+        "setup": PAPER,
+        "speed": 10.0,
+        "duration": 2.0,
+        "controller": CascadedP(kp=1.2, inner_gain=KA, yaw_rate_gain=0.2),
+        "reference": Reference.ramp(0.35, 0.7),
+    }
     return Scenario(**{**base, **kw})
 
 

@@ -87,8 +87,9 @@ def test_a_worker_killed_mid_sweep_loses_no_row_and_duplicates_none(config, tmp_
     from dask.distributed import Client, LocalCluster
 
     local = _sorted(run_sweep(config, tmp_path / "local.parquet"))
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster:
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
         with Client(cluster) as client:
             pids = list(client.run(os.getpid).values())
         killed = []
@@ -98,8 +99,12 @@ def test_a_worker_killed_mid_sweep_loses_no_row_and_duplicates_none(config, tmp_
                 os.kill(pids[0], signal.SIGKILL)  # a worker dies with chunks in flight
                 killed.append(time.monotonic())
 
-        out = run_sweep(config, tmp_path / "killed.parquet", scheduler=cluster.scheduler_address,
-                        progress=progress)
+        out = run_sweep(
+            config,
+            tmp_path / "killed.parquet",
+            scheduler=cluster.scheduler_address,
+            progress=progress,
+        )
     assert killed
     got = _sorted(out)
     assert len(got["scenario_id"]) == len(set(got["scenario_id"])) == 36
@@ -141,13 +146,16 @@ def test_existing_results_are_not_overwritten_without_asking(config, tmp_path):
     assert out.read_text() == "my data"
 
 
-@pytest.mark.parametrize(("edit", "fragment"), [
-    (("speed = [", "sped = ["), "[grid] sped: unknown parameter; did you mean 'speed'?"),
-    (("duration = 2.0", "duration = -1"), "[loop] duration = -1"),
-    (("num = 4 }", "num = 0 }"), "[grid] kp = {geomspace = [0.05, 1.0], num = 0}: needs num"),
-    (("uniform = [0.7, 1.3]", "gamma = [1, 2]"), "[monte_carlo.distributions]"),
-    (('mode = "x"\n', ""), None),
-])
+@pytest.mark.parametrize(
+    ("edit", "fragment"),
+    [
+        (("speed = [", "sped = ["), "[grid] sped: unknown parameter; did you mean 'speed'?"),
+        (("duration = 2.0", "duration = -1"), "[loop] duration = -1"),
+        (("num = 4 }", "num = 0 }"), "[grid] kp = {geomspace = [0.05, 1.0], num = 0}: needs num"),
+        (("uniform = [0.7, 1.3]", "gamma = [1, 2]"), "[monte_carlo.distributions]"),
+        (('mode = "x"\n', ""), None),
+    ],
+)
 def test_bad_configs_name_the_key(tmp_path, edit, fragment):
     text = CONFIG.replace(*edit)
     if fragment is None:
@@ -164,8 +172,9 @@ def test_cli_sweep_writes_table_and_maps(tmp_path):
     cfg = tmp_path / "s.toml"
     cfg.write_text(CONFIG)
     out, fig = tmp_path / "s.parquet", tmp_path / "maps.png"
-    res = CliRunner().invoke(app, ["sweep", "--config", str(cfg), "--out", str(out),
-                                   "--plot", str(fig)])
+    res = CliRunner().invoke(
+        app, ["sweep", "--config", str(cfg), "--out", str(out), "--plot", str(fig)]
+    )
     assert res.exit_code == 0, res.output
     assert pq.read_table(out).num_rows == 36
     assert fig.read_bytes()[:4] == b"\x89PNG"

@@ -91,21 +91,25 @@ def _last_guard(exc: BaseException, argv: list[str] | None, debug: bool) -> int:
         typer.echo("interrupted", err=True)
         return 130
     if isinstance(exc, HeadingctlError):
-        typer.echo(f"error: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}",
-                   err=True)
+        typer.echo(
+            f"error: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}", err=True
+        )
         return 2
     if isinstance(exc, OSError):
         reason = exc.strerror or type(exc).__name__
-        typer.echo(f"error: {exc.filename}: {reason}" if exc.filename is not None
-                   else f"error: {reason}", err=True)
+        typer.echo(
+            f"error: {exc.filename}: {reason}" if exc.filename is not None else f"error: {reason}",
+            err=True,
+        )
         return 2
-    what = f"{type(exc).__name__}: {str(exc).splitlines()[0]}" if str(exc) \
-        else type(exc).__name__
+    what = f"{type(exc).__name__}: {str(exc).splitlines()[0]}" if str(exc) else type(exc).__name__
     line = " ".join(shlex.quote(a) for a in ["headingctl", *(argv or [])])
-    typer.echo(f"error: internal error, a bug in headingctl {__version__} ({what}); please "
-               f"report it to {_report_to()} with the command line ({line}), the version and "
-               "this message" + ("" if debug else "; --debug before the command shows the "
-                                 "traceback"), err=True)
+    typer.echo(
+        f"error: internal error, a bug in headingctl {__version__} ({what}); please "
+        f"report it to {_report_to()} with the command line ({line}), the version and "
+        "this message" + ("" if debug else "; --debug before the command shows the traceback"),
+        err=True,
+    )
     return 1
 
 
@@ -116,8 +120,9 @@ class _Commands(TyperGroup):
     before ``main`` could say anything.
     """
 
-    def make_context(self, info_name: str | None, args: list[str],
-                     parent: Any = None, **extra: Any) -> Any:
+    def make_context(
+        self, info_name: str | None, args: list[str], parent: Any = None, **extra: Any
+    ) -> Any:
         argv = list(args)  # parsing consumes the list
         ctx = super().make_context(info_name, args, parent=parent, **extra)
         ctx.meta[_ARGV] = argv
@@ -129,8 +134,9 @@ class _Commands(TyperGroup):
         except (typer.Exit, typer.Abort, cx.ClickException):
             raise  # click's own flow: exits, usage errors
         except (Exception, KeyboardInterrupt) as e:
-            raise typer.Exit(_last_guard(e, ctx.meta.get(_ARGV), ctx.meta.get(_DEBUG, False))
-                             ) from None
+            raise typer.Exit(
+                _last_guard(e, ctx.meta.get(_ARGV), ctx.meta.get(_DEBUG, False))
+            ) from None
 
 
 app = typer.Typer(
@@ -144,8 +150,12 @@ app = typer.Typer(
 VehicleOpt = Annotated[
     Path | None,
     # readable=False: the library reports an unreadable file itself, on one line
-    typer.Option("--vehicle", help="Parameter file (TOML); the paper's vehicle if omitted.",
-                 show_default=False, readable=False),
+    typer.Option(
+        "--vehicle",
+        help="Parameter file (TOML); the paper's vehicle if omitted.",
+        show_default=False,
+        readable=False,
+    ),
 ]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print machine-readable JSON (SI units).")]
 
@@ -206,8 +216,10 @@ class _Excludes:
         if _given(ctx, self.option):
             for o in self.others:
                 if _given(ctx, o):
-                    return (f"{_flag(ctx, self.option)} and {_flag(ctx, o)} cannot be used "
-                            f"together: {self.why}")
+                    return (
+                        f"{_flag(ctx, self.option)} and {_flag(ctx, o)} cannot be used "
+                        f"together: {self.why}"
+                    )
         return None
 
 
@@ -221,8 +233,10 @@ class _OneOf:
     def violation(self, ctx: Any) -> str | None:
         given = [_flag(ctx, o) for o in self.options if _given(ctx, o)]
         if len(given) > 1:
-            return (f"give at most one of {', '.join(_flag(ctx, o) for o in self.options)} "
-                    f"(given: {' and '.join(given)}): {self.why}")
+            return (
+                f"give at most one of {', '.join(_flag(ctx, o) for o in self.options)} "
+                f"(given: {' and '.join(given)}): {self.why}"
+            )
         return None
 
 
@@ -258,6 +272,7 @@ def _option_rules(*rules: _Excludes | _OneOf | _Needs) -> Callable[[Any], Any]:
     ignored; whether an option was given (not defaulted) comes from click's
     ``Context.get_parameter_source``.
     """
+
     def decorate(command: Callable[..., Any]) -> Callable[..., Any]:
         @functools.wraps(command)
         def checked(*args: Any, **kwargs: Any) -> Any:
@@ -273,8 +288,9 @@ def _option_rules(*rules: _Excludes | _OneOf | _Needs) -> Callable[[Any], Any]:
     return decorate
 
 
-_INNER_GAIN_RULE = _OneOf(("inner_gain", "inner_damping", "inner_bandwidth"),
-                          "each of them sets the inner gain")
+_INNER_GAIN_RULE = _OneOf(
+    ("inner_gain", "inner_damping", "inner_bandwidth"), "each of them sets the inner gain"
+)
 
 
 def _load(vehicle: Path | None) -> Setup:
@@ -331,8 +347,11 @@ def _roots(r: np.ndarray) -> str:
 def _main(
     ctx: typer.Context,
     version: Annotated[bool, typer.Option("--version", help="Print the version and exit.")] = False,
-    debug: Annotated[bool, typer.Option(
-        "--debug", help="On an unexpected error, show the traceback (for a bug report).")
+    debug: Annotated[
+        bool,
+        typer.Option(
+            "--debug", help="On an unexpected error, show the traceback (for a bug report)."
+        ),
     ] = False,
 ) -> None:
     ctx.meta[_DEBUG] = debug
@@ -342,8 +361,11 @@ def _main(
 
 
 @app.command()
-@_option_rules(_Excludes("template_out", ("vehicle", "json_out"),
-                         "--template prints a template and reads no vehicle"))
+@_option_rules(
+    _Excludes(
+        "template_out", ("vehicle", "json_out"), "--template prints a template and reads no vehicle"
+    )
+)
 def identify(
     vehicle: VehicleOpt = None,
     json_out: JsonOpt = False,
@@ -362,8 +384,11 @@ def identify(
         _print_json(ident.as_dict())
         return
     i = ident
-    how = "identified from corner masses (eqs. 21-24)" if i.identified_from_corner_masses \
+    how = (
+        "identified from corner masses (eqs. 21-24)"
+        if i.identified_from_corner_masses
         else "as given"
+    )
     typer.echo(f"vehicle: {setup.source}\n")
     rows = [
         ("mass", f"{i.mass:.1f}", "kg"),
@@ -374,8 +399,11 @@ def identify(
         ("wheelbase", f"{i.wheelbase:.4f}", "m"),
         ("yaw inertia Iz", f"{i.yaw_inertia:.1f}", "kg m^2"),
     ]
-    rows += [(label, f"{x:.4f}", "m") for label, x in (
-        ("CG height", i.cg_height), ("track width", i.width)) if x is not None]
+    rows += [
+        (label, f"{x:.4f}", "m")
+        for label, x in (("CG height", i.cg_height), ("track width", i.width))
+        if x is not None
+    ]
     typer.echo(_table(f"Body ({how})", rows) + "\n")
     rows = [
         ("method used", i.stiffness_method, ""),
@@ -383,12 +411,21 @@ def identify(
         ("cornering stiffness, rear axle", f"{i.cornering_stiffness_rear_axle:.0f}", "N/rad"),
         ("Hewson contact patch length", _g(i.hewson_contact_patch_length), "m"),
         ("Hewson stiffness, per tire", _g(i.hewson_stiffness_per_tire, ".0f"), "N/rad"),
-        (f"Hewson stiffness, per axle ({i.tires_per_axle} tires)",
-         _g(i.hewson_stiffness_per_axle, ".0f"), "N/rad  (the paper's 132600 is per axle)"),
-        ("vertical-load stiffness, front axle", _g(i.vertical_load_stiffness_front_axle, ".0f"),
-         "N/rad"),
-        ("vertical-load stiffness, rear axle", _g(i.vertical_load_stiffness_rear_axle, ".0f"),
-         "N/rad"),
+        (
+            f"Hewson stiffness, per axle ({i.tires_per_axle} tires)",
+            _g(i.hewson_stiffness_per_axle, ".0f"),
+            "N/rad  (the paper's 132600 is per axle)",
+        ),
+        (
+            "vertical-load stiffness, front axle",
+            _g(i.vertical_load_stiffness_front_axle, ".0f"),
+            "N/rad",
+        ),
+        (
+            "vertical-load stiffness, rear axle",
+            _g(i.vertical_load_stiffness_rear_axle, ".0f"),
+            "N/rad",
+        ),
     ]
     typer.echo(_table("Tires", rows) + "\n")
     tire = setup.tires.model
@@ -398,12 +435,21 @@ def identify(
     rows = [
         ("tire model", i.tire_model, f"({shape})" if shape else ""),
         ("friction coefficient mu", f"{i.friction:.3g}", ""),
-        ("grip-limited lateral acceleration mu g", f"{i.max_lateral_acceleration:.3f}",
-         f"m/s^2  ({i.friction:.3g} g)"),
-        ("peak lateral force mu Fz, front axle", f"{i.peak_lateral_force_front_axle:.0f}",
-         "N  (static axle load)"),
-        ("peak lateral force mu Fz, rear axle", f"{i.peak_lateral_force_rear_axle:.0f}",
-         "N  (static axle load)"),
+        (
+            "grip-limited lateral acceleration mu g",
+            f"{i.max_lateral_acceleration:.3f}",
+            f"m/s^2  ({i.friction:.3g} g)",
+        ),
+        (
+            "peak lateral force mu Fz, front axle",
+            f"{i.peak_lateral_force_front_axle:.0f}",
+            "N  (static axle load)",
+        ),
+        (
+            "peak lateral force mu Fz, rear axle",
+            f"{i.peak_lateral_force_rear_axle:.0f}",
+            "N  (static axle load)",
+        ),
     ]
     typer.echo(_table("Grip", rows) + "\n")
 
@@ -415,8 +461,11 @@ def identify(
         ("understeer gradient, Hewson", grad(i.understeer_gradient_hewson), ""),
         ("understeer gradient, vertical load", grad(i.understeer_gradient_vertical_load), ""),
         ("critical speed", _g(i.critical_speed), "m/s" if i.critical_speed else "(no oversteer)"),
-        ("characteristic speed", _g(i.characteristic_speed),
-         "m/s" if i.characteristic_speed else "(no understeer)"),
+        (
+            "characteristic speed",
+            _g(i.characteristic_speed),
+            "m/s" if i.characteristic_speed else "(no understeer)",
+        ),
     ]
     typer.echo(_table("Handling", rows) + "\n")
     rows = [
@@ -424,8 +473,11 @@ def identify(
         ("electrical time constant L/R", f"{i.electrical_time_constant * 1e3:.4f}", "ms"),
         ("mechanical time constant", f"{i.mechanical_time_constant * 1e3:.4f}", "ms"),
         ("motor speed per volt", f"{i.motor_gain:.4g}", "rad/s/V"),
-        (f"no-load speed at {i.voltage_limit:g} V", f"{i.no_load_speed * 60 / (2 * math.pi):.0f}",
-         "rpm"),
+        (
+            f"no-load speed at {i.voltage_limit:g} V",
+            f"{i.no_load_speed * 60 / (2 * math.pi):.0f}",
+            "rpm",
+        ),
         ("max front-wheel steering rate", f"{i.max_steering_rate / DEG:.3f}", "deg/s"),
         ("steering limit", f"{i.steering_limit / DEG:.1f}", "deg"),
     ]
@@ -449,27 +501,31 @@ def model(
         a = setup.actuator
         full, reduced = motor_tf_full(a), motor_tf_reduced(a)
     if json_out:
-        _print_json({
-            "speed": speed,
-            "state_space": ss.as_dict(),
-            "yaw_rate_tf": g_r.as_dict(),
-            "heading_tf": g_th.as_dict(),
-            "kinematic_heading_tf": g_kin.as_dict(),
-            "poles": ss.poles,
-            "zeros": g_r.zeros,
-            "actuator": {
-                "full_tf": full.as_dict(),
-                "reduced_tf": reduced.as_dict(),
-                "electrical_time_constant": a.electrical_time_constant,
-                "mechanical_time_constant": a.mechanical_time_constant,
-                "max_steering_rate": a.max_steering_rate,
-            },
-        })
+        _print_json(
+            {
+                "speed": speed,
+                "state_space": ss.as_dict(),
+                "yaw_rate_tf": g_r.as_dict(),
+                "heading_tf": g_th.as_dict(),
+                "kinematic_heading_tf": g_kin.as_dict(),
+                "poles": ss.poles,
+                "zeros": g_r.zeros,
+                "actuator": {
+                    "full_tf": full.as_dict(),
+                    "reduced_tf": reduced.as_dict(),
+                    "electrical_time_constant": a.electrical_time_constant,
+                    "mechanical_time_constant": a.mechanical_time_constant,
+                    "max_steering_rate": a.max_steering_rate,
+                },
+            }
+        )
         return
     A, B = ss.A, ss.B
     typer.echo(f"vehicle: {setup.source}; speed {speed:g} m/s\n")
-    typer.echo("Dynamic bicycle model, states (v_y [m/s], r [rad/s]), input delta [rad]"
-               " (eq. 14, corrected)")
+    typer.echo(
+        "Dynamic bicycle model, states (v_y [m/s], r [rad/s]), input delta [rad]"
+        " (eq. 14, corrected)"
+    )
     for k in range(2):
         typer.echo(f"  [{A[k, 0]:12.6g} {A[k, 1]:12.6g}]   [{B[k, 0]:12.6g}]")
     typer.echo(f"\n  yaw rate / delta  G_r(s)     = {_tf(g_r)}   (eq. 15)")
@@ -481,15 +537,19 @@ def model(
     typer.echo(f"  full (with L)     = {_tf(full)}   (eq. 19, corrected)")
     typer.echo(f"  reduced (L -> 0)  = {_tf(reduced)}   (eq. 20)")
     typer.echo(f"  front wheel: divide by the gear ratio {a.gear_ratio:.2f}")
-    typer.echo(f"  electrical time constant {a.electrical_time_constant * 1e3:.4f} ms, "
-               f"mechanical {a.mechanical_time_constant * 1e3:.4f} ms, "
-               f"max steering rate {a.max_steering_rate / DEG:.3f} deg/s")
+    typer.echo(
+        f"  electrical time constant {a.electrical_time_constant * 1e3:.4f} ms, "
+        f"mechanical {a.mechanical_time_constant * 1e3:.4f} ms, "
+        f"max steering rate {a.max_steering_rate / DEG:.3f} deg/s"
+    )
 
 
 #: The command line's --plant and --actuator: the registered blocks' names.
 PlantChoice = StrEnum("PlantChoice", [(n, n) for n in PLANTS.names()])  # type: ignore[misc]
-ActuatorChoice = StrEnum("ActuatorChoice",  # type: ignore[misc]
-                         [(n, n) for n in ACTUATORS.names()])
+ActuatorChoice = StrEnum(
+    "ActuatorChoice",  # type: ignore[misc]
+    [(n, n) for n in ACTUATORS.names()],
+)
 _DYNAMIC, _MOTOR = PlantChoice("dynamic"), ActuatorChoice("motor")  # the defaults
 
 
@@ -514,22 +574,32 @@ def _metric_rows(m: StepMetrics, max_rate: float | None) -> list[tuple[str, str,
         ("overshoot", f(m.overshoot_percent, fmt=".3g"), "%"),
         ("steady-state error", f(m.steady_state_error, DEG), "deg"),
         ("peak steering angle", f(m.peak_steering_angle, DEG), "deg"),
-        ("peak steering rate", "jump" if m.peak_steering_rate is None and m.stable
-         else f(m.peak_steering_rate, DEG), rate_note),
+        (
+            "peak steering rate",
+            "jump" if m.peak_steering_rate is None and m.stable else f(m.peak_steering_rate, DEG),
+            rate_note,
+        ),
         ("peak |voltage|", f(m.peak_voltage), "V"),
         ("time at the voltage limit", f(m.voltage_saturated_fraction, 0.01, ".3g"), "% of the run"),
-        ("time at the steering limit", f(m.steering_saturated_fraction, 0.01, ".3g"),
-         "% of the run"),
+        (
+            "time at the steering limit",
+            f(m.steering_saturated_fraction, 0.01, ".3g"),
+            "% of the run",
+        ),
         ("peak current", f(m.peak_current), "A"),
         ("peak lateral acceleration", f(m.peak_lateral_acceleration), "m/s^2"),
         ("IAE", f(m.iae, DEG), "deg s"),
-        ("stable / settled", f"{'yes' if m.stable else 'NO'} / {'yes' if m.settled else 'NO'}",
-         m.reason),
+        (
+            "stable / settled",
+            f"{'yes' if m.stable else 'NO'} / {'yes' if m.settled else 'NO'}",
+            m.reason,
+        ),
     ]
 
 
-def _check_output(path: Path | None, overwrite: bool, suffixes: tuple[str, ...] = (),
-                  option: str = "") -> None:
+def _check_output(
+    path: Path | None, overwrite: bool, suffixes: tuple[str, ...] = (), option: str = ""
+) -> None:
     """Refuse, before any work, an output file that cannot or may not be written."""
     from .fileio import check_output_file
 
@@ -539,11 +609,18 @@ def _check_output(path: Path | None, overwrite: bool, suffixes: tuple[str, ...] 
 
 
 #: Library field names → the simulate command's options, for error messages.
-_SIMULATE_OPTIONS = {"speed": "--speed", "duration": "--duration", "step": "--step",
-                     "sample_rate": "--sample-rate", "target": "--target-deg",
-                     "ramp_time": "--ramp-time", "ramp rise time": "--ramp-time",
-                     "kp": "--kp", "inner_gain": "--inner-gain",
-                     "yaw_rate_gain": "--yaw-rate-gain"}
+_SIMULATE_OPTIONS = {
+    "speed": "--speed",
+    "duration": "--duration",
+    "step": "--step",
+    "sample_rate": "--sample-rate",
+    "target": "--target-deg",
+    "ramp_time": "--ramp-time",
+    "ramp rise time": "--ramp-time",
+    "kp": "--kp",
+    "inner_gain": "--inner-gain",
+    "yaw_rate_gain": "--yaw-rate-gain",
+}
 
 
 def _csv_paths(path: Path, combos: list[tuple[str, str]]) -> list[Path]:
@@ -555,8 +632,11 @@ def _csv_paths(path: Path, combos: list[tuple[str, str]]) -> list[Path]:
 
 @app.command("simulate")
 @_option_rules(
-    _Excludes("reference_csv", ("reference", "target_deg", "ramp_time"),
-              "the CSV file gives the whole reference"),
+    _Excludes(
+        "reference_csv",
+        ("reference", "target_deg", "ramp_time"),
+        "the CSV file gives the whole reference",
+    ),
     _Needs("ramp_time", ("reference",), "a step has no ramp", value="ramp"),
     _Excludes("schedule", ("kp", "yaw_rate_gain"), "the schedule gives the gains"),
     _Excludes("compare", ("plant", "actuator"), "--compare runs every plant with every actuator"),
@@ -565,47 +645,98 @@ def _csv_paths(path: Path, combos: list[tuple[str, str]]) -> list[Path]:
 )
 def simulate_cmd(
     speed: Annotated[float, typer.Option("--speed", help="Longitudinal speed, m/s.")],
-    kp: Annotated[float | None, typer.Option(
-        "--kp", help="Outer (heading) gain Kp, rad/rad (or give --schedule).",
-        show_default=False)] = None,
-    schedule: Annotated[Path | None, typer.Option(
-        "--schedule", help="Take Kp, Kr and Ka at --speed from a gain schedule (TOML, from "
-        "headingctl schedule).", readable=False, show_default=False)] = None,
+    kp: Annotated[
+        float | None,
+        typer.Option(
+            "--kp",
+            help="Outer (heading) gain Kp, rad/rad (or give --schedule).",
+            show_default=False,
+        ),
+    ] = None,
+    schedule: Annotated[
+        Path | None,
+        typer.Option(
+            "--schedule",
+            help="Take Kp, Kr and Ka at --speed from a gain schedule (TOML, from "
+            "headingctl schedule).",
+            readable=False,
+            show_default=False,
+        ),
+    ] = None,
     plant: Annotated[PlantChoice, typer.Option(help="Vehicle model.")] = _DYNAMIC,
-    actuator: Annotated[ActuatorChoice, typer.Option(
-        help="motor: DC motor with inductance; ideal: the wheel follows the command at once."
-    )] = _MOTOR,
-    inner_gain: Annotated[float | None, typer.Option(
-        "--inner-gain", help="Inner gain Ka, V per rad of motor angle "
-        "(default: critical damping of the inner loop).", show_default=False)] = None,
-    yaw_rate_gain: Annotated[float | None, typer.Option(
-        "--yaw-rate-gain", help="Yaw-rate feedback Kr, rad per rad/s (default 0: the paper's "
-        "P).", show_default=False)] = None,
+    actuator: Annotated[
+        ActuatorChoice,
+        typer.Option(
+            help="motor: DC motor with inductance; ideal: the wheel follows the command at once."
+        ),
+    ] = _MOTOR,
+    inner_gain: Annotated[
+        float | None,
+        typer.Option(
+            "--inner-gain",
+            help="Inner gain Ka, V per rad of motor angle "
+            "(default: critical damping of the inner loop).",
+            show_default=False,
+        ),
+    ] = None,
+    yaw_rate_gain: Annotated[
+        float | None,
+        typer.Option(
+            "--yaw-rate-gain",
+            help="Yaw-rate feedback Kr, rad per rad/s (default 0: the paper's P).",
+            show_default=False,
+        ),
+    ] = None,
     target_deg: Annotated[float, typer.Option("--target-deg", help="Heading step, deg.")] = 20.0,
-    reference: Annotated[ReferenceChoice, typer.Option(
-        help="step, or ramp to the target over --ramp-time.")] = ReferenceChoice.step,
+    reference: Annotated[
+        ReferenceChoice, typer.Option(help="step, or ramp to the target over --ramp-time.")
+    ] = ReferenceChoice.step,
     ramp_time: Annotated[float, typer.Option("--ramp-time", help="Ramp duration, s.")] = 1.0,
-    reference_csv: Annotated[Path | None, typer.Option(
-        "--reference-csv", help="Reference series, CSV with columns time_s,heading_deg.",
-        readable=False, show_default=False)] = None,
+    reference_csv: Annotated[
+        Path | None,
+        typer.Option(
+            "--reference-csv",
+            help="Reference series, CSV with columns time_s,heading_deg.",
+            readable=False,
+            show_default=False,
+        ),
+    ] = None,
     duration: Annotated[float, typer.Option(help="Simulated time, s.")] = 5.0,
     step: Annotated[float, typer.Option(help="Output resolution, s.")] = 1e-3,
-    sample_rate: Annotated[float | None, typer.Option(
-        "--sample-rate", help="Digital controller rate, Hz (zero-order hold) "
-        "(default: continuous controller).", show_default=False)] = None,
-    settling: Annotated[SettlingChoice, typer.Option(
-        help="Settling convention: band around the target, or around the final value "
-        "(MATLAB stepinfo).")] = SettlingChoice.target,
-    compare: Annotated[bool, typer.Option(
-        "--compare", help="Run dynamic/kinematic x motor/ideal and overlay them.")] = False,
+    sample_rate: Annotated[
+        float | None,
+        typer.Option(
+            "--sample-rate",
+            help="Digital controller rate, Hz (zero-order hold) (default: continuous controller).",
+            show_default=False,
+        ),
+    ] = None,
+    settling: Annotated[
+        SettlingChoice,
+        typer.Option(
+            help="Settling convention: band around the target, or around the final value "
+            "(MATLAB stepinfo)."
+        ),
+    ] = SettlingChoice.target,
+    compare: Annotated[
+        bool,
+        typer.Option("--compare", help="Run dynamic/kinematic x motor/ideal and overlay them."),
+    ] = False,
     vehicle: VehicleOpt = None,
     json_out: JsonOpt = False,
-    csv_out: Annotated[Path | None, typer.Option(
-        "--csv", help="Write the signals (SI) to this CSV file.", show_default=False)] = None,
-    plot: Annotated[Path | None, typer.Option(
-        "--plot", help="Write a figure (PNG, SVG or PDF by suffix).", show_default=False)] = None,
-    overwrite: Annotated[bool, typer.Option(
-        "--overwrite", help="Allow --csv/--plot to replace existing files.")] = False,
+    csv_out: Annotated[
+        Path | None,
+        typer.Option("--csv", help="Write the signals (SI) to this CSV file.", show_default=False),
+    ] = None,
+    plot: Annotated[
+        Path | None,
+        typer.Option(
+            "--plot", help="Write a figure (PNG, SVG or PDF by suffix).", show_default=False
+        ),
+    ] = None,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Allow --csv/--plot to replace existing files.")
+    ] = False,
 ) -> None:
     """Simulate the double-loop heading controller and report step metrics."""
     combos = list(PAPER_RUNS) if compare else [(plant.value, actuator.value)]
@@ -633,9 +764,20 @@ def simulate_cmd(
         yaw_rate_gain = 0.0 if yaw_rate_gain is None else yaw_rate_gain
         ka = inner_gain_critical(setup.actuator) if inner_gain is None else inner_gain
         ctrl = CascadedP(kp=kp, inner_gain=ka, yaw_rate_gain=yaw_rate_gain)
-        scenarios = [Scenario(setup=setup, speed=speed, controller=ctrl, plant=p, actuator=a,
-                              reference=ref, duration=duration, step=step,
-                              sample_rate=sample_rate) for p, a in combos]
+        scenarios = [
+            Scenario(
+                setup=setup,
+                speed=speed,
+                controller=ctrl,
+                plant=p,
+                actuator=a,
+                reference=ref,
+                duration=duration,
+                step=step,
+                sample_rate=sample_rate,
+            )
+            for p, a in combos
+        ]
         # warnings about the inputs only once the inputs are known to be valid
         if any(ACTUATORS[a].position is not None for _, a in combos):  # an inner loop
             warn_inner_loop(setup.actuator, ka, step=step, sample_rate=sample_rate)
@@ -647,40 +789,60 @@ def simulate_cmd(
         if plot is not None:
             from .plots import plot_responses, save_figure
 
-            title = (f"{target_deg:g}° heading step, {speed:g} m/s, Kp = {gain(kp)}"
-                     + (f", Kr = {gain(yaw_rate_gain)} s" if yaw_rate_gain else "")
-                     + (", continuous" if sample_rate is None
-                        else f", digital, {sample_rate:g} Hz"))
+            title = (
+                f"{target_deg:g}° heading step, {speed:g} m/s, Kp = {gain(kp)}"
+                + (f", Kr = {gain(yaw_rate_gain)} s" if yaw_rate_gain else "")
+                + (", continuous" if sample_rate is None else f", digital, {sample_rate:g} Hz")
+            )
             save_figure(plot_responses(results, title=title), plot, overwrite=True)
     inputs = {
-        "vehicle": setup.source, "speed": speed, "controller": ctrl.describe(),
-        "inner_gain_rule": "critical damping (full motor model)" if inner_gain is None
+        "vehicle": setup.source,
+        "speed": speed,
+        "controller": ctrl.describe(),
+        "inner_gain_rule": "critical damping (full motor model)"
+        if inner_gain is None
         else ("schedule" if schedule is not None else "given"),
         "gains": gain_source,
         "reference": {"kind": ref.kind, "final_value": ref.final_value, "source": ref.source},
-        "duration": duration, "step": results[0].step,
-        "sample_rate": sample_rate, "settling_convention": settling.value,
+        "duration": duration,
+        "step": results[0].step,
+        "sample_rate": sample_rate,
+        "settling_convention": settling.value,
         "version": __version__,
     }
     if json_out:
-        runs = [{"plant": r.scenario.plant, "actuator": r.scenario.actuator, **m.as_dict()}
-                for r, m in zip(results, metrics, strict=True)]
+        runs = [
+            {"plant": r.scenario.plant, "actuator": r.scenario.actuator, **m.as_dict()}
+            for r, m in zip(results, metrics, strict=True)
+        ]
         _print_json({"inputs": inputs, "runs": runs} if compare else {**runs[0], "inputs": inputs})
         return
-    ctl = (f"Kp = {kp:.4g}" + (f", Kr = {yaw_rate_gain:.4g} s" if yaw_rate_gain else "")
-           + f", Ka = {ka:.4g} V/rad"
-           + (" (default: critical damping of the inner loop)" if inner_gain is None else "")
-           + (f"; from {gain_source}" if schedule is not None else ""))
-    sem = ("continuous controller" if sample_rate is None
-           else f"digital controller at {sample_rate:g} Hz (zero-order hold)")
-    typer.echo(f"vehicle: {setup.source}; {speed:g} m/s; {sem}\ncontroller: {ctl}\n"
-               f"reference: {ref.kind} to {ref.final_value / DEG:g} deg; {duration:g} s at "
-               f"{results[0].step * 1e3:.4g} ms\n")
+    ctl = (
+        f"Kp = {kp:.4g}"
+        + (f", Kr = {yaw_rate_gain:.4g} s" if yaw_rate_gain else "")
+        + f", Ka = {ka:.4g} V/rad"
+        + (" (default: critical damping of the inner loop)" if inner_gain is None else "")
+        + (f"; from {gain_source}" if schedule is not None else "")
+    )
+    sem = (
+        "continuous controller"
+        if sample_rate is None
+        else f"digital controller at {sample_rate:g} Hz (zero-order hold)"
+    )
+    typer.echo(
+        f"vehicle: {setup.source}; {speed:g} m/s; {sem}\ncontroller: {ctl}\n"
+        f"reference: {ref.kind} to {ref.final_value / DEG:g} deg; {duration:g} s at "
+        f"{results[0].step * 1e3:.4g} ms\n"
+    )
     for r, m in zip(results, metrics, strict=True):
         # the motor's steering-rate limit, where the steering angle is the motor's
         lim = setup.actuator.max_steering_rate if r.motor_voltage is not None else None
-        typer.echo(_table(f"{r.scenario.plant} plant, {r.scenario.actuator} actuator",
-                          _metric_rows(m, lim)) + "\n")
+        typer.echo(
+            _table(
+                f"{r.scenario.plant} plant, {r.scenario.actuator} actuator", _metric_rows(m, lim)
+            )
+            + "\n"
+        )
     for path in [*csv_paths, plot]:
         if path is not None:
             typer.echo(f"wrote {path}")
@@ -689,10 +851,15 @@ def simulate_cmd(
 @app.command()
 def reproduce(
     out: Annotated[Path, typer.Option("--out", help="Folder for the report and data.")] = Path(
-        "reproduction"),
+        "reproduction"
+    ),
     vehicle: VehicleOpt = None,
-    overwrite: Annotated[bool, typer.Option(
-        "--overwrite", help="Replace files of the same names not written by headingctl.")] = False,
+    overwrite: Annotated[
+        bool,
+        typer.Option(
+            "--overwrite", help="Replace files of the same names not written by headingctl."
+        ),
+    ] = False,
 ) -> None:
     """Reproduce the paper end to end: report.html, figures, results.json and traces."""
     from tqdm import tqdm
@@ -700,14 +867,20 @@ def reproduce(
     from .report.html import check_reproduction_out, write_reproduction
     from .report.reproduce import reproduce as run_reproduction
 
-    stages = ["identification", "models", "simulations", "gain scan", "claims", "figures",
-              "report"]
+    stages = ["identification", "models", "simulations", "gain scan", "claims", "figures", "report"]
     with _user_errors():
         setup = _load(vehicle)
         check_reproduction_out(out, overwrite=overwrite)  # before the stages, not after
         # on a terminal only (disable=None), as every command's progress bar
-        with tqdm(total=len(stages), file=sys.stderr, desc="reproduce", unit="stage",
-                  bar_format="{desc}: {n}/{total} {bar} {postfix}", disable=None) as bar:
+        with tqdm(
+            total=len(stages),
+            file=sys.stderr,
+            desc="reproduce",
+            unit="stage",
+            bar_format="{desc}: {n}/{total} {bar} {postfix}",
+            disable=None,
+        ) as bar:
+
             def step(name: str) -> None:
                 if bar.n < bar.total and name in stages and stages.index(name) > 0:
                     bar.update(1)
@@ -716,16 +889,21 @@ def reproduce(
             rep = run_reproduction(setup, progress=step)
             written = write_reproduction(rep, out, overwrite=overwrite, progress=step)
             bar.update(bar.total - bar.n)
-    counts = {v: sum(c.verdict == v for c in rep.claims) for v in ("agrees", "differs",
-                                                                   "cannot check",
-                                                                   "not applicable")}
-    typer.echo(f"{len(rep.claims)} claims: {counts['agrees']} agree, {counts['differs']} differ, "
-               f"{counts['cannot check']} cannot be checked"
-               + (f", {counts['not applicable']} not applicable to {setup.source} (not the "
-                  "paper's vehicle)" if counts["not applicable"] else ""))
+    counts = {
+        v: sum(c.verdict == v for c in rep.claims)
+        for v in ("agrees", "differs", "cannot check", "not applicable")
+    }
+    typer.echo(
+        f"{len(rep.claims)} claims: {counts['agrees']} agree, {counts['differs']} differ, "
+        f"{counts['cannot check']} cannot be checked"
+        + (
+            f", {counts['not applicable']} not applicable to {setup.source} (not the "
+            "paper's vehicle)"
+            if counts["not applicable"]
+            else ""
+        )
+    )
     typer.echo(f"wrote {len(written)} files to {out}/; open {out / 'report.html'}")
-
-
 
 
 @app.command()
@@ -831,8 +1009,15 @@ def sweep(
 
             def progress(done: int, total: int) -> None:
                 if not bars:
-                    bars.append(tqdm(total=total, file=sys.stderr, desc="sweep", unit="scenario",
-                                     disable=None))  # on a terminal only
+                    bars.append(
+                        tqdm(
+                            total=total,
+                            file=sys.stderr,
+                            desc="sweep",
+                            unit="scenario",
+                            disable=None,
+                        )
+                    )  # on a terminal only
                 bars[0].n = done
                 bars[0].refresh()
 
@@ -880,42 +1065,84 @@ class StructureChoice(StrEnum):
     p_yawrate = "p-yawrate"
 
 
-OvershootOpt = Annotated[float, typer.Option(
-    "--overshoot", help="Largest overshoot allowed, % (2 % settling band).")]
-StructureOpt = Annotated[StructureChoice, typer.Option(
-    "--structure", help="p: the paper's P on heading; p-yawrate: P plus yaw-rate feedback.")]
-RobustOpt = Annotated[bool, typer.Option(
-    "--robust", help="Design for the worst case of the stiffness (±30 %), mass and inertia "
-    "(±10 %) cases instead of the nominal vehicle.")]
-InnerGainOpt = Annotated[float | None, typer.Option(
-    "--inner-gain", help="Inner gain Ka, V per rad of motor angle.", show_default=False)]
-InnerDampingOpt = Annotated[float | None, typer.Option(
-    "--inner-damping", help="Choose Ka for this damping of the inner loop (full motor "
-    "model) (default: 1, critical damping).", show_default=False)]
-InnerBandwidthOpt = Annotated[float | None, typer.Option(
-    "--inner-bandwidth", help="Choose Ka for this inner-loop bandwidth, rad/s.",
-    show_default=False)]
-SamplesOpt = Annotated[int, typer.Option(
-    "--samples", help="Monte Carlo samples of the robustness check (besides the nominal "
-    "case and the 16 corners).")]
+OvershootOpt = Annotated[
+    float, typer.Option("--overshoot", help="Largest overshoot allowed, % (2 % settling band).")
+]
+StructureOpt = Annotated[
+    StructureChoice,
+    typer.Option(
+        "--structure", help="p: the paper's P on heading; p-yawrate: P plus yaw-rate feedback."
+    ),
+]
+RobustOpt = Annotated[
+    bool,
+    typer.Option(
+        "--robust",
+        help="Design for the worst case of the stiffness (±30 %), mass and inertia "
+        "(±10 %) cases instead of the nominal vehicle.",
+    ),
+]
+InnerGainOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--inner-gain", help="Inner gain Ka, V per rad of motor angle.", show_default=False
+    ),
+]
+InnerDampingOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--inner-damping",
+        help="Choose Ka for this damping of the inner loop (full motor "
+        "model) (default: 1, critical damping).",
+        show_default=False,
+    ),
+]
+InnerBandwidthOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--inner-bandwidth",
+        help="Choose Ka for this inner-loop bandwidth, rad/s.",
+        show_default=False,
+    ),
+]
+SamplesOpt = Annotated[
+    int,
+    typer.Option(
+        "--samples",
+        help="Monte Carlo samples of the robustness check (besides the nominal "
+        "case and the 16 corners).",
+    ),
+]
 SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the Monte Carlo samples.")]
 
 
-def _design_inputs(setup: Setup, spec: Any, cases: Any, ka: float, structure: str,
-                   robust: bool, rule: str) -> dict[str, Any]:
-    return {"vehicle": setup.source, "structure": structure, "robust": robust,
-            "overshoot_percent": spec.overshoot_percent, "band": spec.band,
-            "step_deg": spec.step / DEG, "duration": spec.duration, "plant": spec.plant,
-            "inner_gain": ka, "inner_gain_rule": rule,
-            "uncertainty": {"front_stiffness": cases.front_stiffness,
-                            "rear_stiffness": cases.rear_stiffness, "mass": cases.mass,
-                            "yaw_inertia": cases.yaw_inertia, "samples": cases.samples,
-                            "seed": cases.seed},
-            "version": __version__}
+def _design_inputs(
+    setup: Setup, spec: Any, cases: Any, ka: float, structure: str, robust: bool, rule: str
+) -> dict[str, Any]:
+    return {
+        "vehicle": setup.source,
+        "structure": structure,
+        "robust": robust,
+        "overshoot_percent": spec.overshoot_percent,
+        "band": spec.band,
+        "step_deg": spec.step / DEG,
+        "duration": spec.duration,
+        "plant": spec.plant,
+        "inner_gain": ka,
+        "inner_gain_rule": rule,
+        "uncertainty": {
+            "front_stiffness": cases.front_stiffness,
+            "rear_stiffness": cases.rear_stiffness,
+            "mass": cases.mass,
+            "yaw_inertia": cases.yaw_inertia,
+            "samples": cases.samples,
+            "seed": cases.seed,
+        },
+        "version": __version__,
+    }
 
 
-def _inner_rule(inner_gain: float | None, damping: float | None,
-                bandwidth: float | None) -> str:
+def _inner_rule(inner_gain: float | None, damping: float | None, bandwidth: float | None) -> str:
     if inner_gain is not None:
         return "given"
     if damping is not None:
@@ -926,23 +1153,37 @@ def _inner_rule(inner_gain: float | None, damping: float | None,
 
 
 #: Library field names → the design and schedule commands' options, for error messages.
-_DESIGN_OPTIONS = {"DesignSpec.overshoot_percent": "--overshoot", "Cases.samples": "--samples",
-                   "Cases.seed": "--seed", "damping": "--inner-damping",
-                   "bandwidth": "--inner-bandwidth", "inner_gain": "--inner-gain",
-                   "DesignSpec.duration": "--duration", "speed": "--speeds",
-                   "inner gain": "--inner-gain / --inner-damping / --inner-bandwidth"}
+_DESIGN_OPTIONS = {
+    "DesignSpec.overshoot_percent": "--overshoot",
+    "Cases.samples": "--samples",
+    "Cases.seed": "--seed",
+    "damping": "--inner-damping",
+    "bandwidth": "--inner-bandwidth",
+    "inner_gain": "--inner-gain",
+    "DesignSpec.duration": "--duration",
+    "speed": "--speeds",
+    "inner gain": "--inner-gain / --inner-damping / --inner-bandwidth",
+}
 
-DurationOpt = Annotated[float, typer.Option(
-    "--duration", help="Length of each verification run (20° step, 1 ms resolution), s; a "
-    "design must settle within it.")]
+DurationOpt = Annotated[
+    float,
+    typer.Option(
+        "--duration",
+        help="Length of each verification run (20° step, 1 ms resolution), s; a "
+        "design must settle within it.",
+    ),
+]
 
 
 @app.command("design")
-@_option_rules(_INNER_GAIN_RULE,
-               _Needs("overwrite", ("out",), "it lets --out replace a page's files"))
+@_option_rules(
+    _INNER_GAIN_RULE, _Needs("overwrite", ("out",), "it lets --out replace a page's files")
+)
 def design_cmd(
-    speeds: Annotated[list[float], typer.Option(
-        "--speeds", help="Speeds to design for, m/s (e.g. --speeds 4 10 20).")],
+    speeds: Annotated[
+        list[float],
+        typer.Option("--speeds", help="Speeds to design for, m/s (e.g. --speeds 4 10 20)."),
+    ],
     overshoot: OvershootOpt = 2.0,
     structure: StructureOpt = StructureChoice.p_yawrate,
     robust: RobustOpt = False,
@@ -952,15 +1193,21 @@ def design_cmd(
     samples: SamplesOpt = 200,
     seed: SeedOpt = 0,
     duration: DurationOpt = 5.0,
-    plant: Annotated[PlantChoice, typer.Option(
-        help="Vehicle model the design is verified on (always with the motor).")
+    plant: Annotated[
+        PlantChoice,
+        typer.Option(help="Vehicle model the design is verified on (always with the motor)."),
     ] = _DYNAMIC,
     vehicle: VehicleOpt = None,
     json_out: JsonOpt = False,
-    out: Annotated[Path | None, typer.Option(
-        "--out", help="Folder for the plots and a short HTML page.", show_default=False)] = None,
-    overwrite: Annotated[bool, typer.Option(
-        "--overwrite", help="Replace files of the same names in --out.")] = False,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out", help="Folder for the plots and a short HTML page.", show_default=False
+        ),
+    ] = None,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Replace files of the same names in --out.")
+    ] = False,
 ) -> None:
     """Design the controller to a spec at each speed; report it against the time-optimal bound."""
     from .control.inner import inner_loop_report
@@ -972,8 +1219,12 @@ def design_cmd(
         spec = DesignSpec(overshoot_percent=overshoot, duration=duration, plant=plant.value)
         cases = Cases(samples=samples, seed=seed)
         speeds = list(dict.fromkeys(speeds))  # each speed once, in the order given
-        ka = resolve_inner_gain(setup, inner_gain=inner_gain, inner_damping=inner_damping,
-                                inner_bandwidth=inner_bandwidth)
+        ka = resolve_inner_gain(
+            setup,
+            inner_gain=inner_gain,
+            inner_damping=inner_damping,
+            inner_bandwidth=inner_bandwidth,
+        )
         if out is not None:
             from .report.design_page import check_design_out
 
@@ -983,11 +1234,27 @@ def design_cmd(
         with _progress(len(speeds), "design", "speed", json_out=json_out) as bar:
             for v in speeds:
                 bar.set_postfix_str(f"{v:g} m/s")
-                designs.append(design_at(setup, v, structure=structure.value, spec=spec,
-                                         inner_gain=ka, robust=robust, robust_cases=cases))
+                designs.append(
+                    design_at(
+                        setup,
+                        v,
+                        structure=structure.value,
+                        spec=spec,
+                        inner_gain=ka,
+                        robust=robust,
+                        robust_cases=cases,
+                    )
+                )
                 bar.update(1)
-        inputs = _design_inputs(setup, spec, cases, ka, structure.value, robust,
-                                _inner_rule(inner_gain, inner_damping, inner_bandwidth))
+        inputs = _design_inputs(
+            setup,
+            spec,
+            cases,
+            ka,
+            structure.value,
+            robust,
+            _inner_rule(inner_gain, inner_damping, inner_bandwidth),
+        )
         written: list[Path] = []
         if out is not None:
             from .report.design_page import write_design_page
@@ -996,45 +1263,65 @@ def design_cmd(
     if json_out:
         from .report.design_page import inner_doc
 
-        _print_json({"designs": [d.as_dict() for d in designs], "inner_loop": inner_doc(inner),
-                     "inputs": inputs})
+        _print_json(
+            {
+                "designs": [d.as_dict() for d in designs],
+                "inner_loop": inner_doc(inner),
+                "inputs": inputs,
+            }
+        )
         return
-    typer.echo(f"vehicle: {setup.source}; structure {structure.value}; overshoot <= "
-               f"{overshoot:g} %, 2 % band, {spec.step / DEG:g} deg step, {spec.plant} plant "
-               "with the motor" + ("; robust (worst case)" if robust else ""))
-    typer.echo(f"inner loop: Ka = {ka:.4g} V/rad ({inputs['inner_gain_rule']}); stable for "
-               f"0 < Ka < {inner.stable_range[1]:.4g} V/rad; gain margin "
-               f"{inner.gain_margin_db:.1f} dB, "
-               f"phase margin {inner.phase_margin:.1f} deg, bandwidth "
-               f"{inner.bandwidth:.1f} rad/s\n")
-    head = (f"{'V m/s':>6} {'Kp':>8} {'Kr s':>7} {'Ts s':>7} {'OS %':>6} {'peak deg':>8} "
-            f"{'rate deg/s':>10} {'bound s':>8} {'ratio':>6}")
+    typer.echo(
+        f"vehicle: {setup.source}; structure {structure.value}; overshoot <= "
+        f"{overshoot:g} %, 2 % band, {spec.step / DEG:g} deg step, {spec.plant} plant "
+        "with the motor" + ("; robust (worst case)" if robust else "")
+    )
+    typer.echo(
+        f"inner loop: Ka = {ka:.4g} V/rad ({inputs['inner_gain_rule']}); stable for "
+        f"0 < Ka < {inner.stable_range[1]:.4g} V/rad; gain margin "
+        f"{inner.gain_margin_db:.1f} dB, "
+        f"phase margin {inner.phase_margin:.1f} deg, bandwidth "
+        f"{inner.bandwidth:.1f} rad/s\n"
+    )
+    head = (
+        f"{'V m/s':>6} {'Kp':>8} {'Kr s':>7} {'Ts s':>7} {'OS %':>6} {'peak deg':>8} "
+        f"{'rate deg/s':>10} {'bound s':>8} {'ratio':>6}"
+    )
     if designs and designs[0].robust is not None:
         head += f" {'worst Ts':>8} {'worst OS':>8} {'meet':>5} {'stable':>6}"
     typer.echo(head)
     for d in designs:
         r = d.robust
         rd = r.as_dict() if r is not None else {}
-        typer.echo(f"{d.speed:6.3g} {gain(d.kp):>8} {gain(d.yaw_rate_gain):>7}"
-                   f" {_g(d.settling_time, '7.3f')} {_g(d.overshoot_percent, '6.2f')}"
-                   f" {_g(_deg(d.peak_steering_angle), '8.2f')}"
-                   f" {_g(_deg(d.peak_steering_rate), '10.2f')} {d.time_optimal_bound:8.3f}"
-                   f" {_g(d.bound_ratio, '6.3f')}"
-                   + (f" {_g(rd['worst_settling_time'], '8.3f')}"
-                      f" {_g(rd['worst_overshoot_percent'], '8.2f')}"
-                      f" {r.share_meeting_spec:5.0%} {r.share_stable:6.0%}"
-                      if r is not None else ""))
+        typer.echo(
+            f"{d.speed:6.3g} {gain(d.kp):>8} {gain(d.yaw_rate_gain):>7}"
+            f" {_g(d.settling_time, '7.3f')} {_g(d.overshoot_percent, '6.2f')}"
+            f" {_g(_deg(d.peak_steering_angle), '8.2f')}"
+            f" {_g(_deg(d.peak_steering_rate), '10.2f')} {d.time_optimal_bound:8.3f}"
+            f" {_g(d.bound_ratio, '6.3f')}"
+            + (
+                f" {_g(rd['worst_settling_time'], '8.3f')}"
+                f" {_g(rd['worst_overshoot_percent'], '8.2f')}"
+                f" {r.share_meeting_spec:5.0%} {r.share_stable:6.0%}"
+                if r is not None
+                else ""
+            )
+        )
     if designs and designs[0].robust is not None:
-        typer.echo(f"\nworst / meet / stable: over {designs[0].robust.cases} cases (nominal, "
-                   f"16 corners of ±30 % axle stiffness and ±10 % mass and yaw inertia, "
-                   f"{samples} samples of seed {seed}); worst 'n/a': some case is unstable or "
-                   "does not settle")
+        typer.echo(
+            f"\nworst / meet / stable: over {designs[0].robust.cases} cases (nominal, "
+            f"16 corners of ±30 % axle stiffness and ±10 % mass and yaw inertia, "
+            f"{samples} samples of seed {seed}); worst 'n/a': some case is unstable or "
+            "does not settle"
+        )
     for d in designs:
         if d.note:
             typer.echo(f"note: {d.note}")
         if d.robust is not None and d.robust.above_critical_speed:
-            typer.echo(f"note: at {d.speed:g} m/s, {d.robust.above_critical_speed} of the "
-                       f"{d.robust.cases} cases are at or above their critical speed")
+            typer.echo(
+                f"note: at {d.speed:g} m/s, {d.robust.above_critical_speed} of the "
+                f"{d.robust.cases} cases are at or above their critical speed"
+            )
     rnote = combined_robustness_note(designs)
     if rnote:
         typer.echo(f"note: {rnote}")
@@ -1052,8 +1339,14 @@ def _progress(total: int, desc: str, unit: str, *, json_out: bool = False) -> An
     """
     from tqdm import tqdm
 
-    return tqdm(total=total, file=sys.stderr, desc=desc, unit=unit, leave=False,
-                disable=True if json_out else None)
+    return tqdm(
+        total=total,
+        file=sys.stderr,
+        desc=desc,
+        unit=unit,
+        leave=False,
+        disable=True if json_out else None,
+    )
 
 
 def _deg(x: float | None) -> float | None:
@@ -1073,11 +1366,11 @@ def _speed_range(text: str) -> tuple[float, float]:
 @app.command("schedule")
 @_option_rules(_INNER_GAIN_RULE)
 def schedule_cmd(
-    speed_range: Annotated[str, typer.Option(
-        "--speed-range", help="LOW:HIGH, m/s.")] = "2:25",
+    speed_range: Annotated[str, typer.Option("--speed-range", help="LOW:HIGH, m/s.")] = "2:25",
     points: Annotated[int, typer.Option("--points", help="Design speeds in the range.")] = 24,
     out: Annotated[Path, typer.Option("--out", help="Schedule file (TOML).")] = Path(
-        "schedule.toml"),
+        "schedule.toml"
+    ),
     overshoot: OvershootOpt = 2.0,
     structure: StructureOpt = StructureChoice.p_yawrate,
     robust: RobustOpt = False,
@@ -1085,11 +1378,18 @@ def schedule_cmd(
     inner_damping: InnerDampingOpt = None,
     inner_bandwidth: InnerBandwidthOpt = None,
     vehicle: VehicleOpt = None,
-    plot: Annotated[Path | None, typer.Option(
-        "--plot", help="Also draw the gains, settling times and midpoint checks against speed "
-        "(PNG, SVG or PDF).", show_default=False)] = None,
-    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace --out "
-                                            "(and --plot).")] = False,
+    plot: Annotated[
+        Path | None,
+        typer.Option(
+            "--plot",
+            help="Also draw the gains, settling times and midpoint checks against speed "
+            "(PNG, SVG or PDF).",
+            show_default=False,
+        ),
+    ] = None,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Replace --out (and --plot).")
+    ] = False,
 ) -> None:
     """Design at speeds over a range and save the gain schedule (TOML) for simulate --schedule."""
     from .design import DesignSpec, build_schedule, resolve_inner_gain
@@ -1101,19 +1401,30 @@ def schedule_cmd(
         _check_output(out, overwrite, (".toml",), option="--out")
         _check_output(plot, overwrite, (".png", ".svg", ".pdf"), option="--plot")
         setup = _load(vehicle)
-        ka = resolve_inner_gain(setup, inner_gain=inner_gain, inner_damping=inner_damping,
-                                inner_bandwidth=inner_bandwidth)
+        ka = resolve_inner_gain(
+            setup,
+            inner_gain=inner_gain,
+            inner_damping=inner_damping,
+            inner_bandwidth=inner_bandwidth,
+        )
         spec = DesignSpec(overshoot_percent=overshoot)
         speeds = np.linspace(lo, hi, points)
         with _progress(points, "schedule", "design") as bar:
+
             def progress(done: int, total: int) -> None:
                 bar.total = max(total, done)
                 bar.n = done
                 bar.refresh()
 
-            sched, designs = build_schedule(setup, speeds, structure=structure.value,
-                                            spec=spec, inner_gain=ka, robust=robust,
-                                            progress=progress)
+            sched, designs = build_schedule(
+                setup,
+                speeds,
+                structure=structure.value,
+                spec=spec,
+                inner_gain=ka,
+                robust=robust,
+                progress=progress,
+            )
         sched.save(out, overwrite=True)
         if plot is not None:
             from .plots import save_figure, schedule_figure
@@ -1121,22 +1432,29 @@ def schedule_cmd(
             save_figure(schedule_figure(sched), plot, overwrite=True)
     bad = [d.speed for d in designs if not d.meets_spec]
     added = int(sched.info.get("added_design_speeds", 0))
-    typer.echo(f"{len(designs)} designs ({points} asked for"
-               + (f", {added} added where the interpolated gains missed the spec" if added
-                  else "") + f"), {lo:g}-{hi:g} m/s, structure {structure.value}; "
-               f"Kp {gain(sched.kp.min())}-{gain(sched.kp.max())}, Kr "
-               f"{gain(sched.yaw_rate_gain.min())}-{gain(sched.yaw_rate_gain.max())} s\n")
+    typer.echo(
+        f"{len(designs)} designs ({points} asked for"
+        + (f", {added} added where the interpolated gains missed the spec" if added else "")
+        + f"), {lo:g}-{hi:g} m/s, structure {structure.value}; "
+        f"Kp {gain(sched.kp.min())}-{gain(sched.kp.max())}, Kr "
+        f"{gain(sched.yaw_rate_gain.min())}-{gain(sched.yaw_rate_gain.max())} s\n"
+    )
     asked = {round(float(v), 9) for v in speeds}
-    typer.echo(f"{'V m/s':>7} {'Kp':>7} {'Kr s':>7} {'Ts s':>6} {'OS %':>5} {'bound s':>7}"
-               f" {'spec':>4}")
+    typer.echo(
+        f"{'V m/s':>7} {'Kp':>7} {'Kr s':>7} {'Ts s':>6} {'OS %':>5} {'bound s':>7} {'spec':>4}"
+    )
     for i, v in enumerate(sched.speeds):
-        ts, os_, tb = (float(a[i]) for a in (sched.settling_time, sched.overshoot_percent,
-                                              sched.time_optimal_bound))
-        typer.echo(f"{v:7.4g} {gain(sched.kp[i]):>7} {gain(sched.yaw_rate_gain[i]):>7}"
-                   f" {_g(ts if math.isfinite(ts) else None, '6.3f')}"
-                   f" {_g(os_ if math.isfinite(os_) else None, '5.2f')} {tb:7.3f}"
-                   f" {'met' if sched.meets_spec[i] else 'NOT':>4}"
-                   + ("" if round(float(v), 9) in asked else "  (added)"))
+        ts, os_, tb = (
+            float(a[i])
+            for a in (sched.settling_time, sched.overshoot_percent, sched.time_optimal_bound)
+        )
+        typer.echo(
+            f"{v:7.4g} {gain(sched.kp[i]):>7} {gain(sched.yaw_rate_gain[i]):>7}"
+            f" {_g(ts if math.isfinite(ts) else None, '6.3f')}"
+            f" {_g(os_ if math.isfinite(os_) else None, '5.2f')} {tb:7.3f}"
+            f" {'met' if sched.meets_spec[i] else 'NOT':>4}"
+            + ("" if round(float(v), 9) in asked else "  (added)")
+        )
     if bad:
         typer.echo("note: the spec is not met at " + ", ".join(f"{v:.3g}" for v in bad) + " m/s")
     typer.echo(f"wrote {out}" + (f" and {plot}" if plot is not None else ""))
@@ -1146,9 +1464,14 @@ def schedule_cmd(
 def serve_cmd(
     vehicle: VehicleOpt = None,
     port: Annotated[int, typer.Option("--port", help="TCP port (0: any free one).")] = 8765,
-    host: Annotated[str, typer.Option(
-        "--host", help="Address to listen on; another than this machine's loopback serves "
-        "the tuner to the network (with a warning).")] = "127.0.0.1",
+    host: Annotated[
+        str,
+        typer.Option(
+            "--host",
+            help="Address to listen on; another than this machine's loopback serves "
+            "the tuner to the network (with a warning).",
+        ),
+    ] = "127.0.0.1",
 ) -> None:
     """Serve the live tuner: a page to move the gains and see the response (needs .[web])."""
     with _user_errors({"port": "--port"}):
@@ -1156,8 +1479,9 @@ def serve_cmd(
         try:
             from .web import bind, run
         except ImportError as e:  # pragma: no cover - the web extra is not installed
-            raise HeadingctlError(f"headingctl serve needs the web extra: pip install "
-                                  f"\"headingctl[web]\" ({e})") from None
+            raise HeadingctlError(
+                f'headingctl serve needs the web extra: pip install "headingctl[web]" ({e})'
+            ) from None
         sock = bind(host, port)
     run(setup, sock)
 
@@ -1225,8 +1549,11 @@ def main(argv: list[str] | None = None) -> int:
         # a fast kernel not compiled yet is compiled in the background while this command
         # runs its batches on the general kernel (see headingctl.sim.backends.fast)
         with compile_policy("background", announce):
-            code = run(args=_expand_multi(given, ("--speeds",)), prog_name="headingctl",
-                       standalone_mode=False)
+            code = run(
+                args=_expand_multi(given, ("--speeds",)),
+                prog_name="headingctl",
+                standalone_mode=False,
+            )
     except cx.NoArgsIsHelpError as e:
         typer.echo(e.ctx.get_help() if e.ctx is not None else "", err=True)
         return 2

@@ -112,10 +112,12 @@ class Identification:
     cg_height: float | None
     width: float | None
 
-
     def __repr__(self) -> str:
-        vc = (f", critical speed {quantity(self.critical_speed, 'm/s')}"
-              if self.critical_speed is not None else "")
+        vc = (
+            f", critical speed {quantity(self.critical_speed, 'm/s')}"
+            if self.critical_speed is not None
+            else ""
+        )
         return summary(
             "Identification",
             f"{quantity(self.mass, 'kg')}, lf {quantity(self.lf, 'm')}, lr "
@@ -126,7 +128,8 @@ class Identification:
             f"{self.steer_character}{vc}",
             f"{self.tire_model} tires, μ {number(self.friction)}: grip limit "
             f"{quantity(self.max_lateral_acceleration, 'm/s^2')}",
-            f"max steering rate {quantity(self.max_steering_rate / DEG, '°/s')}")
+            f"max steering rate {quantity(self.max_steering_rate / DEG, '°/s')}",
+        )
 
     def as_dict(self) -> dict[str, object]:
         """All fields under their names (the ``identify --json`` keys)."""
@@ -140,9 +143,16 @@ def _character(p: BicycleParams) -> str:
 
 
 def _gradient(p: BicycleParams, cf: float, cr: float) -> float:
-    return understeer_gradient(BicycleParams(
-        mass=p.mass, yaw_inertia=p.yaw_inertia, lf=p.lf, lr=p.lr,
-        cornering_stiffness_front_axle=cf, cornering_stiffness_rear_axle=cr))
+    return understeer_gradient(
+        BicycleParams(
+            mass=p.mass,
+            yaw_inertia=p.yaw_inertia,
+            lf=p.lf,
+            lr=p.lr,
+            cornering_stiffness_front_axle=cf,
+            cornering_stiffness_rear_axle=cr,
+        )
+    )
 
 
 def identify(setup: Setup) -> Identification:
@@ -173,8 +183,9 @@ def identify(setup: Setup) -> Identification:
         tires_per_axle=t.tires_per_axle,
         cornering_stiffness_front_axle=cf,
         cornering_stiffness_rear_axle=cr,
-        hewson_stiffness_per_tire=(None if t.hewson is None
-                                   else t.hewson.cornering_stiffness_per_tire),
+        hewson_stiffness_per_tire=(
+            None if t.hewson is None else t.hewson.cornering_stiffness_per_tire
+        ),
         hewson_stiffness_per_axle=hew_axle,
         hewson_contact_patch_length=None if t.hewson is None else t.hewson.contact_patch_length,
         vertical_load_stiffness_front_axle=None if vl is None else vl[0],

@@ -56,7 +56,8 @@ PAPER_SPEEDS: tuple[tuple[float, float], ...] = ((4.0, 0.8), (10.0, 0.1), (20.0,
 #: plant, without ("ideal") and with ("motor") the steering actuator, as (plant, actuator)
 #: names of the registries, in the order the report and ``simulate --compare`` show them.
 PAPER_RUNS: tuple[tuple[str, str], ...] = tuple(
-    (p, a) for a in ("ideal", "motor") for p in ("dynamic", "kinematic"))
+    (p, a) for a in ("ideal", "motor") for p in ("dynamic", "kinematic")
+)
 
 
 def paper_vehicle() -> Vehicle:

@@ -53,35 +53,58 @@ __all__ = ["TEMPLATE", "load_setup", "parse_setup", "read_toml", "template"]
 
 # file key -> its range (in the file's unit)
 _VEHICLE_KEYS: dict[str, Range] = {
-    "lf": field_range(Vehicle, "lf"), "lr": field_range(Vehicle, "lr"),
-    "mass": field_range(Vehicle, "mass"), "yaw_inertia": field_range(Vehicle, "yaw_inertia"),
+    "lf": field_range(Vehicle, "lf"),
+    "lr": field_range(Vehicle, "lr"),
+    "mass": field_range(Vehicle, "mass"),
+    "yaw_inertia": field_range(Vehicle, "yaw_inertia"),
     "wheelbase": ranges.WHEELBASE,
-    "cg_height": field_range(Vehicle, "cg_height"), "width": field_range(Vehicle, "width"),
+    "cg_height": field_range(Vehicle, "cg_height"),
+    "width": field_range(Vehicle, "width"),
 }
-_CORNER_KEYS = {k: field_range(CornerMasses, k) for k in
-                ("front_left", "front_right", "rear_left", "rear_right")}
-_TIRE_KEYS = {"front_axle": field_range(Tires, "front_axle"),
-              "rear_axle": field_range(Tires, "rear_axle"),
-              "friction": field_range(Tires, "friction")}
+_CORNER_KEYS = {
+    k: field_range(CornerMasses, k)
+    for k in ("front_left", "front_right", "rear_left", "rear_right")
+}
+_TIRE_KEYS = {
+    "front_axle": field_range(Tires, "front_axle"),
+    "rear_axle": field_range(Tires, "rear_axle"),
+    "friction": field_range(Tires, "friction"),
+}
 #: The tire model of a file that names none: the records' default (``Fiala()``).
 _DEFAULT_TIRE_MODEL: str = Tires.__dataclass_fields__["model"].default_factory().name
 _MF_KEYS = {k: field_range(MagicFormula, k) for k in ("shape", "curvature")}
-_HEWSON_KEYS = {k: field_range(HewsonTire, k) for k in (
-    "aspect_ratio", "belt_thickness", "belt_compression_modulus", "wheel_radius", "belt_width",
-    "sidewall_deflection")}
+_HEWSON_KEYS = {
+    k: field_range(HewsonTire, k)
+    for k in (
+        "aspect_ratio",
+        "belt_thickness",
+        "belt_compression_modulus",
+        "wheel_radius",
+        "belt_width",
+        "sidewall_deflection",
+    )
+}
 _VL_KEYS = {"cornering_coefficient_per_deg": field_range(Tires, "cornering_coefficient")}
 # file key -> (Actuator field, range)
 _ACTUATOR_KEYS: dict[str, tuple[str, Range]] = {
-    k: (k, field_range(Actuator, k)) for k in (
-        "resistance", "inductance", "torque_constant", "back_emf_constant", "rotor_inertia",
-        "viscous_friction", "voltage_limit")}
+    k: (k, field_range(Actuator, k))
+    for k in (
+        "resistance",
+        "inductance",
+        "torque_constant",
+        "back_emf_constant",
+        "rotor_inertia",
+        "viscous_friction",
+        "voltage_limit",
+    )
+}
 _ACTUATOR_KEYS["steering_limit_deg"] = ("steering_limit", field_range(Actuator, "steering_limit"))
 
 _SECTIONS: dict[str, set[str]] = {
     "vehicle": set(_VEHICLE_KEYS) | {"corner_masses"},
     "vehicle.corner_masses": set(_CORNER_KEYS),
-    "tires": set(_TIRE_KEYS) | {"stiffness", "tires_per_axle", "hewson", "vertical_load",
-                                "model", "magic_formula"},
+    "tires": set(_TIRE_KEYS)
+    | {"stiffness", "tires_per_axle", "hewson", "vertical_load", "model", "magic_formula"},
     "tires.hewson": set(_HEWSON_KEYS),
     "tires.magic_formula": set(_MF_KEYS),
     "tires.vertical_load": set(_VL_KEYS),
@@ -105,13 +128,18 @@ class _Reader:
                 close = difflib.get_close_matches(key, sorted(valid), n=1, cutoff=0.6)
                 hint = f"; did you mean '{close[0]}'?" if close else ""
                 if section:
-                    raise self.fail(f"[{section}] {key}",
-                                    f"unknown key{hint} (valid: {', '.join(sorted(valid))})")
-                raise self.fail(f"[{key}]", f"unknown section{hint} "
-                                f"(valid: {', '.join(f'[{v}]' for v in sorted(valid))})")
+                    raise self.fail(
+                        f"[{section}] {key}",
+                        f"unknown key{hint} (valid: {', '.join(sorted(valid))})",
+                    )
+                raise self.fail(
+                    f"[{key}]",
+                    f"unknown section{hint} (valid: {', '.join(f'[{v}]' for v in sorted(valid))})",
+                )
 
-    def table(self, doc: dict[str, Any], section: str, *, required: bool,
-              why: str = "") -> dict[str, Any] | None:
+    def table(
+        self, doc: dict[str, Any], section: str, *, required: bool, why: str = ""
+    ) -> dict[str, Any] | None:
         node: Any = doc
         for part in section.split("."):
             node = node.get(part) if isinstance(node, dict) else None
@@ -126,8 +154,16 @@ class _Reader:
         self.check_keys(section, node, _SECTIONS[section])
         return node
 
-    def number(self, section: str, table: dict[str, Any], key: str, rng: Range, *,
-               required: bool = True, why: str = "") -> Any:
+    def number(
+        self,
+        section: str,
+        table: dict[str, Any],
+        key: str,
+        rng: Range,
+        *,
+        required: bool = True,
+        why: str = "",
+    ) -> Any:
         """The value of ``key`` in SI (``None`` if absent and not required)."""
         if key not in table:
             if required:
@@ -178,8 +214,13 @@ def _build(doc: dict[str, Any], source: str, *, agree: bool = True) -> Setup:
     make_tires = _parse_tires(r, doc)
     make_actuator = _parse_actuator(r, doc)
     vehicle, corners = make_vehicle()
-    return Setup(vehicle=vehicle, tires=make_tires(), actuator=make_actuator(),
-                 corner_masses=corners, source=source)
+    return Setup(
+        vehicle=vehicle,
+        tires=make_tires(),
+        actuator=make_actuator(),
+        corner_masses=corners,
+        source=source,
+    )
 
 
 # --- which key to blame for a derived figure -----------------------------------------
@@ -195,19 +236,24 @@ def _reference_keys() -> dict[tuple[str, str], Any]:
     from .params import reference_values
 
     ref = reference_values()
-    out: dict[tuple[str, str], Any] = {("vehicle", k): ref[k] for k in
-                                       ("lf", "lr", "mass", "yaw_inertia", "cg_height",
-                                        "width")}
+    out: dict[tuple[str, str], Any] = {
+        ("vehicle", k): ref[k] for k in ("lf", "lr", "mass", "yaw_inertia", "cg_height", "width")
+    }
     out["vehicle", "wheelbase"] = WHEELBASE
     out.update({("vehicle.corner_masses", k): getattr(CORNER_MASSES, k) for k in _CORNER_KEYS})
-    out.update({("tires", "front_axle"): ref["cornering_stiffness_front_axle"],
-                ("tires", "rear_axle"): ref["cornering_stiffness_rear_axle"],
-                ("tires", "tires_per_axle"): ref["tires_per_axle"],
-                ("tires", "friction"): ref["friction"]})
+    out.update(
+        {
+            ("tires", "front_axle"): ref["cornering_stiffness_front_axle"],
+            ("tires", "rear_axle"): ref["cornering_stiffness_rear_axle"],
+            ("tires", "tires_per_axle"): ref["tires_per_axle"],
+            ("tires", "friction"): ref["friction"],
+        }
+    )
     out.update({("tires.hewson", k): ref[k] for k in _HEWSON_KEYS})
     rng = _VL_KEYS["cornering_coefficient_per_deg"]
-    out["tires.vertical_load", "cornering_coefficient_per_deg"] = \
+    out["tires.vertical_load", "cornering_coefficient_per_deg"] = (
         ref["cornering_coefficient"] / rng.scale
+    )
     for key, (name, rng) in _ACTUATOR_KEYS.items():
         out["actuator", key] = ref[name] / rng.scale
     out["actuator", "gear_ratios"] = list(ref["gear_ratios"])
@@ -268,19 +314,26 @@ def _blame(doc: dict[str, Any], source: str, err: RangeError) -> ParameterFileEr
 # --- the sections --------------------------------------------------------------------
 
 
-def _parse_vehicle(r: _Reader, doc: dict[str, Any], *, agree: bool = True
-                   ) -> Callable[[], tuple[Vehicle, CornerMasses | None]]:
+def _parse_vehicle(
+    r: _Reader, doc: dict[str, Any], *, agree: bool = True
+) -> Callable[[], tuple[Vehicle, CornerMasses | None]]:
     sec = "vehicle"
     t = r.table(doc, sec, required=True)
     assert t is not None
     ct = r.table(doc, "vehicle.corner_masses", required=False)
     has_l = "lf" in t or "lr" in t
     if has_l and ct is not None:
-        raise r.fail("[vehicle]", "give either lf and lr (with mass and yaw_inertia) or "
-                     "[vehicle.corner_masses] (with wheelbase), not both")
+        raise r.fail(
+            "[vehicle]",
+            "give either lf and lr (with mass and yaw_inertia) or "
+            "[vehicle.corner_masses] (with wheelbase), not both",
+        )
     if not has_l and ct is None:
-        raise r.fail("[vehicle]", "give either lf and lr (with mass and yaw_inertia) or "
-                     "[vehicle.corner_masses] (with wheelbase); neither is there")
+        raise r.fail(
+            "[vehicle]",
+            "give either lf and lr (with mass and yaw_inertia) or "
+            "[vehicle.corner_masses] (with wheelbase); neither is there",
+        )
     keys = _VEHICLE_KEYS
     wheelbase = r.number(sec, t, "wheelbase", keys["wheelbase"], required=ct is not None)
     mass = r.number(sec, t, "mass", keys["mass"], required=ct is None)
@@ -290,22 +343,25 @@ def _parse_vehicle(r: _Reader, doc: dict[str, Any], *, agree: bool = True
         lf = r.number(sec, t, "lf", keys["lf"])
         lr = r.number(sec, t, "lr", keys["lr"])
         if agree and wheelbase is not None and not _agree(lf + lr, wheelbase):
-            raise r.fail(f"[vehicle] wheelbase = {wheelbase:g}",
-                         f"disagrees with lf + lr = {lf + lr:g} m by more than "
-                         f"{AGREEMENT_RTOL:.1%}; fix one of them or drop wheelbase")
+            raise r.fail(
+                f"[vehicle] wheelbase = {wheelbase:g}",
+                f"disagrees with lf + lr = {lf + lr:g} m by more than "
+                f"{AGREEMENT_RTOL:.1%}; fix one of them or drop wheelbase",
+            )
         return lambda: (Vehicle(mass=mass, yaw_inertia=iz, lf=lf, lr=lr, **body), None)
     csec = "vehicle.corner_masses"
     vals = {k: r.number(csec, ct, k, rng) for k, rng in _CORNER_KEYS.items()}
     total = sum(vals.values())  # CornerMasses.total
     if agree and mass is not None and not _agree(total, mass):
-        raise r.fail(f"[vehicle] mass = {mass:g}",
-                     f"disagrees with the corner masses, which sum to {total:g} kg "
-                     f"(allowed difference {AGREEMENT_RTOL:.1%}); fix one or drop mass")
+        raise r.fail(
+            f"[vehicle] mass = {mass:g}",
+            f"disagrees with the corner masses, which sum to {total:g} kg "
+            f"(allowed difference {AGREEMENT_RTOL:.1%}); fix one or drop mass",
+        )
 
     def make() -> tuple[Vehicle, CornerMasses | None]:
         corners = CornerMasses(**vals)
-        vehicle = Vehicle.from_corner_masses(corners, wheelbase=wheelbase, yaw_inertia=iz,
-                                             **body)
+        vehicle = Vehicle.from_corner_masses(corners, wheelbase=wheelbase, yaw_inertia=iz, **body)
         return vehicle, corners
 
     return make
@@ -318,46 +374,69 @@ def _parse_tires(r: _Reader, doc: dict[str, Any]) -> Callable[[], Tires]:
     method = t.get("stiffness", None)
     if method not in STIFFNESS_METHODS:
         shown = "missing" if method is None else show(method)
-        raise r.fail(f"[tires] stiffness = {shown}",
-                     "must be one of " + ", ".join(f'"{m}"' for m in STIFFNESS_METHODS))
-    n = 2 if "tires_per_axle" not in t else r.number(sec, t, "tires_per_axle",
-                                                     field_range(Tires, "tires_per_axle"))
+        raise r.fail(
+            f"[tires] stiffness = {shown}",
+            "must be one of " + ", ".join(f'"{m}"' for m in STIFFNESS_METHODS),
+        )
+    n = (
+        2
+        if "tires_per_axle" not in t
+        else r.number(sec, t, "tires_per_axle", field_range(Tires, "tires_per_axle"))
+    )
     given = method == "given"
     for key in ("front_axle", "rear_axle"):
         if key in t and not given:
-            raise r.fail(f"[tires] {key}",
-                         f'is used only with stiffness = "given" (here "{method}"); '
-                         "drop it or change stiffness")
+            raise r.fail(
+                f"[tires] {key}",
+                f'is used only with stiffness = "given" (here "{method}"); '
+                "drop it or change stiffness",
+            )
     why = ', needed with stiffness = "{}"'
-    front = r.number(sec, t, "front_axle", _TIRE_KEYS["front_axle"], required=given,
-                     why=why.format(method))
-    rear = r.number(sec, t, "rear_axle", _TIRE_KEYS["rear_axle"], required=given,
-                    why=why.format(method))
+    front = r.number(
+        sec, t, "front_axle", _TIRE_KEYS["front_axle"], required=given, why=why.format(method)
+    )
+    rear = r.number(
+        sec, t, "rear_axle", _TIRE_KEYS["rear_axle"], required=given, why=why.format(method)
+    )
     ht = r.table(doc, "tires.hewson", required=method == "hewson", why=why.format(method))
     hewson = None
     if ht is not None:
         hewson = {k: r.number("tires.hewson", ht, k, rng) for k, rng in _HEWSON_KEYS.items()}
-    vt = r.table(doc, "tires.vertical_load", required=method == "vertical-load",
-                 why=why.format(method))
+    vt = r.table(
+        doc, "tires.vertical_load", required=method == "vertical-load", why=why.format(method)
+    )
     coeff = None
     if vt is not None:
-        coeff = r.number("tires.vertical_load", vt, "cornering_coefficient_per_deg",
-                         _VL_KEYS["cornering_coefficient_per_deg"])
+        coeff = r.number(
+            "tires.vertical_load",
+            vt,
+            "cornering_coefficient_per_deg",
+            _VL_KEYS["cornering_coefficient_per_deg"],
+        )
     make_model = _parse_tire_model(r, doc, t)
     grip = {}
     if "friction" in t:  # else the records' default (0.9, dry asphalt)
         grip["friction"] = r.number(sec, t, "friction", _TIRE_KEYS["friction"])
-    return lambda: Tires(method=method, tires_per_axle=n, front_axle=front, rear_axle=rear,
-                         hewson=None if hewson is None else HewsonTire(**hewson),
-                         cornering_coefficient=coeff, model=make_model(), **grip)
+    return lambda: Tires(
+        method=method,
+        tires_per_axle=n,
+        front_axle=front,
+        rear_axle=rear,
+        hewson=None if hewson is None else HewsonTire(**hewson),
+        cornering_coefficient=coeff,
+        model=make_model(),
+        **grip,
+    )
 
 
 def _parse_tire_model(r: _Reader, doc: dict[str, Any], t: dict[str, Any]) -> Callable[[], Any]:
     """``[tires] model`` and its shape table ``[tires.magic_formula]``, if any."""
     name = t.get("model", _DEFAULT_TIRE_MODEL)
     if not isinstance(name, str) or name not in TIRE_MODELS:
-        raise r.fail(f"[tires] model = {show(name)}",
-                     "must be one of " + ", ".join(f'"{m}"' for m in TIRE_MODELS))
+        raise r.fail(
+            f"[tires] model = {show(name)}",
+            "must be one of " + ", ".join(f'"{m}"' for m in TIRE_MODELS),
+        )
     sec = "tires.magic_formula"
     mt = r.table(doc, sec, required=False)
     shape: dict[str, float] = {}
@@ -365,8 +444,11 @@ def _parse_tire_model(r: _Reader, doc: dict[str, Any], t: dict[str, Any]) -> Cal
         if name != MagicFormula.name:
             where = f"[{sec}] {next(iter(mt))}" if mt else f"[{sec}]"
             here = f'"{name}"' if "model" in t else f'the default "{name}"'
-            raise r.fail(where, f'is used only with [tires] model = "{MagicFormula.name}" '
-                         f"(here {here}); drop it or change the model")
+            raise r.fail(
+                where,
+                f'is used only with [tires] model = "{MagicFormula.name}" '
+                f"(here {here}); drop it or change the model",
+            )
         # each absent key takes the record's default
         shape = {k: r.number(sec, mt, k, rng) for k, rng in _MF_KEYS.items() if k in mt}
     cls = TIRE_MODELS[name]
@@ -381,13 +463,19 @@ def _parse_actuator(r: _Reader, doc: dict[str, Any]) -> Callable[[], Actuator]:
     gears = t.get("gear_ratios")
     stage, count = ranges.GEAR_STAGE, ranges.GEAR_STAGES
     if gears is None:
-        raise r.fail("[actuator] gear_ratios", "missing key (list of reduction stages, e.g. "
-                     "[156.0, 1.47, 15.5])")
+        raise r.fail(
+            "[actuator] gear_ratios",
+            "missing key (list of reduction stages, e.g. [156.0, 1.47, 15.5])",
+        )
     if not isinstance(gears, list) or not count.contains(len(gears)):
-        raise r.fail(f"[actuator] gear_ratios = {show(gears)}",
-                     f"must be a list of {count.interval()} numbers, each {stage.describe()}")
-    stages = [r.number(sec, {f"gear_ratios[{k}]": g}, f"gear_ratios[{k}]", stage)
-              for k, g in enumerate(gears)]
+        raise r.fail(
+            f"[actuator] gear_ratios = {show(gears)}",
+            f"must be a list of {count.interval()} numbers, each {stage.describe()}",
+        )
+    stages = [
+        r.number(sec, {f"gear_ratios[{k}]": g}, f"gear_ratios[{k}]", stage)
+        for k, g in enumerate(gears)
+    ]
     return lambda: Actuator(gear_ratios=tuple(stages), **vals)
 
 
@@ -503,12 +591,20 @@ steering_limit_deg = 35.0    # {steering_limit_deg}; front-wheel angle limit
 
 def _surfaces() -> str:
     """The table of μ by road surface (:data:`~headingctl.models.tires.ROAD_SURFACES`)."""
+
     def mu(x: float) -> str:  # 0.8, 1.0, 0.55: as the sources print them
         text = f"{x:.2f}".rstrip("0")
         return text + "0" if text.endswith(".") else text
 
-    rows = [(s.description, mu(s.low) if s.low == s.high else f"{mu(s.low)}-{mu(s.high)}",
-             mu(s.nominal), s.source) for s in ROAD_SURFACES.values()]
+    rows = [
+        (
+            s.description,
+            mu(s.low) if s.low == s.high else f"{mu(s.low)}-{mu(s.high)}",
+            mu(s.nominal),
+            s.source,
+        )
+        for s in ROAD_SURFACES.values()
+    ]
     w0 = max(len(r[0]) for r in rows)
     w1 = max(len("mu range"), *(len(r[1]) for r in rows))
     head = f"{'surface':<{w0}}  {'mu range':<{w1}}  nominal  source"
@@ -525,9 +621,11 @@ def _surfaces() -> str:
 
 
 def _template() -> str:
-    keys: dict[str, str] = {k: rng.interval() for table in (
-        _VEHICLE_KEYS, _CORNER_KEYS, _TIRE_KEYS, _HEWSON_KEYS, _VL_KEYS, _MF_KEYS) for k, rng in
-        table.items()}
+    keys: dict[str, str] = {
+        k: rng.interval()
+        for table in (_VEHICLE_KEYS, _CORNER_KEYS, _TIRE_KEYS, _HEWSON_KEYS, _VL_KEYS, _MF_KEYS)
+        for k, rng in table.items()
+    }
     keys["models"] = " | ".join(f'"{m}"' for m in TIRE_MODELS)
     keys["surfaces"] = _surfaces()
     keys.update({k: rng.interval() for k, (_, rng) in _ACTUATOR_KEYS.items()})
@@ -535,11 +633,17 @@ def _template() -> str:
     keys["tires_per_axle"] = field_range(Tires, "tires_per_axle").interval()
     keys["gear_stages"] = ranges.GEAR_STAGES.interval()
     keys["gear_stage"] = ranges.GEAR_STAGE.interval()
-    figures = (*VEHICLE_DERIVED, *HEIGHT_DERIVED, *WIDTH_DERIVED, *HEWSON_DERIVED,
-               *AXLE_DERIVED, GEAR_RATIO_DERIVED, *ACTUATOR_DERIVED)
+    figures = (
+        *VEHICLE_DERIVED,
+        *HEIGHT_DERIVED,
+        *WIDTH_DERIVED,
+        *HEWSON_DERIVED,
+        *AXLE_DERIVED,
+        GEAR_RATIO_DERIVED,
+        *ACTUATOR_DERIVED,
+    )
     width = max(len(d.label) for d in figures)
-    keys["derived"] = "\n".join(f"#   {d.label:<{width}}  {d.range.interval()}"
-                                for d in figures)
+    keys["derived"] = "\n".join(f"#   {d.label:<{width}}  {d.range.interval()}" for d in figures)
     return _TEMPLATE_TEXT.format_map(keys)
 
 

@@ -85,8 +85,11 @@ def _validate(obj: Any) -> dict[str, Any]:
     for f in fields(obj):
         value = getattr(obj, f.name)
         values[f.name] = value
-        if "range" not in f.metadata or (value is None and f.default is None) \
-                or not _checking.get():
+        if (
+            "range" not in f.metadata
+            or (value is None and f.default is None)
+            or not _checking.get()
+        ):
             continue
         f.metadata["range"].check(f"{cls}.{f.name}", value)
     return values
@@ -97,8 +100,9 @@ def _validate(obj: Any) -> dict[str, Any]:
 # the arrays of LoopParams: plain arithmetic, so that both give the same numbers).
 
 
-def contact_patch_length(wheel_radius: float, belt_width: float, aspect_ratio: float,
-                         sidewall_deflection: float) -> float:
+def contact_patch_length(
+    wheel_radius: float, belt_width: float, aspect_ratio: float, sidewall_deflection: float
+) -> float:
     """Contact-patch length L, m (paper eq. (29)); see :attr:`HewsonTire.contact_patch_length`."""
     h = belt_width * aspect_ratio
     r = wheel_radius + h
@@ -106,9 +110,14 @@ def contact_patch_length(wheel_radius: float, belt_width: float, aspect_ratio: f
     return 2.0 * r * math.sin(math.acos(1.0 - depth / r))
 
 
-def hewson_stiffness(aspect_ratio: float, belt_thickness: float,
-                     belt_compression_modulus: float, wheel_radius: float, belt_width: float,
-                     sidewall_deflection: float) -> float:
+def hewson_stiffness(
+    aspect_ratio: float,
+    belt_thickness: float,
+    belt_compression_modulus: float,
+    wheel_radius: float,
+    belt_width: float,
+    sidewall_deflection: float,
+) -> float:
     """Hewson's cornering stiffness of one tire, N/rad (paper eq. (28))."""
     L = contact_patch_length(wheel_radius, belt_width, aspect_ratio, sidewall_deflection)
     r = wheel_radius + belt_width * aspect_ratio
@@ -121,98 +130,172 @@ def understeer_gradient_of(mass: Any, lf: Any, lr: Any, cf: Any, cr: Any) -> Any
     return mass / (lf + lr) * (lr / cf - lf / cr)
 
 
-def _motor_damping(resistance: Any, viscous_friction: Any, torque_constant: Any,
-                   back_emf_constant: Any) -> Any:
+def _motor_damping(
+    resistance: Any, viscous_friction: Any, torque_constant: Any, back_emf_constant: Any
+) -> Any:
     return resistance * viscous_friction + torque_constant * back_emf_constant
 
 
-def motor_gain_of(resistance: Any, viscous_friction: Any, torque_constant: Any,
-                  back_emf_constant: Any) -> Any:
+def motor_gain_of(
+    resistance: Any, viscous_friction: Any, torque_constant: Any, back_emf_constant: Any
+) -> Any:
     """K_t / (R b + K_t K_b), rad/s/V."""
-    return torque_constant / _motor_damping(resistance, viscous_friction, torque_constant,
-                                            back_emf_constant)
+    return torque_constant / _motor_damping(
+        resistance, viscous_friction, torque_constant, back_emf_constant
+    )
 
 
-def mechanical_time_constant_of(resistance: Any, rotor_inertia: Any, viscous_friction: Any,
-                                torque_constant: Any, back_emf_constant: Any) -> Any:
+def mechanical_time_constant_of(
+    resistance: Any,
+    rotor_inertia: Any,
+    viscous_friction: Any,
+    torque_constant: Any,
+    back_emf_constant: Any,
+) -> Any:
     """R J / (R b + K_t K_b), s."""
-    return (resistance * rotor_inertia) / _motor_damping(resistance, viscous_friction,
-                                                         torque_constant, back_emf_constant)
+    return (resistance * rotor_inertia) / _motor_damping(
+        resistance, viscous_friction, torque_constant, back_emf_constant
+    )
 
 
 _MOTOR = ("resistance", "viscous_friction", "torque_constant", "back_emf_constant")
 
 #: Figures of the body alone.
 VEHICLE_DERIVED: tuple[Derived, ...] = (
-    Derived("wheelbase", "a wheelbase lf + lr", ranges.WHEELBASE, ("lf", "lr"),
-            lambda lf, lr: lf + lr),
-    Derived("dynamic_index", ranges.DYNAMIC_INDEX.label, ranges.DYNAMIC_INDEX,
-            ("yaw_inertia", "mass", "lf", "lr"),
-            lambda iz, m, lf, lr: iz / (m * lf * lr)),
-    Derived("front_axle_share", ranges.FRONT_AXLE_SHARE.label, ranges.FRONT_AXLE_SHARE,
-            ("lf", "lr"), lambda lf, lr: lr / (lf + lr)),
+    Derived(
+        "wheelbase", "a wheelbase lf + lr", ranges.WHEELBASE, ("lf", "lr"), lambda lf, lr: lf + lr
+    ),
+    Derived(
+        "dynamic_index",
+        ranges.DYNAMIC_INDEX.label,
+        ranges.DYNAMIC_INDEX,
+        ("yaw_inertia", "mass", "lf", "lr"),
+        lambda iz, m, lf, lr: iz / (m * lf * lr),
+    ),
+    Derived(
+        "front_axle_share",
+        ranges.FRONT_AXLE_SHARE.label,
+        ranges.FRONT_AXLE_SHARE,
+        ("lf", "lr"),
+        lambda lf, lr: lr / (lf + lr),
+    ),
 )
 #: Figures of the CG height against the body (where the vehicle has one; LoopParams' 0,
 #: no CG height, lies in the range too).
 HEIGHT_DERIVED: tuple[Derived, ...] = (
-    Derived("cg_height_to_wheelbase", ranges.CG_HEIGHT_TO_WHEELBASE.label,
-            ranges.CG_HEIGHT_TO_WHEELBASE, ("cg_height", "lf", "lr"),
-            lambda h, lf, lr: h / (lf + lr)),
+    Derived(
+        "cg_height_to_wheelbase",
+        ranges.CG_HEIGHT_TO_WHEELBASE.label,
+        ranges.CG_HEIGHT_TO_WHEELBASE,
+        ("cg_height", "lf", "lr"),
+        lambda h, lf, lr: h / (lf + lr),
+    ),
 )
 #: Figures of the track width against the CG height (where the vehicle has both).
 WIDTH_DERIVED: tuple[Derived, ...] = (
-    Derived("static_stability_factor", ranges.STATIC_STABILITY_FACTOR.label,
-            ranges.STATIC_STABILITY_FACTOR, ("width", "cg_height"),
-            lambda t, h: t / (2.0 * h)),
+    Derived(
+        "static_stability_factor",
+        ranges.STATIC_STABILITY_FACTOR.label,
+        ranges.STATIC_STABILITY_FACTOR,
+        ("width", "cg_height"),
+        lambda t, h: t / (2.0 * h),
+    ),
 )
 #: Figures of one Hewson tire.
 HEWSON_DERIVED: tuple[Derived, ...] = (
-    Derived("contact_patch_length", ranges.CONTACT_PATCH_LENGTH.label,
-            ranges.CONTACT_PATCH_LENGTH,
-            ("wheel_radius", "belt_width", "aspect_ratio", "sidewall_deflection"),
-            contact_patch_length),
-    Derived("cornering_stiffness_per_tire", ranges.CORNERING_STIFFNESS_TIRE.label,
-            ranges.CORNERING_STIFFNESS_TIRE,
-            ("aspect_ratio", "belt_thickness", "belt_compression_modulus", "wheel_radius",
-             "belt_width", "sidewall_deflection"), hewson_stiffness),
+    Derived(
+        "contact_patch_length",
+        ranges.CONTACT_PATCH_LENGTH.label,
+        ranges.CONTACT_PATCH_LENGTH,
+        ("wheel_radius", "belt_width", "aspect_ratio", "sidewall_deflection"),
+        contact_patch_length,
+    ),
+    Derived(
+        "cornering_stiffness_per_tire",
+        ranges.CORNERING_STIFFNESS_TIRE.label,
+        ranges.CORNERING_STIFFNESS_TIRE,
+        (
+            "aspect_ratio",
+            "belt_thickness",
+            "belt_compression_modulus",
+            "wheel_radius",
+            "belt_width",
+            "sidewall_deflection",
+        ),
+        hewson_stiffness,
+    ),
 )
 #: Figures of the axle stiffnesses the models use against the body.
 AXLE_DERIVED: tuple[Derived, ...] = (
-    Derived("stiffness_per_load_front", "a front-axle cornering stiffness per unit axle load",
-            ranges.STIFFNESS_PER_LOAD,
-            ("cornering_stiffness_front_axle", "mass", "lf", "lr"),
-            lambda cf, m, lf, lr: cf / (m * lr / (lf + lr) * GRAVITY)),
-    Derived("stiffness_per_load_rear", "a rear-axle cornering stiffness per unit axle load",
-            ranges.STIFFNESS_PER_LOAD,
-            ("cornering_stiffness_rear_axle", "mass", "lf", "lr"),
-            lambda cr, m, lf, lr: cr / (m * lf / (lf + lr) * GRAVITY)),
-    Derived("understeer_gradient", ranges.UNDERSTEER_GRADIENT.label,
-            ranges.UNDERSTEER_GRADIENT,
-            ("mass", "lf", "lr", "cornering_stiffness_front_axle",
-             "cornering_stiffness_rear_axle"), understeer_gradient_of),
+    Derived(
+        "stiffness_per_load_front",
+        "a front-axle cornering stiffness per unit axle load",
+        ranges.STIFFNESS_PER_LOAD,
+        ("cornering_stiffness_front_axle", "mass", "lf", "lr"),
+        lambda cf, m, lf, lr: cf / (m * lr / (lf + lr) * GRAVITY),
+    ),
+    Derived(
+        "stiffness_per_load_rear",
+        "a rear-axle cornering stiffness per unit axle load",
+        ranges.STIFFNESS_PER_LOAD,
+        ("cornering_stiffness_rear_axle", "mass", "lf", "lr"),
+        lambda cr, m, lf, lr: cr / (m * lf / (lf + lr) * GRAVITY),
+    ),
+    Derived(
+        "understeer_gradient",
+        ranges.UNDERSTEER_GRADIENT.label,
+        ranges.UNDERSTEER_GRADIENT,
+        ("mass", "lf", "lr", "cornering_stiffness_front_axle", "cornering_stiffness_rear_axle"),
+        understeer_gradient_of,
+    ),
 )
 #: Figures of the steering motor and its gear train (the total ratio ``gear_ratio``).
 ACTUATOR_DERIVED: tuple[Derived, ...] = (
-    Derived("electrical_time_constant", ranges.ELECTRICAL_TIME_CONSTANT.label,
-            ranges.ELECTRICAL_TIME_CONSTANT, ("inductance", "resistance"),
-            lambda L, R: L / R),
-    Derived("mechanical_time_constant", ranges.MECHANICAL_TIME_CONSTANT.label,
-            ranges.MECHANICAL_TIME_CONSTANT,
-            ("resistance", "rotor_inertia", "viscous_friction", "torque_constant",
-             "back_emf_constant"), mechanical_time_constant_of),
-    Derived("torque_to_back_emf", ranges.TORQUE_TO_BACK_EMF.label, ranges.TORQUE_TO_BACK_EMF,
-            ("torque_constant", "back_emf_constant"), lambda kt, kb: kt / kb),
+    Derived(
+        "electrical_time_constant",
+        ranges.ELECTRICAL_TIME_CONSTANT.label,
+        ranges.ELECTRICAL_TIME_CONSTANT,
+        ("inductance", "resistance"),
+        lambda L, R: L / R,
+    ),
+    Derived(
+        "mechanical_time_constant",
+        ranges.MECHANICAL_TIME_CONSTANT.label,
+        ranges.MECHANICAL_TIME_CONSTANT,
+        ("resistance", "rotor_inertia", "viscous_friction", "torque_constant", "back_emf_constant"),
+        mechanical_time_constant_of,
+    ),
+    Derived(
+        "torque_to_back_emf",
+        ranges.TORQUE_TO_BACK_EMF.label,
+        ranges.TORQUE_TO_BACK_EMF,
+        ("torque_constant", "back_emf_constant"),
+        lambda kt, kb: kt / kb,
+    ),
     Derived("motor_gain", ranges.MOTOR_GAIN.label, ranges.MOTOR_GAIN, _MOTOR, motor_gain_of),
-    Derived("no_load_speed", ranges.NO_LOAD_SPEED.label, ranges.NO_LOAD_SPEED,
-            (*_MOTOR, "voltage_limit"),
-            lambda R, b, kt, kb, v: motor_gain_of(R, b, kt, kb) * v),
-    Derived("max_steering_rate", ranges.MAX_STEERING_RATE.label, ranges.MAX_STEERING_RATE,
-            (*_MOTOR, "voltage_limit", "gear_ratio"),
-            lambda R, b, kt, kb, v, n: motor_gain_of(R, b, kt, kb) * v / n),
+    Derived(
+        "no_load_speed",
+        ranges.NO_LOAD_SPEED.label,
+        ranges.NO_LOAD_SPEED,
+        (*_MOTOR, "voltage_limit"),
+        lambda R, b, kt, kb, v: motor_gain_of(R, b, kt, kb) * v,
+    ),
+    Derived(
+        "max_steering_rate",
+        ranges.MAX_STEERING_RATE.label,
+        ranges.MAX_STEERING_RATE,
+        (*_MOTOR, "voltage_limit", "gear_ratio"),
+        lambda R, b, kt, kb, v, n: motor_gain_of(R, b, kt, kb) * v / n,
+    ),
 )
 #: The total gear ratio of the stages (the Actuator's figure; a field of LoopParams).
-GEAR_RATIO_DERIVED = Derived("gear_ratio", ranges.GEAR_RATIO.label, ranges.GEAR_RATIO,
-                             ("gear_ratios",), lambda stages: math.prod(stages))
+GEAR_RATIO_DERIVED = Derived(
+    "gear_ratio",
+    ranges.GEAR_RATIO.label,
+    ranges.GEAR_RATIO,
+    ("gear_ratios",),
+    lambda stages: math.prod(stages),
+)
 
 
 _building_reference = False
@@ -244,10 +327,14 @@ def setup_values(s: Setup) -> dict[str, Any]:
         if rec is not None:
             out.update({f.name: getattr(rec, f.name) for f in fields(rec)})
     cf, cr = s.axle_stiffness
-    out.update(gear_ratio=s.actuator.gear_ratio, cornering_stiffness_front_axle=cf,
-               cornering_stiffness_rear_axle=cr,
-               cornering_coefficient=s.tires.cornering_coefficient,
-               tires_per_axle=s.tires.tires_per_axle, friction=s.tires.friction)
+    out.update(
+        gear_ratio=s.actuator.gear_ratio,
+        cornering_stiffness_front_axle=cf,
+        cornering_stiffness_rear_axle=cr,
+        cornering_coefficient=s.tires.cornering_coefficient,
+        tires_per_axle=s.tires.tires_per_axle,
+        friction=s.tires.friction,
+    )
     return out
 
 
@@ -276,8 +363,12 @@ def _references() -> list[dict[str, Any]]:
     return [] if _building_reference else [reference_values()]
 
 
-def _check_derived(checks: tuple[Derived, ...], values: dict[str, Any], prefix: str,
-                   shown: dict[str, tuple[str, Any]] | None = None) -> None:
+def _check_derived(
+    checks: tuple[Derived, ...],
+    values: dict[str, Any],
+    prefix: str,
+    shown: dict[str, tuple[str, Any]] | None = None,
+) -> None:
     if not _checking.get():
         return
     for d in checks:
@@ -419,7 +510,6 @@ class Vehicle:
         return cls(mass=m, yaw_inertia=iz, lf=lf, lr=lr, cg_height=cg_height, width=width)
 
 
-
 @dataclass(frozen=True, slots=True, kw_only=True)
 class HewsonTire:
     """Basic tire data for Hewson's cornering-stiffness estimate (paper Table 3).
@@ -463,8 +553,9 @@ class HewsonTire:
         L = 2 (r_w + w a) sin(arccos(1 − s w a / (r_w + w a))). The loaded tire
         is a circle of radius r_w + w a cut by a chord at depth s w a.
         """
-        return contact_patch_length(self.wheel_radius, self.belt_width, self.aspect_ratio,
-                                    self.sidewall_deflection)
+        return contact_patch_length(
+            self.wheel_radius, self.belt_width, self.aspect_ratio, self.sidewall_deflection
+        )
 
     @property
     def cornering_stiffness_per_tire(self) -> float:
@@ -472,9 +563,14 @@ class HewsonTire:
 
         C_a = 8 E b w³ / (L [2π (r_w + w a) − L]).
         """
-        return hewson_stiffness(self.aspect_ratio, self.belt_thickness,
-                                self.belt_compression_modulus, self.wheel_radius,
-                                self.belt_width, self.sidewall_deflection)
+        return hewson_stiffness(
+            self.aspect_ratio,
+            self.belt_thickness,
+            self.belt_compression_modulus,
+            self.wheel_radius,
+            self.belt_width,
+            self.sidewall_deflection,
+        )
 
 
 def _default_tire_model() -> TireModel:
@@ -532,14 +628,18 @@ class Tires:
         from .models.tires import TIRE_MODELS, TireModel
 
         if not isinstance(self.model, TireModel):
-            raise ParameterError("Tires.model", self.model,
-                                 "a tire-model record of headingctl.models.tires, one of "
-                                 + ", ".join(f"{c.__name__}()" for c in TIRE_MODELS.values()))
+            raise ParameterError(
+                "Tires.model",
+                self.model,
+                "a tire-model record of headingctl.models.tires, one of "
+                + ", ".join(f"{c.__name__}()" for c in TIRE_MODELS.values()),
+            )
         if self.hewson is not None and not isinstance(self.hewson, HewsonTire):
             raise ParameterError("Tires.hewson", self.hewson, "a HewsonTire or None")
         if self.method == "given" and (self.front_axle is None or self.rear_axle is None):
             raise ParameterError(
-                "Tires.front_axle/rear_axle", (self.front_axle, self.rear_axle),
+                "Tires.front_axle/rear_axle",
+                (self.front_axle, self.rear_axle),
                 'both given (N/rad) with method "given"',
             )
         if self.method == "hewson" and self.hewson is None:
@@ -555,8 +655,9 @@ class Tires:
             return None
         return self.tires_per_axle * self.hewson.cornering_stiffness_per_tire
 
-    def vertical_load_axle_stiffness(self, vehicle: Vehicle, *, gravity: float = GRAVITY
-                                     ) -> tuple[float, float] | None:
+    def vertical_load_axle_stiffness(
+        self, vehicle: Vehicle, *, gravity: float = GRAVITY
+    ) -> tuple[float, float] | None:
         """Front and rear axle stiffness from the static axle loads, N/rad.
 
         C_axle = μ_α · m_axle · g, with μ_α the cornering coefficient per
@@ -624,16 +725,20 @@ class Actuator:
         values = _validate(self)
         stages = self.gear_ratios
         if not isinstance(stages, tuple):
-            raise ParameterError("Actuator.gear_ratios", stages,
-                                 f"a tuple of {ranges.GEAR_STAGES.interval()} stages, each "
-                                 f"{ranges.GEAR_STAGE.describe()}")
+            raise ParameterError(
+                "Actuator.gear_ratios",
+                stages,
+                f"a tuple of {ranges.GEAR_STAGES.interval()} stages, each "
+                f"{ranges.GEAR_STAGE.describe()}",
+            )
         ranges.GEAR_STAGES.check("Actuator.gear_ratios (number of stages)", len(stages))
         for k, g in enumerate(stages):
             ranges.GEAR_STAGE.check(f"Actuator.gear_ratios[{k}]", g)
         _check_derived((GEAR_RATIO_DERIVED,), values, "Actuator.")
         values["gear_ratio"] = self.gear_ratio
-        _check_derived(ACTUATOR_DERIVED, values, "Actuator.",
-                       {"gear_ratio": ("gear_ratios", stages)})
+        _check_derived(
+            ACTUATOR_DERIVED, values, "Actuator.", {"gear_ratio": ("gear_ratios", stages)}
+        )
 
     @property
     def gear_ratio(self) -> float:
@@ -648,21 +753,32 @@ class Actuator:
     @property
     def motor_gain(self) -> float:
         """Steady motor speed per volt, K_t / (R b + K_t K_b), rad/s/V (eq. (20) DC gain)."""
-        return motor_gain_of(self.resistance, self.viscous_friction, self.torque_constant,
-                             self.back_emf_constant)
+        return motor_gain_of(
+            self.resistance, self.viscous_friction, self.torque_constant, self.back_emf_constant
+        )
 
     @property
     def mechanical_time_constant(self) -> float:
         """τ_m = R J / (R b + K_t K_b), s (the pole of eq. (20))."""
-        return mechanical_time_constant_of(self.resistance, self.rotor_inertia,
-                                           self.viscous_friction, self.torque_constant,
-                                           self.back_emf_constant)
+        return mechanical_time_constant_of(
+            self.resistance,
+            self.rotor_inertia,
+            self.viscous_friction,
+            self.torque_constant,
+            self.back_emf_constant,
+        )
 
     @property
     def is_overdamped(self) -> bool:
         """Whether the speed response to voltage has two real poles (see max_steering_rate)."""
-        R, L, kt, kb, J, b = (self.resistance, self.inductance, self.torque_constant,
-                              self.back_emf_constant, self.rotor_inertia, self.viscous_friction)
+        R, L, kt, kb, J, b = (
+            self.resistance,
+            self.inductance,
+            self.torque_constant,
+            self.back_emf_constant,
+            self.rotor_inertia,
+            self.viscous_friction,
+        )
         return (L * b + R * J) ** 2 >= 4 * L * J * (R * b + kt * kb)
 
     @property
@@ -685,7 +801,6 @@ class Actuator:
         :attr:`is_overdamped`.
         """
         return self.no_load_speed / self.gear_ratio
-
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -738,18 +853,19 @@ class Setup:
     corner_masses: CornerMasses | None = None
     source: str = "built-in paper vehicle"
 
-
     def __repr__(self) -> str:
         v, a = self.vehicle, self.actuator
         cf, cr = self.axle_stiffness
         return summary(
-            "Setup", self.source,
+            "Setup",
+            self.source,
             f"{quantity(v.mass, 'kg')}, lf {quantity(v.lf, 'm')}, lr {quantity(v.lr, 'm')}, "
             f"I_z {quantity(v.yaw_inertia, 'kg m^2')}",
             f"{self.tires.method} tires: C_f {quantity(cf, 'N/rad')}, C_r {quantity(cr, 'N/rad')} "
             f"per axle, {self.tires.model.name}, μ {number(self.tires.friction)}",
             f"motor through N = {number(a.gear_ratio)}, ±{quantity(a.voltage_limit, 'V')}, "
-            f"±{quantity(a.steering_limit / DEG, '°')}")
+            f"±{quantity(a.steering_limit / DEG, '°')}",
+        )
 
     def __post_init__(self) -> None:
         if not _checking.get():
@@ -758,10 +874,14 @@ class Setup:
         p = self.bicycle
         values = {f.name: getattr(p, f.name) for f in fields(p)}
         shown = {k: (f"Vehicle.{k}", values[k]) for k in ("mass", "lf", "lr")}
-        shown["cornering_stiffness_front_axle"] = ("Setup.axle_stiffness[0]",
-                                                   p.cornering_stiffness_front_axle)
-        shown["cornering_stiffness_rear_axle"] = ("Setup.axle_stiffness[1]",
-                                                  p.cornering_stiffness_rear_axle)
+        shown["cornering_stiffness_front_axle"] = (
+            "Setup.axle_stiffness[0]",
+            p.cornering_stiffness_front_axle,
+        )
+        shown["cornering_stiffness_rear_axle"] = (
+            "Setup.axle_stiffness[1]",
+            p.cornering_stiffness_rear_axle,
+        )
         _check_derived(AXLE_DERIVED, values, "", shown)
 
     @property
@@ -775,8 +895,12 @@ class Setup:
         cf, cr = self.axle_stiffness
         v = self.vehicle
         return BicycleParams(
-            mass=v.mass, yaw_inertia=v.yaw_inertia, lf=v.lf, lr=v.lr,
-            cornering_stiffness_front_axle=cf, cornering_stiffness_rear_axle=cr,
+            mass=v.mass,
+            yaw_inertia=v.yaw_inertia,
+            lf=v.lf,
+            lr=v.lr,
+            cornering_stiffness_front_axle=cf,
+            cornering_stiffness_rear_axle=cr,
         )
 
 
@@ -790,12 +914,28 @@ _FIELD_DEFAULTS: dict[str, Any] = {
 # field -> its range: the records' (one declaration, in headingctl.ranges)
 _LOOP_RANGES: dict[str, Range] = {
     "speed": ranges.SPEED,
-    **{k: field_range(BicycleParams, k) for k in (
-        "mass", "yaw_inertia", "lf", "lr", "cornering_stiffness_front_axle",
-        "cornering_stiffness_rear_axle")},
-    **{k: field_range(Actuator, k) for k in (
-        "resistance", "inductance", "torque_constant", "back_emf_constant", "rotor_inertia",
-        "viscous_friction")},
+    **{
+        k: field_range(BicycleParams, k)
+        for k in (
+            "mass",
+            "yaw_inertia",
+            "lf",
+            "lr",
+            "cornering_stiffness_front_axle",
+            "cornering_stiffness_rear_axle",
+        )
+    },
+    **{
+        k: field_range(Actuator, k)
+        for k in (
+            "resistance",
+            "inductance",
+            "torque_constant",
+            "back_emf_constant",
+            "rotor_inertia",
+            "viscous_friction",
+        )
+    },
     "gear_ratio": ranges.GEAR_RATIO,
     "voltage_limit": field_range(Actuator, "voltage_limit"),
     "steering_limit": field_range(Actuator, "steering_limit"),
@@ -861,13 +1001,18 @@ class LoopParams:
     cg_height: np.ndarray
 
     def __post_init__(self) -> None:
-        arrays = {f.name: _LOOP_RANGES[f.name].check_array(f.name, getattr(self, f.name))
-                  for f in fields(self)}
+        arrays = {
+            f.name: _LOOP_RANGES[f.name].check_array(f.name, getattr(self, f.name))
+            for f in fields(self)
+        }
         try:
             shaped = np.broadcast_arrays(*arrays.values())
         except ValueError:
-            raise ParameterError("LoopParams", {k: v.shape for k, v in arrays.items()},
-                                 "arrays of one length (or scalars)") from None
+            raise ParameterError(
+                "LoopParams",
+                {k: v.shape for k, v in arrays.items()},
+                "arrays of one length (or scalars)",
+            ) from None
         for name, a in zip(arrays, shaped, strict=True):
             a = np.array(np.atleast_1d(a), dtype=float)
             a.setflags(write=False)
@@ -882,8 +1027,9 @@ class LoopParams:
         return int(self.speed.shape[0])
 
     @classmethod
-    def build(cls, bicycle: BicycleParams, actuator: Actuator, speed: Any,
-              **overrides: Any) -> LoopParams:
+    def build(
+        cls, bicycle: BicycleParams, actuator: Actuator, speed: Any, **overrides: Any
+    ) -> LoopParams:
         """Parameters from one vehicle and actuator, with any field overridden by an array.
 
         ``friction`` and ``cg_height``, which are neither the bicycle's nor the
@@ -892,17 +1038,24 @@ class LoopParams:
         :meth:`from_setup` takes them from the set-up.
         """
         base = {
-            "speed": speed, "mass": bicycle.mass, "yaw_inertia": bicycle.yaw_inertia,
-            "lf": bicycle.lf, "lr": bicycle.lr,
+            "speed": speed,
+            "mass": bicycle.mass,
+            "yaw_inertia": bicycle.yaw_inertia,
+            "lf": bicycle.lf,
+            "lr": bicycle.lr,
             "cornering_stiffness_front_axle": bicycle.cornering_stiffness_front_axle,
             "cornering_stiffness_rear_axle": bicycle.cornering_stiffness_rear_axle,
-            "resistance": actuator.resistance, "inductance": actuator.inductance,
+            "resistance": actuator.resistance,
+            "inductance": actuator.inductance,
             "torque_constant": actuator.torque_constant,
             "back_emf_constant": actuator.back_emf_constant,
             "rotor_inertia": actuator.rotor_inertia,
-            "viscous_friction": actuator.viscous_friction, "gear_ratio": actuator.gear_ratio,
-            "voltage_limit": actuator.voltage_limit, "steering_limit": actuator.steering_limit,
-            "friction": _FIELD_DEFAULTS["friction"], "cg_height": 0.0,
+            "viscous_friction": actuator.viscous_friction,
+            "gear_ratio": actuator.gear_ratio,
+            "voltage_limit": actuator.voltage_limit,
+            "steering_limit": actuator.steering_limit,
+            "friction": _FIELD_DEFAULTS["friction"],
+            "cg_height": 0.0,
         }
         unknown = set(overrides) - set(base)
         if unknown:
@@ -938,8 +1091,7 @@ class LoopParams:
 
     def fields_with_one_value(self) -> list[str]:
         """Names of the fields whose entries are all equal (every field when S = 0)."""
-        return [f.name for f in fields(self)
-                if not np.any((a := getattr(self, f.name)) != a[:1])]
+        return [f.name for f in fields(self) if not np.any((a := getattr(self, f.name)) != a[:1])]
 
     def take(self, index: Any) -> LoopParams:
         """The scenarios at ``index`` (an int, slice or index array)."""

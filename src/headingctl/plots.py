@@ -60,9 +60,13 @@ _PANELS = {
 }
 
 
-def plot_responses(results: Sequence[SimulationResult], *, title: str = "",
-                   labels: Sequence[str] | None = None,
-                   panels: Sequence[str] = ("heading", "steering", "voltage")) -> Any:
+def plot_responses(
+    results: Sequence[SimulationResult],
+    *,
+    title: str = "",
+    labels: Sequence[str] | None = None,
+    panels: Sequence[str] = ("heading", "steering", "voltage"),
+) -> Any:
     """Heading and steering angle against time (degrees), and motor voltage where present.
 
     Parameters
@@ -81,16 +85,23 @@ def plot_responses(results: Sequence[SimulationResult], *, title: str = "",
     plt = pyplot()
     motor = any(r.motor_voltage is not None for r in results)
     panels = [p for p in panels if p != "voltage" or motor]
-    fig, axes = plt.subplots(len(panels), 1, figsize=(8, 2.6 * len(panels) + 0.4),
-                             sharex=True, constrained_layout=True, squeeze=False)
+    fig, axes = plt.subplots(
+        len(panels),
+        1,
+        figsize=(8, 2.6 * len(panels) + 0.4),
+        sharex=True,
+        constrained_layout=True,
+        squeeze=False,
+    )
     axes = axes[:, 0]
     labels = list(labels) if labels is not None else [_label(r) for r in results]
     styles = ["-", "--", "-.", ":"]
     for ax, panel in zip(axes, panels, strict=True):
         ylabel, signal = _PANELS[panel]
         if panel == "heading":
-            ax.plot(results[0].time, results[0].reference / DEG, color="0.6", lw=1,
-                    label="reference")
+            ax.plot(
+                results[0].time, results[0].reference / DEG, color="0.6", lw=1, label="reference"
+            )
         for k, (r, lab) in enumerate(zip(results, labels, strict=True)):
             y = signal(r)
             if y is not None:
@@ -297,15 +308,15 @@ def save_figure(fig: Any, path: str | Path, *, overwrite: bool = False) -> Path:
     p = Path(path)
     try:
         if (p.exists() or p.is_symlink()) and not overwrite:
-            raise FileAccessError(p, "exists; not overwritten (choose another name or pass "
-                                  "--overwrite)")
+            raise FileAccessError(
+                p, "exists; not overwritten (choose another name or pass --overwrite)"
+            )
         with replacing(p) as tmp:
             # the temporary name ends in .tmp: the format is given, not guessed from it
             fig.savefig(tmp, dpi=120, format=p.suffix.lstrip(".").lower() or "png")
     finally:
         pyplot().close(fig)
     return p
-
 
 
 # --- linearised heading loop: root locus, poles against speed, Bode diagram ------------------
@@ -360,10 +371,19 @@ def _set_zoom(ax: Any, radius: float) -> None:
     ax.set_ylim(-radius, radius)
 
 
-def root_locus_figure(setup: Any, speed: float, *, kp_range: Any, yaw_rate_gain: float = 0.0,
-                      inner_gain: float | None = None, mark_kp: float | None = None,
-                      plant: str = "dynamic", actuator: str = "motor", points: int = 400,
-                      zoom: float | None = None) -> Any:
+def root_locus_figure(
+    setup: Any,
+    speed: float,
+    *,
+    kp_range: Any,
+    yaw_rate_gain: float = 0.0,
+    inner_gain: float | None = None,
+    mark_kp: float | None = None,
+    plant: str = "dynamic",
+    actuator: str = "motor",
+    points: int = 400,
+    zoom: float | None = None,
+) -> Any:
     """Root locus of the linearised heading loop in the outer gain K_p.
 
     Parameters
@@ -399,41 +419,73 @@ def root_locus_figure(setup: Any, speed: float, *, kp_range: Any, yaw_rate_gain:
     if kr.size == 2:
         lo, hi = float(kr[0]), float(kr[1])
         if not 0 <= lo < hi:
-            raise HeadingctlError(f"kp_range = {tuple(kr)}: must be (min, max) with "
-                                  "0 <= min < max")
+            raise HeadingctlError(f"kp_range = {tuple(kr)}: must be (min, max) with 0 <= min < max")
         gains = np.geomspace(lo, hi, points) if lo > 0 else np.linspace(lo, hi, points)
     else:
         gains = np.sort(kr)
-    kw = {"yaw_rate_gain": yaw_rate_gain, "inner_gain": inner_gain, "plant": plant,
-          "actuator": actuator}
+    kw = {
+        "yaw_rate_gain": yaw_rate_gain,
+        "inner_gain": inner_gain,
+        "plant": plant,
+        "actuator": actuator,
+    }
     locus = _track_branches(closed_loop_poles(setup, speed, kp=gains, **kw))
     open_loop = closed_loop_poles(setup, speed, kp=0.0, **kw)
     fig, ax_all, ax_dom = _pole_axes(
-        plt, f"root locus in K_p = {gain(gains[0])} … {gain(gains[-1])} rad/rad at "
-             f"V = {speed:g} m/s" + (f", K_r = {gain(yaw_rate_gain)} s" if yaw_rate_gain
-                                     else ""))
+        plt,
+        f"root locus in K_p = {gain(gains[0])} … {gain(gains[-1])} rad/rad at "
+        f"V = {speed:g} m/s" + (f", K_r = {gain(yaw_rate_gain)} s" if yaw_rate_gain else ""),
+    )
     marked = None if mark_kp is None else closed_loop_poles(setup, speed, kp=mark_kp, **kw)
     for ax in (ax_all, ax_dom):
         for j in range(locus.shape[1]):
             ax.plot(locus[:, j].real, locus[:, j].imag, color=f"C{j % 10}", lw=1.2)
-        start = ("open loop (K_p = 0)" if not yaw_rate_gain
-                 else f"K_p = 0 (K_r = {gain(yaw_rate_gain)} s held)")
+        start = (
+            "open loop (K_p = 0)"
+            if not yaw_rate_gain
+            else f"K_p = 0 (K_r = {gain(yaw_rate_gain)} s held)"
+        )
         ax.plot(open_loop.real, open_loop.imag, "x", color="k", ms=8, label=start)
-        ax.plot(locus[-1].real, locus[-1].imag, "o", mfc="none", color="0.3", ms=6,
-                label=f"K_p = {gain(gains[-1])}")
+        ax.plot(
+            locus[-1].real,
+            locus[-1].imag,
+            "o",
+            mfc="none",
+            color="0.3",
+            ms=6,
+            label=f"K_p = {gain(gains[-1])}",
+        )
         if marked is not None:
-            ax.plot(marked.real, marked.imag, "s", color="red", ms=7,
-                    label=f"design K_p = {gain(mark_kp)}")
+            ax.plot(
+                marked.real,
+                marked.imag,
+                "s",
+                color="red",
+                ms=7,
+                label=f"design K_p = {gain(mark_kp)}",
+            )
     ref = locus if marked is None else marked[None]
-    _set_zoom(ax_dom, zoom if zoom is not None else
-              max(_zoom_radius(ref, plant), _zoom_radius(open_loop[None], plant)))
+    _set_zoom(
+        ax_dom,
+        zoom
+        if zoom is not None
+        else max(_zoom_radius(ref, plant), _zoom_radius(open_loop[None], plant)),
+    )
     ax_dom.legend(fontsize=8, loc="best")
     return fig
 
 
-def poles_vs_speed_figure(setup: Any, speeds: Any, *, kp: Any, yaw_rate_gain: Any = 0.0,
-                          inner_gain: float | None = None, plant: str = "dynamic",
-                          actuator: str = "motor", zoom: float | None = None) -> Any:
+def poles_vs_speed_figure(
+    setup: Any,
+    speeds: Any,
+    *,
+    kp: Any,
+    yaw_rate_gain: Any = 0.0,
+    inner_gain: float | None = None,
+    plant: str = "dynamic",
+    actuator: str = "motor",
+    zoom: float | None = None,
+) -> Any:
     """Closed-loop poles of the linearised heading loop with speed as the parameter.
 
     Parameters
@@ -458,8 +510,15 @@ def poles_vs_speed_figure(setup: Any, speeds: Any, *, kp: Any, yaw_rate_gain: An
 
     plt = pyplot()
     v = np.asarray(speeds, dtype=float).ravel()
-    poles = poles_vs_speed(setup, v, kp=kp, yaw_rate_gain=yaw_rate_gain, inner_gain=inner_gain,
-                           plant=plant, actuator=actuator)
+    poles = poles_vs_speed(
+        setup,
+        v,
+        kp=kp,
+        yaw_rate_gain=yaw_rate_gain,
+        inner_gain=inner_gain,
+        plant=plant,
+        actuator=actuator,
+    )
     bicycle = setup.bicycle if isinstance(setup, Setup) else setup[0]
     vc = float(PLANTS[plant].critical_speed(PlantInputs.from_bicycle(bicycle, 1.0))[0])
     vc = vc if math.isfinite(vc) else None
@@ -470,16 +529,30 @@ def poles_vs_speed_figure(setup: Any, speeds: Any, *, kp: Any, yaw_rate_gain: An
     fig, ax_all, ax_dom = _pole_axes(plt, title)
     c = np.repeat(v, poles.shape[1])
     for ax in (ax_all, ax_dom):
-        sc = ax.scatter(poles.real.ravel(), poles.imag.ravel(), c=c, cmap="viridis", s=14,
-                        vmin=v.min(), vmax=v.max())
+        sc = ax.scatter(
+            poles.real.ravel(),
+            poles.imag.ravel(),
+            c=c,
+            cmap="viridis",
+            s=14,
+            vmin=v.min(),
+            vmax=v.max(),
+        )
     fig.colorbar(sc, ax=[ax_all, ax_dom], label="speed [m/s]")
     _set_zoom(ax_dom, zoom if zoom is not None else _zoom_radius(poles, plant))
     return fig
 
 
-def bode_figure(setup: Any, speed: float, *, kp: float, yaw_rate_gain: float = 0.0,
-                inner_gain: float | None = None, plant: str = "dynamic",
-                actuator: str = "motor") -> Any:
+def bode_figure(
+    setup: Any,
+    speed: float,
+    *,
+    kp: float,
+    yaw_rate_gain: float = 0.0,
+    inner_gain: float | None = None,
+    plant: str = "dynamic",
+    actuator: str = "motor",
+) -> Any:
     """Bode diagram of the heading loop broken at the steering command, margins annotated.
 
     Parameters
@@ -501,8 +574,15 @@ def bode_figure(setup: Any, speed: float, *, kp: float, yaw_rate_gain: float = 0
     from .analysis.linear import frequency_grid, frequency_response, margins, outer_loop_open
 
     plt = pyplot()
-    loop = outer_loop_open(setup, speed, kp=kp, yaw_rate_gain=yaw_rate_gain,
-                           inner_gain=inner_gain, plant=plant, actuator=actuator)
+    loop = outer_loop_open(
+        setup,
+        speed,
+        kp=kp,
+        yaw_rate_gain=yaw_rate_gain,
+        inner_gain=inner_gain,
+        plant=plant,
+        actuator=actuator,
+    )
     m = margins(loop)
     w = frequency_grid(loop, 50)
     marks = [x for x in (m.gain_crossover, m.phase_crossover) if np.isfinite(x)]
@@ -512,8 +592,7 @@ def bode_figure(setup: Any, speed: float, *, kp: float, yaw_rate_gain: float = 0
     mag = 20 * np.log10(np.abs(L))
     # unwrapped from the low-frequency end, where the heading integrator gives −90°
     phase = np.degrees(np.unwrap(np.angle(L)))
-    fig, (ax_m, ax_p) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True,
-                                     constrained_layout=True)
+    fig, (ax_m, ax_p) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True, constrained_layout=True)
     ax_m.semilogx(w, mag, color="C0")
     ax_p.semilogx(w, phase, color="C0")
     ax_m.axhline(0.0, color="0.5", lw=0.8)
@@ -529,8 +608,16 @@ def bode_figure(setup: Any, speed: float, *, kp: float, yaw_rate_gain: float = 0
     if np.isfinite(m.phase_crossover):
         w180 = m.phase_crossover
         ax_m.vlines(w180, -m.gain_margin_db, 0.0, color="C3", lw=2)
-        labels.append((ax_m, f"GM = {m.gain_margin_db:.1f} dB\nat {w180:.3g} rad/s",
-                       (w180, -m.gain_margin_db / 2), "C3", mag, 0.0))
+        labels.append(
+            (
+                ax_m,
+                f"GM = {m.gain_margin_db:.1f} dB\nat {w180:.3g} rad/s",
+                (w180, -m.gain_margin_db / 2),
+                "C3",
+                mag,
+                0.0,
+            )
+        )
         gm_text = f"GM {m.gain_margin_db:.1f} dB"
     else:
         gm_text = "GM ∞"
@@ -538,25 +625,49 @@ def bode_figure(setup: Any, speed: float, *, kp: float, yaw_rate_gain: float = 0
         wc = m.gain_crossover
         ph = float(np.interp(np.log(wc), np.log(w), phase))  # on the drawn (unwrapped) branch
         ax_p.vlines(wc, ph - m.phase_margin, ph, color="C2", lw=2)
-        labels.append((ax_p, f"PM = {m.phase_margin:.1f}°\nat {wc:.3g} rad/s",
-                       (wc, ph - m.phase_margin / 2), "C2", phase, -180.0))
+        labels.append(
+            (
+                ax_p,
+                f"PM = {m.phase_margin:.1f}°\nat {wc:.3g} rad/s",
+                (wc, ph - m.phase_margin / 2),
+                "C2",
+                phase,
+                -180.0,
+            )
+        )
         pm_text = f"PM {m.phase_margin:.1f}°"
     else:
         pm_text = "PM ∞"
-    ax_m.set_title(f"loop broken at the steering command: V = {speed:g} m/s, K_p = {gain(kp)}"
-                   + (f", K_r = {gain(yaw_rate_gain)} s" if yaw_rate_gain else "")
-                   + f"\n{plant} plant, {actuator} actuator: {gm_text}, {pm_text}, "
-                   + f"delay margin {m.delay_margin:.3g} s", fontsize=10)
+    ax_m.set_title(
+        f"loop broken at the steering command: V = {speed:g} m/s, K_p = {gain(kp)}"
+        + (f", K_r = {gain(yaw_rate_gain)} s" if yaw_rate_gain else "")
+        + f"\n{plant} plant, {actuator} actuator: {gm_text}, {pm_text}, "
+        + f"delay margin {m.delay_margin:.3g} s",
+        fontsize=10,
+    )
     fig.draw_without_rendering()  # the layout first: the labels are placed in axes fractions
     for ax, text, xy, color, curve, level in labels:
-        _label_clear_of(ax, text, xy, color, [(w, curve), (w, np.full_like(w, level)),
-                                              (np.full(20, xy[0]),
-                                               np.linspace(xy[1] * 2 - level, level, 20))])
+        _label_clear_of(
+            ax,
+            text,
+            xy,
+            color,
+            [
+                (w, curve),
+                (w, np.full_like(w, level)),
+                (np.full(20, xy[0]), np.linspace(xy[1] * 2 - level, level, 20)),
+            ],
+        )
     return fig
 
 
-def _label_clear_of(ax: Any, text: str, xy: tuple[float, float], color: str,
-                    curves: Sequence[tuple[np.ndarray, np.ndarray]]) -> None:
+def _label_clear_of(
+    ax: Any,
+    text: str,
+    xy: tuple[float, float],
+    color: str,
+    curves: Sequence[tuple[np.ndarray, np.ndarray]],
+) -> None:
     """Annotate ``xy`` with ``text`` placed where it covers none of ``curves``' points.
 
     The candidates are a 5 × 5 lattice over the axes (corners, edges, inside); the one
@@ -569,25 +680,46 @@ def _label_clear_of(ax: Any, text: str, xy: tuple[float, float], color: str,
     target = to_axes.transform(np.array([xy]))[0]
     renderer = ax.figure.canvas.get_renderer()
     best = None
-    for fy, va in ((0.95, "top"), (0.72, "center"), (0.5, "center"), (0.28, "center"),
-                   (0.05, "bottom")):
-        for fx, ha in ((0.03, "left"), (0.26, "center"), (0.5, "center"), (0.74, "center"),
-                       (0.97, "right")):
+    for fy, va in (
+        (0.95, "top"),
+        (0.72, "center"),
+        (0.5, "center"),
+        (0.28, "center"),
+        (0.05, "bottom"),
+    ):
+        for fx, ha in (
+            (0.03, "left"),
+            (0.26, "center"),
+            (0.5, "center"),
+            (0.74, "center"),
+            (0.97, "right"),
+        ):
             t = ax.text(fx, fy, text, transform=ax.transAxes, ha=ha, va=va, fontsize=9)
             bb = t.get_window_extent(renderer).transformed(ax.transAxes.inverted())
             t.remove()
             pad = 0.02
-            inside = ((pts[:, 0] >= bb.x0 - pad) & (pts[:, 0] <= bb.x1 + pad)
-                      & (pts[:, 1] >= bb.y0 - pad) & (pts[:, 1] <= bb.y1 + pad))
+            inside = (
+                (pts[:, 0] >= bb.x0 - pad)
+                & (pts[:, 0] <= bb.x1 + pad)
+                & (pts[:, 1] >= bb.y0 - pad)
+                & (pts[:, 1] <= bb.y1 + pad)
+            )
             centre = np.array([(bb.x0 + bb.x1) / 2, (bb.y0 + bb.y1) / 2])
             key = (int(inside.sum()), float(np.hypot(*(centre - target))))
             if best is None or key < best[0]:
                 best = (key, fx, fy, ha, va)
     _, fx, fy, ha, va = best
-    ax.annotate(text, xy, xytext=(fx, fy), textcoords="axes fraction", ha=ha, va=va,
-                color=color, fontsize=9,
-                arrowprops={"arrowstyle": "->", "color": color, "lw": 0.8,
-                            "shrinkA": 2, "shrinkB": 2})
+    ax.annotate(
+        text,
+        xy,
+        xytext=(fx, fy),
+        textcoords="axes fraction",
+        ha=ha,
+        va=va,
+        color=color,
+        fontsize=9,
+        arrowprops={"arrowstyle": "->", "color": color, "lw": 0.8, "shrinkA": 2, "shrinkB": 2},
+    )
 
 
 def design_response_figure(designs: Sequence[Any], *, title: str = "") -> Any:
@@ -613,19 +745,28 @@ def design_response_figure(designs: Sequence[Any], *, title: str = "") -> Any:
             ax2.plot(b.t, b.steering_angle / DEG, color=col, ls="--", lw=1)
             ax1.axvline(b.time, color=col, ls=":", lw=0.8)
         if d.settling_time is not None:
-            ax1.plot([d.settling_time], [r.heading[np.searchsorted(r.time, d.settling_time)]
-                                         / DEG], "o", color=col, ms=4)
+            ax1.plot(
+                [d.settling_time],
+                [r.heading[np.searchsorted(r.time, d.settling_time)] / DEG],
+                "o",
+                color=col,
+                ms=4,
+            )
     if designs:
         step = designs[0].spec.step / DEG
         band = designs[0].spec.band
-        ax1.axhspan(step * (1 - band), step * (1 + band), color="0.85", zorder=0,
-                    label=f"±{band:.0%} band")
+        ax1.axhspan(
+            step * (1 - band), step * (1 + band), color="0.85", zorder=0, label=f"±{band:.0%} band"
+        )
     ax1.set_ylabel("heading [deg]")
     ax2.set_ylabel("steering angle [deg]")
     ax2.set_xlabel("time [s]")
     ax1.legend(fontsize=8, loc="lower right")
-    ax1.set_title(title or "designs (solid) and time-optimal trajectories (dashed); "
-                  "dots: settling, dotted: bound", fontsize=9)
+    ax1.set_title(
+        title
+        or "designs (solid) and time-optimal trajectories (dashed); dots: settling, dotted: bound",
+        fontsize=9,
+    )
     for ax in (ax1, ax2):
         ax.grid(True, alpha=0.3)
     fig.tight_layout()
@@ -655,8 +796,9 @@ def schedule_figure(sched: Any, *, title: str = "") -> Any:
     plt = pyplot()
     v = np.asarray(sched.speeds, float)
     ok = np.asarray(sched.meets_spec, bool)
-    fig, (ax_k, ax_r, ax_t) = plt.subplots(3, 1, figsize=(8, 8.2), sharex=True,
-                                           constrained_layout=True)
+    fig, (ax_k, ax_r, ax_t) = plt.subplots(
+        3, 1, figsize=(8, 8.2), sharex=True, constrained_layout=True
+    )
     if v.size > 1:
         grid = np.linspace(v[0], v[-1], 400)
         g = np.array([sched.gains_at(float(x)) for x in grid])
@@ -682,20 +824,38 @@ def schedule_figure(sched: Any, *, title: str = "") -> Any:
     ax_r.set_ylabel("K_r [s]")
     ts = np.asarray(sched.settling_time, float)
     ax_t.plot(v, ts, "o-", color="C2", ms=4, lw=1, label="design: settling time")
-    ax_t.plot(v, np.asarray(sched.time_optimal_bound, float), "--", color="0.4", lw=1,
-              label="time-optimal bound")
+    ax_t.plot(
+        v,
+        np.asarray(sched.time_optimal_bound, float),
+        "--",
+        color="0.4",
+        lw=1,
+        label="time-optimal bound",
+    )
     check = sched.info.get("midpoint_check") if isinstance(sched.info, dict) else None
     if check and check.get("speed_m_s"):
         mv = np.asarray(check["speed_m_s"], float)
         mt = np.asarray(check["settling_time_s"], float)
         good = np.asarray(check["meets_spec"], bool) & np.isfinite(mt)
-        ax_t.plot(mv[good], mt[good], "D", color="C4", ms=3.5,
-                  label="interpolated gains, halfway (spec met)")
+        ax_t.plot(
+            mv[good],
+            mt[good],
+            "D",
+            color="C4",
+            ms=3.5,
+            label="interpolated gains, halfway (spec met)",
+        )
         miss = ~np.asarray(check["meets_spec"], bool)
         if miss.any():
             low = float(np.nanmin(np.r_[ts, mt[np.isfinite(mt)]]))
-            ax_t.plot(mv[miss], np.where(np.isfinite(mt[miss]), mt[miss], low), "D",
-                      color="red", ms=5, label="interpolated gains, halfway (spec missed)")
+            ax_t.plot(
+                mv[miss],
+                np.where(np.isfinite(mt[miss]), mt[miss], low),
+                "D",
+                color="red",
+                ms=5,
+                label="interpolated gains, halfway (spec missed)",
+            )
     ax_t.set_ylabel("settling time [s]")
     ax_t.set_xlabel("speed [m/s]")
     ax_t.grid(True, alpha=0.3)
@@ -704,9 +864,20 @@ def schedule_figure(sched: Any, *, title: str = "") -> Any:
     if vc is not None and v[0] <= vc <= v[-1]:
         for ax in (ax_k, ax_r, ax_t):
             ax.axvline(vc, color="C3", ls=":", lw=1)
-        ax_k.annotate(f"critical speed {vc:.1f} m/s", (vc, 1.0), xycoords=("data", "axes fraction"),
-                      xytext=(3, -12), textcoords="offset points", color="C3", fontsize=8)
+        ax_k.annotate(
+            f"critical speed {vc:.1f} m/s",
+            (vc, 1.0),
+            xycoords=("data", "axes fraction"),
+            xytext=(3, -12),
+            textcoords="offset points",
+            color="C3",
+            fontsize=8,
+        )
     vehicle = sched.info.get("vehicle", "") if isinstance(sched.info, dict) else ""
-    fig.suptitle(title or f"gain schedule ({sched.structure}): {v.size} designs, "
-                 f"{v[0]:g}-{v[-1]:g} m/s" + (f"; {vehicle}" if vehicle else ""), fontsize=10)
+    fig.suptitle(
+        title
+        or f"gain schedule ({sched.structure}): {v.size} designs, {v[0]:g}-{v[-1]:g} m/s"
+        + (f"; {vehicle}" if vehicle else ""),
+        fontsize=10,
+    )
     return fig

@@ -56,8 +56,9 @@ class Registry(Generic[T]):
         if not isinstance(name, str) or not name:
             raise ParameterError(f"{self.kind}.name", name, "a non-empty string")
         if name in self._items and not replace:
-            raise ParameterError(f"{self.kind}.name", name,
-                                 f"a name not taken yet (taken: {', '.join(self._items)})")
+            raise ParameterError(
+                f"{self.kind}.name", name, f"a name not taken yet (taken: {', '.join(self._items)})"
+            )
         self._items[name] = item
         return item
 
@@ -69,8 +70,9 @@ class Registry(Generic[T]):
         try:
             return self._items[name]
         except (KeyError, TypeError):
-            raise ParameterError(self.kind, name, "one of " + ", ".join(
-                f'"{n}"' for n in self._items)) from None
+            raise ParameterError(
+                self.kind, name, "one of " + ", ".join(f'"{n}"' for n in self._items)
+            ) from None
 
     def resolve(self, item: str | T) -> T:
         """The piece registered as ``item``, or ``item`` itself if it is a piece already."""

@@ -65,11 +65,16 @@ def _resolve(setup: Any) -> tuple[BicycleParams, Actuator]:
     """(BicycleParams, Actuator) from a Setup or from such a pair."""
     if isinstance(setup, Setup):
         return setup.bicycle, setup.actuator
-    if (isinstance(setup, tuple) and len(setup) == 2 and isinstance(setup[0], BicycleParams)
-            and isinstance(setup[1], Actuator)):
+    if (
+        isinstance(setup, tuple)
+        and len(setup) == 2
+        and isinstance(setup[0], BicycleParams)
+        and isinstance(setup[1], Actuator)
+    ):
         return setup
-    raise ParameterError("setup", type(setup).__name__,
-                         "a Setup or a (BicycleParams, Actuator) pair")
+    raise ParameterError(
+        "setup", type(setup).__name__, "a Setup or a (BicycleParams, Actuator) pair"
+    )
 
 
 def _inner_gain(a: Actuator, inner_gain: float | None) -> float:
@@ -82,9 +87,16 @@ def _inner_gain(a: Actuator, inner_gain: float | None) -> float:
     return float(INNER_GAIN.check_array("inner_gain", inner_gain))
 
 
-def _open_loop_arrays(p: BicycleParams, a: Actuator, speed: np.ndarray, kp: np.ndarray,
-                      kr: np.ndarray, ka: float, plant: str, actuator: str
-                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]]:
+def _open_loop_arrays(
+    p: BicycleParams,
+    a: Actuator,
+    speed: np.ndarray,
+    kp: np.ndarray,
+    kr: np.ndarray,
+    ka: float,
+    plant: str,
+    actuator: str,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]]:
     """A (S, n, n), B (S, n), C (S, n), D (S,) of (O1) for S scenarios, and the states.
 
     Input: the steering command δ_c [rad]; output: y = K_p θ + K_r r [rad]. The loop is
@@ -96,10 +108,15 @@ def _open_loop_arrays(p: BicycleParams, a: Actuator, speed: np.ndarray, kp: np.n
     params = LoopParams.build(p, a, speed)
     S = len(params)
     one = np.ones(S)
-    theta = open_loop(params, controller=CascadedP(kp=one, inner_gain=ka), plant=plant,
-                      actuator=actuator)
-    both = open_loop(params, controller=CascadedP(kp=one, inner_gain=ka, yaw_rate_gain=one),
-                     plant=plant, actuator=actuator)
+    theta = open_loop(
+        params, controller=CascadedP(kp=one, inner_gain=ka), plant=plant, actuator=actuator
+    )
+    both = open_loop(
+        params,
+        controller=CascadedP(kp=one, inner_gain=ka, yaw_rate_gain=one),
+        plant=plant,
+        actuator=actuator,
+    )
     C = kp[:, None] * theta.C + kr[:, None] * (both.C - theta.C)
     D = kp * theta.D + kr * (both.D - theta.D)
     return theta.A, theta.B, C, D, theta.states
@@ -115,10 +132,16 @@ def _gains(kp: Any, yaw_rate_gain: Any) -> tuple[np.ndarray, np.ndarray]:
     return kp_a, kr_a
 
 
-def outer_loop_open(setup: Setup | tuple[BicycleParams, Actuator], speed: float, *, kp: float,
-                    yaw_rate_gain: float = 0.0, inner_gain: float | None = None,
-                    plant: PlantKind = "dynamic", actuator: ActuatorKind = "motor"
-                    ) -> StateSpace:
+def outer_loop_open(
+    setup: Setup | tuple[BicycleParams, Actuator],
+    speed: float,
+    *,
+    kp: float,
+    yaw_rate_gain: float = 0.0,
+    inner_gain: float | None = None,
+    plant: PlantKind = "dynamic",
+    actuator: ActuatorKind = "motor",
+) -> StateSpace:
     """The heading loop broken at the steering command, L(s) of (O1), as a state space.
 
     Parameters
@@ -158,11 +181,18 @@ def outer_loop_open(setup: Setup | tuple[BicycleParams, Actuator], speed: float,
     if v.ndim or kp_a.ndim or kr_a.ndim:
         raise ParameterError("speed/kp/yaw_rate_gain", (speed, kp, yaw_rate_gain), "scalars")
     ka = _inner_gain(a, inner_gain)
-    A, B, C, D, states = _open_loop_arrays(p, a, v[None], kp_a[None], kr_a[None], ka, plant,
-                                           actuator)
-    return StateSpace(A=A[0], B=B[0][:, None], C=C[0][None], D=D[:, None],
-                      states=states, inputs=("steering_command",),
-                      outputs=("heading_feedback",))
+    A, B, C, D, states = _open_loop_arrays(
+        p, a, v[None], kp_a[None], kr_a[None], ka, plant, actuator
+    )
+    return StateSpace(
+        A=A[0],
+        B=B[0][:, None],
+        C=C[0][None],
+        D=D[:, None],
+        states=states,
+        inputs=("steering_command",),
+        outputs=("heading_feedback",),
+    )
 
 
 # --- frequency response and margins ----------------------------------------------------------
@@ -202,9 +232,13 @@ def frequency_response(ss: StateSpace, omega: Any) -> np.ndarray:
         try:
             X = np.linalg.solve(M, np.broadcast_to(B.astype(complex), (s.size, *B.shape)))
         except np.linalg.LinAlgError:
-            raise ParameterError("omega", omega, "frequencies that are not poles of the "
-                                 "system on the imaginary axis (e.g. not 0 with an "
-                                 "integrator)") from None
+            raise ParameterError(
+                "omega",
+                omega,
+                "frequencies that are not poles of the "
+                "system on the imaginary axis (e.g. not 0 with an "
+                "integrator)",
+            ) from None
         G = C @ X + D
     else:
         G = np.broadcast_to(D.astype(complex), (s.size, *D.shape)).copy()
@@ -311,8 +345,9 @@ def _roots_on_grid(fun: Any, w: np.ndarray, f: np.ndarray) -> list[float]:
     """Roots of a continuous fun bracketed by sign changes of its samples f on w."""
     out = [float(x) for x in w[f == 0]]
     for k in np.flatnonzero(f[:-1] * f[1:] < 0):
-        out.append(float(brentq(fun, w[k], w[k + 1], xtol=1e-14 * w[k],
-                                rtol=4 * np.finfo(float).eps)))
+        out.append(
+            float(brentq(fun, w[k], w[k + 1], xtol=1e-14 * w[k], rtol=4 * np.finfo(float).eps))
+        )
     return sorted(out)
 
 
@@ -338,12 +373,16 @@ def margins(ss: StateSpace, *, points_per_decade: int = POINTS_PER_DECADE) -> Ma
     unwrapping is needed). Two crossings closer than one grid step
     (10^(1/points_per_decade)) would cancel and be missed.
     """
-    if isinstance(points_per_decade, bool) or not isinstance(points_per_decade, int) \
-            or points_per_decade < 10:
+    if (
+        isinstance(points_per_decade, bool)
+        or not isinstance(points_per_decade, int)
+        or points_per_decade < 10
+    ):
         raise ParameterError("points_per_decade", points_per_decade, "a whole number >= 10")
     if ss.B.shape[1] != 1 or ss.C.shape[0] != 1:
-        raise ParameterError("ss", f"{ss.C.shape[0]}x{ss.B.shape[1]} system",
-                             "a SISO system (one input, one output)")
+        raise ParameterError(
+            "ss", f"{ss.C.shape[0]}x{ss.B.shape[1]} system", "a SISO system (one input, one output)"
+        )
     w = frequency_grid(ss, points_per_decade)
     L = frequency_response(ss, w)
     with np.errstate(divide="ignore"):
@@ -361,8 +400,11 @@ def margins(ss: StateSpace, *, points_per_decade: int = POINTS_PER_DECADE) -> Ma
         w180 = w180[frequency_response(ss, w180).real < 0]
     with np.errstate(divide="ignore"):
         gms = 1.0 / np.abs(frequency_response(ss, w180)) if w180.size else np.zeros(0)
-    pms = (np.remainder(np.angle(frequency_response(ss, wc), deg=True), 360.0) - 180.0
-           if wc.size else np.zeros(0))
+    pms = (
+        np.remainder(np.angle(frequency_response(ss, wc), deg=True), 360.0) - 180.0
+        if wc.size
+        else np.zeros(0)
+    )
 
     n = ss.A.shape[0]
     d = float(ss.D[0, 0])
@@ -388,21 +430,43 @@ def margins(ss: StateSpace, *, points_per_decade: int = POINTS_PER_DECADE) -> Ma
     with np.errstate(divide="ignore"):
         gm_db = 20.0 * math.log10(gm) if gm > 0 else -math.inf
     return Margins(
-        gain_margin=gm, gain_margin_db=gm_db, phase_crossover=wpc, phase_margin=pm,
-        gain_crossover=wgc, delay_margin=dm,
-        phase_crossovers=tuple(float(x) for x in w180), gain_margins=tuple(float(x) for x in gms),
-        gain_crossovers=tuple(float(x) for x in wc), phase_margins=tuple(float(x) for x in pms),
-        closed_loop_stable=stable, open_loop_unstable_poles=unstable,
+        gain_margin=gm,
+        gain_margin_db=gm_db,
+        phase_crossover=wpc,
+        phase_margin=pm,
+        gain_crossover=wgc,
+        delay_margin=dm,
+        phase_crossovers=tuple(float(x) for x in w180),
+        gain_margins=tuple(float(x) for x in gms),
+        gain_crossovers=tuple(float(x) for x in wc),
+        phase_margins=tuple(float(x) for x in pms),
+        closed_loop_stable=stable,
+        open_loop_unstable_poles=unstable,
     )
 
 
-def outer_loop_margins(setup: Setup | tuple[BicycleParams, Actuator], speed: float, *,
-                       kp: float, yaw_rate_gain: float = 0.0, inner_gain: float | None = None,
-                       plant: PlantKind = "dynamic", actuator: ActuatorKind = "motor"
-                       ) -> Margins:
+def outer_loop_margins(
+    setup: Setup | tuple[BicycleParams, Actuator],
+    speed: float,
+    *,
+    kp: float,
+    yaw_rate_gain: float = 0.0,
+    inner_gain: float | None = None,
+    plant: PlantKind = "dynamic",
+    actuator: ActuatorKind = "motor",
+) -> Margins:
     """:func:`margins` of :func:`outer_loop_open` (same parameters)."""
-    return margins(outer_loop_open(setup, speed, kp=kp, yaw_rate_gain=yaw_rate_gain,
-                                   inner_gain=inner_gain, plant=plant, actuator=actuator))
+    return margins(
+        outer_loop_open(
+            setup,
+            speed,
+            kp=kp,
+            yaw_rate_gain=yaw_rate_gain,
+            inner_gain=inner_gain,
+            plant=plant,
+            actuator=actuator,
+        )
+    )
 
 
 # --- closed-loop poles -----------------------------------------------------------------------
@@ -416,10 +480,16 @@ def _closed_loop_eigs(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray
     return np.take_along_axis(lam, order, axis=-1)
 
 
-def closed_loop_poles(setup: Setup | tuple[BicycleParams, Actuator], speed: float, *,
-                      kp: Any, yaw_rate_gain: float = 0.0, inner_gain: float | None = None,
-                      plant: PlantKind = "dynamic", actuator: ActuatorKind = "motor"
-                      ) -> np.ndarray:
+def closed_loop_poles(
+    setup: Setup | tuple[BicycleParams, Actuator],
+    speed: float,
+    *,
+    kp: Any,
+    yaw_rate_gain: float = 0.0,
+    inner_gain: float | None = None,
+    plant: PlantKind = "dynamic",
+    actuator: ActuatorKind = "motor",
+) -> np.ndarray:
     """Closed-loop poles of the linearised heading loop for one or many outer gains.
 
     Parameters
@@ -448,15 +518,22 @@ def closed_loop_poles(setup: Setup | tuple[BicycleParams, Actuator], speed: floa
     ka = _inner_gain(a, inner_gain)
     k = kp_a.reshape(-1)
     S = k.size
-    A, B, C, D, _ = _open_loop_arrays(p, a, np.full(S, float(v)), k, np.full(S, float(kr_a)),
-                                      ka, plant, actuator)
+    A, B, C, D, _ = _open_loop_arrays(
+        p, a, np.full(S, float(v)), k, np.full(S, float(kr_a)), ka, plant, actuator
+    )
     return _closed_loop_eigs(A, B, C, D).reshape(*kp_a.shape, -1)
 
 
-def poles_vs_speed(setup: Setup | tuple[BicycleParams, Actuator], speeds: Any, *, kp: Any,
-                   yaw_rate_gain: Any = 0.0, inner_gain: float | None = None,
-                   plant: PlantKind = "dynamic", actuator: ActuatorKind = "motor"
-                   ) -> np.ndarray:
+def poles_vs_speed(
+    setup: Setup | tuple[BicycleParams, Actuator],
+    speeds: Any,
+    *,
+    kp: Any,
+    yaw_rate_gain: Any = 0.0,
+    inner_gain: float | None = None,
+    plant: PlantKind = "dynamic",
+    actuator: ActuatorKind = "motor",
+) -> np.ndarray:
     """Closed-loop poles against speed, with gains fixed or scheduled per speed.
 
     Parameters
@@ -479,9 +556,13 @@ def poles_vs_speed(setup: Setup | tuple[BicycleParams, Actuator], speeds: Any, *
     try:  # a gain schedule must match the speeds; a scalar applies to all
         kpb, krb = np.broadcast_to(kp_a, v.shape), np.broadcast_to(kr_a, v.shape)
     except ValueError:
-        raise ParameterError("kp/yaw_rate_gain", (kp_a.shape, kr_a.shape),
-                             f"scalars or one value per speed (shape {v.shape})") from None
+        raise ParameterError(
+            "kp/yaw_rate_gain",
+            (kp_a.shape, kr_a.shape),
+            f"scalars or one value per speed (shape {v.shape})",
+        ) from None
     ka = _inner_gain(a, inner_gain)
-    A, B, C, D, _ = _open_loop_arrays(p, a, v.reshape(-1), kpb.reshape(-1), krb.reshape(-1),
-                                      ka, plant, actuator)
+    A, B, C, D, _ = _open_loop_arrays(
+        p, a, v.reshape(-1), kpb.reshape(-1), krb.reshape(-1), ka, plant, actuator
+    )
     return _closed_loop_eigs(A, B, C, D).reshape(*v.shape, -1)

@@ -216,20 +216,24 @@ class StepMetrics:
     convention: str
     band: float
 
-
     def __repr__(self) -> str:
         def deg(x: float | None) -> float | None:
             return None if x is None else x / DEG
 
-        state = ("stable, settled" if self.settled else
-                 f"{'stable' if self.stable else 'unstable'}, not settled: {self.reason}")
+        state = (
+            "stable, settled"
+            if self.settled
+            else f"{'stable' if self.stable else 'unstable'}, not settled: {self.reason}"
+        )
         return summary(
             "StepMetrics",
             f"rise {quantity(self.rise_time, 's')}, settling {quantity(self.settling_time, 's')}"
             f", overshoot {quantity(self.overshoot_percent, '%', 3)}",
             f"peak steering {quantity(deg(self.peak_steering_angle), '°')}, peak voltage "
             f"{quantity(self.peak_voltage, 'V')}, peak a_y "
-            f"{quantity(self.peak_lateral_acceleration, 'm/s^2')}", state)
+            f"{quantity(self.peak_lateral_acceleration, 'm/s^2')}",
+            state,
+        )
 
     def as_dict(self) -> dict[str, object]:
         """All fields under their names (the ``simulate --json`` keys)."""

@@ -46,8 +46,14 @@ __all__ = [
 
 def inner_characteristic_polynomial(a: Actuator, inner_gain: float) -> np.ndarray:
     """Coefficients (highest power first) of the inner loop's characteristic polynomial."""
-    R, L, kt, kb, J, b = (a.resistance, a.inductance, a.torque_constant, a.back_emf_constant,
-                          a.rotor_inertia, a.viscous_friction)
+    R, L, kt, kb, J, b = (
+        a.resistance,
+        a.inductance,
+        a.torque_constant,
+        a.back_emf_constant,
+        a.rotor_inertia,
+        a.viscous_friction,
+    )
     return np.array([L * J, L * b + R * J, R * b + kt * kb, kt * inner_gain])
 
 
@@ -73,11 +79,13 @@ def inner_gain_critical(a: Actuator) -> float:
     if disc <= 0:
         # the locus has no breakaway point: the motor's own poles are (nearly) complex
         raise ParameterError(
-            "inner_gain", "the default (critical damping)",
+            "inner_gain",
+            "the default (critical damping)",
             "given for this motor: the default inner gain needs a real breakaway point of the "
             "inner loop's root locus, (L b + R J)^2 > 3 L J (R b + K_t K_b), and with "
             f"L = {a.inductance:g} H and J = {a.rotor_inertia:g} kg m^2 there is none (check "
-            "the units of inductance and rotor inertia, or give the inner gain)")
+            "the units of inductance and rotor inertia, or give the inner gain)",
+        )
     s = (-2 * c2 + math.sqrt(disc)) / (2 * 3 * c3)  # the root nearer zero
     return -s * (c3 * s**2 + c2 * s + c1) / a.torque_constant
 
@@ -100,8 +108,9 @@ def inner_gain_stability_limit(a: Actuator) -> float:
 SAMPLING_MULTIPLE = 20.0
 
 
-def sampled_inner_damping(a: Actuator, inner_gain: float, sample_rate: float
-                          ) -> tuple[float, float]:
+def sampled_inner_damping(
+    a: Actuator, inner_gain: float, sample_rate: float
+) -> tuple[float, float]:
     """Spectral radius and damping of the inner loop sampled with a zero-order hold.
 
     The motor (states i, ω_m, θ_m) is discretised exactly over T = 1/f_s
@@ -125,11 +134,18 @@ def sampled_inner_damping(a: Actuator, inner_gain: float, sample_rate: float
 
     from ..models.actuator import motor_ab
 
-    A, B = motor_ab(a.resistance, a.inductance, a.torque_constant, a.back_emf_constant,
-                    a.rotor_inertia, a.viscous_friction)
+    A, B = motor_ab(
+        a.resistance,
+        a.inductance,
+        a.torque_constant,
+        a.back_emf_constant,
+        a.rotor_inertia,
+        a.viscous_friction,
+    )
     C = np.array([[0.0, 0.0, 1.0]])
-    phi, gam, *_ = cont2discrete((A, B[:, None], C, np.zeros((1, 1))), 1.0 / sample_rate,
-                                 method="zoh")
+    phi, gam, *_ = cont2discrete(
+        (A, B[:, None], C, np.zeros((1, 1))), 1.0 / sample_rate, method="zoh"
+    )
     z = np.linalg.eigvals(phi - inner_gain * gam @ C)
     z0 = z[int(np.argmax(np.abs(z)))]
     r = float(abs(z0))
@@ -139,8 +155,9 @@ def sampled_inner_damping(a: Actuator, inner_gain: float, sample_rate: float
     return r, float(-lr / math.hypot(lr, float(np.angle(z0))))
 
 
-def warn_inner_loop(a: Actuator, inner_gain: float, *, step: float | None = None,
-                    sample_rate: float | None = None) -> None:
+def warn_inner_loop(
+    a: Actuator, inner_gain: float, *, step: float | None = None, sample_rate: float | None = None
+) -> None:
     """Warn when the inner loop is unstable, under-sampled by a digital controller, or when
     a time step under-samples the motor's peaks. One line each.
 
@@ -159,17 +176,23 @@ def warn_inner_loop(a: Actuator, inner_gain: float, *, step: float | None = None
 
     limit = inner_gain_stability_limit(a)
     if inner_gain >= limit:
-        warnings.warn(f"inner gain {inner_gain:g} V/rad is at or above the inner loop's "
-                      f"stability limit {limit:.4g} V/rad: the steering motor will oscillate",
-                      UserWarning, stacklevel=2)
+        warnings.warn(
+            f"inner gain {inner_gain:g} V/rad is at or above the inner loop's "
+            f"stability limit {limit:.4g} V/rad: the steering motor will oscillate",
+            UserWarning,
+            stacklevel=2,
+        )
     elif sample_rate is not None and math.isfinite(sample_rate) and sample_rate > 0:
         wb = _bandwidth_any(a, inner_gain)
         ws = 2 * math.pi * sample_rate
         if ws < SAMPLING_MULTIPLE * wb:
             r, zeta = sampled_inner_damping(a, inner_gain, sample_rate)
-            fate = (f"the sampled inner loop is unstable (|z| = {r:.3g})" if r >= 1.0 else
-                    f"the sampled inner loop's damping is {zeta:.2f} "
-                    f"(continuous: {inner_damping(a, inner_gain):.2f})")
+            fate = (
+                f"the sampled inner loop is unstable (|z| = {r:.3g})"
+                if r >= 1.0
+                else f"the sampled inner loop's damping is {zeta:.2f} "
+                f"(continuous: {inner_damping(a, inner_gain):.2f})"
+            )
             warnings.warn(
                 f"digital controller at {sample_rate:g} Hz is too slow for the inner loop: "
                 f"ω_s = {ws:.4g} rad/s is below {SAMPLING_MULTIPLE:g} × its bandwidth "
@@ -177,12 +200,18 @@ def warn_inner_loop(a: Actuator, inner_gain: float, *, step: float | None = None
                 f"or more); the hold's half-sample delay costs "
                 f"{math.degrees(math.pi * wb / ws):.0f}° of phase there, and {fate}: expect "
                 "the motor voltage to chatter and the current to peak above the continuous "
-                "loop's", UserWarning, stacklevel=2)
+                "loop's",
+                UserWarning,
+                stacklevel=2,
+            )
     if step is not None and step > a.mechanical_time_constant / 2:
-        warnings.warn(f"step {step:g} s exceeds half the motor's mechanical time constant "
-                      f"({a.mechanical_time_constant:.3g} s): peaks of current, voltage and "
-                      "steering rate are read at the grid points and may be missed",
-                      UserWarning, stacklevel=2)
+        warnings.warn(
+            f"step {step:g} s exceeds half the motor's mechanical time constant "
+            f"({a.mechanical_time_constant:.3g} s): peaks of current, voltage and "
+            "steering rate are read at the grid points and may be missed",
+            UserWarning,
+            stacklevel=2,
+        )
 
 
 # --- inner-loop design to a damping or bandwidth target, and its report ---------------------
@@ -282,8 +311,9 @@ def inner_bandwidth(a: Actuator, inner_gain: float) -> float:
     return _bandwidth_any(a, k)
 
 
-def inner_gain_for(a: Actuator, *, damping: float | None = None,
-                   bandwidth: float | None = None) -> float:
+def inner_gain_for(
+    a: Actuator, *, damping: float | None = None, bandwidth: float | None = None
+) -> float:
     """Inner gain K_a (V per rad of motor angle) meeting a damping or a bandwidth target.
 
     Parameters
@@ -338,8 +368,11 @@ def inner_gain_for(a: Actuator, *, damping: float | None = None,
     checked against the target and a target inside a jump is refused.
     """
     if (damping is None) == (bandwidth is None):
-        raise ParameterError("damping/bandwidth", {"damping": damping, "bandwidth": bandwidth},
-                             "exactly one target: damping (0 < ζ <= 1) or bandwidth [rad/s]")
+        raise ParameterError(
+            "damping/bandwidth",
+            {"damping": damping, "bandwidth": bandwidth},
+            "exactly one target: damping (0 < ζ <= 1) or bandwidth [rad/s]",
+        )
     kmax = inner_gain_stability_limit(a)
     if damping is not None:
         damping = DAMPING.check("damping", damping)
@@ -347,10 +380,12 @@ def inner_gain_for(a: Actuator, *, damping: float | None = None,
             kc = inner_gain_critical(a)
         except ParameterError:
             raise ParameterError(
-                "damping", damping,
+                "damping",
+                damping,
                 "unreachable for this motor: its inner-loop root locus has no real breakaway "
                 "point ((L b + R J)^2 <= 3 L J (R b + K_t K_b)), so no gain places a dominant "
-                "pair of a chosen damping; give a bandwidth or the inner gain instead") from None
+                "pair of a chosen damping; give a bandwidth or the inner gain instead",
+            ) from None
         if damping == 1:
             return kc
         f = lambda k: inner_damping(a, k) - damping  # noqa: E731 - decreasing on [kc, kmax]
@@ -361,9 +396,11 @@ def inner_gain_for(a: Actuator, *, damping: float | None = None,
     wmax = _bandwidth_any(a, kmax)
     if wb >= wmax:  # beyond the -3 dB bandwidth the inner loop reaches while stable
         raise ParameterError(
-            "bandwidth", wb,
+            "bandwidth",
+            wb,
             f"a finite number in (0, {wmax:.6g}) rad/s: the -3 dB bandwidth the inner loop "
-            f"reaches while stable (K_a < {kmax:.6g} V/rad)")
+            f"reaches while stable (K_a < {kmax:.6g} V/rad)",
+        )
     g = lambda k: _bandwidth_any(a, k) - wb  # noqa: E731 - increasing in k
     # low-gain asymptote T ≈ k/(c₁ s + k): ω_b ≈ K_t K_a / c₁; start below it
     c1 = inner_characteristic_polynomial(a, 0.0)[2]
@@ -373,10 +410,12 @@ def inner_gain_for(a: Actuator, *, damping: float | None = None,
     k = float(brentq(g, lo, kmax, xtol=1e-14 * kmax, rtol=4 * np.finfo(float).eps))
     if not math.isclose(_bandwidth_any(a, k), wb, rel_tol=1e-8):
         raise ParameterError(
-            "bandwidth", wb,
+            "bandwidth",
+            wb,
             f"a bandwidth the inner loop reaches: this motor's bandwidth jumps past "
             f"{wb:g} rad/s at K_a = {k:.6g} V/rad (reachable range (0, {wmax:.6g}) rad/s "
-            "with a gap there)")
+            "with a gap there)",
+        )
     return k
 
 
@@ -460,9 +499,16 @@ def inner_loop_report(a: Actuator, inner_gain: float) -> InnerLoopReport:
     pm = np.degrees(np.arctan2(c1 - c3 * x, c2 * wc))
     i = int(np.argmin(np.abs(pm)))
     return InnerLoopReport(
-        inner_gain=k, gain_per_wheel_angle=k * a.gear_ratio, stable_range=(0.0, float(kmax)),
-        stable=bool(stable), poles=tuple(complex(z) for z in roots),
-        damping=_dominant_damping(roots), bandwidth=_bandwidth_any(a, k) if stable else math.nan,
-        gain_margin=float(gm), gain_margin_db=20 * math.log10(gm), phase_margin=float(pm[i]),
-        gain_crossover=float(wc[i]), phase_crossover=math.sqrt(c1 / c3),
+        inner_gain=k,
+        gain_per_wheel_angle=k * a.gear_ratio,
+        stable_range=(0.0, float(kmax)),
+        stable=bool(stable),
+        poles=tuple(complex(z) for z in roots),
+        damping=_dominant_damping(roots),
+        bandwidth=_bandwidth_any(a, k) if stable else math.nan,
+        gain_margin=float(gm),
+        gain_margin_db=20 * math.log10(gm),
+        phase_margin=float(pm[i]),
+        gain_crossover=float(wc[i]),
+        phase_crossover=math.sqrt(c1 / c3),
     )

@@ -97,8 +97,15 @@ class ControlLaw:
     def __post_init__(self) -> None:
         S = self.limits.shape[0]
         nc, nm, K = len(self.states), len(self.measured), len(self.channels)
-        shapes = {"A": (S, nc, nc), "B": (S, nc, nm), "E": (S, nc, K), "C": (S, K, nc),
-                  "D": (S, K, nm), "F": (S, K, K), "limits": (S, K)}
+        shapes = {
+            "A": (S, nc, nc),
+            "B": (S, nc, nm),
+            "E": (S, nc, K),
+            "C": (S, K, nc),
+            "D": (S, K, nm),
+            "F": (S, K, K),
+            "limits": (S, K),
+        }
         for name, shape in shapes.items():
             a = getattr(self, name)
             if a.shape != shape:
@@ -106,8 +113,11 @@ class ControlLaw:
         if K == 0:
             raise ParameterError("ControlLaw.channels", self.channels, "at least one channel")
         if np.any(np.triu(self.F) != 0.0):
-            raise ParameterError("ControlLaw.F", "a coupling to a later channel",
-                                 "strictly lower triangular (channels in cascade order)")
+            raise ParameterError(
+                "ControlLaw.F",
+                "a coupling to a later channel",
+                "strictly lower triangular (channels in cascade order)",
+            )
 
     @property
     def size(self) -> int:
@@ -123,8 +133,11 @@ class ControlLaw:
         S, K = self.limits.shape
         q = np.zeros((S, K))
         for k in range(K):
-            p = (np.einsum("sc,sc->s", self.C[:, k], x) + np.einsum("sm,sm->s", self.D[:, k], m)
-                 + np.einsum("sj,sj->s", self.F[:, k, :k], q[:, :k]))
+            p = (
+                np.einsum("sc,sc->s", self.C[:, k], x)
+                + np.einsum("sm,sm->s", self.D[:, k], m)
+                + np.einsum("sj,sj->s", self.F[:, k, :k], q[:, :k])
+            )
             q[:, k] = np.clip(p, -self.limits[:, k], self.limits[:, k])
         return q
 

@@ -137,14 +137,14 @@ class LoopModel:
         """
         lay = self.layout
         one, ref = lay.index("one"), lay.index("reference")
-        idx = np.array([i for i, s in enumerate(lay.states) if s not in CONSTANT_STATES]
-                       + [one])
+        idx = np.array([i for i, s in enumerate(lay.states) if s not in CONSTANT_STATES] + [one])
         # np.take, which writes its result in order (a fancy index after a slice returns a
         # transposed array, and making that contiguous costs ten times the gather)
         S, n, _ = self.A.shape
         m = idx.size
-        A = np.take(self.A.reshape(S, n * n), (idx[:, None] * n + idx).ravel(),
-                    axis=1).reshape(S, m, m)
+        A = np.take(self.A.reshape(S, n * n), (idx[:, None] * n + idx).ravel(), axis=1).reshape(
+            S, m, m
+        )
         A[:, :, -1] += reference * np.take(self.A[:, :, ref], idx, axis=1)
         W = np.take(self.W, idx, axis=2)
         W[:, :, -1] += reference * self.W[:, :, ref]
@@ -154,12 +154,23 @@ class LoopModel:
             c[:, -1] += reference * r.c[:, ref]
             return Row(c, r.d)
 
-        layout = Layout(states=tuple(lay.states[i] for i in idx), plant=lay.plant,
-                        actuator=lay.actuator, controller=lay.controller,
-                        channels=lay.channels, controller_states=lay.controller_states)
-        return LoopModel(layout=layout, A=A, Bq=np.take(self.Bq, idx, axis=1), W=W,
-                         Cq=self.Cq, limits=self.limits,
-                         signals={k: fold(v) for k, v in self.signals.items()})
+        layout = Layout(
+            states=tuple(lay.states[i] for i in idx),
+            plant=lay.plant,
+            actuator=lay.actuator,
+            controller=lay.controller,
+            channels=lay.channels,
+            controller_states=lay.controller_states,
+        )
+        return LoopModel(
+            layout=layout,
+            A=A,
+            Bq=np.take(self.Bq, idx, axis=1),
+            W=W,
+            Cq=self.Cq,
+            limits=self.limits,
+            signals={k: fold(v) for k, v in self.signals.items()},
+        )
 
     def mode_matrices(self) -> np.ndarray:
         """M (S, 3^K, n, n) with ż = M[:, code] z in each mode.
@@ -203,8 +214,9 @@ class _Wiring:
     controller_states: slice
 
 
-def _wire(params: Any, controller: Controller, plant: str | Plant,
-          actuator: str | SteeringActuator) -> _Wiring:
+def _wire(
+    params: Any, controller: Controller, plant: str | Plant, actuator: str | SteeringActuator
+) -> _Wiring:
     """Place the blocks' states, dynamics and signals in z; ask the controller for its law."""
     pl = PLANTS.resolve(plant)
     ac = ACTUATORS.resolve(actuator)
@@ -217,8 +229,9 @@ def _wire(params: Any, controller: Controller, plant: str | Plant,
         raise ParameterError(f"plant {pl.name}", pl.states, 'states that include "heading"')
     missing = [o for o in PLANT_OUTPUTS if o not in P.outputs]
     if missing:
-        raise ParameterError(f"plant {pl.name}", sorted(P.outputs),
-                             f"outputs that include {', '.join(missing)}")
+        raise ParameterError(
+            f"plant {pl.name}", sorted(P.outputs), f"outputs that include {', '.join(missing)}"
+        )
     np_, na = len(pl.states), len(ac.states)
     ps, as_ = slice(0, np_), slice(np_, np_ + na)
     # every signal of the blocks over their states (x_p, x_a) and the actuator input u
@@ -236,19 +249,24 @@ def _wire(params: Any, controller: Controller, plant: str | Plant,
         c[:, as_] += sig.D[:, None] * delta_c
         rows[name] = (c, sig.D * delta_d)
     for k, name in enumerate(pl.states):
-        rows.setdefault(name, (over_blocks(np.broadcast_to(np.eye(np_)[k], (S, np_)), ps),
-                               np.zeros(S)))
+        rows.setdefault(
+            name, (over_blocks(np.broadcast_to(np.eye(np_)[k], (S, np_)), ps), np.zeros(S))
+        )
     rows["steering_angle"] = (over_blocks(delta_c, as_), delta_d.copy())
     if act.steering_rate is not None:
-        rows["steering_rate"] = (over_blocks(act.steering_rate.C, as_),
-                                 act.steering_rate.D.copy())
+        rows["steering_rate"] = (over_blocks(act.steering_rate.C, as_), act.steering_rate.D.copy())
     for name, sig in act.outputs.items():
         rows[name] = (over_blocks(sig.C, as_), sig.D.copy())
 
-    ctx = ControlContext(size=S, measurable=("reference", *rows),
-                         steering_limit=np.asarray(p.steering_limit, float),
-                         actuator_input=ac.input, input_limit=ac.input_limit(p),
-                         position=ac.position, position_scale=ac.position_scale(p))
+    ctx = ControlContext(
+        size=S,
+        measurable=("reference", *rows),
+        steering_limit=np.asarray(p.steering_limit, float),
+        actuator_input=ac.input,
+        input_limit=ac.input_limit(p),
+        position=ac.position,
+        position_scale=ac.position_scale(p),
+    )
     law = controller.law(ctx)
     if law.size != S:
         raise ParameterError("controller", law.size, f"a law for the {S} scenarios")
@@ -266,7 +284,7 @@ def _wire(params: Any, controller: Controller, plant: str | Plant,
         if name == "reference":
             c[:, ref] = 1.0
         else:
-            c[:, :np_ + na], d[:, K - 1] = rows[name]
+            c[:, : np_ + na], d[:, K - 1] = rows[name]
         return Row(c, d)
 
     signals = {name: zrow(name) for name in ("reference", *rows)}
@@ -278,8 +296,11 @@ def _wire(params: Any, controller: Controller, plant: str | Plant,
     Mq = np.zeros((S, len(law.measured), K))
     for j, name in enumerate(law.measured):
         if name not in ctx.measurable:
-            raise ParameterError(f"controller {controller.name}", name,
-                                 "a signal this loop can measure: " + ", ".join(ctx.measurable))
+            raise ParameterError(
+                f"controller {controller.name}",
+                name,
+                "a signal this loop can measure: " + ", ".join(ctx.measurable),
+            )
         M[:, j], Mq[:, j] = signals[name].c, signals[name].d
     A = np.zeros((S, n, n))
     Bq = np.zeros((S, n, K))
@@ -293,12 +314,29 @@ def _wire(params: Any, controller: Controller, plant: str | Plant,
     A[:, cs, cs] = law.A
     Bq[:, cs, :] += law.E
     A[:, ref, rate] = 1.0  # ṙ = ρ
-    return _Wiring(states=states, A=A, Bq=Bq, M=M, Mq=Mq, signals=signals, law=law, plant=pl,
-                   actuator=ac, controller=controller, controller_states=cs)
+    return _Wiring(
+        states=states,
+        A=A,
+        Bq=Bq,
+        M=M,
+        Mq=Mq,
+        signals=signals,
+        law=law,
+        plant=pl,
+        actuator=ac,
+        controller=controller,
+        controller_states=cs,
+    )
 
 
-def assemble(params: Any, *, controller: Controller, plant: str | Plant = "dynamic",
-             actuator: str | SteeringActuator = "motor", warn: bool = True) -> LoopModel:
+def assemble(
+    params: Any,
+    *,
+    controller: Controller,
+    plant: str | Plant = "dynamic",
+    actuator: str | SteeringActuator = "motor",
+    warn: bool = True,
+) -> LoopModel:
     """Build the closed loops of plant, actuator and controller for S scenarios.
 
     Parameters
@@ -334,10 +372,12 @@ def assemble(params: Any, *, controller: Controller, plant: str | Plant = "dynam
         j = int(np.flatnonzero(np.any(w.Mq != 0.0, axis=(0, 2)))[0])
         name = law.measured[j]
         raise ParameterError(
-            f"controller {controller.name}", f"feedback of {name}",
+            f"controller {controller.name}",
+            f"feedback of {name}",
             f"a signal that does not follow the command at once (with the {w.plant.name} "
             f"plant and the {w.actuator.name} actuator, {name} is an algebraic function of "
-            "the command)")
+            "the command)",
+        )
     cs = w.controller_states
     A = w.A.copy()
     A[:, cs, :] += law.B @ w.M  # ẋ_c's measured part
@@ -346,12 +386,23 @@ def assemble(params: Any, *, controller: Controller, plant: str | Plant = "dynam
     W[:, :, cs] += law.C
     if warn:
         _warn_critical(params, w.plant)
-    layout = Layout(states=w.states, plant=w.plant.name, actuator=w.actuator.name,
-                    controller=controller.name, channels=law.channels,
-                    controller_states=law.states)
-    return LoopModel(layout=layout, A=A, Bq=w.Bq, W=np.ascontiguousarray(W),
-                     Cq=np.ascontiguousarray(law.F), limits=np.ascontiguousarray(law.limits),
-                     signals=w.signals)
+    layout = Layout(
+        states=w.states,
+        plant=w.plant.name,
+        actuator=w.actuator.name,
+        controller=controller.name,
+        channels=law.channels,
+        controller_states=law.states,
+    )
+    return LoopModel(
+        layout=layout,
+        A=A,
+        Bq=w.Bq,
+        W=np.ascontiguousarray(W),
+        Cq=np.ascontiguousarray(law.F),
+        limits=np.ascontiguousarray(law.limits),
+        signals=w.signals,
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -379,8 +430,13 @@ class OpenLoop:
     states: tuple[str, ...]
 
 
-def open_loop(params: Any, *, controller: Controller, plant: str | Plant = "dynamic",
-              actuator: str | SteeringActuator = "motor") -> OpenLoop:
+def open_loop(
+    params: Any,
+    *,
+    controller: Controller,
+    plant: str | Plant = "dynamic",
+    actuator: str | SteeringActuator = "motor",
+) -> OpenLoop:
     """The loop of :func:`assemble` broken at the steering command (channel 0), all linear.
 
     The other channels follow in cascade order with q_0 = u; a measured signal may
@@ -399,8 +455,11 @@ def open_loop(params: Any, *, controller: Controller, plant: str | Plant = "dyna
     h = np.zeros((S, K))
     h[:, 0] = 1.0
     if np.any(w.Mq[:, :, 1:] != 0.0):
-        raise ParameterError(f"controller {controller.name}", "an algebraic loop",
-                             "measured signals that follow no channel but the steering command")
+        raise ParameterError(
+            f"controller {controller.name}",
+            "an algebraic loop",
+            "measured signals that follow no channel but the steering command",
+        )
     for k in range(1, K):
         mz = np.einsum("sm,smn->sn", law.D[:, k], w.M)
         mu = np.einsum("sm,sm->s", law.D[:, k], w.Mq[:, :, 0])
@@ -422,9 +481,13 @@ def open_loop(params: Any, *, controller: Controller, plant: str | Plant = "dyna
     C = -c0
     D = -np.einsum("sm,sm->s", law.D[:, 0], w.Mq[:, :, 0])
     ix = np.array(keep)
-    return OpenLoop(A=np.ascontiguousarray(A[:, ix][:, :, ix]), B=np.ascontiguousarray(B[:, ix]),
-                    C=np.ascontiguousarray(C[:, ix]), D=D,
-                    states=tuple(w.states[i] for i in keep))
+    return OpenLoop(
+        A=np.ascontiguousarray(A[:, ix][:, :, ix]),
+        B=np.ascontiguousarray(B[:, ix]),
+        C=np.ascontiguousarray(C[:, ix]),
+        D=D,
+        states=tuple(w.states[i] for i in keep),
+    )
 
 
 def _warn_critical(p: Any, plant: Plant) -> None:

@@ -15,7 +15,23 @@ from .search import (
     resolve_inner_gain,
 )
 
-__all__ = ["STRUCTURES", "Cases", "Design", "DesignSpec", "GainSchedule", "RobustSummary",
-           "ScheduleWarning", "Structure", "TimeOptimalBound", "build_schedule",
-           "default_cases", "design", "design_at", "evaluate", "load_schedule",
-           "resolve_inner_gain", "setup_time_optimal_bound", "time_optimal_bound"]
+__all__ = [
+    "STRUCTURES",
+    "Cases",
+    "Design",
+    "DesignSpec",
+    "GainSchedule",
+    "RobustSummary",
+    "ScheduleWarning",
+    "Structure",
+    "TimeOptimalBound",
+    "build_schedule",
+    "default_cases",
+    "design",
+    "design_at",
+    "evaluate",
+    "load_schedule",
+    "resolve_inner_gain",
+    "setup_time_optimal_bound",
+    "time_optimal_bound",
+]

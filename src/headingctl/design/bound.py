@@ -102,8 +102,12 @@ MAX_GROWTH = 1e12
 #: gives a verdict. HiGHS can stop without one (status 4, "numerical difficulties"), seen
 #: on programmes feasible only to within about the tolerance (band = 0 near the critical
 #: speed), which 1e-8 then decides; or in presolve, which the programme without it avoids.
-LP_METHODS = (("highs", True, LP_TOLERANCE), ("highs", True, 10 * LP_TOLERANCE),
-              ("highs", False, 10 * LP_TOLERANCE), ("highs-ipm", False, 10 * LP_TOLERANCE))
+LP_METHODS = (
+    ("highs", True, LP_TOLERANCE),
+    ("highs", True, 10 * LP_TOLERANCE),
+    ("highs", False, 10 * LP_TOLERANCE),
+    ("highs-ipm", False, 10 * LP_TOLERANCE),
+)
 #: Slack, as a fraction of |Δθ|, with which a returned sample counts as in the band
 #: (the loosest LP tolerance, twice — row and slack — plus rounding in re-simulating).
 BAND_SLACK = 5e-8
@@ -168,15 +172,19 @@ class TimeOptimalBound:
     terminal: str
     speed: float
 
-
     def __repr__(self) -> str:
-        what = (f"{quantity(self.time, 's')}" if self.feasible
-                else f"no settling within {quantity(self.horizon, 's')}")
+        what = (
+            f"{quantity(self.time, 's')}"
+            if self.feasible
+            else f"no settling within {quantity(self.horizon, 's')}"
+        )
         return summary(
-            "TimeOptimalBound", what,
+            "TimeOptimalBound",
+            what,
             f"a {quantity(abs(self.step) / DEG, '°')} step at {quantity(self.speed, 'm/s')}, "
             f"{self.plant} plant, steering rate ≤ {quantity(self.steering_rate_limit / DEG, '°/s')}"
-            f", angle ≤ {quantity(self.steering_limit / DEG, '°')}")
+            f", angle ≤ {quantity(self.steering_limit / DEG, '°')}",
+        )
 
     @property
     def samples(self) -> int | None:
@@ -201,8 +209,19 @@ def _check_choice(name: str, value: Any, choices: tuple[str, ...]) -> None:
         raise ParameterError(name, value, f"one of {choices}")
 
 
-def _validate(bicycle: Any, speed: Any, step: Any, rate: Any, angle: Any, plant: Any,
-              wheelbase: Any, band: Any, horizon: Any, dt: Any, terminal: Any) -> float:
+def _validate(
+    bicycle: Any,
+    speed: Any,
+    step: Any,
+    rate: Any,
+    angle: Any,
+    plant: Any,
+    wheelbase: Any,
+    band: Any,
+    horizon: Any,
+    dt: Any,
+    terminal: Any,
+) -> float:
     """Check every argument of :func:`time_optimal_bound`; return the wheelbase to use, m."""
     PLANTS[plant]  # a registered plant (names the choices otherwise)
     if bicycle is None and not _reads_only_the_wheelbase(plant):
@@ -221,10 +240,16 @@ def _validate(bicycle: Any, speed: Any, step: Any, rate: Any, angle: Any, plant:
     if wheelbase is not None:
         ranges.WHEELBASE.check("wheelbase", wheelbase)
     if bicycle is not None:
-        if wheelbase is not None and abs(wheelbase - bicycle.wheelbase) \
-                > AGREEMENT_RTOL * bicycle.wheelbase:
-            raise ParameterError("wheelbase", wheelbase, f"None or the bicycle's lf + lr = "
-                                 f"{bicycle.wheelbase:g} m (within {AGREEMENT_RTOL:.1%})")
+        if (
+            wheelbase is not None
+            and abs(wheelbase - bicycle.wheelbase) > AGREEMENT_RTOL * bicycle.wheelbase
+        ):
+            raise ParameterError(
+                "wheelbase",
+                wheelbase,
+                f"None or the bicycle's lf + lr = "
+                f"{bicycle.wheelbase:g} m (within {AGREEMENT_RTOL:.1%})",
+            )
         return float(bicycle.wheelbase if wheelbase is None else wheelbase)
     if wheelbase is None:
         raise ParameterError("wheelbase", None, "a finite number > 0 m without a bicycle")
@@ -235,8 +260,9 @@ def _validate(bicycle: Any, speed: Any, step: Any, rate: Any, angle: Any, plant:
 # the discretised plant and its programmes
 
 
-def _kinematic_estimate(wheelbase: float, speed: float, step: float, rate: float, angle: float,
-                       band: float) -> float:
+def _kinematic_estimate(
+    wheelbase: float, speed: float, step: float, rate: float, angle: float, band: float
+) -> float:
     """Continuous-time optimum for the kinematic plant, s (used as the search's first guess).
 
     With a = V ρ / l the heading is a double integrator, |θ̈| ≤ a, with also
@@ -259,8 +285,15 @@ def _kinematic_estimate(wheelbase: float, speed: float, step: float, rate: float
     return total - ramp - (hi - lo - braking) * wheelbase / (speed * angle)
 
 
-def _estimate(yaw: tuple[np.ndarray, np.ndarray, np.ndarray, float], wheelbase: float,
-              speed: float, step: float, rate: float, angle: float, band: float) -> float:
+def _estimate(
+    yaw: tuple[np.ndarray, np.ndarray, np.ndarray, float],
+    wheelbase: float,
+    speed: float,
+    step: float,
+    rate: float,
+    angle: float,
+    band: float,
+) -> float:
     """First guess, s: the kinematic optimum with the plant's yaw gain and lag.
 
     For manoeuvres slow against the tires, r(s)/δ(s) ≈ G(0) e^{−τ s}: the steady
@@ -293,22 +326,33 @@ def _estimate(yaw: tuple[np.ndarray, np.ndarray, np.ndarray, float], wheelbase: 
 def _without_bicycle(speed: float, wheelbase: float) -> PlantInputs:
     """Inputs that know the speed and the wheelbase only (the rest NaN)."""
     nan = np.array([math.nan])
-    return PlantInputs(speed=np.array([speed]), mass=nan, yaw_inertia=nan,
-                       lf=np.array([wheelbase / 2]), lr=np.array([wheelbase / 2]),
-                       cornering_stiffness_front_axle=nan, cornering_stiffness_rear_axle=nan)
+    return PlantInputs(
+        speed=np.array([speed]),
+        mass=nan,
+        yaw_inertia=nan,
+        lf=np.array([wheelbase / 2]),
+        lr=np.array([wheelbase / 2]),
+        cornering_stiffness_front_axle=nan,
+        cornering_stiffness_rear_axle=nan,
+    )
 
 
 def _reads_only_the_wheelbase(plant: str) -> bool:
     """Whether the plant's model is finite from the speed and the wheelbase alone."""
     with np.errstate(invalid="ignore"):
         lin = PLANTS[plant].linear(_without_bicycle(1.0, 1.0))
-    return bool(np.all(np.isfinite(lin.A)) and np.all(np.isfinite(lin.B)) and all(
-        np.all(np.isfinite(o.C)) and np.all(np.isfinite(o.D)) for o in lin.outputs.values()))
+    return bool(
+        np.all(np.isfinite(lin.A))
+        and np.all(np.isfinite(lin.B))
+        and all(np.all(np.isfinite(o.C)) and np.all(np.isfinite(o.D)) for o in lin.outputs.values())
+    )
 
 
-def _plant_model(plant: str, bicycle: BicycleParams | None, speed: float, wheelbase: float
-                 ) -> tuple[np.ndarray, np.ndarray, dict[str, Any],
-                            tuple[np.ndarray, np.ndarray, np.ndarray, float]]:
+def _plant_model(
+    plant: str, bicycle: BicycleParams | None, speed: float, wheelbase: float
+) -> tuple[
+    np.ndarray, np.ndarray, dict[str, Any], tuple[np.ndarray, np.ndarray, np.ndarray, float]
+]:
     """The plant driven by the steering rate: states (plant's, δ), input u = δ̇.
 
     Returns A, B, the indices of θ, δ and the states at rest at the end (all but θ), and
@@ -333,8 +377,7 @@ def _plant_model(plant: str, bicycle: BicycleParams | None, speed: float, wheelb
         raise ParameterError("bicycle", None, f'a BicycleParams for plant "{plant}"')
     theta = pl.states.index("heading")
     keep = [i for i in range(n) if i != theta]
-    idx: dict[str, Any] = {"theta": theta, "delta": n,
-                           "rest": (*keep, n)}
+    idx: dict[str, Any] = {"theta": theta, "delta": n, "rest": (*keep, n)}
     sub = (lin.A[0][np.ix_(keep, keep)], lin.B[0][keep], yaw.C[0][keep], float(yaw.D[0]))
     return A, B, idx, sub
 
@@ -347,9 +390,22 @@ class _Problem:
     the heading over Δθ, the angle over δ_max.
     """
 
-    def __init__(self, A: np.ndarray, B: np.ndarray, *, theta: int, delta: int,
-                 rest: tuple[int, ...], dt: float, samples: int, step: float, band: float,
-                 rate: float, angle: float, terminal: str) -> None:
+    def __init__(
+        self,
+        A: np.ndarray,
+        B: np.ndarray,
+        *,
+        theta: int,
+        delta: int,
+        rest: tuple[int, ...],
+        dt: float,
+        samples: int,
+        step: float,
+        band: float,
+        rate: float,
+        angle: float,
+        terminal: str,
+    ) -> None:
         n = A.shape[0]
         big = np.zeros((n + 1, n + 1))
         big[:n, :n], big[:n, n] = A, B
@@ -372,9 +428,9 @@ class _Problem:
     def _rows(self, state: int, first: int, last: int, width: int) -> np.ndarray:
         """Rows mapping v_0..v_{width-1} to x_k[state], k = first..last (a Toeplitz block)."""
         hs = self.h[:, state]
-        col = hs[first - 1:last]
+        col = hs[first - 1 : last]
         row = np.zeros(width)
-        row[:first] = hs[first - 1::-1]
+        row[:first] = hs[first - 1 :: -1]
         return toeplitz(col, row)
 
     def simulate(self, v: np.ndarray) -> np.ndarray:
@@ -393,8 +449,9 @@ class _Problem:
 
     # -- programmes -------------------------------------------------------------------
 
-    def solve(self, N: int, K: int, *, end: str = "none", polish: bool = False
-              ) -> np.ndarray | None:
+    def solve(
+        self, N: int, K: int, *, end: str = "none", polish: bool = False
+    ) -> np.ndarray | None:
         """Rates v_0..v_{N_h-1} with the heading in the band on samples N..K.
 
         ``end`` asks in addition, at sample K: ``"none"`` nothing (the rates
@@ -426,11 +483,11 @@ class _Problem:
             j = np.concatenate([np.arange(k0), np.arange(k0, K)])
             rows_v.append(sp.csr_array((np.full(r.size, -c), (r, j)), shape=(n_d, K)))
         if end != "none":
-            R = self.h[K - 1::-1].T.copy()  # x_K per unit of v
+            R = self.h[K - 1 :: -1].T.copy()  # x_K per unit of v
             if end == "rest":
                 R = R[list(self.rest)]
             else:  # x_K − x_{K-2}
-                R[:, :K - 2] -= self.h[K - 3::-1].T
+                R[:, : K - 2] -= self.h[K - 3 :: -1].T
             R /= np.abs(R).max(axis=1, keepdims=True)
             rows_v.append(sp.csr_array(R))
         G = sp.vstack(rows_v, format="csr")
@@ -438,10 +495,10 @@ class _Problem:
         # the slack columns: −I against the band rows, D = I − (subdiagonal) against the angle
         # rows, nothing against the end rows
         D = sp.eye_array(n_d) - sp.eye_array(n_d, k=-1) if n_d > 1 else sp.eye_array(n_d)
-        S = sp.block_diag([-sp.eye_array(n_s), D, sp.csr_array((m - n_s - n_d, 0))],
-                          format="csr")
-        ranges = np.concatenate([np.tile([1.0 - self.band, 1.0 + self.band], (n_s, 1)),
-                                 np.tile([-1.0, 1.0], (n_d, 1))]).reshape(-1, 2)
+        S = sp.block_diag([-sp.eye_array(n_s), D, sp.csr_array((m - n_s - n_d, 0))], format="csr")
+        ranges = np.concatenate(
+            [np.tile([1.0 - self.band, 1.0 + self.band], (n_s, 1)), np.tile([-1.0, 1.0], (n_d, 1))]
+        ).reshape(-1, 2)
         if polish:
             A_eq = sp.hstack([G, -G, S], format="csc")
             bounds = np.concatenate([np.tile([0.0, 1.0], (2 * K, 1)), ranges])
@@ -454,24 +511,30 @@ class _Problem:
         if x is None:
             return None
         v = np.zeros(self.samples)
-        v[:K] = np.clip(x[:K] - x[K:2 * K] if polish else x[:K], -1.0, 1.0)
+        v[:K] = np.clip(x[:K] - x[K : 2 * K] if polish else x[:K], -1.0, 1.0)
         if end == "periodic":
-            v[K:] = np.resize(v[K - 2:K], self.samples - K)
+            v[K:] = np.resize(v[K - 2 : K], self.samples - K)
         return v
 
     @staticmethod
     def _lp(cost: np.ndarray, A_eq: Any, bounds: np.ndarray) -> np.ndarray | None:
         """Solve the LP (HiGHS, see :data:`LP_METHODS`); ``None`` if it is infeasible."""
         for method, presolve, tol in LP_METHODS:
-            res = linprog(cost, A_eq=A_eq, b_eq=np.zeros(A_eq.shape[0]), bounds=bounds,
-                          method=method,
-                          options={"primal_feasibility_tolerance": tol, "presolve": presolve})
+            res = linprog(
+                cost,
+                A_eq=A_eq,
+                b_eq=np.zeros(A_eq.shape[0]),
+                bounds=bounds,
+                method=method,
+                options={"primal_feasibility_tolerance": tol, "presolve": presolve},
+            )
             if res.status == 2:
                 return None
             if res.status == 0:
                 return np.asarray(res.x)
         raise RuntimeError(  # pragma: no cover - not a user error
-            f"time-optimal bound: the LP solver failed ({res.message})")
+            f"time-optimal bound: the LP solver failed ({res.message})"
+        )
 
 
 class _Search:
@@ -543,7 +606,8 @@ class _Search:
                 if entry > probe:  # pragma: no cover - a witness that is not one
                     raise RuntimeError(
                         f"time-optimal bound: the LP's witness for entry sample {probe} leaves "
-                        f"the band until sample {entry} when re-simulated (numerical trouble)")
+                        f"the band until sample {entry} when re-simulated (numerical trouble)"
+                    )
                 hi, best, found_hi = max(lo + 1, entry), w, found_hi or probe < Nh
             else:
                 lo, found_lo = probe, True
@@ -676,8 +740,19 @@ def time_optimal_bound(
     >>> round(b.time, 3), round(2 * (0.2 * 2.5 / (10.0 * 0.5)) ** 0.5, 3)
     (0.635, 0.632)
     """
-    l = _validate(bicycle, speed, step, steering_rate_limit, steering_limit, plant, wheelbase,
-                  band, horizon, dt, terminal)
+    l = _validate(
+        bicycle,
+        speed,
+        step,
+        steering_rate_limit,
+        steering_limit,
+        plant,
+        wheelbase,
+        band,
+        horizon,
+        dt,
+        terminal,
+    )
     speed, step, band, dt = float(speed), float(step), float(band), float(dt)
     rate, angle = float(steering_rate_limit), float(steering_limit)
     samples = math.floor(horizon / dt + 1e-9)
@@ -690,7 +765,8 @@ def time_optimal_bound(
         if growth > math.log(MAX_GROWTH):
             vc = critical_speed(bicycle) if bicycle is not None else None
             raise ParameterError(
-                "speed", speed,
+                "speed",
+                speed,
                 f"a speed at which the open-loop yaw mode grows by at most {MAX_GROWTH:.0e} "
                 f"over the {samples * dt:g} s horizon (it grows by e^{growth:.3g}: above the "
                 f"critical speed {vc or math.nan:.3g} m/s the vehicle is unstable); shorten "
@@ -698,22 +774,45 @@ def time_optimal_bound(
             )
     if bicycle is not None:
         warn_if_critical(bicycle, speed, stacklevel=3)
-    prob = _Problem(A, B, **idx, dt=dt, samples=samples, step=size, band=band, rate=rate,
-                    angle=angle, terminal=terminal)
+    prob = _Problem(
+        A,
+        B,
+        **idx,
+        dt=dt,
+        samples=samples,
+        step=size,
+        band=band,
+        rate=rate,
+        angle=angle,
+        terminal=terminal,
+    )
     estimate = _estimate(yaw, l, speed, size, rate, angle, band)
     guess = math.ceil(estimate / dt)
     found = _Search(prob, _settling_window(prob, Ay if Ay.size else None, guess, band)).run(guess)
 
     common: dict[str, Any] = {
-        "dt": dt, "horizon": samples * dt, "band": band, "step": step,
-        "steering_rate_limit": rate, "steering_limit": angle, "plant": plant,
-        "terminal": terminal, "speed": speed,
+        "dt": dt,
+        "horizon": samples * dt,
+        "band": band,
+        "step": step,
+        "steering_rate_limit": rate,
+        "steering_limit": angle,
+        "plant": plant,
+        "terminal": terminal,
+        "speed": speed,
     }
     if found is None:
         empty = np.empty(0)
         empty.flags.writeable = False
-        return TimeOptimalBound(time=math.inf, feasible=False, t=empty, heading=empty,
-                                steering_angle=empty, steering_rate=empty, **common)
+        return TimeOptimalBound(
+            time=math.inf,
+            feasible=False,
+            t=empty,
+            heading=empty,
+            steering_angle=empty,
+            steering_rate=empty,
+            **common,
+        )
     N, (v, K, end) = found
     # the search's witness is any vertex of the programme (rates chattering between the
     # limits where nothing binds); re-solve once for the one of least steering travel
@@ -759,7 +858,15 @@ def setup_time_optimal_bound(
     if not isinstance(setup, Setup):
         raise ParameterError("setup", setup, "a Setup")
     a = setup.actuator
-    return time_optimal_bound(setup.bicycle, speed, step=step,
-                              steering_rate_limit=a.max_steering_rate,
-                              steering_limit=a.steering_limit, plant=plant, band=band,
-                              horizon=horizon, dt=dt, terminal=terminal)
+    return time_optimal_bound(
+        setup.bicycle,
+        speed,
+        step=step,
+        steering_rate_limit=a.max_steering_rate,
+        steering_limit=a.steering_limit,
+        plant=plant,
+        band=band,
+        horizon=horizon,
+        dt=dt,
+        terminal=terminal,
+    )

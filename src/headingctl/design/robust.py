@@ -30,8 +30,7 @@ _HALF_WIDTH = Range("-", ge=0.0, lt=1.0, label="a relative uncertainty")
 _COUNT = Range("-", ge=0, le=10**6, integer=True)
 
 #: The uncertain fields, in the order of :attr:`Cases.factors` columns.
-FIELDS = ("cornering_stiffness_front_axle", "cornering_stiffness_rear_axle", "mass",
-          "yaw_inertia")
+FIELDS = ("cornering_stiffness_front_axle", "cornering_stiffness_rear_axle", "mass", "yaw_inertia")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -66,8 +65,7 @@ class Cases:
     @property
     def half_widths(self) -> np.ndarray:
         """r per field of :data:`FIELDS`."""
-        return np.array([self.front_stiffness, self.rear_stiffness, self.mass,
-                         self.yaw_inertia])
+        return np.array([self.front_stiffness, self.rear_stiffness, self.mass, self.yaw_inertia])
 
     def factors(self, *, design: bool = False) -> np.ndarray:
         """Multipliers (C, 4): the nominal vehicle, the 16 corners, then the seeded samples."""
@@ -81,8 +79,11 @@ class Cases:
         """The cases at one speed as :class:`~headingctl.params.LoopParams`."""
         f = self.factors(design=design)
         b = setup.bicycle
-        return LoopParams.from_setup(setup, np.full(len(f), float(speed)),
-                                     **{k: getattr(b, k) * f[:, i] for i, k in enumerate(FIELDS)})
+        return LoopParams.from_setup(
+            setup,
+            np.full(len(f), float(speed)),
+            **{k: getattr(b, k) * f[:, i] for i, k in enumerate(FIELDS)},
+        )
 
 
 def default_cases() -> Cases:
@@ -102,8 +103,16 @@ def outcomes(metrics: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return ts, os_
 
 
-def evaluate(setup: Setup, speed: float, *, kp: float, yaw_rate_gain: float,
-             inner_gain: float, spec: DesignSpec, cases: Cases) -> RobustSummary:
+def evaluate(
+    setup: Setup,
+    speed: float,
+    *,
+    kp: float,
+    yaw_rate_gain: float,
+    inner_gain: float,
+    spec: DesignSpec,
+    cases: Cases,
+) -> RobustSummary:
     """Run one set of gains over all cases at one speed and summarise.
 
     Returns
@@ -116,10 +125,17 @@ def evaluate(setup: Setup, speed: float, *, kp: float, yaw_rate_gain: float,
 
     params = cases.params(setup, speed)
     C = len(params)
-    res = simulate_batch(params, kp=np.full(C, kp), inner_gain=inner_gain,
-                         yaw_rate_gain=np.full(C, yaw_rate_gain), plant=spec.plant,
-                         reference=Reference.step(spec.step), duration=spec.duration,
-                         step=spec.sim_step, band=spec.band)
+    res = simulate_batch(
+        params,
+        kp=np.full(C, kp),
+        inner_gain=inner_gain,
+        yaw_rate_gain=np.full(C, yaw_rate_gain),
+        plant=spec.plant,
+        reference=Reference.step(spec.step),
+        duration=spec.duration,
+        step=spec.sim_step,
+        band=spec.band,
+    )
     stable = res.metrics["stable"].astype(bool)
     ts, os_ = outcomes(res.metrics)
     meets = np.isfinite(ts) & (os_ <= spec.overshoot_percent + 1e-9)
@@ -128,11 +144,16 @@ def evaluate(setup: Setup, speed: float, *, kp: float, yaw_rate_gain: float,
         # "higher": an order statistic of the cases, so an inf (unsettled) case shows
         return {f"p{q}": float(np.percentile(x, q, method="higher")) for q in (50, 90, 99)}
 
-    return RobustSummary(cases=C, worst_settling_time=float(ts.max()),
-                         worst_overshoot_percent=float(os_.max()),
-                         settling_percentiles=pct(ts), overshoot_percentiles=pct(os_),
-                         share_meeting_spec=float(meets.mean()),
-                         share_stable=float(stable.mean()),
-                         above_critical_speed=int(np.count_nonzero(
-                             params.speed >= PLANTS[spec.plant].critical_speed(params))),
-                         seed=cases.seed)
+    return RobustSummary(
+        cases=C,
+        worst_settling_time=float(ts.max()),
+        worst_overshoot_percent=float(os_.max()),
+        settling_percentiles=pct(ts),
+        overshoot_percentiles=pct(os_),
+        share_meeting_spec=float(meets.mean()),
+        share_stable=float(stable.mean()),
+        above_critical_speed=int(
+            np.count_nonzero(params.speed >= PLANTS[spec.plant].critical_speed(params))
+        ),
+        seed=cases.seed,
+    )

@@ -45,9 +45,21 @@ from .bound import TimeOptimalBound, setup_time_optimal_bound
 from .robust import default_cases, evaluate, outcomes
 from .spec import DesignSpec, RobustSummary, finite_or_none
 
-__all__ = ["CONTINUITY_RESOLUTION", "CONTINUITY_TOLERANCE", "ROBUST_NOTE_SHARE", "STRUCTURES",
-           "Design", "DesignSpec", "RobustSummary", "Structure", "combined_robustness_note",
-           "design", "design_at", "resolve_inner_gain", "robustness_note"]
+__all__ = [
+    "CONTINUITY_RESOLUTION",
+    "CONTINUITY_TOLERANCE",
+    "ROBUST_NOTE_SHARE",
+    "STRUCTURES",
+    "Design",
+    "DesignSpec",
+    "RobustSummary",
+    "Structure",
+    "combined_robustness_note",
+    "design",
+    "design_at",
+    "resolve_inner_gain",
+    "robustness_note",
+]
 
 
 @dataclass(frozen=True, slots=True)
@@ -95,11 +107,16 @@ def _pr_gains(X: np.ndarray) -> dict[str, np.ndarray]:
 
 #: The structures :func:`design` knows, by name.
 STRUCTURES: dict[str, Structure] = {
-    "p": Structure("p", (("kp", 1e-3, 50.0, True),), _p_gains, (97,),
-                   lambda kp, kr: np.array([kp])),
-    "p-yawrate": Structure("p-yawrate", (("kp", 1e-2, 200.0, True),
-                                         ("lead_time", 0.0, 2.0, False)), _pr_gains, (29, 25),
-                           lambda kp, kr: np.array([kp, kr / kp])),
+    "p": Structure(
+        "p", (("kp", 1e-3, 50.0, True),), _p_gains, (97,), lambda kp, kr: np.array([kp])
+    ),
+    "p-yawrate": Structure(
+        "p-yawrate",
+        (("kp", 1e-2, 200.0, True), ("lead_time", 0.0, 2.0, False)),
+        _pr_gains,
+        (29, 25),
+        lambda kp, kr: np.array([kp, kr / kp]),
+    ),
 }
 
 
@@ -167,35 +184,48 @@ class Design:
     bound: TimeOptimalBound = field(repr=False, compare=False)
     spec: DesignSpec = field(repr=False, compare=False)
 
-
     def __repr__(self) -> str:
         ratio = f" = {number(self.bound_ratio)} × the bound" if self.bound_ratio else ""
         return summary(
-            "Design", f"{quantity(self.speed, 'm/s')}, {self.structure}: K_p {gain(self.kp)}, "
+            "Design",
+            f"{quantity(self.speed, 'm/s')}, {self.structure}: K_p {gain(self.kp)}, "
             f"K_r {gain(self.yaw_rate_gain)} s, K_a {gain(self.inner_gain)} V/rad",
             f"settling {quantity(self.settling_time, 's')}{ratio} "
             f"({quantity(self.time_optimal_bound, 's')}), overshoot "
             f"{quantity(self.overshoot_percent, '%', 3)}",
-            "meets the spec" if self.meets_spec else f"misses the spec: {self.note}")
+            "meets the spec" if self.meets_spec else f"misses the spec: {self.note}",
+        )
 
     def as_dict(self) -> dict[str, Any]:
         """The ``headingctl design --json`` entry (SI units; ``None`` where not computed)."""
         rb = None if self.robust is None else self.robust.as_dict()
-        return {"speed": self.speed, "structure": self.structure, "kp": self.kp,
-                "yaw_rate_gain": self.yaw_rate_gain, "inner_gain": self.inner_gain,
-                "settling_time": self.settling_time,
-                "overshoot_percent": self.overshoot_percent,
-                "peak_steering_angle": self.peak_steering_angle,
-                "peak_steering_rate": self.peak_steering_rate,
-                "time_optimal_bound": finite_or_none(self.time_optimal_bound),
-                "bound_ratio": self.bound_ratio, "meets_spec": self.meets_spec,
-                "note": self.note, "robustness_note": self.robustness_note,
-                "robust_design": self.robust_design, "robust": rb}
+        return {
+            "speed": self.speed,
+            "structure": self.structure,
+            "kp": self.kp,
+            "yaw_rate_gain": self.yaw_rate_gain,
+            "inner_gain": self.inner_gain,
+            "settling_time": self.settling_time,
+            "overshoot_percent": self.overshoot_percent,
+            "peak_steering_angle": self.peak_steering_angle,
+            "peak_steering_rate": self.peak_steering_rate,
+            "time_optimal_bound": finite_or_none(self.time_optimal_bound),
+            "bound_ratio": self.bound_ratio,
+            "meets_spec": self.meets_spec,
+            "note": self.note,
+            "robustness_note": self.robustness_note,
+            "robust_design": self.robust_design,
+            "robust": rb,
+        }
 
 
-def resolve_inner_gain(setup: Setup, *, inner_gain: float | None = None,
-                       inner_damping: float | None = None,
-                       inner_bandwidth: float | None = None) -> float:
+def resolve_inner_gain(
+    setup: Setup,
+    *,
+    inner_gain: float | None = None,
+    inner_damping: float | None = None,
+    inner_bandwidth: float | None = None,
+) -> float:
     """The inner gain K_a [V/rad] from a value or a target (at most one of the three).
 
     Default: critical damping of the inner loop on the full motor model
@@ -203,8 +233,9 @@ def resolve_inner_gain(setup: Setup, *, inner_gain: float | None = None,
     """
     given = [x is not None for x in (inner_gain, inner_damping, inner_bandwidth)]
     if sum(given) > 1:
-        raise ParameterError("inner gain", "given twice",
-                             "at most one of inner_gain, inner_damping, inner_bandwidth")
+        raise ParameterError(
+            "inner gain", "given twice", "at most one of inner_gain, inner_damping, inner_bandwidth"
+        )
     a = setup.actuator
     if inner_damping is not None:
         return inner_gain_for(a, damping=inner_damping)
@@ -214,30 +245,31 @@ def resolve_inner_gain(setup: Setup, *, inner_gain: float | None = None,
         # the inner loop's stable range, (0, K_a,max)
         kmax = inner_gain_stability_limit(a)
         return ranges.INNER_GAIN.with_bounds(lt=kmax).check(
-            "inner_gain", inner_gain, note="the inner loop's stable range")
+            "inner_gain", inner_gain, note="the inner loop's stable range"
+        )
     return inner_gain_critical(a)
 
 
 def _box(struct: Structure) -> np.ndarray:
     """(d, 2): each axis's range in search space (log10 on log axes)."""
-    return np.array([(math.log10(lo), math.log10(hi)) if log else (lo, hi)
-                     for _, lo, hi, log in struct.axes])
+    return np.array(
+        [(math.log10(lo), math.log10(hi)) if log else (lo, hi) for _, lo, hi, log in struct.axes]
+    )
 
 
 def _to_space(struct: Structure, x: np.ndarray) -> np.ndarray:
     """Coordinates → search space (log10 on log axes)."""
-    return np.array([math.log10(v) if ax[3] else v for v, ax in zip(x, struct.axes,
-                                                                     strict=True)])
+    return np.array([math.log10(v) if ax[3] else v for v, ax in zip(x, struct.axes, strict=True)])
 
 
-def _grid(struct: Structure, center: np.ndarray | None, span: np.ndarray | None,
-          points: Sequence[int]) -> np.ndarray:
+def _grid(
+    struct: Structure, center: np.ndarray | None, span: np.ndarray | None, points: Sequence[int]
+) -> np.ndarray:
     """Search coordinates (M, d): the full box, or a box of ±span around center."""
     box = _box(struct)
     if center is not None and span is not None:
         c = _to_space(struct, center)
-        box = np.stack([np.maximum(box[:, 0], c - span), np.minimum(box[:, 1], c + span)],
-                       axis=1)
+        box = np.stack([np.maximum(box[:, 0], c - span), np.minimum(box[:, 1], c + span)], axis=1)
     axes = []
     for (a, b), n, (_, _, _, log) in zip(box, points, struct.axes, strict=True):
         g = np.linspace(a, b, n)
@@ -294,9 +326,14 @@ def _distances(struct: Structure, X: np.ndarray, prefer: np.ndarray) -> np.ndarr
     return np.linalg.norm(d, axis=1)
 
 
-def _search(struct: Structure, spec: DesignSpec, ka: float, params: LoopParams,
-            levels: int = 4, prefer: np.ndarray | None = None
-            ) -> tuple[np.ndarray, bool, int, float]:
+def _search(
+    struct: Structure,
+    spec: DesignSpec,
+    ka: float,
+    params: LoopParams,
+    levels: int = 4,
+    prefer: np.ndarray | None = None,
+) -> tuple[np.ndarray, bool, int, float]:
     """Best search coordinates over the cases in ``params`` (C runs per candidate).
 
     A coarse grid over the structure's box, then ``levels - 1`` grids of shrinking
@@ -330,16 +367,24 @@ def _search(struct: Structure, spec: DesignSpec, ka: float, params: LoopParams,
         nonlocal runs
         c = len(P)
         g = struct.to_gains(X)
-        res = simulate_batch(P.take(np.tile(np.arange(c), len(X))),
-                             kp=np.repeat(g["kp"], c), inner_gain=ka,
-                             yaw_rate_gain=np.repeat(g["yaw_rate_gain"], c),
-                             controller=struct.controller, plant=spec.plant, reference=ref,
-                             duration=spec.duration, step=spec.sim_step, band=spec.band)
+        res = simulate_batch(
+            P.take(np.tile(np.arange(c), len(X))),
+            kp=np.repeat(g["kp"], c),
+            inner_gain=ka,
+            yaw_rate_gain=np.repeat(g["yaw_rate_gain"], c),
+            controller=struct.controller,
+            plant=spec.plant,
+            reference=ref,
+            duration=spec.duration,
+            step=spec.sim_step,
+            band=spec.band,
+        )
         runs += c * len(X)
         return _score(res, spec, c)
 
-    def evaluate(X: np.ndarray, *, all_if_none: bool = True
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def evaluate(
+        X: np.ndarray, *, all_if_none: bool = True
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(candidates kept, their scores over every case, fallback ranks)."""
         score, fallback = run(X, params.take(slice(0, 1)))
         if C > 1:
@@ -383,15 +428,27 @@ def _search(struct: Structure, spec: DesignSpec, ka: float, params: LoopParams,
     if best_x is None:
         return np.full(len(struct.axes), np.nan), False, runs, math.inf
     if prefer is not None and math.isfinite(best_s):
-        best_x = _continue(struct, evaluate, np.concatenate(seen_x), np.concatenate(seen_s),
-                           best_s + max(2.0 * spec.sim_step, CONTINUITY_TOLERANCE * best_s),
-                           np.asarray(prefer, float), 2.0 * spec.sim_step)
+        best_x = _continue(
+            struct,
+            evaluate,
+            np.concatenate(seen_x),
+            np.concatenate(seen_s),
+            best_s + max(2.0 * spec.sim_step, CONTINUITY_TOLERANCE * best_s),
+            np.asarray(prefer, float),
+            2.0 * spec.sim_step,
+        )
     return best_x, math.isfinite(best_s), runs, best_s
 
 
-def _continue(struct: Structure, evaluate: Callable[..., Any], seen_x: np.ndarray,
-              seen_s: np.ndarray, limit: float, prefer: np.ndarray,
-              tie: float) -> np.ndarray:
+def _continue(
+    struct: Structure,
+    evaluate: Callable[..., Any],
+    seen_x: np.ndarray,
+    seen_s: np.ndarray,
+    limit: float,
+    prefer: np.ndarray,
+    tie: float,
+) -> np.ndarray:
     """The near-equal candidate (score ≤ ``limit``) that continues ``prefer`` (see :func:`_search`).
 
     1. ``prefer`` itself, if it is near-equal.
@@ -436,8 +493,9 @@ def _continue(struct: Structure, evaluate: Callable[..., Any], seen_x: np.ndarra
     return x
 
 
-def _retune(struct: Structure, evaluate: Callable[..., Any], x0: float, prefer: np.ndarray,
-            tie: float) -> tuple[np.ndarray, np.ndarray]:
+def _retune(
+    struct: Structure, evaluate: Callable[..., Any], x0: float, prefer: np.ndarray, tie: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Candidates with axis 0 (K_p) held at ``x0`` and their scores.
 
     The other axes are searched as :func:`_search` does (a full grid, then grids of two
@@ -452,8 +510,15 @@ def _retune(struct: Structure, evaluate: Callable[..., Any], x0: float, prefer: 
         X, sc, _ = evaluate(np.array([[x0]]), all_if_none=False)
         return X, sc
     points = (1, *(min(p, 17) for p in struct.points[1:]))
-    center = np.concatenate([[x0], [np.mean(10.0**b if ax[3] else b)
-                                    for b, ax in zip(box[1:], struct.axes[1:], strict=True)]])
+    center = np.concatenate(
+        [
+            [x0],
+            [
+                np.mean(10.0**b if ax[3] else b)
+                for b, ax in zip(box[1:], struct.axes[1:], strict=True)
+            ],
+        ]
+    )
     span = np.concatenate([[0.0], box[1:] @ np.array([-1.0, 1.0])])
     xs, ss = [], []
     for level in range(RETUNE_LEVELS):
@@ -467,16 +532,24 @@ def _retune(struct: Structure, evaluate: Callable[..., Any], x0: float, prefer: 
             break
         top = np.flatnonzero(sc <= sc.min() + tie)
         center = X[top[int(np.argmin(_distances(struct, X[top], prefer)))]]
-        span = np.concatenate([[0.0], 2.0 * (2.0 * span[1:]) / np.maximum(
-            np.array(pts[1:]) - 1, 1)])
+        span = np.concatenate(
+            [[0.0], 2.0 * (2.0 * span[1:]) / np.maximum(np.array(pts[1:]) - 1, 1)]
+        )
     return np.concatenate(xs), np.concatenate(ss)
 
 
-def design_at(setup: Setup, speed: float, *, structure: str = "p-yawrate",
-              spec: DesignSpec | None = None, inner_gain: float | None = None,
-              robust: bool = False, robust_cases: Any = None,
-              bound: TimeOptimalBound | None = None,
-              prefer: tuple[float, float] | None = None) -> Design:
+def design_at(
+    setup: Setup,
+    speed: float,
+    *,
+    structure: str = "p-yawrate",
+    spec: DesignSpec | None = None,
+    inner_gain: float | None = None,
+    robust: bool = False,
+    robust_cases: Any = None,
+    bound: TimeOptimalBound | None = None,
+    prefer: tuple[float, float] | None = None,
+) -> Design:
     """Design the outer loop for one speed (see the module docstring).
 
     Parameters
@@ -517,61 +590,109 @@ def design_at(setup: Setup, speed: float, *, structure: str = "p-yawrate",
     if robust and robust_cases is None:
         robust_cases = default_cases()
     if bound is None:
-        bound = setup_time_optimal_bound(setup, speed, step=spec.step, plant=spec.plant,
-                                         band=spec.band, horizon=spec.duration)
+        bound = setup_time_optimal_bound(
+            setup, speed, step=spec.step, plant=spec.plant, band=spec.band, horizon=spec.duration
+        )
     if not bound.feasible:
-        raise ParameterError("speed", speed, f"a speed at which a {math.degrees(spec.step):g}° "
-                             f"step can settle within the {spec.duration:g} s run at all (at "
-                             f"{speed:g} m/s not even a time-optimal controller can: the "
-                             "vehicle turns too slowly; lengthen the run)")
-    params = (robust_cases.params(setup, speed, design=True) if robust
-              else LoopParams.from_setup(setup, np.array([float(speed)])))
+        raise ParameterError(
+            "speed",
+            speed,
+            f"a speed at which a {math.degrees(spec.step):g}° "
+            f"step can settle within the {spec.duration:g} s run at all (at "
+            f"{speed:g} m/s not even a time-optimal controller can: the "
+            "vehicle turns too slowly; lengthen the run)",
+        )
+    params = (
+        robust_cases.params(setup, speed, design=True)
+        if robust
+        else LoopParams.from_setup(setup, np.array([float(speed)]))
+    )
     px = None if prefer is None else struct.from_gains(float(prefer[0]), float(prefer[1]))
     x, found, runs, _ = _search(struct, spec, ka, params, prefer=px)
     if np.any(np.isnan(x)):
-        raise ParameterError("structure", structure,
-                             f"a structure with a stable gain at {speed:g} m/s (none found in "
-                             "its search box)")
+        raise ParameterError(
+            "structure",
+            structure,
+            f"a structure with a stable gain at {speed:g} m/s (none found in its search box)",
+        )
     g = {k: float(v[0]) for k, v in struct.to_gains(x[None, :]).items()}
     note = ""
-    ctrl = CONTROLLERS.resolve(struct.controller)(kp=g["kp"], inner_gain=ka,
-                                                  yaw_rate_gain=g["yaw_rate_gain"])
-    result = simulate(Scenario(setup=setup, speed=float(speed), controller=ctrl,
-                               plant=spec.plant, reference=Reference.step(spec.step),
-                               duration=spec.duration, step=spec.sim_step))
+    ctrl = CONTROLLERS.resolve(struct.controller)(
+        kp=g["kp"], inner_gain=ka, yaw_rate_gain=g["yaw_rate_gain"]
+    )
+    result = simulate(
+        Scenario(
+            setup=setup,
+            speed=float(speed),
+            controller=ctrl,
+            plant=spec.plant,
+            reference=Reference.step(spec.step),
+            duration=spec.duration,
+            step=spec.sim_step,
+        )
+    )
     m = step_metrics(result, band=spec.band)
     summary = None
     if robust_cases is not None:
-        summary = evaluate(setup, speed, kp=g["kp"], yaw_rate_gain=g["yaw_rate_gain"],
-                           inner_gain=ka, spec=spec, cases=robust_cases)
-    nominal_ok = bool(m.stable and m.settled and m.overshoot_percent is not None
-                      and m.overshoot_percent <= spec.overshoot_percent + 1e-9)
+        summary = evaluate(
+            setup,
+            speed,
+            kp=g["kp"],
+            yaw_rate_gain=g["yaw_rate_gain"],
+            inner_gain=ka,
+            spec=spec,
+            cases=robust_cases,
+        )
+    nominal_ok = bool(
+        m.stable
+        and m.settled
+        and m.overshoot_percent is not None
+        and m.overshoot_percent <= spec.overshoot_percent + 1e-9
+    )
     if robust:
         ok = found and summary is not None and summary.share_meeting_spec == 1.0
         if not ok:
-            note = (f"no {structure} gains meet the {spec.overshoot_percent:g} % overshoot spec "
-                    f"over all {summary.cases if summary else 0} cases at {speed:g} m/s (met in "
-                    f"{summary.share_meeting_spec if summary else 0:.0%}); these gains fail "
-                    "the fewest cases, with the smallest worst-case overshoot among the rest")
+            note = (
+                f"no {structure} gains meet the {spec.overshoot_percent:g} % overshoot spec "
+                f"over all {summary.cases if summary else 0} cases at {speed:g} m/s (met in "
+                f"{summary.share_meeting_spec if summary else 0:.0%}); these gains fail "
+                "the fewest cases, with the smallest worst-case overshoot among the rest"
+            )
     else:
         ok = found and nominal_ok
         if not ok:
-            note = (f"no {structure} gains meet the {spec.overshoot_percent:g} % overshoot spec "
-                    f"at {speed:g} m/s; these gains have the smallest overshoot found")
+            note = (
+                f"no {structure} gains meet the {spec.overshoot_percent:g} % overshoot spec "
+                f"at {speed:g} m/s; these gains have the smallest overshoot found"
+            )
     rnote = ""
     if not robust and summary is not None and summary.share_meeting_spec < ROBUST_NOTE_SHARE:
         rnote = robustness_note([(float(speed), summary.share_meeting_spec)], summary.cases)
     ts = m.settling_time if m.settled else None
     ratio = ts / bound.time if ts is not None and bound.time > 0 else None
-    return Design(speed=float(speed), structure=structure, kp=g["kp"],
-                  yaw_rate_gain=g["yaw_rate_gain"], inner_gain=ka, settling_time=ts,
-                  overshoot_percent=m.overshoot_percent,
-                  peak_steering_angle=m.peak_steering_angle,
-                  peak_steering_rate=m.peak_steering_rate,
-                  time_optimal_bound=bound.time, bound_ratio=ratio, meets_spec=bool(ok),
-                  note=note, robustness_note=rnote, robust=summary, robust_design=robust,
-                  candidates=runs,
-                  metrics=m, result=result, bound=bound, spec=spec)
+    return Design(
+        speed=float(speed),
+        structure=structure,
+        kp=g["kp"],
+        yaw_rate_gain=g["yaw_rate_gain"],
+        inner_gain=ka,
+        settling_time=ts,
+        overshoot_percent=m.overshoot_percent,
+        peak_steering_angle=m.peak_steering_angle,
+        peak_steering_rate=m.peak_steering_rate,
+        time_optimal_bound=bound.time,
+        bound_ratio=ratio,
+        meets_spec=bool(ok),
+        note=note,
+        robustness_note=rnote,
+        robust=summary,
+        robust_design=robust,
+        candidates=runs,
+        metrics=m,
+        result=result,
+        bound=bound,
+        spec=spec,
+    )
 
 
 def robustness_note(shares: Sequence[tuple[float, float]], cases: int) -> str:
@@ -590,14 +711,17 @@ def robustness_note(shares: Sequence[tuple[float, float]], cases: int) -> str:
         One sentence for all of them, e.g. "at 4 and 10 m/s the nominal design meets
         the spec in only 46 % and 45 % of the 217 robustness cases ...".
     """
+
     def words(items: Sequence[str]) -> str:
         return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
 
     v = words([f"{x:g}" for x, _ in shares])
     pct = words([f"{100 * y:.0f} %" for _, y in shares])
-    return (f"at {v} m/s the nominal design meets the spec in only {pct} of the {cases} "
-            f"robustness cases (below {100 * ROBUST_NOTE_SHARE:.0f} %: the 90th-percentile "
-            "case misses it); --robust chooses the gains for the worst case")
+    return (
+        f"at {v} m/s the nominal design meets the spec in only {pct} of the {cases} "
+        f"robustness cases (below {100 * ROBUST_NOTE_SHARE:.0f} %: the 90th-percentile "
+        "case misses it); --robust chooses the gains for the worst case"
+    )
 
 
 def combined_robustness_note(designs: Sequence[Design]) -> str:
@@ -605,8 +729,9 @@ def combined_robustness_note(designs: Sequence[Design]) -> str:
     low = [d for d in designs if d.robustness_note and d.robust is not None]
     if not low:
         return ""
-    return robustness_note([(d.speed, d.robust.share_meeting_spec) for d in low],
-                           low[0].robust.cases)
+    return robustness_note(
+        [(d.speed, d.robust.share_meeting_spec) for d in low], low[0].robust.cases
+    )
 
 
 def design(setup: Setup, speeds: Sequence[float], **kw: Any) -> tuple[Design, ...]:

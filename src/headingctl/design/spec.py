@@ -50,7 +50,8 @@ class DesignSpec:
             rng.check(f"DesignSpec.{name}", getattr(self, name))
         PLANTS[self.plant]  # a registered plant (the error names the choices)
         _SPEC_RANGES["sim_step"].with_bounds(le=self.duration / 100).check(
-            "DesignSpec.sim_step", self.sim_step)  # at least 100 steps in a run
+            "DesignSpec.sim_step", self.sim_step
+        )  # at least 100 steps in a run
 
 
 #: The ranges of DesignSpec's numbers (duration: the time-optimal bound takes at most
@@ -98,18 +99,22 @@ class RobustSummary:
 
     def as_dict(self) -> dict[str, Any]:
         """The ``robust`` entry of ``design --json`` (``None`` for an infinite figure)."""
-        return {"worst_settling_time": finite_or_none(self.worst_settling_time),
-                "worst_overshoot_percent": finite_or_none(self.worst_overshoot_percent),
-                "share_meeting_spec": self.share_meeting_spec, "cases": self.cases,
-                "share_stable": self.share_stable,
-                "settling_percentiles": {k: finite_or_none(v)
-                                         for k, v in self.settling_percentiles.items()},
-                "overshoot_percentiles": {k: finite_or_none(v)
-                                          for k, v in self.overshoot_percentiles.items()},
-                "above_critical_speed": self.above_critical_speed, "seed": self.seed}
+        return {
+            "worst_settling_time": finite_or_none(self.worst_settling_time),
+            "worst_overshoot_percent": finite_or_none(self.worst_overshoot_percent),
+            "share_meeting_spec": self.share_meeting_spec,
+            "cases": self.cases,
+            "share_stable": self.share_stable,
+            "settling_percentiles": {
+                k: finite_or_none(v) for k, v in self.settling_percentiles.items()
+            },
+            "overshoot_percentiles": {
+                k: finite_or_none(v) for k, v in self.overshoot_percentiles.items()
+            },
+            "above_critical_speed": self.above_critical_speed,
+            "seed": self.seed,
+        }
 
 
 def finite_or_none(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
-
-

@@ -12,8 +12,14 @@ import numpy as np
 from ..params import Actuator
 from .lti import StateSpace, TransferFunction
 
-__all__ = ["motor_ab", "motor_state_space", "motor_tf_full", "motor_tf_reduced", "wheel_tf_full",
-           "wheel_tf_reduced"]
+__all__ = [
+    "motor_ab",
+    "motor_state_space",
+    "motor_tf_full",
+    "motor_tf_reduced",
+    "wheel_tf_full",
+    "wheel_tf_reduced",
+]
 
 
 def motor_state_space(a: Actuator) -> StateSpace:
@@ -22,12 +28,24 @@ def motor_state_space(a: Actuator) -> StateSpace:
     ẋ = [[−R/L, −K_b/L, 0], [K_t/J, −b/J, 0], [0, 1, 0]] x + [[1/L], [0], [0]] V.
     Outputs: motor angle and front-wheel angle θ_m/N.
     """
-    A, B = motor_ab(a.resistance, a.inductance, a.torque_constant, a.back_emf_constant,
-                    a.rotor_inertia, a.viscous_friction)
+    A, B = motor_ab(
+        a.resistance,
+        a.inductance,
+        a.torque_constant,
+        a.back_emf_constant,
+        a.rotor_inertia,
+        a.viscous_friction,
+    )
     C = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0 / a.gear_ratio]])
-    return StateSpace(A=A, B=B[:, None], C=C, D=np.zeros((2, 1)),
-                      states=("motor_current", "motor_speed", "motor_angle"),
-                      inputs=("motor_voltage",), outputs=("motor_angle", "steering_angle"))
+    return StateSpace(
+        A=A,
+        B=B[:, None],
+        C=C,
+        D=np.zeros((2, 1)),
+        states=("motor_current", "motor_speed", "motor_angle"),
+        inputs=("motor_voltage",),
+        outputs=("motor_angle", "steering_angle"),
+    )
 
 
 def motor_ab(R, L, kt, kb, J, b):  # type: ignore[no-untyped-def]
@@ -36,8 +54,9 @@ def motor_ab(R, L, kt, kb, J, b):  # type: ignore[no-untyped-def]
     Arguments broadcast: R [ohm], L [H], K_t [N m/A], K_b [V s/rad], J [kg m²],
     b [N m s/rad]; paper eqs. (17)-(18).
     """
-    R, L, kt, kb, J, b = np.broadcast_arrays(*(np.asarray(x, dtype=float)
-                                               for x in (R, L, kt, kb, J, b)))
+    R, L, kt, kb, J, b = np.broadcast_arrays(
+        *(np.asarray(x, dtype=float) for x in (R, L, kt, kb, J, b))
+    )
     A = np.zeros((*R.shape, 3, 3))
     A[..., 0, 0] = -R / L  # L di/dt = V − R i − K_b ω   (18)
     A[..., 0, 1] = -kb / L
@@ -61,8 +80,14 @@ def motor_tf_full(a: Actuator) -> TransferFunction:
     1 rad/s/V; eq. (20), derived from it, has the gain 302/9.164 = 32.95
     rad/s/V = K_t/(R b + K_t K_b), which is the form above.
     """
-    R, L, kt, kb, J, b = (a.resistance, a.inductance, a.torque_constant, a.back_emf_constant,
-                          a.rotor_inertia, a.viscous_friction)
+    R, L, kt, kb, J, b = (
+        a.resistance,
+        a.inductance,
+        a.torque_constant,
+        a.back_emf_constant,
+        a.rotor_inertia,
+        a.viscous_friction,
+    )
     den = np.polymul([L, R], [J, b]) + np.array([0.0, 0.0, kt * kb])
     return TransferFunction(num=[kt], den=np.append(den, 0.0))
 
@@ -73,8 +98,13 @@ def motor_tf_reduced(a: Actuator) -> TransferFunction:
     θ_m/V = K_t / (s (R J s + R b + K_t K_b)); the paper prints it scaled by
     10^4 as 302 / (s (0.044 s + 9.164)).
     """
-    R, kt, kb, J, b = (a.resistance, a.torque_constant, a.back_emf_constant, a.rotor_inertia,
-                       a.viscous_friction)
+    R, kt, kb, J, b = (
+        a.resistance,
+        a.torque_constant,
+        a.back_emf_constant,
+        a.rotor_inertia,
+        a.viscous_friction,
+    )
     return TransferFunction(num=[kt], den=[R * J, R * b + kt * kb, 0.0])
 
 

@@ -49,8 +49,9 @@ def understeer_gradient(p: BicycleParams) -> float:
     """
     if is_neutral_steer(p):
         return 0.0  # the two terms differ by rounding only
-    return understeer_gradient_of(p.mass, p.lf, p.lr, p.cornering_stiffness_front_axle,
-                                  p.cornering_stiffness_rear_axle)
+    return understeer_gradient_of(
+        p.mass, p.lf, p.lr, p.cornering_stiffness_front_axle, p.cornering_stiffness_rear_axle
+    )
 
 
 #: Relative size of lr/C_f − lf/C_r against lr/C_f + lf/C_r below which a
@@ -120,8 +121,15 @@ def dynamic_matrices(p: BicycleParams, speed: float) -> tuple[np.ndarray, np.nda
     whose transfer function is eq. (15).
     """
     _check_speed(speed)
-    A, B = dynamic_ab(p.mass, p.yaw_inertia, p.lf, p.lr, p.cornering_stiffness_front_axle,
-                      p.cornering_stiffness_rear_axle, float(speed))
+    A, B = dynamic_ab(
+        p.mass,
+        p.yaw_inertia,
+        p.lf,
+        p.lr,
+        p.cornering_stiffness_front_axle,
+        p.cornering_stiffness_rear_axle,
+        float(speed),
+    )
     return A, B[:, None]
 
 
@@ -131,8 +139,9 @@ def dynamic_ab(m, iz, lf, lr, cf, cr, vx):  # type: ignore[no-untyped-def]
     Parameters are m [kg], I_z [kg m²], lf, lr [m], C_f, C_r [N/rad per axle], v_x [m/s]
     (scalars or arrays of one shape); the formulas are those of paper eqs. (12)-(13).
     """
-    m, iz, lf, lr, cf, cr, vx = np.broadcast_arrays(*(np.asarray(x, dtype=float)
-                                                      for x in (m, iz, lf, lr, cf, cr, vx)))
+    m, iz, lf, lr, cf, cr, vx = np.broadcast_arrays(
+        *(np.asarray(x, dtype=float) for x in (m, iz, lf, lr, cf, cr, vx))
+    )
     A = np.empty((*m.shape, 2, 2))
     A[..., 0, 0] = -(cf + cr) / (m * vx)
     A[..., 0, 1] = -vx - (cf * lf - cr * lr) / (m * vx)
@@ -149,7 +158,8 @@ def warn_if_critical(p: BicycleParams, speed: float, *, stacklevel: int = 2) -> 
         warnings.warn(
             f"speed {speed:g} m/s is at or above the critical speed {vc:.2f} m/s: "
             "the oversteering vehicle is unstable in open loop",
-            CriticalSpeedWarning, stacklevel=stacklevel,
+            CriticalSpeedWarning,
+            stacklevel=stacklevel,
         )
 
 
@@ -162,8 +172,12 @@ def dynamic_state_space(p: BicycleParams, speed: float) -> StateSpace:
     A, B = dynamic_matrices(p, speed)
     warn_if_critical(p, speed, stacklevel=3)
     return StateSpace(
-        A=A, B=B, C=[[0.0, 1.0]], D=[[0.0]],
-        states=("lateral_velocity", "yaw_rate"), inputs=("steering_angle",),
+        A=A,
+        B=B,
+        C=[[0.0, 1.0]],
+        D=[[0.0]],
+        states=("lateral_velocity", "yaw_rate"),
+        inputs=("steering_angle",),
         outputs=("yaw_rate",),
     )
 

@@ -30,8 +30,15 @@ from typing import Any, Protocol
 
 import numpy as np
 
-__all__ = ["PLANT_OUTPUTS", "ActuatorLinear", "Plant", "PlantInputs", "PlantLinear", "Signal",
-           "SteeringActuator"]
+__all__ = [
+    "PLANT_OUTPUTS",
+    "ActuatorLinear",
+    "Plant",
+    "PlantInputs",
+    "PlantLinear",
+    "Signal",
+    "SteeringActuator",
+]
 
 #: Outputs every plant provides, besides its heading state.
 PLANT_OUTPUTS = ("yaw_rate", "lateral_velocity", "lateral_acceleration")
@@ -91,10 +98,15 @@ class PlantInputs:
         def one(x: float) -> np.ndarray:
             return np.array([float(x)])
 
-        return cls(speed=one(speed), mass=one(b.mass), yaw_inertia=one(b.yaw_inertia),
-                   lf=one(b.lf), lr=one(b.lr),
-                   cornering_stiffness_front_axle=one(b.cornering_stiffness_front_axle),
-                   cornering_stiffness_rear_axle=one(b.cornering_stiffness_rear_axle))
+        return cls(
+            speed=one(speed),
+            mass=one(b.mass),
+            yaw_inertia=one(b.yaw_inertia),
+            lf=one(b.lf),
+            lr=one(b.lr),
+            cornering_stiffness_front_axle=one(b.cornering_stiffness_front_axle),
+            cornering_stiffness_rear_axle=one(b.cornering_stiffness_rear_axle),
+        )
 
 
 @dataclass(frozen=True, slots=True)

@@ -117,8 +117,9 @@ class StateSpace:
         """
         from scipy.signal import ss2tf
 
-        num, den = ss2tf(self.A, self.B, self.C[output : output + 1], self.D[output : output + 1],
-                         input=input)
+        num, den = ss2tf(
+            self.A, self.B, self.C[output : output + 1], self.D[output : output + 1], input=input
+        )
         return TransferFunction(num=num[0], den=den)
 
     def to_control(self) -> Any:
@@ -130,7 +131,11 @@ class StateSpace:
     def as_dict(self) -> dict[str, Any]:
         """Matrices as nested lists and the state names."""
         return {
-            "A": self.A.tolist(), "B": self.B.tolist(), "C": self.C.tolist(),
-            "D": self.D.tolist(), "states": list(self.states),
-            "inputs": list(self.inputs), "outputs": list(self.outputs),
+            "A": self.A.tolist(),
+            "B": self.B.tolist(),
+            "C": self.C.tolist(),
+            "D": self.D.tolist(),
+            "states": list(self.states),
+            "inputs": list(self.inputs),
+            "outputs": list(self.outputs),
         }

@@ -20,9 +20,11 @@ __all__ = ["PARTS", "VERDICTS", "Claim", "judge", "tolerance_text"]
 VERDICTS = ("agrees", "differs", "cannot check", "not applicable")
 
 #: The parts of a set-up a claim can depend on, with the paper's table for each.
-PARTS = {"vehicle": "the vehicle body (mass, lf, lr, yaw inertia; Table 2)",
-         "tires": "the tires (Table 3 and the cornering coefficient of Table 4)",
-         "actuator": "the steering actuator (Table 1 and section III.A)"}
+PARTS = {
+    "vehicle": "the vehicle body (mass, lf, lr, yaw inertia; Table 2)",
+    "tires": "the tires (Table 3 and the cornering coefficient of Table 4)",
+    "actuator": "the steering actuator (Table 1 and section III.A)",
+}
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -60,25 +60,38 @@ def check_design_out(out: Path, *, overwrite: bool, speeds: Sequence[float] = ()
     check_output_dir(out, option="--out", files=[*DESIGN_FILES, *per_speed])
     if overwrite:
         return
-    clash = sorted({*(n for n in DESIGN_FILES if (out / n).exists()),
-                    *(p.name for p in out.glob("root_locus_*mps.png")),
-                    *(p.name for p in out.glob("bode_*mps.png"))})
+    clash = sorted(
+        {
+            *(n for n in DESIGN_FILES if (out / n).exists()),
+            *(p.name for p in out.glob("root_locus_*mps.png")),
+            *(p.name for p in out.glob("bode_*mps.png")),
+        }
+    )
     if clash:
-        raise HeadingctlError(f"--out {out}: would replace {', '.join(clash[:4])}"
-                              f"{' ...' if len(clash) > 4 else ''} (choose another folder or "
-                              "pass --overwrite)")
+        raise HeadingctlError(
+            f"--out {out}: would replace {', '.join(clash[:4])}"
+            f"{' ...' if len(clash) > 4 else ''} (choose another folder or "
+            "pass --overwrite)"
+        )
 
 
 def inner_doc(inner: Any) -> dict[str, Any]:
     """The inner loop's figures under the ``design --json`` keys (SI; margins in dB, deg)."""
-    return {"inner_gain": inner.inner_gain, "stable_range": list(inner.stable_range),
-            "gain_margin_db": inner.gain_margin_db, "phase_margin_deg": inner.phase_margin,
-            "gain_crossover": inner.gain_crossover, "phase_crossover": inner.phase_crossover,
-            "bandwidth": inner.bandwidth, "damping": inner.damping}
+    return {
+        "inner_gain": inner.inner_gain,
+        "stable_range": list(inner.stable_range),
+        "gain_margin_db": inner.gain_margin_db,
+        "phase_margin_deg": inner.phase_margin,
+        "gain_crossover": inner.gain_crossover,
+        "phase_crossover": inner.phase_crossover,
+        "bandwidth": inner.bandwidth,
+        "damping": inner.damping,
+    }
 
 
-def write_design_page(designs: Sequence[Any], setup: Any, inner: Any, inputs: dict[str, Any],
-                      out: Path) -> list[Path]:
+def write_design_page(
+    designs: Sequence[Any], setup: Any, inner: Any, inputs: dict[str, Any], out: Path
+) -> list[Path]:
     """Write the figures, ``designs.json`` and ``design.html``; return the paths, page first."""
     from ..fileio import make_dir, remove, write_bytes, write_text
     from ..plots import (
@@ -90,8 +103,13 @@ def write_design_page(designs: Sequence[Any], setup: Any, inner: Any, inputs: di
     )
 
     figs: list[tuple[str, str, bytes]] = []
-    figs.append(("responses.png", "Step responses of the designs (solid) and the time-optimal "
-                 "trajectories (dashed)", figure_png(design_response_figure(designs))))
+    figs.append(
+        (
+            "responses.png",
+            "Step responses of the designs (solid) and the time-optimal trajectories (dashed)",
+            figure_png(design_response_figure(designs)),
+        )
+    )
     speeds = np.array([d.speed for d in designs])
     order = np.argsort(speeds)
     ka = designs[0].inner_gain
@@ -100,32 +118,69 @@ def write_design_page(designs: Sequence[Any], setup: Any, inner: Any, inputs: di
         v_grid = np.linspace(speeds.min(), speeds.max(), 60)
         kp_s = np.exp(np.interp(v_grid, speeds[order], np.log([designs[i].kp for i in order])))
         kr_s = np.interp(v_grid, speeds[order], [designs[i].yaw_rate_gain for i in order])
-        cap = ("Closed-loop poles of the linearised loop against speed, with the designs' "
-               "gains interpolated between design speeds (K_p log-linearly, K_r linearly)")
+        cap = (
+            "Closed-loop poles of the linearised loop against speed, with the designs' "
+            "gains interpolated between design speeds (K_p log-linearly, K_r linearly)"
+        )
     else:
         d = designs[0]
         v_grid = np.linspace(0.5 * d.speed, 1.5 * d.speed, 60)
         kp_s, kr_s = np.full(60, d.kp), np.full(60, d.yaw_rate_gain)
-        cap = (f"Closed-loop poles of the linearised loop against speed, with the gains of "
-               f"the {d.speed:g} m/s design held fixed")
-    figs.append(("poles_vs_speed.png", cap,
-                 figure_png(poles_vs_speed_figure(setup, v_grid, kp=kp_s, yaw_rate_gain=kr_s,
-                                                  inner_gain=ka, plant=plant))))
+        cap = (
+            f"Closed-loop poles of the linearised loop against speed, with the gains of "
+            f"the {d.speed:g} m/s design held fixed"
+        )
+    figs.append(
+        (
+            "poles_vs_speed.png",
+            cap,
+            figure_png(
+                poles_vs_speed_figure(
+                    setup, v_grid, kp=kp_s, yaw_rate_gain=kr_s, inner_gain=ka, plant=plant
+                )
+            ),
+        )
+    )
     for d in designs:
-        figs.append((f"root_locus_{d.speed:g}mps.png",
-                     f"Root locus against Kp at {d.speed:g} m/s (Kr = {gain(d.yaw_rate_gain)} s; "
-                     "the design's Kp marked)",
-                     figure_png(root_locus_figure(setup, d.speed,
-                                                  kp_range=(d.kp / 100, d.kp * 100),
-                                                  yaw_rate_gain=d.yaw_rate_gain, inner_gain=ka,
-                                                  mark_kp=d.kp, plant=plant))))
-        figs.append((f"bode_{d.speed:g}mps.png",
-                     f"Bode plot of the linearised outer loop at {d.speed:g} m/s, with its "
-                     "margins", figure_png(bode_figure(setup, d.speed, kp=d.kp,
-                                                       yaw_rate_gain=d.yaw_rate_gain,
-                                                       inner_gain=ka, plant=plant))))
-    doc = {"designs": [d.as_dict() for d in designs], "inner_loop": inner_doc(inner),
-           "inputs": inputs}
+        figs.append(
+            (
+                f"root_locus_{d.speed:g}mps.png",
+                f"Root locus against Kp at {d.speed:g} m/s (Kr = {gain(d.yaw_rate_gain)} s; "
+                "the design's Kp marked)",
+                figure_png(
+                    root_locus_figure(
+                        setup,
+                        d.speed,
+                        kp_range=(d.kp / 100, d.kp * 100),
+                        yaw_rate_gain=d.yaw_rate_gain,
+                        inner_gain=ka,
+                        mark_kp=d.kp,
+                        plant=plant,
+                    )
+                ),
+            )
+        )
+        figs.append(
+            (
+                f"bode_{d.speed:g}mps.png",
+                f"Bode plot of the linearised outer loop at {d.speed:g} m/s, with its margins",
+                figure_png(
+                    bode_figure(
+                        setup,
+                        d.speed,
+                        kp=d.kp,
+                        yaw_rate_gain=d.yaw_rate_gain,
+                        inner_gain=ka,
+                        plant=plant,
+                    )
+                ),
+            )
+        )
+    doc = {
+        "designs": [d.as_dict() for d in designs],
+        "inner_loop": inner_doc(inner),
+        "inputs": inputs,
+    }
     text = _page(designs, inner, inputs, figs)
     # everything is rendered: only now are files touched, each written whole or not at all
     make_dir(out)
@@ -141,12 +196,17 @@ def write_design_page(designs: Sequence[Any], setup: Any, inner: Any, inputs: di
 
 
 _INPUT_LABELS = {
-    "vehicle": ("vehicle", ""), "structure": ("structure", ""),
+    "vehicle": ("vehicle", ""),
+    "structure": ("structure", ""),
     "robust": ("designed for the worst case", ""),
-    "overshoot_percent": ("overshoot allowed", "%"), "band": ("settling band", "of the step"),
-    "step_deg": ("heading step", "deg"), "duration": ("run length", "s"),
-    "plant": ("plant", ""), "inner_gain": ("inner gain Ka", "V/rad"),
-    "inner_gain_rule": ("inner gain rule", ""), "version": ("headingctl version", ""),
+    "overshoot_percent": ("overshoot allowed", "%"),
+    "band": ("settling band", "of the step"),
+    "step_deg": ("heading step", "deg"),
+    "duration": ("run length", "s"),
+    "plant": ("plant", ""),
+    "inner_gain": ("inner gain Ka", "V/rad"),
+    "inner_gain_rule": ("inner gain rule", ""),
+    "version": ("headingctl version", ""),
 }
 
 
@@ -173,26 +233,45 @@ def _n(x: Any, fmt: str) -> Any:
     return "—" if x is None or (isinstance(x, float) and not np.isfinite(x)) else format(x, fmt)
 
 
-def _page(designs: Sequence[Any], inner: Any, inputs: dict[str, Any],
-          figs: list[tuple[str, str, bytes]]) -> str:
+def _page(
+    designs: Sequence[Any], inner: Any, inputs: dict[str, Any], figs: list[tuple[str, str, bytes]]
+) -> str:
     robust = designs[0].robust is not None
-    head = ["speed [m/s]", "Kp [rad/rad]", "Kr [s]", "settling [s]", "overshoot [%]",
-            "peak steering [deg]", "peak rate [deg/s]", "time-optimal bound [s]", "ratio",
-            "meets spec"]
+    head = [
+        "speed [m/s]",
+        "Kp [rad/rad]",
+        "Kr [s]",
+        "settling [s]",
+        "overshoot [%]",
+        "peak steering [deg]",
+        "peak rate [deg/s]",
+        "time-optimal bound [s]",
+        "ratio",
+        "meets spec",
+    ]
     if robust:
         head += ["worst settling [s]", "worst overshoot [%]", "share meeting spec"]
     rows = []
     for d in designs:
-        row = [_n(d.speed, "g"), gain(d.kp), gain(d.yaw_rate_gain),
-               _n(d.settling_time, ".3f"), _n(d.overshoot_percent, ".2f"),
-               _n(None if d.peak_steering_angle is None else d.peak_steering_angle / DEG, ".2f"),
-               _n(None if d.peak_steering_rate is None else d.peak_steering_rate / DEG, ".2f"),
-               _n(d.time_optimal_bound, ".3f"), _n(d.bound_ratio, ".3f"),
-               "yes" if d.meets_spec else "no"]
+        row = [
+            _n(d.speed, "g"),
+            gain(d.kp),
+            gain(d.yaw_rate_gain),
+            _n(d.settling_time, ".3f"),
+            _n(d.overshoot_percent, ".2f"),
+            _n(None if d.peak_steering_angle is None else d.peak_steering_angle / DEG, ".2f"),
+            _n(None if d.peak_steering_rate is None else d.peak_steering_rate / DEG, ".2f"),
+            _n(d.time_optimal_bound, ".3f"),
+            _n(d.bound_ratio, ".3f"),
+            "yes" if d.meets_spec else "no",
+        ]
         if robust:
             r = d.robust
-            row += [_n(r.worst_settling_time, ".3f"), _n(r.worst_overshoot_percent, ".2f"),
-                    f"{100 * r.share_meeting_spec:.0f} %"]
+            row += [
+                _n(r.worst_settling_time, ".3f"),
+                _n(r.worst_overshoot_percent, ".2f"),
+                f"{100 * r.share_meeting_spec:.0f} %",
+            ]
         rows.append(row)
     notes = "".join(f'<p class="note">{_e(d.note)}</p>' for d in designs if d.note)
     rnote = combined_robustness_note(designs)
@@ -200,44 +279,57 @@ def _page(designs: Sequence[Any], inner: Any, inputs: dict[str, Any],
         notes += f'<p class="note">Note: {_e(rnote)}.</p>'
     for d in designs:
         if d.robust is not None and d.robust.above_critical_speed:
-            notes += (f'<p class="note">At {d.speed:g} m/s, {d.robust.above_critical_speed} of '
-                      f"the {d.robust.cases} robustness cases are at or above their own critical "
-                      "speed (open-loop unstable yaw).</p>")
+            notes += (
+                f'<p class="note">At {d.speed:g} m/s, {d.robust.above_critical_speed} of '
+                f"the {d.robust.cases} robustness cases are at or above their own critical "
+                "speed (open-loop unstable yaw).</p>"
+            )
     ins = _table(["input", "value"], _input_rows(inputs))
     pics = "".join(
         f"<figure><img alt='{_e(cap)}' src='data:image/png;base64,"
         f"{base64.b64encode(png).decode()}'><figcaption>{_e(cap)}</figcaption></figure>"
-        for _, cap, png in figs)
-    inner_rows = [["Ka [V/rad]", f"{inner.inner_gain:.4g}"],
-                  ["stable range [V/rad]", f"0 – {inner.stable_range[1]:.4g}"],
-                  ["gain margin [dB]", f"{inner.gain_margin_db:.2f}"],
-                  ["phase margin [deg]", f"{inner.phase_margin:.2f}"],
-                  ["bandwidth [rad/s]", f"{inner.bandwidth:.1f}"],
-                  ["dominant damping", f"{inner.damping:.3f}"]]
+        for _, cap, png in figs
+    )
+    inner_rows = [
+        ["Ka [V/rad]", f"{inner.inner_gain:.4g}"],
+        ["stable range [V/rad]", f"0 – {inner.stable_range[1]:.4g}"],
+        ["gain margin [dB]", f"{inner.gain_margin_db:.2f}"],
+        ["phase margin [deg]", f"{inner.phase_margin:.2f}"],
+        ["bandwidth [rad/s]", f"{inner.bandwidth:.1f}"],
+        ["dominant damping", f"{inner.damping:.3f}"],
+    ]
     table = f"<div class='wide'>{_table(head, rows)}</div>"
-    legend = ("<p>Settling: 2 % band around the target, on the nominal vehicle; “—”: not "
-              "settled (or, in the worst-case columns, some case unstable or unsettled).")
+    legend = (
+        "<p>Settling: 2 % band around the target, on the nominal vehicle; “—”: not "
+        "settled (or, in the worst-case columns, some case unstable or unsettled)."
+    )
     if robust:
         u = inputs.get("uncertainty", {})
-        legend += (f" Robustness cases: the nominal vehicle, the 16 corners of ±"
-                   f"{100 * u.get('front_stiffness', 0):g} % front and ±"
-                   f"{100 * u.get('rear_stiffness', 0):g} % rear axle cornering stiffness, ±"
-                   f"{100 * u.get('mass', 0):g} % mass and ±{100 * u.get('yaw_inertia', 0):g} % "
-                   f"yaw inertia, and {u.get('samples', 0)} uniform samples of that box "
-                   f"(seed {u.get('seed', 0)}).")
-    legend += ("</p><p>The root locus and Bode plots are of the loop linearised about the "
-               "unsaturated state; a 20° step drives the motor voltage to its limit for most "
-               "of the turn, which the step responses (and the design search) include.</p>")
-    return (f"<!doctype html><html lang='en'><head><meta charset='utf-8'>"
-            "<meta name='viewport' content='width=device-width, initial-scale=1'>"
-            f"<title>headingctl design</title><style>{_CSS}</style></head><body>"
-            "<h1>Heading controller design</h1>"
-            f"<p>Each design is the shortest-settling set of gains of its structure whose "
-            f"overshoot meets the spec, verified on the saturated loop with the motor. The "
-            f"time-optimal bound is the shortest settling time any controller could reach "
-            f"with this plant and the actuator's steering-rate and angle limits (exact for "
-            f"steering rates held over 5 ms samples; a continuous controller could come up "
-            f"to about 10 ms below it).</p>"
-            f"<h2>Designs</h2>{_Raw(table)}{legend}{notes}"
-            f"<h2>Inner loop</h2>{_table(['figure', 'value'], inner_rows)}"
-            f"<h2>Inputs</h2><div class='wide'>{ins}</div><h2>Figures</h2>{pics}</body></html>")
+        legend += (
+            f" Robustness cases: the nominal vehicle, the 16 corners of ±"
+            f"{100 * u.get('front_stiffness', 0):g} % front and ±"
+            f"{100 * u.get('rear_stiffness', 0):g} % rear axle cornering stiffness, ±"
+            f"{100 * u.get('mass', 0):g} % mass and ±{100 * u.get('yaw_inertia', 0):g} % "
+            f"yaw inertia, and {u.get('samples', 0)} uniform samples of that box "
+            f"(seed {u.get('seed', 0)})."
+        )
+    legend += (
+        "</p><p>The root locus and Bode plots are of the loop linearised about the "
+        "unsaturated state; a 20° step drives the motor voltage to its limit for most "
+        "of the turn, which the step responses (and the design search) include.</p>"
+    )
+    return (
+        f"<!doctype html><html lang='en'><head><meta charset='utf-8'>"
+        "<meta name='viewport' content='width=device-width, initial-scale=1'>"
+        f"<title>headingctl design</title><style>{_CSS}</style></head><body>"
+        "<h1>Heading controller design</h1>"
+        f"<p>Each design is the shortest-settling set of gains of its structure whose "
+        f"overshoot meets the spec, verified on the saturated loop with the motor. The "
+        f"time-optimal bound is the shortest settling time any controller could reach "
+        f"with this plant and the actuator's steering-rate and angle limits (exact for "
+        f"steering rates held over 5 ms samples; a continuous controller could come up "
+        f"to about 10 ms below it).</p>"
+        f"<h2>Designs</h2>{_Raw(table)}{legend}{notes}"
+        f"<h2>Inner loop</h2>{_table(['figure', 'value'], inner_rows)}"
+        f"<h2>Inputs</h2><div class='wide'>{ins}</div><h2>Figures</h2>{pics}</body></html>"
+    )

@@ -3,5 +3,12 @@
 from .engine import MAX_STEPS, Scenario, SimulationResult, simulate, zoh
 from .reference import Reference, ReferenceFileError
 
-__all__ = ["MAX_STEPS", "Reference", "ReferenceFileError", "Scenario", "SimulationResult",
-           "simulate", "zoh"]
+__all__ = [
+    "MAX_STEPS",
+    "Reference",
+    "ReferenceFileError",
+    "Scenario",
+    "SimulationResult",
+    "simulate",
+    "zoh",
+]

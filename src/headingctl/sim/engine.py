@@ -29,8 +29,18 @@ from ..params import LoopParams, Setup
 from ..units import DEG
 from .reference import Reference
 
-__all__ = ["MAX_STEPS", "MEMORY_CAP", "MemoryLimitError", "Scenario", "SimulationResult",
-           "check_grid", "check_memory", "memory_estimate", "simulate", "zoh"]
+__all__ = [
+    "MAX_STEPS",
+    "MEMORY_CAP",
+    "MemoryLimitError",
+    "Scenario",
+    "SimulationResult",
+    "check_grid",
+    "check_memory",
+    "memory_estimate",
+    "simulate",
+    "zoh",
+]
 
 #: Largest number of output steps one run may take.
 MAX_STEPS = 10_000_000
@@ -41,8 +51,7 @@ MEMORY_CAP = 4 * 2**30
 CSV_BLOCK_ROWS = 65_536
 
 
-def output_grid(duration: float, step: float, sample_rate: float | None
-                ) -> tuple[float, int, int]:
+def output_grid(duration: float, step: float, sample_rate: float | None) -> tuple[float, int, int]:
     """The output grid: (step h [s], number of steps, steps per controller sample).
 
     With a digital controller h is shortened, if needed, to divide the sample
@@ -83,16 +92,22 @@ def check_grid(duration: Any, step: Any, sample_rate: Any) -> tuple[float, int, 
     """
     duration = ranges.DURATION.check("duration", duration)
     step = ranges.STEP.with_bounds(le=min(ranges.STEP.le, duration / 10)).check(
-        "step", step, note="at most duration / 10: ten steps in the run")
+        "step", step, note="at most duration / 10: ten steps in the run"
+    )
     if sample_rate is not None:
         rate = ranges.SAMPLE_RATE
         sample_rate = rate.with_bounds(le=min(rate.le, 1.0 / step)).check(
-            "sample_rate", sample_rate,
-            note="at most 1 / step: the output grid resolves no faster controller")
+            "sample_rate",
+            sample_rate,
+            note="at most 1 / step: the output grid resolves no faster controller",
+        )
     grid = output_grid(duration, step, sample_rate)
     if grid[1] > MAX_STEPS:
-        raise ParameterError("duration / step", grid[1], f"at most {MAX_STEPS:.0e} steps "
-                             "(raise the step or shorten the run)")
+        raise ParameterError(
+            "duration / step",
+            grid[1],
+            f"at most {MAX_STEPS:.0e} steps (raise the step or shorten the run)",
+        )
     return grid
 
 
@@ -104,7 +119,8 @@ def _check_reference(ref: Any, duration: float) -> None:
         ranges.TARGET.check("target", ref.final_value)
         if ref.kind == "ramp":
             ranges.DURATION.with_bounds(gt=0.0, le=duration).check(
-                "ramp_time", float(ref.times[-1]), note="the ramp ends within the run")
+                "ramp_time", float(ref.times[-1]), note="the ramp ends within the run"
+            )
     else:
         ranges.HEADING.check_array("reference heading", ref.values)
 
@@ -221,36 +237,60 @@ class SimulationResult:
     switches: int
     scenario: Scenario
 
-
     def __repr__(self) -> str:
         s = self.scenario
-        sem = (f"digital at {number(1.0 / self.sample_period)} Hz" if self.sample_period
-               else "continuous")
+        sem = (
+            f"digital at {number(1.0 / self.sample_period)} Hz"
+            if self.sample_period
+            else "continuous"
+        )
         return summary(
-            "SimulationResult", f"{s.plant} plant, {s.actuator} actuator, "
-            f"{quantity(s.speed, 'm/s')}, {sem}",
+            "SimulationResult",
+            f"{s.plant} plant, {s.actuator} actuator, {quantity(s.speed, 'm/s')}, {sem}",
             f"{self.time.size} samples over {quantity(float(self.time[-1]), 's')} at "
             f"{quantity(self.step * 1e3, 'ms')}",
             f"heading {quantity(float(self.heading[0]) / DEG, '°')} → "
             f"{quantity(float(self.heading[-1]) / DEG, '°')} (reference "
             f"{quantity(float(self.reference[-1]) / DEG, '°')})",
-            f"{self.switches} limit switches")
+            f"{self.switches} limit switches",
+        )
 
     def __post_init__(self) -> None:
-        for name in ("time", "reference", "heading", "yaw_rate", "lateral_velocity",
-                     "steering_command", "steering_angle", "steering_rate",
-                     "lateral_acceleration", "motor_voltage", "motor_current", "motor_angle",
-                     "steering_limited", "voltage_limited"):
+        for name in (
+            "time",
+            "reference",
+            "heading",
+            "yaw_rate",
+            "lateral_velocity",
+            "steering_command",
+            "steering_angle",
+            "steering_rate",
+            "lateral_acceleration",
+            "motor_voltage",
+            "motor_current",
+            "motor_angle",
+            "steering_limited",
+            "voltage_limited",
+        ):
             a = getattr(self, name)
             if a is not None:
                 a.setflags(write=False)
 
     #: Signal names and units written by :meth:`to_csv`.
     CSV_COLUMNS: tuple[tuple[str, str], ...] = (
-        ("time", "s"), ("reference", "rad"), ("heading", "rad"), ("yaw_rate", "rad/s"),
-        ("lateral_velocity", "m/s"), ("steering_command", "rad"), ("steering_angle", "rad"),
-        ("steering_rate", "rad/s"), ("lateral_acceleration", "m/s^2"), ("motor_voltage", "V"),
-        ("motor_current", "A"), ("motor_angle", "rad"), ("steering_limited", "bool"),
+        ("time", "s"),
+        ("reference", "rad"),
+        ("heading", "rad"),
+        ("yaw_rate", "rad/s"),
+        ("lateral_velocity", "m/s"),
+        ("steering_command", "rad"),
+        ("steering_angle", "rad"),
+        ("steering_rate", "rad/s"),
+        ("lateral_acceleration", "m/s^2"),
+        ("motor_voltage", "V"),
+        ("motor_current", "A"),
+        ("motor_angle", "rad"),
+        ("steering_limited", "bool"),
         ("voltage_limited", "bool"),
     )
 
@@ -269,16 +309,21 @@ class SimulationResult:
         """
         p = Path(path)
         if (p.exists() or p.is_symlink()) and not overwrite:
-            raise FileAccessError(p, "exists; not overwritten (choose another name or allow "
-                                  "overwriting)")
-        cols = [(f"{name}_{unit.replace('/', '_per_').replace('^2', '2')}", getattr(self, name))
-                for name, unit in self.CSV_COLUMNS if getattr(self, name) is not None]
+            raise FileAccessError(
+                p, "exists; not overwritten (choose another name or allow overwriting)"
+            )
+        cols = [
+            (f"{name}_{unit.replace('/', '_per_').replace('^2', '2')}", getattr(self, name))
+            for name, unit in self.CSV_COLUMNS
+            if getattr(self, name) is not None
+        ]
         with open_text_output(p, newline="") as fh:
             w = csv.writer(fh)
             w.writerow([c[0] for c in cols])
             for i in range(0, self.time.size, CSV_BLOCK_ROWS):
-                block = np.column_stack([np.asarray(c[1][i:i + CSV_BLOCK_ROWS], dtype=float)
-                                         for c in cols])
+                block = np.column_stack(
+                    [np.asarray(c[1][i : i + CSV_BLOCK_ROWS], dtype=float) for c in cols]
+                )
                 w.writerows(block.tolist())  # repr of each float: exact round trip
         return p
 
@@ -287,8 +332,7 @@ class MemoryLimitError(HeadingctlError):
     """Runs that would need more memory than :data:`MEMORY_CAP` (or than is available)."""
 
 
-def _peak_bytes_per_sample(states: int, channels: int, optional: int, derivative: bool
-                           ) -> int:
+def _peak_bytes_per_sample(states: int, channels: int, optional: int, derivative: bool) -> int:
     """Peak bytes per output sample of :func:`simulate` with this loop size.
 
     What :func:`simulate` holds at once while it builds the result, each a float64 or
@@ -331,10 +375,10 @@ def memory_estimate(scenario: Scenario) -> int:
 def _estimate(s: Scenario, loop: LoopModel) -> int:
     samples = s.grid()[1] + 1
     optional = sum(name in loop.signals for name in ("motor_current", "motor_angle")) + (
-        loop.layout.channel("motor_voltage") is not None)
+        loop.layout.channel("motor_voltage") is not None
+    )
     derivative = "steering_rate" not in loop.signals and s.sample_rate is None
-    return samples * _peak_bytes_per_sample(loop.A.shape[1], loop.W.shape[1], optional,
-                                            derivative)
+    return samples * _peak_bytes_per_sample(loop.A.shape[1], loop.W.shape[1], optional, derivative)
 
 
 def _available_memory() -> int | None:
@@ -360,8 +404,7 @@ def memory_limit() -> tuple[int, str]:
     return MEMORY_CAP, f"headingctl's cap of {_gb(MEMORY_CAP)}"
 
 
-def check_memory(scenarios: Sequence[Scenario], *, estimates: Sequence[int] | None = None
-                 ) -> int:
+def check_memory(scenarios: Sequence[Scenario], *, estimates: Sequence[int] | None = None) -> int:
     """Refuse, before any is started, runs whose results would not fit in memory together.
 
     Parameters
@@ -395,7 +438,8 @@ def check_memory(scenarios: Sequence[Scenario], *, estimates: Sequence[int] | No
         f"{runs} of {nsteps + 1:,} samples ({s.duration:g} s at {h:g} s steps) would need "
         f"about {_gb(need)} of memory, above {what}: raise the step "
         f"(--step) to at least {_up(h * f):g} s or shorten the run (--duration) to at most "
-        f"{_down(s.duration / f):g} s")
+        f"{_down(s.duration / f):g} s"
+    )
 
 
 def _gb(n: float) -> str:
@@ -434,8 +478,12 @@ def _digit(codes: np.ndarray, k: int) -> np.ndarray:
 def assemble_scenario(scenario: Scenario) -> LoopModel:
     """The loop of one scenario (S = 1)."""
     s = scenario
-    return assemble(LoopParams.from_setup(s.setup, s.speed), controller=s.controller,
-                    plant=s.plant, actuator=s.actuator)
+    return assemble(
+        LoopParams.from_setup(s.setup, s.speed),
+        controller=s.controller,
+        plant=s.plant,
+        actuator=s.actuator,
+    )
 
 
 def simulate(scenario: Scenario) -> SimulationResult:
@@ -498,15 +546,24 @@ def _result(s: Scenario, piece: Any, h: float, nsub: int) -> SimulationResult:
     steer = lay.channel("steering_command")
     assert steer is not None, "a heading controller's first channel is the steering command"
     return SimulationResult(
-        time=piece.time, reference=sig("reference"), heading=sig("heading"),
-        yaw_rate=sig("yaw_rate"), lateral_velocity=sig("lateral_velocity"),
-        steering_command=Q[:, steer].copy(), steering_angle=delta,
+        time=piece.time,
+        reference=sig("reference"),
+        heading=sig("heading"),
+        yaw_rate=sig("yaw_rate"),
+        lateral_velocity=sig("lateral_velocity"),
+        steering_command=Q[:, steer].copy(),
+        steering_angle=delta,
         steering_rate=np.asarray(delta_rate, dtype=float),
         lateral_acceleration=sig("lateral_acceleration"),
         motor_voltage=None if volt is None else Q[:, volt].copy(),
-        motor_current=optional("motor_current"), motor_angle=optional("motor_angle"),
+        motor_current=optional("motor_current"),
+        motor_angle=optional("motor_angle"),
         steering_limited=_digit(codes, steer) != 1,
         voltage_limited=None if volt is None else _digit(codes, volt) != 1,
-        steering_jumps=jumps, semantics="digital" if digital else "continuous", step=h,
-        sample_period=h * nsub if digital else None, switches=int(piece.switches), scenario=s,
+        steering_jumps=jumps,
+        semantics="digital" if digital else "continuous",
+        step=h,
+        sample_period=h * nsub if digital else None,
+        switches=int(piece.switches),
+        scenario=s,
     )

@@ -58,13 +58,17 @@ class Reference:
         object.__setattr__(self, "values", _frozen(self.values))
         t, v = self.times, self.values
         if t.shape != v.shape or t.size == 0:
-            raise ParameterError("reference", f"{t.size} times, {v.size} values",
-                                 "as many times as values, at least one")
+            raise ParameterError(
+                "reference",
+                f"{t.size} times, {v.size} values",
+                "as many times as values, at least one",
+            )
         if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v))):
             raise ParameterError("reference", "non-finite entries", "finite times and values")
         if t[0] != 0.0 or np.any(np.diff(t) <= 0):
-            raise ParameterError("reference.times", t[:5].tolist(),
-                                 "strictly increasing, starting at 0 s")
+            raise ParameterError(
+                "reference.times", t[:5].tolist(), "strictly increasing, starting at 0 s"
+            )
         if not np.any(v != 0.0):
             raise ParameterError("reference target", 0.0, "non-zero (a step of 0 rad is no step)")
 
@@ -101,7 +105,8 @@ class Reference:
         header = [c.strip() for c in rows[0]]
         if header != ["time_s", "heading_deg"]:
             raise ReferenceFileError(
-                f"{p}: line 1: header {','.join(header)!r}: must be 'time_s,heading_deg'")
+                f"{p}: line 1: header {','.join(header)!r}: must be 'time_s,heading_deg'"
+            )
         times, values = [], []
         for lineno, row in enumerate(rows[1:], start=2):
             if len(row) != 2:
@@ -110,12 +115,14 @@ class Reference:
                 t, v = float(row[0]), float(row[1])
             except ValueError:
                 raise ReferenceFileError(
-                    f"{p}: line {lineno}: {','.join(row)!r} is not two numbers") from None
+                    f"{p}: line {lineno}: {','.join(row)!r} is not two numbers"
+                ) from None
             if not (math.isfinite(t) and math.isfinite(v)):
                 raise ReferenceFileError(f"{p}: line {lineno}: values must be finite")
             if times and t <= times[-1]:
                 raise ReferenceFileError(
-                    f"{p}: line {lineno}: time {t:g} s does not increase (previous {times[-1]:g})")
+                    f"{p}: line {lineno}: time {t:g} s does not increase (previous {times[-1]:g})"
+                )
             times.append(t)
             values.append(v * DEG)
         if len(times) < 2:

@@ -134,9 +134,11 @@ def refuse_digital_states(loop: LoopModel) -> None:
     controller_states = loop.layout.controller_states
     if controller_states:
         raise ParameterError(
-            "sample_rate", "a digital controller",
+            "sample_rate",
+            "a digital controller",
             f"a continuous controller for {loop.layout.controller} (its states "
-            f"{', '.join(controller_states)} are not sampled yet)")
+            f"{', '.join(controller_states)} are not sampled yet)",
+        )
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -168,22 +170,37 @@ def start(scenario: Any, *, loop: LoopModel | None = None) -> EngineState:
     if digital:
         refuse_digital_states(lp)
         Phi, Gam = zoh(lp.A[0], lp.Bq[0], h)
-        z_oh: tuple[np.ndarray, np.ndarray] | None = (np.ascontiguousarray(Phi),
-                                                      np.ascontiguousarray(Gam))
+        z_oh: tuple[np.ndarray, np.ndarray] | None = (
+            np.ascontiguousarray(Phi),
+            np.ascontiguousarray(Gam),
+        )
         modes = np.zeros((1, 1, 1))
         ladders = None
     else:
         z_oh = None
         modes = np.ascontiguousarray(lp.mode_matrices()[0])
-        ladders = _Ladders(lad=np.empty((3**K, LADDER_DEPTH + 1, n, n)),
-                           ready=np.zeros(3**K, dtype=np.bool_))
-    return EngineState(time=0.0, steps=0, z=_frozen(z), q=_frozen(np.zeros(K)), code=0,
-                       step=h, sample_steps=nsub, digital=digital, loop=lp, _modes=modes,
-                       _zoh=z_oh, _ladders=ladders)
+        ladders = _Ladders(
+            lad=np.empty((3**K, LADDER_DEPTH + 1, n, n)), ready=np.zeros(3**K, dtype=np.bool_)
+        )
+    return EngineState(
+        time=0.0,
+        steps=0,
+        z=_frozen(z),
+        q=_frozen(np.zeros(K)),
+        code=0,
+        step=h,
+        sample_steps=nsub,
+        digital=digital,
+        loop=lp,
+        _modes=modes,
+        _zoh=z_oh,
+        _ladders=ladders,
+    )
 
 
-def advance(state: EngineState, *, reference: float | Reference, duration: float
-            ) -> tuple[EngineState, Piece]:
+def advance(
+    state: EngineState, *, reference: float | Reference, duration: float
+) -> tuple[EngineState, Piece]:
     """Carry a run ``duration`` seconds on (a whole number of output steps).
 
     Parameters
@@ -206,8 +223,9 @@ def advance(state: EngineState, *, reference: float | Reference, duration: float
     ranges.DURATION.check("duration", duration)
     steps = round(duration / h)
     if steps < 1 or abs(steps * h - duration) > 1e-9 * h:
-        raise ParameterError("duration", duration,
-                             f"a positive whole number of output steps of {h:g} s")
+        raise ParameterError(
+            "duration", duration, f"a positive whole number of output steps of {h:g} s"
+        )
     k0 = state.steps
     t = (k0 + np.arange(steps + 1)) * h
     if isinstance(reference, Reference):
@@ -227,19 +245,61 @@ def advance(state: EngineState, *, reference: float | Reference, duration: float
     if state.digital:
         assert state._zoh is not None
         q = np.array(state.q)
-        code = kernels.run_digital(*state._zoh, W, Cq, lim, z, q, state.code, k0, r_grid, h,
-                                   state.sample_steps, i_ref, i_rate, Z, Q, codes)
+        code = kernels.run_digital(
+            *state._zoh,
+            W,
+            Cq,
+            lim,
+            z,
+            q,
+            state.code,
+            k0,
+            r_grid,
+            h,
+            state.sample_steps,
+            i_ref,
+            i_rate,
+            Z,
+            Q,
+            codes,
+        )
         switches = 0
     else:
         lad = state._ladders
         assert lad is not None
-        switches = int(kernels.run_continuous(state._modes, W, Cq, lim, z, r_grid, h,
-                                              LADDER_DEPTH, i_ref, i_rate,
-                                              MAX_SWITCHES_PER_STEP, lad.lad, lad.ready, Z, Q,
-                                              codes))
+        switches = int(
+            kernels.run_continuous(
+                state._modes,
+                W,
+                Cq,
+                lim,
+                z,
+                r_grid,
+                h,
+                LADDER_DEPTH,
+                i_ref,
+                i_rate,
+                MAX_SWITCHES_PER_STEP,
+                lad.lad,
+                lad.ready,
+                Z,
+                Q,
+                codes,
+            )
+        )
         q, code = Q[-1], int(codes[-1])
-    new = EngineState(time=(k0 + steps) * h, steps=k0 + steps, z=_frozen(z), q=_frozen(q),
-                      code=int(code), step=h, sample_steps=state.sample_steps,
-                      digital=state.digital, loop=lp, _modes=state._modes, _zoh=state._zoh,
-                      _ladders=state._ladders)
+    new = EngineState(
+        time=(k0 + steps) * h,
+        steps=k0 + steps,
+        z=_frozen(z),
+        q=_frozen(q),
+        code=int(code),
+        step=h,
+        sample_steps=state.sample_steps,
+        digital=state.digital,
+        loop=lp,
+        _modes=state._modes,
+        _zoh=state._zoh,
+        _ladders=state._ladders,
+    )
     return new, Piece(time=t, Z=Z, Q=Q, codes=codes, switches=switches, loop=lp)

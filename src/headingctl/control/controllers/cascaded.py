@@ -91,13 +91,24 @@ class CascadedP:
             D[:, 1, nm - 1] = -ka
             limits.append(context.input_limit)
             channels.append(context.actuator_input)
-        return ControlLaw(states=(), measured=tuple(measured), channels=tuple(channels),
-                          A=np.zeros((S, 0, 0)), B=np.zeros((S, 0, nm)),
-                          E=np.zeros((S, 0, K)), C=np.zeros((S, K, 0)), D=D, F=F,
-                          limits=np.stack(limits, axis=1))
+        return ControlLaw(
+            states=(),
+            measured=tuple(measured),
+            channels=tuple(channels),
+            A=np.zeros((S, 0, 0)),
+            B=np.zeros((S, 0, nm)),
+            E=np.zeros((S, 0, K)),
+            C=np.zeros((S, K, 0)),
+            D=D,
+            F=F,
+            limits=np.stack(limits, axis=1),
+        )
 
     def describe(self) -> dict[str, Any]:
         structure = "p-yawrate" if np.any(np.asarray(self.yaw_rate_gain)) else "p"
-        return {"structure": structure, "kp": plain(self.kp),
-                "inner_gain": plain(self.inner_gain),
-                "yaw_rate_gain": plain(self.yaw_rate_gain)}
+        return {
+            "structure": structure,
+            "kp": plain(self.kp),
+            "inner_gain": plain(self.inner_gain),
+            "yaw_rate_gain": plain(self.yaw_rate_gain),
+        }

@@ -58,13 +58,13 @@ class CascadedPI:
         self._p()  # validates kp, inner_gain, yaw_rate_gain
 
     def _p(self) -> CascadedP:
-        return CascadedP(kp=self.kp, inner_gain=self.inner_gain,
-                         yaw_rate_gain=self.yaw_rate_gain)
+        return CascadedP(kp=self.kp, inner_gain=self.inner_gain, yaw_rate_gain=self.yaw_rate_gain)
 
     def _tracking(self, S: int) -> np.ndarray:
         if self.tracking_time is None:
-            return (gain_array("kp", self.kp, S, ranges.KP)
-                    / gain_array("ki", self.ki, S, ranges.INTEGRAL_GAIN))
+            return gain_array("kp", self.kp, S, ranges.KP) / gain_array(
+                "ki", self.ki, S, ranges.INTEGRAL_GAIN
+            )
         return gain_array("tracking_time", self.tracking_time, S, ranges.TRACKING_TIME)
 
     def law(self, context: ControlContext) -> ControlLaw:
@@ -87,15 +87,28 @@ class CascadedPI:
         E[:, 0, 0] = 1.0 / tt
         C = np.zeros((S, K, 1))
         C[:, 0, 0] = 1.0  # v includes I
-        return ControlLaw(states=("integral_action",), measured=p.measured,
-                          channels=p.channels, A=A, B=B, E=E, C=C, D=p.D, F=p.F,
-                          limits=p.limits)
+        return ControlLaw(
+            states=("integral_action",),
+            measured=p.measured,
+            channels=p.channels,
+            A=A,
+            B=B,
+            E=E,
+            C=C,
+            D=p.D,
+            F=p.F,
+            limits=p.limits,
+        )
 
     def describe(self) -> dict[str, Any]:
         d = self._p().describe()
-        sizes = [np.size(x) for x in (self.kp, self.ki, self.tracking_time)
-                 if x is not None]
+        sizes = [np.size(x) for x in (self.kp, self.ki, self.tracking_time) if x is not None]
         tt = self._tracking(max(sizes))
-        return {**d, "structure": "pi", "ki": plain(self.ki),
-                "tracking_time": float(tt[0]) if max(sizes) == 1 and np.ndim(self.kp) == 0
-                else tt.tolist()}
+        return {
+            **d,
+            "structure": "pi",
+            "ki": plain(self.ki),
+            "tracking_time": float(tt[0])
+            if max(sizes) == 1 and np.ndim(self.kp) == 0
+            else tt.tolist(),
+        }

@@ -29,9 +29,13 @@ class IdealSteering:
 
     def linear(self, params: Any) -> ActuatorLinear:
         S = len(params)
-        return ActuatorLinear(A=np.zeros((S, 0, 0)), B=np.zeros((S, 0)),
-                              steering_angle=Signal(np.zeros((S, 0)), np.ones(S)),
-                              steering_rate=None, outputs={})
+        return ActuatorLinear(
+            A=np.zeros((S, 0, 0)),
+            B=np.zeros((S, 0)),
+            steering_angle=Signal(np.zeros((S, 0)), np.ones(S)),
+            steering_rate=None,
+            outputs={},
+        )
 
     def input_limit(self, params: Any) -> np.ndarray:
         return np.asarray(params.steering_limit, dtype=float)

@@ -41,8 +41,14 @@ class DCMotorSteering:
     def linear(self, params: Any) -> ActuatorLinear:
         p = params
         S = len(p)
-        A, B = motor_ab(p.resistance, p.inductance, p.torque_constant, p.back_emf_constant,
-                        p.rotor_inertia, p.viscous_friction)  # paper eqs. (17)-(18)
+        A, B = motor_ab(
+            p.resistance,
+            p.inductance,
+            p.torque_constant,
+            p.back_emf_constant,
+            p.rotor_inertia,
+            p.viscous_friction,
+        )  # paper eqs. (17)-(18)
         A = np.ascontiguousarray(np.broadcast_to(A, (S, 3, 3)))
         B = np.ascontiguousarray(np.broadcast_to(B, (S, 3)))
         e = np.eye(3)
@@ -53,12 +59,16 @@ class DCMotorSteering:
             return np.outer(np.broadcast_to(scale, (S,)), e[k])
 
         return ActuatorLinear(
-            A=A, B=B,
+            A=A,
+            B=B,
             steering_angle=Signal(row(2, inv_n), zero.copy()),  # δ = θ_m / N
-            steering_rate=Signal(row(1, inv_n), zero.copy()),   # δ̇ = ω_m / N
-            outputs={"motor_current": Signal(row(0), zero.copy()),
-                     "motor_speed": Signal(row(1), zero.copy()),
-                     "motor_angle": Signal(row(2), zero.copy())})
+            steering_rate=Signal(row(1, inv_n), zero.copy()),  # δ̇ = ω_m / N
+            outputs={
+                "motor_current": Signal(row(0), zero.copy()),
+                "motor_speed": Signal(row(1), zero.copy()),
+                "motor_angle": Signal(row(2), zero.copy()),
+            },
+        )
 
     def input_limit(self, params: Any) -> np.ndarray:
         return np.asarray(params.voltage_limit, dtype=float)

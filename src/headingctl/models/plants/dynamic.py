@@ -41,8 +41,11 @@ class DynamicBicycle:
         bad = np.flatnonzero(~(np.asarray(params.speed) > 0))
         if bad.size:
             k = int(bad[0])
-            raise ParameterError(f"speed[{k}]" if len(params) > 1 else "speed",
-                                 float(params.speed[k]), "> 0 m/s for the dynamic model")
+            raise ParameterError(
+                f"speed[{k}]" if len(params) > 1 else "speed",
+                float(params.speed[k]),
+                "> 0 m/s for the dynamic model",
+            )
 
     def critical_speed(self, params: Any) -> np.ndarray:
         """Speed [m/s] from which the open-loop yaw mode is unstable, per scenario (inf if none).
@@ -64,19 +67,31 @@ class DynamicBicycle:
         bad = np.flatnonzero(p.speed >= self.critical_speed(p))
         if bad.size:
             k = int(bad[0])
-            warn_if_critical(BicycleParams(
-                mass=float(p.mass[k]), yaw_inertia=float(p.yaw_inertia[k]), lf=float(p.lf[k]),
-                lr=float(p.lr[k]),
-                cornering_stiffness_front_axle=float(p.cornering_stiffness_front_axle[k]),
-                cornering_stiffness_rear_axle=float(p.cornering_stiffness_rear_axle[k])),
-                float(p.speed[k]), stacklevel=5)
+            warn_if_critical(
+                BicycleParams(
+                    mass=float(p.mass[k]),
+                    yaw_inertia=float(p.yaw_inertia[k]),
+                    lf=float(p.lf[k]),
+                    lr=float(p.lr[k]),
+                    cornering_stiffness_front_axle=float(p.cornering_stiffness_front_axle[k]),
+                    cornering_stiffness_rear_axle=float(p.cornering_stiffness_rear_axle[k]),
+                ),
+                float(p.speed[k]),
+                stacklevel=5,
+            )
 
     def linear(self, params: Any) -> PlantLinear:
         p = params
         S = len(p)
-        Ap, Bp = dynamic_ab(p.mass, p.yaw_inertia, p.lf, p.lr,
-                            p.cornering_stiffness_front_axle, p.cornering_stiffness_rear_axle,
-                            p.speed)  # paper eqs. (12)-(14)
+        Ap, Bp = dynamic_ab(
+            p.mass,
+            p.yaw_inertia,
+            p.lf,
+            p.lr,
+            p.cornering_stiffness_front_axle,
+            p.cornering_stiffness_rear_axle,
+            p.speed,
+        )  # paper eqs. (12)-(14)
         A = np.zeros((S, 3, 3))
         A[:, :2, :2] = Ap
         A[:, 2, 1] = 1.0  # θ̇ = r

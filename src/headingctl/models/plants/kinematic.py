@@ -37,9 +37,11 @@ class KinematicBicycle:
         bad = np.flatnonzero(~(np.asarray(params.speed) > 0))
         if bad.size:
             k = int(bad[0])
-            raise ParameterError(f"speed[{k}]" if len(params) > 1 else "speed",
-                                 float(params.speed[k]),
-                                 "> 0 m/s (at rest the heading cannot change)")
+            raise ParameterError(
+                f"speed[{k}]" if len(params) > 1 else "speed",
+                float(params.speed[k]),
+                "> 0 m/s (at rest the heading cannot change)",
+            )
 
     def critical_speed(self, params: Any) -> np.ndarray:
         """No tires, no yaw mode: stable at every speed (inf)."""

@@ -1176,8 +1176,9 @@ def compile_policy(policy: str, announce: Callable[[str], None] | None = None) -
 
 def _cache_folder() -> Path | None:
     """Where numba caches this module's kernels (None if it cannot write there)."""
-    folder = (Path(nb.config.CACHE_DIR) if nb.config.CACHE_DIR
-              else Path(__file__).parent / "__pycache__")
+    folder = (
+        Path(nb.config.CACHE_DIR) if nb.config.CACHE_DIR else Path(__file__).parent / "__pycache__"
+    )
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError:
@@ -1218,8 +1219,9 @@ def _background(family: tuple[int, ...], args: tuple[Any, ...], marker: Path) ->
     argv = [sys.executable, "-m", "headingctl.sim.backends.compile_worker", str(lock)]
     quiet = [(os.POSIX_SPAWN_OPEN, fd, os.devnull, os.O_RDWR, 0) for fd in (0, 1, 2)]
     try:  # in a session of its own: it finishes even if this process ends first
-        _CHILDREN.append(os.posix_spawn(sys.executable, argv, dict(os.environ),
-                                        file_actions=quiet, setsid=True))
+        _CHILDREN.append(
+            os.posix_spawn(sys.executable, argv, dict(os.environ), file_actions=quiet, setsid=True)
+        )
     except OSError:
         with contextlib.suppress(OSError):
             lock.unlink()
@@ -1227,8 +1229,10 @@ def _background(family: tuple[int, ...], args: tuple[Any, ...], marker: Path) ->
     if on_background_compile is not None:
         on_background_compile(
             "compiling the fast batch kernel for this loop family in the background (once; "
-            "about a minute on 2 cores); this run uses the general kernel")
+            "about a minute on 2 cores); this run uses the general kernel"
+        )
     return why
+
 
 #: The actuator states the kernel reads: the motor's angle, speed and current.
 MOTOR_STATES = ("motor_angle", "motor_speed", "motor_current")
@@ -1370,8 +1374,12 @@ def _ready(family: tuple[int, ...], args: tuple[Any, ...]) -> Any:
         kernel = _kernel(family)
         if not kernel.signatures:
             marker = compiled_marker(family, args)
-            if (_POLICY == "background" and marker is not None and not marker.exists()
-                    and hasattr(os, "posix_spawn")):
+            if (
+                _POLICY == "background"
+                and marker is not None
+                and not marker.exists()
+                and hasattr(os, "posix_spawn")
+            ):
                 try:
                     _PENDING[family] = _background(family, args, marker)
                 except OSError:  # no process to be had: compiled here instead
