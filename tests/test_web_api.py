@@ -415,15 +415,19 @@ def test_bad_values_are_422_naming_the_field(client, path, text, names, fragment
         assert e["loc"][0] == "body" and set(e) >= {"field", "value", "allowed", "msg", "type"}
 
 
-def test_friction_is_refused_until_the_tire_records_take_it(client):
-    if service.FRICTION_SUPPORTED:
-        pytest.skip("this version's tire records take μ")
-    r = client.post("/simulate", json={"speed": 4, "kp": 1, "friction": 0.5})
+def test_friction_sets_the_tires_mu_and_the_nonlinear_plant_stays_within_it(client):
+    # μ in a request is the tires' friction of that run: on the nonlinear plant a 10 m/s
+    # step reaches the grip at μ 0.5 (no more than μ g) and not at μ 1.2; a μ out of range
+    # is a 422 naming it
+    body = {"speed": 10, "kp": 1.2, "yaw_rate_gain": 0.2, "plant": "nonlinear"}
+    runs = {}
+    for mu in (0.5, 1.2):
+        r = client.post("/simulate", json={**body, "friction": mu})
+        assert r.status_code == 200, r.text
+        runs[mu] = r.json()["peak_lateral_acceleration"]
+    assert runs[0.5] <= 0.5 * 9.81 * 1.01 < runs[1.2]
+    r = client.post("/simulate", json={**body, "friction": 5.0})
     assert r.status_code == 422 and fields_of(r) == ["friction"]
-    assert "μ is not a parameter of this version's plants yet" in r.json()["detail"][0]["msg"]
-    assert (
-        client.post("/simulate", json={"speed": 4, "kp": 1, "friction": None}).status_code == 200
-    )  # null: not given
 
 
 def test_oversize_bodies(client):
