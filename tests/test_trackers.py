@@ -69,7 +69,7 @@ def test_pure_pursuit_aims_at_the_path_when_off_it():
 
 
 # ------------------------------------------------------------------ on the path: no correction
-@pytest.mark.parametrize("name", sorted(TRACKERS))
+@pytest.mark.parametrize("name", sorted(TRACKERS.names()))
 def test_on_a_straight_path_with_zero_offset_there_is_nothing_to_correct(name):
     # A straight path at 0.7 rad through (1, 2); the vehicle on it, aligned: every point
     # the laws use (rear axle, CG, front axle) is on the path. ψ_ref = ψ_path and δ = 0
@@ -77,27 +77,27 @@ def test_on_a_straight_path_with_zero_offset_there_is_nothing_to_correct(name):
     a = 0.7
     path = Path.from_waypoints([1.0, 1.0 + 200 * math.cos(a)], [2.0, 2.0 + 200 * math.sin(a)])
     x, y = 1.0 + 60 * math.cos(a), 2.0 + 60 * math.sin(a)
-    cmd = TRACKERS[name]().command(path, x, y, a, 12.0, geometry=GEOMETRY)
+    cmd = TRACKERS[name].command(path, x, y, a, 12.0, geometry=GEOMETRY)
     assert isinstance(cmd, TrackerCommand)
     assert abs(cmd.heading_ref - a) < 1e-12
     assert cmd.steering is None or abs(cmd.steering) < 1e-12
     assert abs(cmd.cross_track_error) < 1e-12
 
 
-@pytest.mark.parametrize("name", sorted(TRACKERS))
+@pytest.mark.parametrize("name", sorted(TRACKERS.names()))
 def test_left_of_the_path_every_law_turns_right(name):
     path = offset(0.0, length=200.0).path
-    cmd = TRACKERS[name]().command(path, 20.0, 0.5, 0.0, 10.0, geometry=GEOMETRY)
+    cmd = TRACKERS[name].command(path, 20.0, 0.5, 0.0, 10.0, geometry=GEOMETRY)
     assert cmd.cross_track_error > 0
     assert cmd.heading_ref < 0
     assert cmd.steering is None or cmd.steering < 0
 
 
-@pytest.mark.parametrize("name", sorted(TRACKERS))
+@pytest.mark.parametrize("name", sorted(TRACKERS.names()))
 def test_heading_reference_stays_within_pi_of_an_unwrapped_heading(name):
     path = offset(0.0, length=200.0).path
     psi = 10 * math.pi + 0.1  # five turns already driven
-    cmd = TRACKERS[name]().command(path, 20.0, 0.5, psi, 10.0, geometry=GEOMETRY)
+    cmd = TRACKERS[name].command(path, 20.0, 0.5, psi, 10.0, geometry=GEOMETRY)
     assert abs(cmd.heading_ref - psi) < math.pi
 
 
@@ -182,7 +182,8 @@ def test_heading_xte_at_standstill_uses_the_floor_speed():
 
 # ------------------------------------------------------------------ the registry
 def test_every_registered_tracker_has_documented_valid_defaults():
-    for name, cls in TRACKERS.items():
+    for tracker in TRACKERS:
+        cls, name = type(tracker), tracker.name
         assert cls.name == name
         d = cls().describe()
         assert d["name"] == name
@@ -214,7 +215,8 @@ def test_a_new_tracker_is_one_class_and_one_registry_line(monkeypatch):
             c = path.closest(x, y, near=near)
             return TrackerCommand(c.heading + self.bias, None, c.s, c.e, c.heading)
 
-    monkeypatch.setitem(TRACKERS, PathHeading.name, PathHeading)
+    monkeypatch.setattr(TRACKERS, "_items", dict(TRACKERS._items))  # undone after the test
+    TRACKERS.add(PathHeading())
     t = make_tracker("path-heading", {"bias": 0.1})
     cmd = t.command(offset(0.0).path, 5.0, 1.0, 0.0, 3.0, geometry=GEOMETRY)
     assert cmd.heading_ref == pytest.approx(0.1)

@@ -401,7 +401,7 @@ def identify(
     ]
     rows += [
         (label, f"{x:.4f}", "m")
-        for label, x in (("CG height", i.cg_height), ("track width", i.width))
+        for label, x in (("CG height", i.cg_height), ("vehicle width", i.width))
         if x is not None
     ]
     typer.echo(_table(f"Body ({how})", rows) + "\n")

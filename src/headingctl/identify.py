@@ -70,7 +70,7 @@ class Identification:
         beyond which the linear model is no longer valid).
     cg_height : float or None [m]
     width : float or None [m]
-        Track width.
+        Overall vehicle width (ISO 3888's W).
     """
 
     mass: float

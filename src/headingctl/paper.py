@@ -42,7 +42,7 @@ WHEELBASE = 1.93
 #: b = (9.164e-4 − 0.0302·0.0301) / 0.317 = 2.33e-5 N m s/rad.
 VISCOUS_FRICTION = 2.33e-5
 
-#: CG height and track width, m: *not in the paper*, which gives neither (nor a friction
+#: CG height and overall vehicle width, m: *not in the paper*, which gives neither (nor a friction
 #: coefficient: its tires are linear, and the set-up takes the records' default μ 0.9, dry
 #: asphalt). :func:`paper_setup` leaves both out (no load transfer); these, a small car's,
 #: are only the reference against which an error in a parameter file weighs which key to

@@ -229,7 +229,7 @@ def _build(doc: dict[str, Any], source: str, *, agree: bool = True) -> Setup:
 def _reference_keys() -> dict[tuple[str, str], Any]:
     """Every key of the paper's vehicle (examples/paper-vehicle*.toml), in the file's units.
 
-    With a small car's CG height and track width, which the paper does not give
+    With a small car's CG height and width, which the paper does not give
     (:func:`~headingctl.params.reference_values`).
     """
     from .paper import CORNER_MASSES, WHEELBASE
@@ -529,10 +529,10 @@ yaw_inertia = 748.0       # {yaw_inertia}; or corner masses (identified, eqs. 21
 #                           longitudinal load transfer when the speed changes (without it:
 #                           none, the static axle loads). Not in the paper (0.55: a car's);
 #                           at most the wheelbase
-# width = 1.3             # {width}, optional; track width, between the wheels' centre
-#                           lines (the lane-change courses size their lanes by it). Not in
-#                           the paper (1.3: a small car's); with cg_height, width /
-#                           (2 cg_height) must be at least 0.15
+# width = 1.3             # {width}, optional; overall vehicle width (the body, without
+#                           mirrors: ISO 3888's W, from which the lane-change courses lay
+#                           out their lanes). Not in the paper (1.3: a small car's); with
+#                           cg_height, width / (2 cg_height) must be at least 0.15
 # [vehicle.corner_masses] # {corner} each, four corner scales; mass, if given, is checked
 # front_left = 158.0      # against their sum; yaw_inertia, if given, replaces the
 # front_right = 137.0     # two-point-mass estimate of eq. 24

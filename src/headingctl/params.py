@@ -191,7 +191,7 @@ HEIGHT_DERIVED: tuple[Derived, ...] = (
         lambda h, lf, lr: h / (lf + lr),
     ),
 )
-#: Figures of the track width against the CG height (where the vehicle has both).
+#: Figures of the vehicle width against the CG height (where the vehicle has both).
 WIDTH_DERIVED: tuple[Derived, ...] = (
     Derived(
         "static_stability_factor",
@@ -344,7 +344,7 @@ def reference_values() -> dict[str, Any]:
 
     The known good vehicle against which :func:`~headingctl.ranges.blame` weighs the
     inputs of a derived figure that left its range; with a small car's CG height and
-    track width, which the paper does not give (:data:`~headingctl.paper.REFERENCE_CG_HEIGHT`).
+    width, which the paper does not give (:data:`~headingctl.paper.REFERENCE_CG_HEIGHT`).
     """
     global _building_reference
     from .paper import REFERENCE_CG_HEIGHT, REFERENCE_TRACK_WIDTH, paper_setup
@@ -431,10 +431,13 @@ class Vehicle:
         m a_x h / l when the speed changes; ``None``: none (the static axle loads
         at every speed). At most the wheelbase.
     width : float or None [m]
-        Track width, between the centre lines of the left and the right wheels
-        (the lane-change courses size their lanes by it); ``None``: not given.
+        Overall vehicle width: the body, without mirrors — ISO 3888's W, from which
+        the lane-change courses lay out their lanes (:mod:`headingctl.courses`) and
+        the width of the footprint checked against their cones; ``None``: not given.
         With a CG height, the static stability factor width / (2 cg_height) must
-        be at least 0.15 (see :mod:`headingctl.ranges`).
+        be at least 0.15 (see :mod:`headingctl.ranges`); it is defined with the track
+        width, which the overall width bounds from above, so this check is a loose one
+        (it catches a height or a width off by an order of magnitude).
 
     Examples
     --------
@@ -448,7 +451,7 @@ class Vehicle:
     lf: float = spec(ranges.CG_TO_AXLE)
     lr: float = spec(ranges.CG_TO_AXLE)
     cg_height: float | None = spec(ranges.CG_HEIGHT, optional=True)
-    width: float | None = spec(ranges.TRACK_WIDTH, optional=True)
+    width: float | None = spec(ranges.VEHICLE_WIDTH, optional=True)
 
     def __post_init__(self) -> None:
         values = _validate(self)

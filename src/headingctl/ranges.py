@@ -44,7 +44,7 @@ Tables 1–3) lies well inside every range. Sources and reasoning, per group:
   about 1.7 g without downforce), and aerodynamic downforce, which is how race cars
   corner harder, is no friction and is not modelled. The road surfaces are tabulated
   in :data:`headingctl.models.tires.ROAD_SURFACES`.
-* CG height and track width: from a low robot (a 1:10 model car: CG about 3 cm above
+* CG height and vehicle width: from a low robot (a 1:10 model car: CG about 3 cm above
   the ground, wheels 15 cm apart) to a loaded heavy truck (CG 1.5–2.2 m, track about
   1.8 m: Gillespie, *Fundamentals of Vehicle Dynamics*, Table 9.1; within the 2.55 m
   width limit of EU directive 96/53/EC). Two checks of the body as a whole: a CG
@@ -665,15 +665,17 @@ UNDERSTEER_GRADIENT = Range(
     "deg/g", le=100.0, scale=DEG / GRAVITY, magnitude=True, label="an understeer gradient"
 )
 
-# -- grip, CG height and track width --------------------------------------------------
+# -- grip, CG height and vehicle width ------------------------------------------------
 #: Peak friction coefficient μ of tire and road: ice (0.05) to racing slicks (about 1.7).
 FRICTION = Range("-", ge=0.05, le=2.0, label="a peak friction coefficient")
 #: Height of the CG above the ground.
 CG_HEIGHT = Range("m", ge=0.01, le=5.0, label="a CG height")
 #: A CG height or none (0: no longitudinal load transfer), as the array record holds it.
 CG_HEIGHT_OR_NONE = Range("m", ge=0.0, le=CG_HEIGHT.le, label="a CG height (0: none)")
-#: Track width: between the centre lines of the left and the right wheels.
-TRACK_WIDTH = Range("m", ge=0.05, le=5.0, label="a track width")
+#: Overall vehicle width (the body, without mirrors; ISO 3888's W).
+VEHICLE_WIDTH = Range("m", ge=0.05, le=5.0, label="a vehicle width")
+#: The name this range had when the key was documented as the track width.
+TRACK_WIDTH = VEHICLE_WIDTH
 #: h / (lf + lr): cars about 0.2, trucks and buses up to 0.5, a loaded forklift 0.6.
 CG_HEIGHT_TO_WHEELBASE = Range(
     "-", ge=0.0, le=1.0, label="a CG height over wheelbase cg_height / (lf + lr)"

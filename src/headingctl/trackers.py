@@ -38,8 +38,9 @@ heading plus cross-track ("heading-xte")
     e decays as exp(−k t) while k |e| ≪ V.
 
 Adding a tracker is one frozen record class (deriving :class:`Described`, parameters
-declared with :func:`param`, a ``name`` and a ``command`` method) and its entry in
-:data:`TRACKERS`; nothing else tests for a tracker's name.
+declared with :func:`param`, a ``name`` and a ``command`` method) and one line that adds
+its default instance to :data:`TRACKERS` (a :class:`headingctl.registry.Registry`, like
+the plants and controllers); nothing else tests for a tracker's name.
 """
 
 from __future__ import annotations
@@ -55,6 +56,7 @@ from scipy.optimize import brentq
 from .errors import ParameterError
 from .paths import Path, wrap_angle
 from .ranges import Range
+from .registry import Registry
 
 __all__ = [
     "TRACKERS",
@@ -160,7 +162,7 @@ class Geometry:
 
 
 class Tracker(Protocol):
-    """What every tracker offers (the registry :data:`TRACKERS` holds the classes)."""
+    """What every tracker offers (the registry :data:`TRACKERS` holds a default instance each)."""
 
     name: ClassVar[str]
 
@@ -498,8 +500,12 @@ class HeadingXte(Described):
         )
 
 
-#: The trackers by name. A new tracker: its class, and the class added to this tuple.
-TRACKERS: dict[str, type] = {t.name: t for t in (PurePursuit, Stanley, HeadingXte)}
+#: The trackers by name, each as its instance with the default parameters. A new tracker:
+#: its class, and one ``TRACKERS.add(NewTracker())`` line.
+TRACKERS: Registry[Any] = Registry("tracker")
+TRACKERS.add(PurePursuit())
+TRACKERS.add(Stanley())
+TRACKERS.add(HeadingXte())
 
 
 def make_tracker(name: str, options: Mapping[str, float] | None = None) -> Any:
@@ -511,8 +517,8 @@ def make_tracker(name: str, options: Mapping[str, float] | None = None) -> Any:
         An unknown tracker or option, or a value out of its range.
     """
     if name not in TRACKERS:
-        raise ParameterError("tracker", name, f"one of {', '.join(TRACKERS)}")
-    cls = TRACKERS[name]
+        raise ParameterError("tracker", name, f"one of {', '.join(TRACKERS.names())}")
+    cls = type(TRACKERS[name])
     known = [f.name for f in fields(cls)]
     for key in options or {}:
         if key not in known:
