@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -28,6 +28,10 @@ class KinematicBicycle:
     >>> round(float(lin.outputs["lateral_acceleration"].D[0]), 3)  # V² / l
     8.29
     """
+
+    #: The point whose position the engines give (it does not slip): ``"rear axle"``
+    #: (the other plants' is the CG), for path trackers that need the axles' positions.
+    reference_point: ClassVar[str] = "rear axle"
 
     name: str = "kinematic"
     description: str = "kinematic bicycle, no tire slip (paper eq. 26)"
