@@ -56,8 +56,12 @@ __all__ = [
     "OVERHANG",
     "FollowMetrics",
     "FollowResult",
+    "MaxSpeed",
     "default_footprint",
+    "failure",
+    "find_max_speed",
     "follow",
+    "passes",
     "plant_geometry",
 ]
 
@@ -665,5 +669,224 @@ def follow(
         footprint_result=fres,
         simulation=sim,
         inputs=inputs,
+        wall_time=_time.perf_counter() - wall0,
+    )
+
+
+#: Friction use at or above which an axle of the nonlinear plant is at the grip limit.
+GRIP_LIMIT_USE = 0.98
+#: Default tolerance of :func:`find_max_speed`, m/s.
+SPEED_TOLERANCE = 0.1
+
+
+def passes(result: FollowResult) -> bool:
+    """Whether a run passes: the course's verdict (ISO) or completed without getting lost,
+    and, on a linear plant, within the grip (its tires have no limit of their own)."""
+    m = result.metrics
+    ok = m.passed if m.passed is not None else (m.completed and not m.lost)
+    if m.friction_use_estimated:
+        ok = ok and max(m.peak_friction_use_front_axle, m.peak_friction_use_rear_axle) <= 1.0
+    return bool(ok)
+
+
+def failure(result: FollowResult) -> str:
+    """What went wrong in a run, in a few words (empty if nothing did).
+
+    The course's failure first (the first cone touched, the first lane exit, the path
+    lost, the course not completed), then the limits reached that explain it: the grip
+    (an axle at :data:`GRIP_LIMIT_USE` of μ F_z on the nonlinear plant, above it on a
+    linear one), the steering angle limit, the motor's voltage limit.
+    """
+    m = result.metrics
+    parts = []
+    if m.first_cone_hit is not None:
+        c = m.first_cone_hit
+        parts.append(
+            f"cone hit at x = {c['x']:.1f} m, y = {c['y']:.2f} m (section {c['section'] + 1}, "
+            f"{c['side']} limit) at {c['time']:.2f} s"
+        )
+    elif m.first_lane_exit is not None:
+        e = m.first_lane_exit
+        parts.append(
+            f"left lane {e['section'] + 1} by {1e3 * e['excursion']:.0f} mm on the {e['side']} "
+            f"at {e['time']:.2f} s"
+        )
+    if m.lost:
+        parts.append(f"lost the path (more than {LOST_DISTANCE:g} m off)")
+    elif not m.completed:
+        parts.append("did not complete the course")
+    use = {"front": m.peak_friction_use_front_axle, "rear": m.peak_friction_use_rear_axle}
+    limit = 1.0 if m.friction_use_estimated else GRIP_LIMIT_USE
+    grip = [a for a, u in use.items() if u > limit or (not m.friction_use_estimated and u >= limit)]
+    if grip:
+        what = (
+            "needs more grip than the road gives"
+            if m.friction_use_estimated
+            else "at the grip limit"
+        )
+        parts.append(
+            f"{' and '.join(grip)} axle{'s' if len(grip) > 1 else ''} {what} "
+            f"(peak friction use {max(use[a] for a in grip):.2f})"
+        )
+    if m.steering_saturated_fraction > 0:
+        parts.append(
+            f"steering at its limit {100 * m.steering_saturated_fraction:.0f} % of the run"
+        )
+    if m.voltage_saturated_fraction:
+        parts.append(
+            f"motor voltage at its limit {100 * m.voltage_saturated_fraction:.0f} % of the run"
+        )
+    return "; ".join(parts) if not passes(result) else ""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class MaxSpeed:
+    """The highest entry speed at which a course is passed (:func:`find_max_speed`).
+
+    Attributes
+    ----------
+    max_speed : float or None [m/s]
+        The highest speed found to pass (None: not even the lowest speed passes).
+    fails_above : str or None
+        What fails at the lowest failing speed found (None: the highest speed passes).
+    failing_speed : float or None [m/s]
+        That speed (within ``tolerance`` above ``max_speed``).
+    tolerance : float [m/s]
+    low, high : float [m/s]
+        The range searched.
+    runs : tuple of (speed, passed, what failed)
+        Every run, in order.
+    at_max_speed, above : FollowResult or None
+        The runs at ``max_speed`` and at ``failing_speed``.
+    wall_time : float [s]
+    """
+
+    max_speed: float | None
+    fails_above: str | None
+    failing_speed: float | None
+    tolerance: float
+    low: float
+    high: float
+    runs: tuple[tuple[float, bool, str], ...]
+    at_max_speed: FollowResult | None
+    above: FollowResult | None
+    wall_time: float
+
+    def as_dict(self) -> dict[str, Any]:
+        """``max_speed``, ``fails_above`` and the search (the ``--json`` keys)."""
+        return {
+            "max_speed": self.max_speed,
+            "fails_above": self.fails_above,
+            "failing_speed": self.failing_speed,
+            "tolerance": self.tolerance,
+            "speed_range": [self.low, self.high],
+            "runs": [{"speed": v, "passed": p, "failure": f or None} for v, p, f in self.runs],
+            "wall_time": self.wall_time,
+        }
+
+
+def find_max_speed(
+    setup: Any,
+    course: Course | Path | str,
+    *,
+    low: float | None = None,
+    high: float | None = None,
+    tolerance: float = SPEED_TOLERANCE,
+    schedule: Any = None,
+    controller: Any = None,
+    **options: Any,
+) -> MaxSpeed:
+    """Bisect on the entry speed for the highest at which the course is passed (:func:`passes`).
+
+    Parameters
+    ----------
+    setup, course
+        As :func:`follow`.
+    low, high : float [m/s], optional
+        The range searched; by default the gain schedule's speed range (with a schedule),
+        or 2–40 m/s.
+    tolerance : float [m/s]
+        The bisection stops when the passing and the failing speed are this close.
+    schedule, controller
+        The gains: a schedule gives them at each speed tried; a controller is used as is.
+    **options
+        Passed to :func:`follow` (tracker, plant, friction, …).
+
+    Notes
+    -----
+    Bisection assumes that a course passed at a speed is passed at every lower one. It
+    costs about log2((high − low) / tolerance) + 2 runs (10 for 2–25 m/s at 0.1 m/s).
+    """
+    wall0 = _time.perf_counter()
+    tol = Range("m/s", gt=0.0, le=10.0).check("speed_tolerance", tolerance)
+    if schedule is not None:
+        lo_d, hi_d = float(schedule.speeds[0]), float(schedule.speeds[-1])
+    else:
+        lo_d, hi_d = 2.0, 40.0
+    lo = lo_d if low is None else low
+    hi = hi_d if high is None else high
+    from . import ranges as _ranges
+
+    _ranges.SPEED.check("speed range low", lo)
+    _ranges.SPEED.check("speed range high", hi)
+    if not lo < hi:
+        raise ParameterError("speed range", f"{lo:g}:{hi:g}", "LOW:HIGH with LOW < HIGH (m/s)")
+    if schedule is not None and (lo < lo_d - 1e-9 or hi > hi_d + 1e-9):
+        raise ParameterError(
+            "speed range", f"{lo:g}:{hi:g}", f"within the schedule's {lo_d:g}:{hi_d:g} m/s"
+        )
+    runs: list[tuple[float, bool, str]] = []
+
+    def run(v: float) -> tuple[bool, FollowResult]:
+        r = follow(setup, course, speed=v, schedule=schedule, controller=controller, **options)
+        ok = passes(r)
+        runs.append((v, ok, failure(r)))
+        return ok, r
+
+    ok_lo, r_lo = run(lo)
+    if not ok_lo:
+        return MaxSpeed(
+            max_speed=None,
+            fails_above=failure(r_lo),
+            failing_speed=lo,
+            tolerance=tol,
+            low=lo,
+            high=hi,
+            runs=tuple(runs),
+            at_max_speed=None,
+            above=r_lo,
+            wall_time=_time.perf_counter() - wall0,
+        )
+    ok_hi, r_hi = run(hi)
+    if ok_hi:
+        return MaxSpeed(
+            max_speed=hi,
+            fails_above=None,
+            failing_speed=None,
+            tolerance=tol,
+            low=lo,
+            high=hi,
+            runs=tuple(runs),
+            at_max_speed=r_hi,
+            above=None,
+            wall_time=_time.perf_counter() - wall0,
+        )
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        ok, r = run(mid)
+        if ok:
+            lo, r_lo = mid, r
+        else:
+            hi, r_hi = mid, r
+    return MaxSpeed(
+        max_speed=lo,
+        fails_above=failure(r_hi),
+        failing_speed=hi,
+        tolerance=tol,
+        low=runs[0][0],
+        high=runs[1][0],
+        runs=tuple(runs),
+        at_max_speed=r_lo,
+        above=r_hi,
         wall_time=_time.perf_counter() - wall0,
     )
