@@ -9,6 +9,7 @@ traceback).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import math
@@ -58,6 +59,7 @@ from .paramfile import load_setup, template
 from .params import Setup
 from .sim import Reference, Scenario, simulate
 from .sim.engine import check_memory
+from .trackers import TRACKERS
 from .units import DEG, GRAVITY
 
 #: ``ctx.meta`` keys: the command line as given, and whether --debug was given.
@@ -1520,6 +1522,443 @@ def schedule_cmd(
     if bad:
         typer.echo("note: the spec is not met at " + ", ".join(f"{v:.3g}" for v in bad) + " m/s")
     typer.echo(f"wrote {out}" + (f" and {plot}" if plot is not None else ""))
+
+
+TrackerChoice = StrEnum("TrackerChoice", [(n, n) for n in TRACKERS.names()])  # type: ignore[misc]
+_PURE_PURSUIT = TrackerChoice("pure-pursuit")  # the default
+
+#: The tracker options of `follow`: the parameter each sets (parameter names of the trackers).
+_TRACKER_OPTIONS = {
+    "lookahead_base": "--lookahead-base",
+    "lookahead_gain": "--lookahead-gain",
+    "gain": "--gain",
+    "softening": "--softening",
+    "min_speed": "--min-speed",
+}
+#: Library field names → follow's options, for error messages.
+_FOLLOW_OPTIONS = {
+    **_SIMULATE_OPTIONS,
+    "tracker_rate": "--tracker-rate",
+    "laps": "--laps",
+    "speed_tolerance": "--speed-tolerance",
+    "vehicle_width": "--width",
+    "smoothing": "--smoothing",
+    **{
+        f"{cls}.{f}": o
+        for cls in ("PurePursuit", "Stanley", "HeadingXte")
+        for f, o in _TRACKER_OPTIONS.items()
+    },
+}
+
+
+def _parse_range(text: str, option: str) -> tuple[float, float]:
+    lo, sep, hi = text.partition(":")
+    try:
+        if not sep:
+            raise ValueError
+        return float(lo), float(hi)
+    except ValueError:
+        raise HeadingctlError(f"{option} = {text!r}: must be LOW:HIGH in m/s, e.g. 2:25") from None
+
+
+def _follow_row(m: Any) -> list[tuple[str, str, str]]:
+    rate = m.peak_steering_rate
+    rows = [
+        ("max cross-track error", f"{m.max_cross_track_error:.3f}", "m"),
+        ("RMS cross-track error", f"{m.rms_cross_track_error:.3f}", "m"),
+        ("max heading error", f"{m.max_heading_error / DEG:.2f}", "deg"),
+        ("peak lateral acceleration", f"{m.peak_lateral_acceleration:.2f}", "m/s^2"),
+        ("peak steering angle", f"{m.peak_steering_angle / DEG:.2f}", "deg"),
+        ("peak steering rate", "n/a" if rate is None else f"{rate / DEG:.1f}", "deg/s"),
+        (
+            "voltage at its limit",
+            "n/a"
+            if m.voltage_saturated_fraction is None
+            else f"{100 * m.voltage_saturated_fraction:.1f}",
+            "% of the run",
+        ),
+        (
+            "peak friction use",
+            f"{m.peak_friction_use_front_axle:.2f} / {m.peak_friction_use_rear_axle:.2f}",
+            "front / rear" + (" (linear model's forces)" if m.friction_use_estimated else ""),
+        ),
+        (
+            "completion time",
+            "n/a" if m.completion_time is None else f"{m.completion_time:.2f}",
+            "s",
+        ),
+    ]
+    if m.passed is not None:
+        rows.append(("passed", "yes" if m.passed else "no", ""))
+    return rows
+
+
+def _gains_text(r: Any) -> str:
+    c = r.inputs["controller"]
+    return (
+        f"Kp {gain(c['kp'])}, Kr {gain(c.get('yaw_rate_gain', 0.0))} s, "
+        f"Ka {gain(c['inner_gain'])} V/rad"
+    )
+
+
+def _follow_json(r: Any) -> dict[str, Any]:
+    course = r.course
+    out = {**r.metrics.as_dict()}
+    out["course"] = {
+        **course.to_dict(),
+        "standard": course.standard or None,
+        "vehicle_width": course.vehicle_width,
+        "path_length": course.path.length,
+    }
+    return out
+
+
+@app.command("follow")
+@_option_rules(
+    _OneOf(("course", "path"), "each gives what to follow"),
+    _Excludes("schedule", ("kp", "yaw_rate_gain"), "the schedule gives the gains"),
+    _Excludes("find_max_speed", ("speed",), "--find-max-speed searches the speed"),
+    _Needs("speed_range", ("find_max_speed",), "it is the range searched"),
+    _Needs("speed_tolerance", ("find_max_speed",), "it is the bisection's tolerance"),
+    _Needs("smoothing", ("path",), "it smooths the waypoints of a path file"),
+    _Needs("inner_gain", ("actuator",), "the ideal actuator has no inner loop", value="motor"),
+    _Needs("overwrite", ("csv_out", "plot", "animate"), "it lets them replace a file"),
+)
+def follow_cmd(
+    course: Annotated[
+        str | None,
+        typer.Option(
+            "--course",
+            help="iso3888-2, iso3888-1, circle:R, figure-eight:R, sine:A,L or offset:D (m).",
+            show_default=False,
+        ),
+    ] = None,
+    path: Annotated[
+        Path | None,
+        typer.Option(
+            "--path",
+            help="Waypoint CSV (x_m,y_m[,speed_m_per_s]), joined by a cubic spline.",
+            readable=False,
+            show_default=False,
+        ),
+    ] = None,
+    speed: Annotated[
+        float | None, typer.Option("--speed", help="Speed, m/s.", show_default=False)
+    ] = None,
+    tracker: Annotated[TrackerChoice, typer.Option(help="Path tracker.")] = _PURE_PURSUIT,
+    lookahead_base: Annotated[
+        float | None,
+        typer.Option(
+            "--lookahead-base", help="pure-pursuit: L0, m (default 2).", show_default=False
+        ),
+    ] = None,
+    lookahead_gain: Annotated[
+        float | None,
+        typer.Option(
+            "--lookahead-gain",
+            help="pure-pursuit: k of L0 + k V, s (default 0.3).",
+            show_default=False,
+        ),
+    ] = None,
+    gain_opt: Annotated[
+        float | None,
+        typer.Option(
+            "--gain",
+            help="stanley, heading-xte: cross-track gain k, 1/s (default 1, 0.5).",
+            show_default=False,
+        ),
+    ] = None,
+    softening: Annotated[
+        float | None,
+        typer.Option(
+            "--softening", help="stanley: softening speed k_s, m/s (default 1).", show_default=False
+        ),
+    ] = None,
+    min_speed: Annotated[
+        float | None,
+        typer.Option(
+            "--min-speed",
+            help="heading-xte: floor of V in k e / V, m/s (default 1).",
+            show_default=False,
+        ),
+    ] = None,
+    tracker_rate: Annotated[float, typer.Option("--tracker-rate", help="Tracker rate, Hz.")] = 50.0,
+    plant: Annotated[PlantChoice, typer.Option(help="Vehicle model.")] = _DYNAMIC,
+    actuator: Annotated[
+        ActuatorChoice,
+        typer.Option(help="motor, or ideal (the wheel follows the command at once)."),
+    ] = _MOTOR,
+    kp: Annotated[
+        float | None,
+        typer.Option(
+            "--kp",
+            help="Outer (heading) gain Kp, rad/rad (or give --schedule).",
+            show_default=False,
+        ),
+    ] = None,
+    yaw_rate_gain: Annotated[
+        float | None,
+        typer.Option(
+            "--yaw-rate-gain",
+            help="Yaw-rate feedback Kr, rad per rad/s (default 0).",
+            show_default=False,
+        ),
+    ] = None,
+    inner_gain: Annotated[
+        float | None,
+        typer.Option(
+            "--inner-gain",
+            help="Inner gain Ka, V/rad of motor angle (default: critical damping).",
+            show_default=False,
+        ),
+    ] = None,
+    schedule: Annotated[
+        Path | None,
+        typer.Option(
+            "--schedule",
+            help="Gains at each speed from a gain schedule (TOML).",
+            readable=False,
+            show_default=False,
+        ),
+    ] = None,
+    friction: Annotated[
+        float | None,
+        typer.Option(
+            "--friction",
+            help="Peak friction coefficient mu (default: the vehicle file's).",
+            show_default=False,
+        ),
+    ] = None,
+    width: Annotated[
+        float | None,
+        typer.Option(
+            "--width",
+            help="Overall vehicle width W, m (default: [vehicle] width).",
+            show_default=False,
+        ),
+    ] = None,
+    smoothing: Annotated[
+        float | None,
+        typer.Option(
+            "--smoothing",
+            help="--path: RMS distance allowed from the waypoints, m (default 0).",
+            show_default=False,
+        ),
+    ] = None,
+    laps: Annotated[float, typer.Option("--laps", help="Laps of a closed course.")] = 1.0,
+    duration: Annotated[
+        float | None,
+        typer.Option(
+            "--duration",
+            help="Longest run, s (default: 1.5 x the course's time + 5 s).",
+            show_default=False,
+        ),
+    ] = None,
+    step: Annotated[float, typer.Option(help="Output resolution, s.")] = 1e-3,
+    sample_rate: Annotated[
+        float | None,
+        typer.Option(
+            "--sample-rate",
+            help="Digital heading controller rate, Hz (default: continuous).",
+            show_default=False,
+        ),
+    ] = None,
+    find_max_speed: Annotated[
+        bool, typer.Option("--find-max-speed", help="Bisect for the highest speed that passes.")
+    ] = False,
+    speed_range: Annotated[
+        str | None,
+        typer.Option(
+            "--speed-range",
+            help="--find-max-speed: LOW:HIGH, m/s (default: the schedule's, else 2:40).",
+            show_default=False,
+        ),
+    ] = None,
+    speed_tolerance: Annotated[
+        float, typer.Option("--speed-tolerance", help="--find-max-speed: tolerance, m/s.")
+    ] = 0.1,
+    vehicle: VehicleOpt = None,
+    json_out: JsonOpt = False,
+    csv_out: Annotated[
+        Path | None,
+        typer.Option("--csv", help="Write the signals (SI) to this CSV file.", show_default=False),
+    ] = None,
+    plot: Annotated[
+        Path | None,
+        typer.Option("--plot", help="Write the figure (PNG, SVG or PDF).", show_default=False),
+    ] = None,
+    animate: Annotated[
+        Path | None,
+        typer.Option(
+            "--animate", help="Write an animation (GIF; needs pillow).", show_default=False
+        ),
+    ] = None,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Allow --csv/--plot/--animate to replace files.")
+    ] = False,
+) -> None:
+    """Follow a course or a path with a path tracker around the heading loop."""
+    from .follow import failure, follow
+    from .follow import find_max_speed as search
+    from .paths import Path as PathRecord
+
+    ctx = get_current_context()
+    given = {
+        "lookahead_base": lookahead_base,
+        "lookahead_gain": lookahead_gain,
+        "gain": gain_opt,
+        "softening": softening,
+        "min_speed": min_speed,
+    }
+    options = {k: v for k, v in given.items() if v is not None}
+    fields_of = {f.name for f in dataclasses.fields(TRACKERS[tracker.value])}
+    for k in options:
+        if k not in fields_of:
+            users = [t.name for t in TRACKERS if k in {f.name for f in dataclasses.fields(t)}]
+            _fail(
+                f"{_TRACKER_OPTIONS[k]} applies only with --tracker {' or '.join(users)}: "
+                f"the {tracker.value} tracker has no {k}"
+            )
+    if course is None and path is None:
+        _fail("give what to follow: --course SPEC or --path FILE.csv")
+    if speed is None and not find_max_speed:
+        _fail("give the speed: --speed V (m/s), or --find-max-speed")
+    if animate is not None and animate.suffix.lower() != ".gif":
+        _fail(f"--animate {animate}: the animation is a GIF; give a name ending in .gif")
+    _check_output(csv_out, overwrite, (".csv",), option="--csv")
+    _check_output(plot, overwrite, (".png", ".svg", ".pdf"), option="--plot")
+    _check_output(animate, overwrite, (".gif",), option="--animate")
+    if animate is not None:
+        try:
+            import PIL  # noqa: F401
+        except ImportError:
+            _fail("--animate needs pillow (python3 -m pip install pillow); nothing was run")
+    del ctx
+    with _user_errors(_FOLLOW_OPTIONS):
+        setup = _load(vehicle)
+        sched = None
+        ctrl = None
+        if schedule is not None:
+            from .design import load_schedule
+
+            sched = load_schedule(schedule)
+            if inner_gain is not None:
+                raise HeadingctlError("--inner-gain and --schedule: the schedule gives Ka")
+        elif kp is None:
+            raise HeadingctlError("give the outer gain: --kp VALUE, or --schedule FILE")
+        else:
+            ka = inner_gain_critical(setup.actuator) if inner_gain is None else inner_gain
+            ctrl = CascadedP(kp=kp, inner_gain=ka, yaw_rate_gain=yaw_rate_gain or 0.0)
+        target: Any = course
+        if path is not None:
+            target = PathRecord.from_csv(path, smoothing=smoothing or 0.0)
+        run_options = dict(
+            tracker=tracker.value,
+            tracker_options=options,
+            plant=plant.value,
+            actuator=actuator.value,
+            tracker_rate=tracker_rate,
+            step=step,
+            sample_rate=sample_rate,
+            friction=friction,
+            vehicle_width=width,
+            laps=laps,
+            duration=duration,
+        )
+        if find_max_speed:
+            lo, hi = (
+                (None, None) if speed_range is None else _parse_range(speed_range, "--speed-range")
+            )
+            found = search(
+                setup,
+                target,
+                low=lo,
+                high=hi,
+                tolerance=speed_tolerance,
+                schedule=sched,
+                controller=ctrl,
+                **run_options,
+            )
+            shown = [r for r in (found.at_max_speed, found.above) if r is not None]
+            result = shown[0]
+        else:
+            found = None
+            result = follow(
+                setup, target, speed=speed, schedule=sched, controller=ctrl, **run_options
+            )
+            shown = [result]
+        if path is not None:
+            from .paths import check_drivable
+
+            check_drivable(
+                result.course.path,
+                wheelbase=setup.vehicle.wheelbase,
+                steering_limit=setup.actuator.steering_limit,
+                speed=result.inputs["speed"],
+                friction=setup.tires.friction,
+            )
+        if csv_out is not None:
+            from .fileio import write_text
+
+            write_text(csv_out, result.csv_text())
+        if plot is not None:
+            from .plots import follow_figure, save_figure
+
+            trk = result.inputs["tracker"]["name"]
+            title = (
+                f"{result.course.name}: {trk}, {plant.value} plant, {actuator.value} actuator, "
+                f"μ {setup.tires.friction:g}"
+                + ("" if found is None else f"; highest speed passed {found.max_speed} m/s")
+            )
+            save_figure(follow_figure(shown, title=title), plot, overwrite=True)
+        if animate is not None:
+            from .plots import follow_animation
+
+            follow_animation(result, animate)
+    inputs = {
+        **result.inputs,
+        "gains": "given" if schedule is None else f"schedule {schedule}",
+        "version": __version__,
+    }
+    if json_out:
+        if found is not None:
+            out = {**found.as_dict(), "course": _follow_json(result)["course"]}
+            out["at_max_speed"] = (
+                None if found.at_max_speed is None else found.at_max_speed.metrics.as_dict()
+            )
+            out["inputs"] = {**inputs, "speed": None}
+        else:
+            out = {**_follow_json(result), "inputs": inputs}
+        _print_json(out)
+        return
+    trk = result.inputs["tracker"]
+    params = ", ".join(f"{k} {v['value']:g} {v['unit']}" for k, v in trk["parameters"].items())
+    typer.echo(
+        f"vehicle: {setup.source}; course {result.course.name} ({result.course.length:g} m); "
+        f"{plant.value} plant, {actuator.value} actuator, μ {setup.tires.friction:g}\n"
+        f"tracker: {trk['name']} ({params}) at {tracker_rate:g} Hz; "
+        f"gains: {'schedule ' + str(schedule) if schedule else _gains_text(result)}\n"
+    )
+    if found is not None:
+        if found.max_speed is None:
+            typer.echo(f"no speed passes: at {found.low:g} m/s: {found.fails_above}")
+        else:
+            typer.echo(
+                f"highest speed that passes: {found.max_speed:.3f} m/s "
+                f"(bisection to {found.tolerance:g} m/s, {len(found.runs)} runs, "
+                f"{found.wall_time:.1f} s)"
+            )
+            if found.fails_above:
+                typer.echo(f"at {found.failing_speed:.3f} m/s it fails: {found.fails_above}")
+        typer.echo("")
+    for r in shown:
+        typer.echo(_table(f"{r.inputs['speed']:.4g} m/s", _follow_row(r.metrics)) + "\n")
+        why = failure(r)
+        if why:
+            typer.echo(f"failed: {why}\n")
+    for p in (csv_out, plot, animate):
+        if p is not None:
+            typer.echo(f"wrote {p}")
 
 
 def _plot_axes(cfg: Any, axes: str | None) -> tuple[str, str]:

@@ -708,7 +708,7 @@ def failure(result: FollowResult) -> str:
     elif m.first_lane_exit is not None:
         e = m.first_lane_exit
         parts.append(
-            f"left lane {e['section'] + 1} by {1e3 * e['excursion']:.0f} mm on the {e['side']} "
+            f"left lane {e['section'] + 1} by {1e3 * e['excursion']:.1f} mm on the {e['side']} "
             f"at {e['time']:.2f} s"
         )
     if m.lost:
@@ -730,11 +730,11 @@ def failure(result: FollowResult) -> str:
         )
     if m.steering_saturated_fraction > 0:
         parts.append(
-            f"steering at its limit {100 * m.steering_saturated_fraction:.0f} % of the run"
+            f"steering at its limit {100 * m.steering_saturated_fraction:.1f} % of the run"
         )
     if m.voltage_saturated_fraction:
         parts.append(
-            f"motor voltage at its limit {100 * m.voltage_saturated_fraction:.0f} % of the run"
+            f"motor voltage at its limit {100 * m.voltage_saturated_fraction:.1f} % of the run"
         )
     return "; ".join(parts) if not passes(result) else ""
 

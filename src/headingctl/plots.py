@@ -7,6 +7,7 @@ the first call, with the non-interactive Agg backend.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -881,3 +882,153 @@ def schedule_figure(sched: Any, *, title: str = "") -> Any:
         fontsize=10,
     )
     return fig
+
+
+# --- path following: the course, the path driven, the signals -------------------------------
+
+
+def _course_axes(ax: Any, course: Any) -> None:
+    """Cones, lane limits and the reference path of a course on ``ax`` (x, y in m)."""
+    plt = pyplot()
+    p = course.path
+    ax.plot(p.x, p.y, color="0.55", lw=1.0, ls="--", label="reference path")
+    for sec in course.sections:
+        if sec.gated:
+            lo, hi = sec.limits
+            for yv in (lo, hi):
+                ax.plot([sec.start, sec.end], [yv, yv], color="tab:orange", lw=0.8)
+    if course.cones:
+        for c in course.cones:
+            ax.add_patch(
+                plt.Circle((c.x, c.y), max(course.cone_radius, 0.05), color="tab:orange", zorder=3)
+            )
+        ax.plot([], [], "o", color="tab:orange", ms=4, label="cones")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+
+
+def follow_figure(results: Sequence[Any], *, title: str = "", snapshots: float = 0.5) -> Any:
+    """The course with the paths driven and footprint snapshots, and the signals under it.
+
+    Parameters
+    ----------
+    results : sequence of FollowResult
+        Runs over the same course (the first sets the course drawn).
+    snapshots : float [s]
+        Time between the footprint outlines drawn.
+    """
+    plt = pyplot()
+    fig = plt.figure(figsize=(11, 10))
+    grid = fig.add_gridspec(4, 2, height_ratios=[2.2, 1, 1, 1])
+    ax0 = fig.add_subplot(grid[0, :])
+    course = results[0].course
+    _course_axes(ax0, course)
+    colors = ["tab:blue", "tab:red", "tab:green", "tab:purple"]
+    axes = [fig.add_subplot(grid[1 + i // 2, i % 2]) for i in range(6)]
+    for r, col in zip(results, colors, strict=False):
+        m = r.metrics
+        verdict = "" if m.passed is None else (" passed" if m.passed else " failed")
+        label = f"{r.inputs['speed']:.3g} m/s{verdict}"
+        ax0.plot(r.x, r.y, color=col, lw=1.4, label=f"driven, {label}")
+        if r.footprint is not None:
+            k = max(1, round(snapshots / (r.time[1] - r.time[0])))
+            idx = np.arange(0, r.time.size, k)
+            corners = r.footprint.corners(r.x[idx], r.y[idx], r.heading[idx])
+            for c in corners:
+                ax0.add_patch(plt.Polygon(c, closed=True, fill=False, ec=col, lw=0.6, alpha=0.6))
+        hit = m.first_cone_hit
+        if hit is not None:
+            ax0.plot(hit["x"], hit["y"], "x", color=col, ms=10, mew=2.5)
+        t = r.time
+        axes[0].plot(t, r.cross_track_error, color=col, label=label)
+        axes[1].plot(t, np.degrees(r.heading_error), color=col)
+        axes[2].plot(t, np.degrees(r.steering_angle), color=col)
+        axes[3].plot(t, r.lateral_acceleration, color=col)
+        if r.motor_voltage is not None:
+            axes[4].plot(t, r.motor_voltage, color=col)
+        sim = r.simulation
+        if sim.friction_use_front_axle is not None:
+            axes[5].plot(t, sim.friction_use_front_axle, color=col, label="front")
+            axes[5].plot(t, sim.friction_use_rear_axle, color=col, ls=":", label="rear")
+    ax0.legend(loc="upper left", fontsize=8)
+    for ax, lab in zip(
+        axes,
+        (
+            "cross-track error [m]",
+            "heading error [deg]",
+            "steering angle [deg]",
+            "lateral accel. [m/s²]",
+            "motor voltage [V]",
+            "friction use |F_y|/(μ F_z) [-]",
+        ),
+        strict=True,
+    ):
+        ax.set_ylabel(lab, fontsize=9)
+        ax.grid(alpha=0.3)
+    for ax in axes[-2:]:
+        ax.set_xlabel("time [s]")
+    if results[0].simulation.friction_use_front_axle is None:
+        axes[5].text(
+            0.5, 0.5, "linear plant: no tire forces", ha="center", transform=axes[5].transAxes
+        )
+    else:
+        axes[5].legend(fontsize=8, loc="lower right")
+    axes[0].legend(fontsize=8)
+    if title:
+        fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    return fig
+
+
+def follow_animation(result: Any, path: str | Path, *, fps: float = 10.0) -> Path:
+    """A GIF of the run: the course and the footprint moving over it (pillow's writer).
+
+    Raises
+    ------
+    HeadingctlError
+        pillow is not installed.
+    """
+    from .fileio import replacing
+
+    try:
+        import PIL  # noqa: F401
+    except ImportError:
+        raise HeadingctlError(
+            "--animate needs pillow (python3 -m pip install pillow); nothing was written"
+        ) from None
+    plt = pyplot()
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    fig, ax = plt.subplots(figsize=(10, 4))
+    _course_axes(ax, result.course)
+    (trail,) = ax.plot([], [], color="tab:blue", lw=1.4)
+    box = plt.Polygon(np.zeros((4, 2)), closed=True, fill=True, fc="tab:blue", alpha=0.5)
+    ax.add_patch(box)
+    dt = result.time[1] - result.time[0]
+    k = max(1, round(1.0 / (fps * dt)))
+    frames = np.arange(0, result.time.size, k)
+    fp = result.footprint
+
+    def draw(i: int) -> Any:
+        trail.set_data(result.x[: i + 1], result.y[: i + 1])
+        if fp is not None:
+            c = fp.corners(result.x[i : i + 1], result.y[i : i + 1], result.heading[i : i + 1])[0]
+            box.set_xy(c)
+        ax.set_title(f"t = {result.time[i]:.1f} s", fontsize=9)
+        return trail, box
+
+    anim = FuncAnimation(fig, draw, frames=frames, blit=False)
+    p = Path(path)
+    try:
+        with replacing(p) as tmp:
+            # pillow takes the format from the name: a temporary name ending in .gif
+            gif = tmp.with_name(tmp.name + ".gif")
+            try:
+                anim.save(gif, writer=PillowWriter(fps=fps))
+                os.replace(gif, tmp)
+            finally:
+                gif.unlink(missing_ok=True)
+    finally:
+        plt.close(fig)
+    return p
