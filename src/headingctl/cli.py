@@ -1908,7 +1908,13 @@ def follow_cmd(
             title = (
                 f"{result.course.name}: {trk}, {plant.value} plant, {actuator.value} actuator, "
                 f"μ {setup.tires.friction:g}"
-                + ("" if found is None else f"; highest speed passed {found.max_speed} m/s")
+                + (
+                    ""
+                    if found is None
+                    else "; no speed passes"
+                    if found.max_speed is None
+                    else f"; highest speed passed {found.max_speed:.3g} m/s"
+                )
             )
             save_figure(follow_figure(shown, title=title), plot, overwrite=True)
         if animate is not None:
