@@ -1,5 +1,5 @@
 """`simulate` with the nonlinear plant, --friction, speed profiles, the grip warning of the
-linear plants (analysis.grip), and design/sweep refusing the nonlinear plant for now."""
+linear plants (analysis.grip), and design refusing the nonlinear plant for now."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 from headingctl.analysis.grip import grip_use, warn_grip
 from headingctl.cli import app
 from headingctl.control import CascadedP, inner_gain_critical
-from headingctl.errors import GripWarning, ParameterError
+from headingctl.errors import GripWarning
 from headingctl.paper import paper_setup
 from headingctl.sim import Scenario, simulate
 from headingctl.units import GRAVITY
@@ -276,25 +276,9 @@ def test_a_speed_table_is_checked_against_the_run(tmp_path):
     assert "header" in line and "time_s,speed_m_per_s" in line
 
 
-# -- design and sweep: not yet ----------------------------------------------------------------
+# -- design: not yet (sweep and the batch engine run it: tests/test_nonlinear_batch.py) ------
 
 
-def test_design_and_sweep_refuse_the_nonlinear_plant_in_one_line(tmp_path):
+def test_design_refuses_the_nonlinear_plant_in_one_line():
     line = _error_line(run("design", "--speeds", "4", "--plant", "nonlinear"))
     assert line.startswith("error: --plant = 'nonlinear'") and "not yet supported" in line
-    cfg = tmp_path / "s.toml"
-    cfg.write_text('[loop]\nplant = "nonlinear"\n[grid]\nspeed = [4.0, 10.0]\nkp = [0.5]\n')
-    out = tmp_path / "s.parquet"
-    line = _error_line(run("sweep", "--config", str(cfg), "--out", str(out)))
-    assert '[loop] plant = "nonlinear"' in line and "not yet supported" in line
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
-
-
-def test_the_batch_engine_refuses_a_plant_with_derivatives():
-    from headingctl.params import LoopParams
-    from headingctl.sim.batch import simulate_batch
-
-    with pytest.raises(ParameterError, match="not yet supported"):
-        simulate_batch(
-            LoopParams.from_setup(PAPER, np.array([4.0])), kp=0.8, inner_gain=KA, plant="nonlinear"
-        )

@@ -430,7 +430,9 @@ def test_the_compiled_body_is_the_single_track_model(tire):
         delta, ax = rng.uniform(-0.6, 0.6), rng.uniform(-5, 5)
         got = _body(vy, r, psi, vx, delta, ax, par, _tire_code(tire))
         ref = single_track_rhs(vy, r, psi, vx, delta, ax, *args)
-        np.testing.assert_allclose(got, [ref[0], ref[1], ref[3], ref[4]], rtol=1e-13, atol=1e-12)
+        # the derivatives, then a_y, the axle forces and loads (the batch engine's metrics)
+        want = [ref[i] for i in (0, 1, 3, 4, 6, 9, 10, 11, 12)]
+        np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-9)
 
 
 # -- the grip limit holds on every run -------------------------------------------------------

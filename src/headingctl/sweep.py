@@ -46,7 +46,6 @@ import numpy as np
 
 from . import __version__
 from .control import CascadedP, inner_gain_critical
-from .control.loop import require_piecewise_linear
 from .errors import HeadingctlError, ParameterError, ParameterFileError
 from .fileio import FileAccessError, check_output_file, read_text, replacing, write_text
 from .models.actuators import ACTUATORS
@@ -605,10 +604,6 @@ def load_config(path: str | Path, *, force: bool = False) -> SweepConfig:
     r.unknown("loop", loop, _LOOP_KEYS)
     # the registered blocks (a plant or actuator registered at run time is sweepable too)
     plant = r.choice("loop", loop, "plant", "dynamic", PLANTS.names())
-    try:  # the batch engine runs piecewise-linear plants only (for now)
-        require_piecewise_linear(plant, "sweep")
-    except ParameterError as e:
-        raise r.fail(f"[loop] plant = {_toml(plant)}", f"must be {e.allowed}") from None
     actuator = r.choice("loop", loop, "actuator", "motor", ACTUATORS.names())
     duration = r.number("loop", loop, "duration", 5.0, lambda x: x > 0, "a finite number > 0 s")
     step = r.number(
@@ -919,8 +914,11 @@ def plan(cfg: SweepConfig) -> SweepPlan:
     _check_scenarios(cfg, out, grid_cols, mc_cols, n_mc)
     out["mc_sample"] = np.tile(np.arange(n_mc), n_grid) if cfg.samples else np.zeros(S, int)
     keyed = np.ascontiguousarray(np.column_stack([out[k] for k in (*GAINS, *PARAM_FIELDS)]))
+    block = _plant_block(cfg)
     family = (
         f"{cfg.plant}|{cfg.actuator}|{cfg.sample_rate}|{cfg.duration}|{cfg.step}|{cfg.target!r}|"
+        # a plant configured by the vehicle (the nonlinear plant's tire model) keys it too
+        + (f"{block!r}|" if block is not PLANTS[cfg.plant] else "")
     )
     ids = np.array(
         [
@@ -965,9 +963,17 @@ def _check_scenarios(
         ) from None
 
 
+def _plant_block(cfg: SweepConfig) -> Any:
+    """The plant block, configured for the vehicle where it takes a set-up (``for_setup``:
+    the nonlinear plant's tire model, ``[tires] model``)."""
+    plant = PLANTS[cfg.plant]
+    for_setup = getattr(plant, "for_setup", None)
+    return plant if for_setup is None else for_setup(cfg.setup)
+
+
 def _family(cfg: SweepConfig) -> dict[str, Any]:
     return {
-        "plant": cfg.plant,
+        "plant": _plant_block(cfg),  # a block: its tire model goes to the workers with it
         "actuator": cfg.actuator,
         "sample_rate": cfg.sample_rate,
         "duration": cfg.duration,

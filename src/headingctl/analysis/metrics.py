@@ -34,6 +34,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..numfmt import quantity, summary
 from ..sim.accumulators import (
+    GRIP_SATURATED,
     NOT_SETTLED_TEXT,
     evaluate,
     finalise,
@@ -187,6 +188,12 @@ class StepMetrics:
         Share of the run with the steering command at its limit.
     peak_current : float or None [A]
     peak_lateral_acceleration : float [m/s^2]
+    peak_friction_use_front_axle, peak_friction_use_rear_axle : float or None [-]
+        The largest |F_y| / (μ F_z) of the axle over the run (1 is the grip limit);
+        ``None`` for a linear plant (its tires have no limit).
+    grip_saturated_fraction : float or None [-]
+        Share of the run with an axle at 0.99 of its grip or more
+        (:data:`~headingctl.sim.accumulators.GRIP_SATURATED`); ``None`` for a linear plant.
     iae : float or None [rad s]
         ∫ |θ_ref − θ| dt (trapezoidal on the output grid).
     stable, settled : bool
@@ -209,6 +216,9 @@ class StepMetrics:
     steering_saturated_fraction: float | None
     peak_current: float | None
     peak_lateral_acceleration: float | None
+    peak_friction_use_front_axle: float | None
+    peak_friction_use_rear_axle: float | None
+    grip_saturated_fraction: float | None
     iae: float | None
     stable: bool
     settled: bool
@@ -280,6 +290,14 @@ def step_metrics(
             motor_current=result.motor_current,
             voltage_limited=result.voltage_limited,
         )
+    grip = result.friction_use_front_axle is not None
+    if grip:
+        uf, ur = result.friction_use_front_axle, result.friction_use_rear_axle
+        signals.update(
+            friction_use_front_axle=uf,
+            friction_use_rear_axle=ur,
+            grip_saturated=np.maximum(uf, ur) >= GRIP_SATURATED,
+        )
 
     def accumulators(final_value: float, size: float | None) -> tuple[dict, float, float, bool]:
         x, xf, is_step = _normalised(y, final_value=final_value, initial_value=y0, scale=size)
@@ -309,6 +327,7 @@ def step_metrics(
             ref_flat=bool(np.ptp(ref[n // 3 :]) == 0),
             motor=motor,
             jumps=result.steering_jumps,
+            grip=grip,
             time=t,
             final_fraction=np.array([final]),
         )
@@ -333,6 +352,9 @@ def step_metrics(
                 "steering_saturated_fraction",
                 "peak_current",
                 "peak_lateral_acceleration",
+                "peak_friction_use_front_axle",
+                "peak_friction_use_rear_axle",
+                "grip_saturated_fraction",
                 "iae",
             )
         },

@@ -426,9 +426,9 @@ def assemble(
 def require_piecewise_linear(plant: str | Plant, what: str) -> None:
     """Refuse a plant with nonlinear ``derivatives`` where only piecewise-linear plants run.
 
-    The one check for every place that would step the assembled loop as it is (the
-    batch engine, and with it ``design``, ``schedule`` and ``sweep``): such a plant is
-    a capability the caller lacks, not a name.
+    The one check for every place that would step the assembled loop as it is (an
+    engine that adds no residual, ``design`` and ``schedule``): such a plant is a
+    capability the caller lacks, not a name.
     """
     pl = PLANTS.resolve(plant)
     if getattr(pl, "derivatives", None) is not None:
@@ -438,7 +438,8 @@ def require_piecewise_linear(plant: str | Plant, what: str) -> None:
             pl.name,
             f"a piecewise-linear plant ({', '.join(linear)}) for {what}: the {pl.name} "
             "plant is not yet supported there (its nonlinear tires need the nonlinear "
-            "engine, which only simulate and the stepping API have so far)",
+            "engine, which simulate, the stepping API, the batch engine and sweep have "
+            "so far)",
         )
 
 

@@ -19,10 +19,15 @@ t_k = k h): ``fraction`` x = sign (θ − θ₀) / size, the heading as a fracti
 reference's size in the step's direction (so a step ends at x_f = 1 in the ``target``
 convention); ``error`` e = θ_ref − θ [rad]; ``heading`` θ [rad]; ``steering_angle``
 δ [rad]; ``steering_rate`` [rad/s]; ``lateral_acceleration`` [m/s²]; ``motor_voltage``
-[V]; ``motor_current`` [A]; and the conditions ``outside_band`` (|x − x_f| > band),
-``steering_limited`` and ``voltage_limited`` (the steering command, the voltage at a
-limit). The motor's signals exist only with the motor actuator (:data:`MOTOR_SIGNALS`);
-an accumulator reading one of them keeps its initial value otherwise.
+[V]; ``motor_current`` [A]; ``friction_use_front_axle`` and ``friction_use_rear_axle``
+|F_y| / (μ F_z) per axle [-] (1 is the grip limit); and the conditions ``outside_band``
+(|x − x_f| > band), ``steering_limited`` and ``voltage_limited`` (the steering command,
+the voltage at a limit) and ``grip_saturated`` (an axle at :data:`GRIP_SATURATED` of its
+grip or more). The motor's signals exist only with the motor actuator
+(:data:`MOTOR_SIGNALS`), the tires' only with a plant whose tires saturate, one with
+``derivatives`` (:data:`GRIP_SIGNALS`; a linear tire's force has no limit); an
+accumulator reading one of them keeps its initial value otherwise, and its figure is
+NaN (None for one run).
 
 Windows
 -------
@@ -47,6 +52,8 @@ __all__ = [
     "ACCUMULATORS",
     "DIVERGED_TEXT",
     "DIVERGENCE_FACTOR",
+    "GRIP_SATURATED",
+    "GRIP_SIGNALS",
     "GROWING_TEXT",
     "GROWTH_FACTOR",
     "INDEX",
@@ -104,9 +111,18 @@ SIGNALS = (
     "outside_band",
     "steering_limited",
     "voltage_limited",
+    "friction_use_front_axle",
+    "friction_use_rear_axle",
+    "grip_saturated",
 )
 #: Signals only the motor actuator has.
 MOTOR_SIGNALS = ("motor_voltage", "motor_current", "voltage_limited")
+#: Signals only a plant with nonlinear ``derivatives`` (saturating tires) has.
+GRIP_SIGNALS = ("friction_use_front_axle", "friction_use_rear_axle", "grip_saturated")
+#: Friction use |F_y| / (μ F_z) from which an axle counts as at its grip (``grip_saturated``):
+#: a saturating tire approaches its limit only asymptotically (the magic formula) or
+#: reaches it at the slide angle (Fiala), so "at the limit" is a share of it.
+GRIP_SATURATED = 0.99
 
 Kind = Literal[
     "peak",
@@ -213,6 +229,9 @@ ACCUMULATORS: tuple[Accumulator, ...] = (
     Accumulator("peak_v", "peak", "motor_voltage", absolute=True),
     Accumulator("peak_i", "peak", "motor_current", absolute=True),
     Accumulator("peak_ay", "peak", "lateral_acceleration", absolute=True),
+    Accumulator("peak_use_f", "peak", "friction_use_front_axle"),
+    Accumulator("peak_use_r", "peak", "friction_use_rear_axle"),
+    Accumulator("n_grip", "count", where="grip_saturated"),
     Accumulator("n_vlim", "count", where="voltage_limited"),
     Accumulator("n_slim", "count", where="steering_limited"),
     Accumulator("tail_lim", "count", window="tail", where="voltage_limited"),
@@ -406,6 +425,7 @@ def finalise(
     ref_flat: bool,
     motor: bool,
     jumps: bool,
+    grip: bool = False,
     time: np.ndarray | None = None,
     final_fraction: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
@@ -432,6 +452,8 @@ def finalise(
         The motor's signals exist (see :data:`MOTOR_SIGNALS`).
     jumps : bool
         The steering angle jumps, so its peak rate is not reported.
+    grip : bool
+        The tires' signals exist (see :data:`GRIP_SIGNALS`): a plant with ``derivatives``.
     time : ndarray, optional
         The samples' times when they are not k h.
     final_fraction : ndarray (S,), optional
@@ -496,6 +518,9 @@ def finalise(
         "steering_saturated_fraction": when(ok, A["n_slim"] / npts),
         "peak_current": when(ok, A["peak_i"]) if motor else nan.copy(),
         "peak_lateral_acceleration": when(ok, A["peak_ay"]),
+        "peak_friction_use_front_axle": when(ok, A["peak_use_f"]) if grip else nan.copy(),
+        "peak_friction_use_rear_axle": when(ok, A["peak_use_r"]) if grip else nan.copy(),
+        "grip_saturated_fraction": when(ok, A["n_grip"] / npts) if grip else nan.copy(),
         "iae": when(ok, A["iae"]),
         "stable": stable,
         "settled": good,
@@ -518,6 +543,9 @@ METRIC_NAMES = (
     "steering_saturated_fraction",
     "peak_current",
     "peak_lateral_acceleration",
+    "peak_friction_use_front_axle",
+    "peak_friction_use_rear_axle",
+    "grip_saturated_fraction",
     "iae",
     "stable",
     "settled",

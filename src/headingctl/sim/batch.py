@@ -22,11 +22,13 @@ from ..control import CONTROLLERS
 from ..control.loop import LoopModel, assemble
 from ..errors import CriticalSpeedWarning, ParameterError
 from ..models.actuators import ACTUATORS
+from ..models.plants import PLANTS
 from ..params import LoopParams
 from . import backends
 from . import kernels as bk
 from .accumulators import INDEX, METRIC_NAMES, finalise
 from .backends.general import GeneralBackend
+from .backends.nonlinear import NonlinearBackend
 from .engine import check_grid
 from .reference import Reference
 from .stepping import refuse_digital_states
@@ -36,7 +38,8 @@ OUTPUT_ROWS = ("steering_angle", "steering_rate", "lateral_acceleration", "motor
 
 __all__ = ["METRIC_NAMES", "BatchMetrics", "BatchResult", "plan", "simulate_batch"]
 
-_GENERAL_ONLY = (GeneralBackend(),)
+#: The reference backends, without the fast one's accelerator (``use_fast_path=False``).
+_REFERENCE = (NonlinearBackend(), GeneralBackend())
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -61,6 +64,9 @@ class BatchMetrics(Mapping[str, np.ndarray]):
     steering_saturated_fraction: np.ndarray
     peak_current: np.ndarray
     peak_lateral_acceleration: np.ndarray
+    peak_friction_use_front_axle: np.ndarray
+    peak_friction_use_rear_axle: np.ndarray
+    grip_saturated_fraction: np.ndarray
     iae: np.ndarray
     stable: np.ndarray
     settled: np.ndarray
@@ -183,6 +189,9 @@ def plan(
     digital = sample_rate is not None
     # the motor's figures (voltage, current) where the actuator is driven by a voltage
     motor = ACTUATORS.resolve(actuator).input == "motor_voltage"
+    block = PLANTS.resolve(plant)
+    # the tires' figures (friction use) where the plant's tires saturate
+    grip = getattr(block, "derivatives", None) is not None
     metric_run = bk.metric_run(
         npts=npts,
         h=h,
@@ -192,12 +201,13 @@ def plan(
         band=band,
         is_step=is_step,
         motor=motor,
+        grip=grip,
     )
     ideal = not motor
     jumps = ideal and (digital or r_grid[0] != 0.0)
     ntr = (nsteps // trace_every + 1) if trace_every > 0 else 0
     family = backends.Family.of(
-        plant,
+        block,
         actuator,
         digital=digital,
         constant_reference=bool(np.all(r_grid == r_grid[0])),
@@ -213,10 +223,14 @@ def plan(
         ref_flat=ref_flat,
         motor=motor,
         jumps=jumps,
+        grip=grip,
     )
 
     def assembled(p: LoopParams, g: Mapping[str, np.ndarray]) -> LoopModel:
-        return assemble(p, controller=kind(**g), plant=plant, actuator=actuator, warn=False)
+        # a plant with derivatives: the backend adds its residual to the linearisation's loop
+        return assemble(
+            p, controller=kind(**g), plant=block, actuator=actuator, warn=False, residual=grip
+        )
 
     if digital:  # as simulate() does: a sampled controller with states is not simulated yet
         one = params.take(np.arange(min(S, 1)))
@@ -233,6 +247,7 @@ def plan(
         metric=metric_run,
         chunk_size=chunk_size,
         trace_every=trace_every,
+        plant=block,
     )
     return job, fin
 
@@ -271,8 +286,13 @@ def simulate_batch(
     gains : mapping of str to float or ndarray (S,), optional
         The kind's other gains by field name, e.g. ``{"ki": 0.4}`` for ``"cascaded-pi"``
         (None values are left to the controller's defaults).
-    plant, actuator : str
-        The loop family.
+    plant, actuator : str or block
+        The loop family: names in :data:`~headingctl.models.plants.PLANTS` and
+        :data:`~headingctl.models.actuators.ACTUATORS`, or such blocks (e.g. the
+        nonlinear plant with a tire model: ``PLANTS["nonlinear"].for_setup(setup)``). A
+        plant with nonlinear ``derivatives`` runs on the nonlinear backend (each scenario
+        as :func:`~headingctl.sim.simulate` integrates it), and its metrics include the
+        tires' friction use.
     reference : Reference, optional
         Shared by all scenarios; default a 20° step.
     duration, step : float [s]
@@ -289,7 +309,8 @@ def simulate_batch(
     use_fast_path : bool
         Let the fast backend run the families it supports (see
         :mod:`headingctl.sim.backends`); the results are the same to rounding. False: the
-        general kernel runs every family.
+        reference kernels run every family (the general one the piecewise-linear plants,
+        the nonlinear one the others).
 
     Returns
     -------
@@ -331,7 +352,7 @@ def simulate_batch(
     done = 0
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", CriticalSpeedWarning)  # unstable runs are flagged
-        for where, acc, tr in backends.run(job, None if use_fast_path else _GENERAL_ONLY):
+        for where, acc, tr in backends.run(job, None if use_fast_path else _REFERENCE):
             # each piece is finalised while the backend runs the next
             for k, v in _finalise(acc, **fin).items():
                 columns[k][where] = v

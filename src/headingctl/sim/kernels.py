@@ -49,6 +49,7 @@ from numba.extending import overload
 
 from .accumulators import (
     ACCUMULATORS,
+    GRIP_SIGNALS,
     INDEX,
     MOTOR_SIGNALS,
     RISE_LEVELS,
@@ -644,7 +645,8 @@ _SWITCHES = INDEX["switches"]
 
 def _table(kind: str) -> np.ndarray:
     """The accumulators of one kind: rows of (column, signal, condition, window, absolute,
-    step only, needs the motor, level); −1 for a signal or condition it does not have."""
+    step only, needs the motor, level, needs the tires); −1 for a signal or condition it
+    does not have."""
     rows = []
     for i, a in enumerate(ACCUMULATORS):
         if a.kind != kind:
@@ -660,9 +662,10 @@ def _table(kind: str) -> np.ndarray:
                 int(a.step_only),
                 int(any(s in MOTOR_SIGNALS for s in a.signals)),
                 {"low": 0, "high": 1}.get(a.level or "", -1),
+                int(any(s in GRIP_SIGNALS for s in a.signals)),
             )
         )
-    return np.array(rows, dtype=np.int64).reshape(len(rows), 8)
+    return np.array(rows, dtype=np.int64).reshape(len(rows), 9)
 
 
 _PEAK, _FIRST, _LAST, _AT_LAST, _AFTER_LAST, _SIGN_CHANGES, _COUNT, _TRAPEZOID, _FINAL = (
@@ -719,6 +722,7 @@ class MetricRun(NamedTuple):
     hi: float
     is_step: bool  #: the reference steps
     motor: bool  #: the motor's signals exist
+    grip: bool = False  #: the tires' signals exist (a plant with derivatives)
 
 
 def metric_run(
@@ -731,6 +735,7 @@ def metric_run(
     band: float,
     is_step: bool,
     motor: bool,
+    grip: bool = False,
 ) -> MetricRun:
     """The :class:`MetricRun` of a run of ``npts`` samples."""
     return MetricRun(
@@ -747,15 +752,18 @@ def metric_run(
         hi=RISE_LEVELS["high"],
         is_step=is_step,
         motor=motor,
+        grip=grip,
     )
 
 
 @nb.njit(cache=True, nogil=True)
 def _applies(T, j, run, k):  # pragma: no cover - compiled
-    """Row j of table T applies to sample k of the run (its window, step and motor)."""
+    """Row j of table T applies to sample k of the run (its window, step, motor, tires)."""
     if T[j, 5] and not run.is_step:
         return False
     if T[j, 6] and not run.motor:
+        return False
+    if T[j, 8] and not run.grip:
         return False
     w = T[j, 3]
     if w == 1:
@@ -870,6 +878,9 @@ assert SIGNALS == (
     "outside_band",
     "steering_limited",
     "voltage_limited",
+    "friction_use_front_axle",
+    "friction_use_rear_axle",
+    "grip_saturated",
 )
 _NO_SIGNALS = (0.0,) * len(SIGNALS)  # "the sample before the first"
 
@@ -954,6 +965,9 @@ def _make_one(digest: int) -> Any:
                 1.0 if abs(x - run.xf) > run.band else 0.0,
                 1.0 if (code % 3) != 1 else 0.0,
                 1.0 if ((code // vdiv) % 3) != 1 else 0.0,
+                np.nan,  # the tires' signals: none here (run.grip is False)
+                np.nan,
+                0.0,
             )
             update_metrics(a, carry, k, sig, prev, run)
             prev = sig

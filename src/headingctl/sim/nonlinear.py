@@ -220,15 +220,15 @@ def start(scenario: Any, plant: Any, loop: LoopModel) -> Any:
     )
 
 
-def _mode_outputs(lp: LoopModel) -> np.ndarray:
-    """Q (3^K, K, n): the channel outputs over z in each mode.
+def _mode_outputs(lp: LoopModel, index: int = 0) -> np.ndarray:
+    """Q (3^K, K, n): the channel outputs over z in each mode, of scenario ``index``.
 
     As :meth:`~headingctl.control.loop.LoopModel.mode_matrices` forms them.
     """
     n = lp.A.shape[1]
     K = lp.W.shape[1]
     one = lp.layout.index("one")
-    W, Cq, lim = lp.W[0], lp.Cq[0], lp.limits[0]
+    W, Cq, lim = lp.W[index], lp.Cq[index], lp.limits[index]
     out = np.zeros((3**K, K, n))
     for code in range(3**K):
         for k in range(K):
@@ -270,7 +270,9 @@ def _tire(alpha, c_alpha, mu, fz, kind, shape, curvature):  # pragma: no cover -
 @nb.njit(cache=True, nogil=True)
 def _body(vy, r, psi, vx, delta, ax, par, targs):  # pragma: no cover - compiled
     """:func:`headingctl.models.single_track.single_track_rhs` (``small_angle=False``) for
-    floats, with the tire chosen by code (:func:`_tire`); returns (v̇_y, ṙ, Ẋ, Ẏ).
+    floats, with the tire chosen by code (:func:`_tire`); returns (v̇_y, ṙ, Ẋ, Ẏ, a_y,
+    F_yf, F_yr, F_zf, F_zr): the derivatives, then the outputs the batch engine's metrics
+    read.
 
     A transcription, line for line, because numba cannot cache a function that takes the
     tire kernel as an argument (what single_track_rhs does); ``tests/test_nonlinear.py``
@@ -319,7 +321,7 @@ def _body(vy, r, psi, vx, delta, ax, par, targs):  # pragma: no cover - compiled
     dr = (lf * fyf_body - lr * fyr) / iz
     cpsi = np.cos(psi)
     spsi = np.sin(psi)
-    return dvy, dr, vx * cpsi - vy * spsi, vx * spsi + vy * cpsi
+    return dvy, dr, vx * cpsi - vy * spsi, vx * spsi + vy * cpsi, ay, fyf, fyr, fzf, fzr
 
 
 def _tire_code(tire: Any) -> tuple[float, float, float]:

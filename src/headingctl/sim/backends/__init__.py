@@ -7,8 +7,15 @@ supports the family. A backend runs the scenarios and yields their accumulator r
 (:mod:`headingctl.sim.accumulators`) piece by piece; the engine finalises each piece
 while the backend runs the next.
 
-- :class:`~headingctl.sim.backends.general.GeneralBackend` is the reference: the general
-  kernel of :mod:`headingctl.sim.kernels`, for every family (and traces).
+- :class:`~headingctl.sim.backends.general.GeneralBackend` is the reference for the
+  piecewise-linear plants: the general kernel of :mod:`headingctl.sim.kernels`, for every
+  such family (and traces).
+- :class:`~headingctl.sim.backends.nonlinear.NonlinearBackend` runs the plants with
+  nonlinear ``derivatives`` (the nonlinear single-track): each scenario integrated by the
+  single-scenario nonlinear engine's compiled integrator (:mod:`headingctl.sim.nonlinear`),
+  its accumulators folded per output sample as the general kernel folds them, the tires'
+  (friction use, grip saturation) too; every actuator, continuous and digital controllers,
+  traces.
 - :class:`~headingctl.sim.backends.fast.FastBackend` is an optional accelerator for the
   families it supports (continuous controller, motor actuator, constant reference, no
   traces): a kernel compiled for the family's sizes that advances groups of scenarios
@@ -100,6 +107,8 @@ class Job:
         The controller's gains per scenario (taken along with ``params``).
     assemble : callable
         ``assemble(params, gains) -> LoopModel``: the loops of some of the scenarios.
+    plant : Plant
+        The plant block (configured, e.g. with its tire model); the loops are its own.
     outputs : callable
         ``outputs(loop) -> (c (S, 4, n), d (S, 4, K))``: the output rows (steering angle,
         steering rate, lateral acceleration, motor current) = c·z + d·q of a loop.
@@ -125,6 +134,7 @@ class Job:
     metric: MetricRun
     chunk_size: int
     trace_every: int
+    plant: Any = None
 
     def __len__(self) -> int:
         return len(self.params)
@@ -197,7 +207,8 @@ def run(job: Job, backends: Iterable[Backend] | None = None) -> Iterator[Piece]:
             yield first
             yield from pieces
         return
-    raise RuntimeError(f"no backend runs {job.family}")  # the general one runs every family
+    # the general backend runs every piecewise-linear family, the nonlinear one the others
+    raise RuntimeError(f"no backend runs {job.family}")
 
 
 def tapered(S: int, size: int, workers: int, small: int = 256) -> list[slice]:
@@ -241,15 +252,17 @@ def _done(pending: deque[tuple[Any, Any, Any]]) -> tuple[Any, Any]:
 
 
 #: The backends, in order of preference (the first that supports a family runs it); the
-#: general kernel, which runs every family, is last.
+#: general kernel, which runs every piecewise-linear family, is last.
 BACKENDS: Registry[Backend] = Registry("batch backend")
 
 
 def _register() -> None:
     from .fast import FastBackend
     from .general import GeneralBackend
+    from .nonlinear import NonlinearBackend
 
     BACKENDS.add(FastBackend())
+    BACKENDS.add(NonlinearBackend())
     BACKENDS.add(GeneralBackend())
 
 

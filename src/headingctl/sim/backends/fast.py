@@ -37,7 +37,9 @@ the rise crossings are found after a pass, for the lanes whose peak crossed a le
 counts that depend on the mode alone (samples at a limit, voltage flips) are added once
 per mode a lane visits; non-finite values are read off the final state (they propagate
 through the linear steps). An accumulator it cannot lower makes the backend decline the
-family (:meth:`FastBackend.supports`), and the general kernel runs it.
+family (:meth:`FastBackend.supports`), and the general kernel runs it. The tires'
+accumulators (those reading :data:`~headingctl.sim.accumulators.GRIP_SIGNALS`) keep their
+initial values: the piecewise-linear plants it runs have no grip limit.
 
 A ladder costs a few microseconds, and every lane builds one for each mode it visits.
 The modes in which the gains do not act (every channel that drives the loop at a limit:
@@ -67,7 +69,7 @@ from numba.extending import overload
 from ...control.loop import LoopModel
 from ...params import LoopParams
 from .. import kernels as bk
-from ..accumulators import ACCUMULATORS, INDEX, Accumulator
+from ..accumulators import ACCUMULATORS, GRIP_SIGNALS, INDEX, Accumulator
 from ..kernels import (
     _advance,
     ladder_into,
@@ -175,6 +177,10 @@ def _lowering(accs: tuple[Accumulator, ...]) -> tuple[dict[str, Any], list[str]]
     for i, a in enumerate(accs):
         sig = _FSIG.get(a.signal) if isinstance(a.signal, str) else None
         win = _WINDOW[a.window]
+        if any(s in GRIP_SIGNALS for s in a.signals):
+            # the tires' figures: only a plant with derivatives has them, and the backend
+            # runs piecewise-linear plants only (supports): they keep their initial values
+            continue
         if a.kind == "peak" and sig is not None:
             t["PK"].append(
                 (i, sig, int(a.absolute), win, int(a.step_only), int(a.signal in _SCALED))

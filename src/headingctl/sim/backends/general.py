@@ -1,4 +1,4 @@
-"""The general backend: the reference kernel, for every loop family.
+"""The general backend: the reference kernel, for every piecewise-linear loop family.
 
 Each scenario is stepped by :func:`headingctl.sim.kernels.batch_run` exactly as the
 single-scenario engine steps it (the same mode codes, ladders and bisection of every
@@ -24,12 +24,16 @@ __all__ = ["GeneralBackend"]
 
 
 class GeneralBackend:
-    """The reference: :func:`headingctl.sim.kernels.batch_run`, any family, traces too."""
+    """The reference: :func:`headingctl.sim.kernels.batch_run`, any piecewise-linear family,
+    traces too."""
 
     name = "general"
 
     def supports(self, family: Family) -> str | None:
-        """Every family."""
+        """Every family of a piecewise-linear plant (it steps the loop as assembled: for a
+        plant with ``derivatives`` that would be its linearisation)."""
+        if not family.piecewise_linear:
+            return f"the {family.plant} plant (not piecewise linear)"
         return None
 
     def run(self, job: Job) -> Iterator[Piece]:
