@@ -154,6 +154,9 @@ UNITS = {
     "steering_saturated_fraction": "-",
     "peak_current": "A",
     "peak_lateral_acceleration": "m/s^2",
+    "peak_friction_use_front_axle": "-",
+    "peak_friction_use_rear_axle": "-",
+    "grip_saturated_fraction": "-",
     "iae": "rad s",
 }
 UNITS.update({f"{f}_scale": "-" for f in PARAM_FIELDS})
