@@ -193,7 +193,7 @@ def test_a_tiny_nonlinear_sweep_runs_and_has_the_tire_columns(tmp_path):
     t = pq.read_table(out).to_pydict()
     assert len(t["speed"]) == 8
     assert sum(t["stable"]) >= 6
-    units = json.loads(pq.read_schema(out).metadata[b"units"])
+    units = json.loads(pq.read_schema(out).metadata[b"headingctl.units"])
     assert all(units[k] == "-" for k in GRIP)  # the tires' columns have their unit
     for k in GRIP:  # filled for every stable run (NaN for a spin, as every figure)
         assert all(math.isfinite(x) == ok for x, ok in zip(t[k], t["stable"], strict=True)), k
