@@ -93,7 +93,7 @@ def _engine_channels(loop, m: Measurements) -> np.ndarray:
         z[lay.index(name)] = getattr(m, name)
     z[lay.index("one")] = 1.0
     q = np.zeros(loop.W.shape[1])
-    kernels.mode_code(z, loop.W[0], loop.Cq[0], loop.limits[0], q)
+    kernels.mode_code(z, loop.W[0], loop.Cq[0], loop.limits[0], q, z.shape[0], q.shape[0])
     return q
 
 

@@ -360,6 +360,30 @@ def _roots(r: np.ndarray) -> str:
     return ", ".join(out)
 
 
+def _first_run_in_background(command: Callable[..., Any]) -> Callable[..., Any]:
+    """The interactive design commands do not wait for the fast batch kernel's compilation.
+
+    A fast kernel not in numba's cache yet is compiled by a low-priority process of its own
+    while the command runs its batches on the general kernel (the same results to rounding;
+    see :func:`headingctl.sim.backends.fast.set_compile_policy`); on a terminal a note says
+    so. ``sweep`` and ``reproduce`` compile it at once instead: a sweep's in-process and
+    worker batches, and a report's figures, then come from one kernel bit for bit.
+    """
+
+    @functools.wraps(command)
+    def run(*args: Any, **kwargs: Any) -> Any:
+        from .sim.backends.fast import compile_policy
+
+        def announce(line: str) -> None:  # on a terminal only, as the progress bars
+            if sys.stderr.isatty():
+                typer.echo(f"note: {line}", err=True)
+
+        with compile_policy("background", announce):
+            return command(*args, **kwargs)
+
+    return run
+
+
 @app.callback(invoke_without_command=True)
 def _main(
     ctx: typer.Context,
@@ -908,7 +932,7 @@ def simulate_cmd(
         "noise_yaw_rate": noise_yaw_rate,
         "seed": seed,
     }
-    from .analysis.grip import warn_grip
+    from .analysis.grip import run_record, warn_grip
     from .sim.profile import SpeedProfile
 
     combos = list(PAPER_RUNS) if compare else [(plant.value, actuator.value)]
@@ -1013,17 +1037,7 @@ def simulate_cmd(
         "version": __version__,
     }
     if json_out:
-        runs = [
-            {
-                "plant": r.scenario.plant,
-                "actuator": r.scenario.actuator,
-                **m.as_dict(),
-                "peak_friction_use_front_axle": g.peak_friction_use_front_axle,
-                "peak_friction_use_rear_axle": g.peak_friction_use_rear_axle,
-                "friction_use_estimated": g.estimated,
-            }
-            for r, m, g in zip(results, metrics, grips, strict=True)
-        ]
+        runs = [run_record(r, m, g) for r, m, g in zip(results, metrics, grips, strict=True)]
         _print_json({"inputs": inputs, "runs": runs} if compare else {**runs[0], "inputs": inputs})
         return
     ctl = (
@@ -1467,33 +1481,6 @@ SamplesOpt = Annotated[
 SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the Monte Carlo samples.")]
 
 
-def _design_inputs(
-    setup: Setup, spec: Any, cases: Any, ka: float, structure: str, robust: bool, rule: str
-) -> dict[str, Any]:
-    return {
-        "vehicle": setup.source,
-        "structure": structure,
-        "robust": robust,
-        "overshoot_percent": spec.overshoot_percent,
-        "band": spec.band,
-        "step_deg": spec.step / DEG,
-        "duration": spec.duration,
-        "plant": spec.plant,
-        "inner_gain": ka,
-        "inner_gain_rule": rule,
-        "uncertainty": {
-            "front_stiffness": cases.front_stiffness,
-            "rear_stiffness": cases.rear_stiffness,
-            "mass": cases.mass,
-            "yaw_inertia": cases.yaw_inertia,
-            "samples": cases.samples,
-            "seed": cases.seed,
-            "source": cases.source,
-        },
-        "version": __version__,
-    }
-
-
 def _inner_rule(inner_gain: float | None, damping: float | None, bandwidth: float | None) -> str:
     if inner_gain is not None:
         return "given"
@@ -1540,6 +1527,7 @@ DurationOpt = Annotated[
     ),
     _Needs("uncertainty", ("robust",), "it is the uncertainty box of --robust"),
 )
+@_first_run_in_background
 def design_cmd(
     speeds: Annotated[
         list[float],
@@ -1627,7 +1615,9 @@ def design_cmd(
                     )
                 )
                 bar.update(1)
-        inputs = _design_inputs(
+        from .design.spec import design_inputs
+
+        inputs = design_inputs(
             setup,
             spec,
             cases,
@@ -1749,6 +1739,7 @@ def _speed_range(text: str) -> tuple[float, float]:
 
 @app.command("schedule")
 @_option_rules(_INNER_GAIN_RULE)
+@_first_run_in_background
 def schedule_cmd(
     speed_range: Annotated[str, typer.Option("--speed-range", help="LOW:HIGH, m/s.")] = "2:25",
     points: Annotated[int, typer.Option("--points", help="Design speeds in the range.")] = 24,
@@ -2485,21 +2476,12 @@ def main(argv: list[str] | None = None) -> int:
     """
     given = list(argv if argv is not None else sys.argv[1:])
     run: Callable[..., Any] = app
-    from .sim.backends.fast import compile_policy
-
-    def announce(line: str) -> None:  # on a terminal only, as the progress bars
-        if sys.stderr.isatty():
-            typer.echo(f"note: {line}", err=True)
-
     try:
-        # a fast kernel not compiled yet is compiled in the background while this command
-        # runs its batches on the general kernel (see headingctl.sim.backends.fast)
-        with compile_policy("background", announce):
-            code = run(
-                args=_expand_multi(given, ("--speeds",)),
-                prog_name="headingctl",
-                standalone_mode=False,
-            )
+        code = run(
+            args=_expand_multi(given, ("--speeds",)),
+            prog_name="headingctl",
+            standalone_mode=False,
+        )
     except cx.NoArgsIsHelpError as e:
         typer.echo(e.ctx.get_help() if e.ctx is not None else "", err=True)
         return 2

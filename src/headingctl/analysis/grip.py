@@ -27,7 +27,7 @@ from ..errors import GripWarning
 from ..models.plants import PLANTS
 from ..units import GRAVITY
 
-__all__ = ["AXLES", "GripUse", "grip_use", "warn_grip"]
+__all__ = ["AXLES", "GripUse", "grip_use", "run_record", "warn_grip"]
 
 #: The axles, as they appear in field names.
 AXLES = ("front", "rear")
@@ -180,3 +180,21 @@ def warn_grip(result: Any, setup: Any = None, *, stacklevel: int = 2) -> GripUse
             stacklevel=stacklevel + 1,
         )
     return g
+
+
+def run_record(result: Any, metrics: Any, use: GripUse | None = None) -> dict[str, Any]:
+    """One run as ``simulate --json`` prints it (and ``POST /simulate`` answers): the plant,
+    the actuator, the step metrics and the peak friction use per axle (the linear model's
+    estimate where ``friction_use_estimated``).
+
+    ``use`` is the run's :func:`grip_use` if the caller has it (e.g. from :func:`warn_grip`).
+    """
+    g = grip_use(result) if use is None else use
+    return {
+        "plant": result.scenario.plant,
+        "actuator": result.scenario.actuator,
+        **metrics.as_dict(),
+        "peak_friction_use_front_axle": g.peak_friction_use_front_axle,
+        "peak_friction_use_rear_axle": g.peak_friction_use_rear_axle,
+        "friction_use_estimated": g.estimated,
+    }

@@ -14,7 +14,7 @@ from ..models.plants import PLANTS
 from ..ranges import Range
 from ..units import DEG
 
-__all__ = ["DesignSpec", "RobustSummary", "finite_or_none"]
+__all__ = ["DesignSpec", "RobustSummary", "design_inputs", "finite_or_none"]
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -121,3 +121,35 @@ class RobustSummary:
 
 def finite_or_none(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
+
+
+def design_inputs(
+    setup: Any, spec: Any, cases: Any, ka: float, structure: str, robust: bool, rule: str
+) -> dict[str, Any]:
+    """The ``inputs`` record of ``design --json`` (and of ``POST /design``): the vehicle, the
+    spec, the inner gain and its rule, the uncertainty box and the package version."""
+    from .. import __version__
+    from ..units import DEG
+
+    return {
+        "vehicle": setup.source,
+        "structure": structure,
+        "robust": robust,
+        "overshoot_percent": spec.overshoot_percent,
+        "band": spec.band,
+        "step_deg": spec.step / DEG,
+        "duration": spec.duration,
+        "plant": spec.plant,
+        "inner_gain": ka,
+        "inner_gain_rule": rule,
+        "uncertainty": {
+            "front_stiffness": cases.front_stiffness,
+            "rear_stiffness": cases.rear_stiffness,
+            "mass": cases.mass,
+            "yaw_inertia": cases.yaw_inertia,
+            "samples": cases.samples,
+            "seed": cases.seed,
+            "source": cases.source,
+        },
+        "version": __version__,
+    }

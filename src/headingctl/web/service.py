@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from .. import __version__, ranges
+from ..analysis.grip import run_record
 from ..analysis.metrics import step_metrics
 from ..control import CascadedP, inner_gain_critical, warn_inner_loop
 from ..control.inner import inner_gain_for, inner_gain_stability_limit, inner_loop_report
@@ -729,7 +730,11 @@ def simulate_runs(
         "duration": g["duration"],
         "step": results[0].step,
         "sample_rate": given.get("sample_rate"),
+        "deployment": None,  # the page simulates no deployment effects
         "settling_convention": g["settling"],
+        "friction": setup.tires.friction,
+        "tire_model": setup.tires.model.name,
+        "speed_profile": None,
         "version": __version__,
     }
     return results, metrics, inputs
@@ -849,7 +854,7 @@ def simulate_doc(setup: Setup, given: dict[str, Any], caps: Caps = CAPS) -> dict
     results, metrics, inputs = simulate_runs(setup, given, caps)
     runs = [
         {
-            **jsonable({"plant": r.scenario.plant, "actuator": r.scenario.actuator, **m.as_dict()}),
+            **jsonable(run_record(r, m)),
             "signals": _signals(r, caps.plot_rows),
         }  # plain already: not walked again
         for r, m in zip(results, metrics, strict=True)
@@ -1107,27 +1112,11 @@ def run_design_job(job: dict[str, Any]) -> dict[str, Any]:
             )
             for v in job["speeds"]
         ]
-    inputs = {
-        "vehicle": setup.source,
-        "structure": job["structure"],
-        "robust": job["robust"],
-        "overshoot_percent": spec.overshoot_percent,
-        "band": spec.band,
-        "step_deg": spec.step / DEG,
-        "duration": spec.duration,
-        "plant": spec.plant,
-        "inner_gain": ka,
-        "inner_gain_rule": job["inner_gain_rule"],
-        "uncertainty": {
-            "front_stiffness": cases.front_stiffness,
-            "rear_stiffness": cases.rear_stiffness,
-            "mass": cases.mass,
-            "yaw_inertia": cases.yaw_inertia,
-            "samples": cases.samples,
-            "seed": cases.seed,
-        },
-        "version": __version__,
-    }
+    from ..design.spec import design_inputs
+
+    inputs = design_inputs(
+        setup, spec, cases, ka, job["structure"], job["robust"], job["inner_gain_rule"]
+    )
     inner = inner_loop_report(setup.actuator, ka)
     return jsonable(
         {
