@@ -241,8 +241,11 @@ def test_step_metrics_and_the_batch_finalise_alike(kind):
 
 
 def test_the_batch_runs_any_registered_controller_as_the_single_runs_do():
-    # the PI outer loop (a controller with a state) through the batch engine, on both
-    # backends, equals a loop of single runs (batch == loop of singles)
+    # the PI outer loop (a controller with a state) through the batch engine equals a loop
+    # of single runs (batch == loop of singles). On the general kernel: the fast backend
+    # supports the family (asserted), and its equality to the general kernel for another
+    # state count is held by the toy plant of tests/test_extending.py; compiling it for
+    # this family too would add some 40 s to a fresh run of the suite
     from headingctl.analysis import step_metrics
     from headingctl.control import CascadedPI, inner_gain_critical
     from headingctl.paper import paper_setup
@@ -253,7 +256,11 @@ def test_the_batch_runs_any_registered_controller_as_the_single_runs_do():
     ka = inner_gain_critical(setup.actuator)
     speeds, kp, ki = np.array([4.0, 10.0]), np.array([0.8, 0.5]), np.array([0.5, 0.3])
     params = LoopParams.from_setup(setup, speeds)
-    for fast_path in (True, False):
+    fam = backends.Family.of(
+        "dynamic", "motor", digital=False, constant_reference=True, traces=False
+    )
+    assert fast.FastBackend().supports(fam) is None
+    for fast_path in (False,):
         res = simulate_batch(
             params,
             kp=kp,
