@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import platform
 import re
 import warnings
@@ -359,6 +360,11 @@ def test_aligned_frame_realigns_the_stack_only_as_a_trick_in_use():
     assert not realigns(without)
 
 
+@pytest.mark.skipif(
+    not os.environ.get("HEADINGCTL_SLOW_TESTS"),
+    reason="compiles the fast kernel for groups of eight (about 30 s); "
+    "HEADINGCTL_SLOW_TESTS=1 runs it (benchmarks/README.md)",
+)
 def test_groups_of_four_and_of_eight_lanes_give_the_same_runs(monkeypatch):
     # The kernel's group is a vector register's worth of lanes (eight with AVX-512, four
     # elsewhere); each lane's arithmetic is the same in either, so the accumulators must be

@@ -88,6 +88,10 @@ def test_simulate_batch_runs_it_as_a_loop_of_single_runs(first_order, actuator):
         plant="first-order",
         actuator=actuator,
         duration=3.0,
+        # the general kernel: the fast backend's other state counts are held by the
+        # kinematic and dynamic plants' tests, and compiling it for this plant too would
+        # add some 40 s to a fresh run of the suite
+        use_fast_path=False,
     )
     for i in range(len(speeds)):
         with warnings.catch_warnings():
@@ -115,7 +119,8 @@ def test_simulate_batch_runs_it_as_a_loop_of_single_runs(first_order, actuator):
 def test_sweep_runs_it_from_a_config(first_order, tmp_path):
     cfg = tmp_path / "s.toml"
     cfg.write_text(
-        '[loop]\nplant = "first-order"\nactuator = "motor"\nduration = 2.0\n'
+        # the ideal actuator: the general kernel runs it (see the test above)
+        '[loop]\nplant = "first-order"\nactuator = "ideal"\nduration = 2.0\n'
         "[grid]\nspeed = [4.0, 10.0]\nkp = [0.3, 0.6]\n"
     )
     res = CliRunner().invoke(
