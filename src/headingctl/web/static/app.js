@@ -28,6 +28,11 @@
     if (text === "") return null;
     return NUMBER.test(text) ? Number(text) : text;
   }
+  // whether a time-optimal bound was computed for this run: the same speed, the same plant
+  function boundFits(bound, run) {
+    return Math.abs(bound.speed - run.inputs.speed) < 1e-12 && Object.is(bound.plant, run.plant);
+  }
+
   function fmt(x, digits = 4) {
     if (x === null || x === undefined || !Number.isFinite(x)) return "n/a";
     return String(Number(x.toPrecision(digits)));
@@ -339,8 +344,7 @@
     const s = run.signals, t = s.time;
     const id = state.vehicle.identification;
     const xmax = t[t.length - 1] || 1;
-    const b = state.bound && state.bound.trajectory && Math.abs(state.bound.speed - run.inputs.speed) < 1e-12
-      && state.bound.plant === run.plant ? state.bound : null;
+    const b = state.bound && state.bound.trajectory && boundFits(state.bound, run) ? state.bound : null;
     const bt = b ? b.trajectory.time : null;
     const heading = { xlabel: "time [s]", ylabel: "heading [°]", xmax, hlines: [], series: [
       { label: "reference [°]", x: t, y: scaled(s.reference, 1 / DEG), color: "#8a929c", dash: [6, 4] },
@@ -431,7 +435,7 @@
     p(`T* = ${fmt(b.time)} s: the shortest settling time (${fmt(b.band * 100)} % band, kept to ` +
       `the end of ${fmt(b.horizon)} s) of any controller on the ${b.plant} plant with these limits.`);
     const r = state.run;
-    if (r && Math.abs(r.inputs.speed - b.speed) < 1e-12 && r.plant === b.plant) {
+    if (r && boundFits(b, r)) {
       p(r.settling_time !== null && r.settled
         ? `This run settles in ${fmt(r.settling_time)} s = ${fmt(r.settling_time / b.time, 3)} × T*.`
         : "This run does not settle within the run.");
