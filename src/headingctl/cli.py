@@ -161,6 +161,30 @@ VehicleOpt = Annotated[
     ),
 ]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print machine-readable JSON (SI units).")]
+# the gains and μ, as every command that runs a given controller takes them
+KpOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--kp", help="Outer (heading) gain Kp, rad/rad (or give --schedule).", show_default=False
+    ),
+]
+YawRateGainOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--yaw-rate-gain",
+        help="Yaw-rate feedback Kr, rad per rad/s (default 0: the paper's P).",
+        show_default=False,
+    ),
+]
+FrictionOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--friction",
+        help="Peak friction coefficient of tire and road, mu (default: the vehicle file's, "
+        "else 0.9, dry asphalt).",
+        show_default=False,
+    ),
+]
 
 
 def _fail(message: str) -> None:
@@ -797,14 +821,7 @@ def _csv_paths(path: Path, combos: list[tuple[str, str]]) -> list[Path]:
 )
 def simulate_cmd(
     speed: Annotated[float, typer.Option("--speed", help="Longitudinal speed, m/s.")],
-    kp: Annotated[
-        float | None,
-        typer.Option(
-            "--kp",
-            help="Outer (heading) gain Kp, rad/rad (or give --schedule).",
-            show_default=False,
-        ),
-    ] = None,
+    kp: KpOpt = None,
     schedule: Annotated[
         Path | None,
         typer.Option(
@@ -831,14 +848,7 @@ def simulate_cmd(
             show_default=False,
         ),
     ] = None,
-    yaw_rate_gain: Annotated[
-        float | None,
-        typer.Option(
-            "--yaw-rate-gain",
-            help="Yaw-rate feedback Kr, rad per rad/s (default 0: the paper's P).",
-            show_default=False,
-        ),
-    ] = None,
+    yaw_rate_gain: YawRateGainOpt = None,
     target_deg: Annotated[float, typer.Option("--target-deg", help="Heading step, deg.")] = 20.0,
     reference: Annotated[
         ReferenceChoice, typer.Option(help="step, or ramp to the target over --ramp-time.")
@@ -895,15 +905,7 @@ def simulate_cmd(
     noise_heading: NoiseHeadingOpt = None,
     noise_yaw_rate: NoiseYawRateOpt = None,
     seed: NoiseSeedOpt = None,
-    friction: Annotated[
-        float | None,
-        typer.Option(
-            "--friction",
-            help="Peak friction coefficient of tire and road, mu (default: the "
-            "vehicle file's, else 0.9, dry asphalt).",
-            show_default=False,
-        ),
-    ] = None,
+    friction: FrictionOpt = None,
     acceleration: Annotated[
         float | None,
         typer.Option(
@@ -1329,22 +1331,8 @@ def export_cmd(
     sample_rate: Annotated[
         float, typer.Option("--sample-rate", help="The rate the controller is called at, Hz.")
     ],
-    kp: Annotated[
-        float | None,
-        typer.Option(
-            "--kp",
-            help="Outer (heading) gain Kp, rad/rad (or give --schedule).",
-            show_default=False,
-        ),
-    ] = None,
-    yaw_rate_gain: Annotated[
-        float | None,
-        typer.Option(
-            "--yaw-rate-gain",
-            help="Yaw-rate feedback Kr, rad per rad/s (default 0).",
-            show_default=False,
-        ),
-    ] = None,
+    kp: KpOpt = None,
+    yaw_rate_gain: YawRateGainOpt = None,
     schedule: Annotated[
         Path | None,
         typer.Option(
@@ -2144,22 +2132,8 @@ def follow_cmd(
         ActuatorChoice,
         typer.Option(help="motor, or ideal (the wheel follows the command at once)."),
     ] = _MOTOR,
-    kp: Annotated[
-        float | None,
-        typer.Option(
-            "--kp",
-            help="Outer (heading) gain Kp, rad/rad (or give --schedule).",
-            show_default=False,
-        ),
-    ] = None,
-    yaw_rate_gain: Annotated[
-        float | None,
-        typer.Option(
-            "--yaw-rate-gain",
-            help="Yaw-rate feedback Kr, rad per rad/s (default 0).",
-            show_default=False,
-        ),
-    ] = None,
+    kp: KpOpt = None,
+    yaw_rate_gain: YawRateGainOpt = None,
     inner_gain: Annotated[
         float | None,
         typer.Option(
@@ -2177,14 +2151,7 @@ def follow_cmd(
             show_default=False,
         ),
     ] = None,
-    friction: Annotated[
-        float | None,
-        typer.Option(
-            "--friction",
-            help="Peak friction coefficient mu (default: the vehicle file's).",
-            show_default=False,
-        ),
-    ] = None,
+    friction: FrictionOpt = None,
     width: Annotated[
         float | None,
         typer.Option(
