@@ -59,7 +59,6 @@ from typing import Any
 import numba as nb
 import numpy as np
 
-from .. import ranges
 from ..control.loop import LoopModel
 from ..errors import ParameterError
 from ..models.single_track import single_track_rhs
@@ -670,23 +669,11 @@ def _run(
 
 def advance(state: Any, *, reference: float | Reference, duration: float) -> tuple[Any, Any]:
     """Carry a nonlinear run ``duration`` seconds on (see :func:`.stepping.advance`)."""
-    from .stepping import EngineState, Piece, _frozen
+    from .stepping import EngineState, Piece, _frozen, piece_grid
 
     run: NonlinearRun = state._nonlinear
     h = state.step
-    ranges.DURATION.check("duration", duration)
-    steps = round(duration / h)
-    if steps < 1 or abs(steps * h - duration) > 1e-9 * h:
-        raise ParameterError(
-            "duration", duration, f"a positive whole number of output steps of {h:g} s"
-        )
-    k0 = state.steps
-    t = (k0 + np.arange(steps + 1)) * h
-    if isinstance(reference, Reference):
-        r_grid = reference.sample(t)
-    else:
-        ranges.HEADING.check("reference", reference)
-        r_grid = np.full(steps + 1, float(reference))
+    steps, k0, t, r_grid = piece_grid(state, reference, duration)
     lp = run.loop
     lay = lp.layout
     n, K = run.n, run.W.shape[0]

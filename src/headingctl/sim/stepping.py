@@ -225,6 +225,26 @@ def start(scenario: Any, *, loop: LoopModel | None = None) -> EngineState:
     )
 
 
+def piece_grid(
+    state: EngineState, reference: float | Reference, duration: float
+) -> tuple[int, int, np.ndarray, np.ndarray]:
+    """A piece's grid: (steps, the first step's count since the run began, times [s],
+    the reference at them [rad]); ``duration`` must be whole output steps."""
+    h = state.step
+    ranges.DURATION.check("duration", duration)
+    steps = round(duration / h)
+    if steps < 1 or abs(steps * h - duration) > 1e-9 * h:
+        raise ParameterError(
+            "duration", duration, f"a positive whole number of output steps of {h:g} s"
+        )
+    k0 = state.steps
+    t = (k0 + np.arange(steps + 1)) * h
+    if isinstance(reference, Reference):
+        return steps, k0, t, reference.sample(t)
+    ranges.HEADING.check("reference", reference)
+    return steps, k0, t, np.full(steps + 1, float(reference))
+
+
 def advance(
     state: EngineState, *, reference: float | Reference, duration: float
 ) -> tuple[EngineState, Piece]:
@@ -251,19 +271,7 @@ def advance(
 
         return nonlinear.advance(state, reference=reference, duration=duration)
     h = state.step
-    ranges.DURATION.check("duration", duration)
-    steps = round(duration / h)
-    if steps < 1 or abs(steps * h - duration) > 1e-9 * h:
-        raise ParameterError(
-            "duration", duration, f"a positive whole number of output steps of {h:g} s"
-        )
-    k0 = state.steps
-    t = (k0 + np.arange(steps + 1)) * h
-    if isinstance(reference, Reference):
-        r_grid = reference.sample(t)
-    else:
-        ranges.HEADING.check("reference", reference)
-        r_grid = np.full(steps + 1, float(reference))
+    steps, k0, t, r_grid = piece_grid(state, reference, duration)
     lp = state.loop
     lay = lp.layout
     n, K = lp.A.shape[1], lp.W.shape[1]
