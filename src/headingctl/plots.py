@@ -960,7 +960,7 @@ def follow_figure(results: Sequence[Any], *, title: str = "", snapshots: float =
             "steering angle [deg]",
             "lateral accel. [m/s²]",
             "motor voltage [V]",
-            "friction use |F_y|/(μ F_z) [-]",
+            "friction use [-]",
         ),
         strict=True,
     ):
@@ -972,6 +972,9 @@ def follow_figure(results: Sequence[Any], *, title: str = "", snapshots: float =
         axes[5].text(
             0.5, 0.5, "linear plant: no tire forces", ha="center", transform=axes[5].transAxes
         )
+        # an empty panel shows no scale that could be read as data
+        axes[5].set_xticks([])
+        axes[5].set_yticks([])
     else:
         axes[5].legend(fontsize=8, loc="lower right")
     axes[0].legend(fontsize=8)
