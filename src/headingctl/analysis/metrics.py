@@ -34,6 +34,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..numfmt import quantity, summary
 from ..sim.accumulators import (
+    FIGURE_NAMES,
     GRIP_SATURATED,
     NOT_SETTLED_TEXT,
     evaluate,
@@ -338,26 +339,7 @@ def step_metrics(
         acc, xf, final, is_step = accumulators(float(y[-1]), None)
         m = figures()
     return StepMetrics(
-        **{
-            k: _number(m[k][0])
-            for k in (
-                "rise_time",
-                "settling_time",
-                "overshoot_percent",
-                "steady_state_error",
-                "peak_steering_angle",
-                "peak_steering_rate",
-                "peak_voltage",
-                "voltage_saturated_fraction",
-                "steering_saturated_fraction",
-                "peak_current",
-                "peak_lateral_acceleration",
-                "peak_friction_use_front_axle",
-                "peak_friction_use_rear_axle",
-                "grip_saturated_fraction",
-                "iae",
-            )
-        },
+        **{k: _number(m[k][0]) for k in FIGURE_NAMES},
         stable=bool(m["stable"][0]),
         settled=bool(m["settled"][0]),
         reason=str(m["reason"][0]),

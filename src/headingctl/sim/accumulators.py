@@ -552,6 +552,8 @@ METRIC_NAMES = (
     "reason",
     "switches",
 )
+#: The figures of :data:`METRIC_NAMES` that are numbers (NaN where they do not apply).
+FIGURE_NAMES = METRIC_NAMES[: METRIC_NAMES.index("iae") + 1]
 
 
 def _reasons(
