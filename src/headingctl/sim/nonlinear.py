@@ -13,36 +13,44 @@ is ż = M_mode z, as in the piecewise-linear engine.
 Integrator
 ----------
 **Exponential Runge–Kutta of order four (Cox & Matthews' ETDRK4) over the exact mode
-matrices**, with step doubling for error control and bisection of the switching instants:
+matrices**, with an embedded error estimate and bisection of the switching instants:
 
-- The linear part is integrated exactly: e^{M h} and the φ-functions φ₁..φ₃ of M h come
-  from one matrix exponential of a 4 × 4 block matrix (Al-Mohy & Higham's augmented
-  form), per mode and step level, cached for the run. The motor is stiff (its electrical
-  time constant L/R = 0.26 ms for the paper's, the inner loop faster still): this is why
-  an exponential integrator is used rather than an explicit one, which would need steps
-  of a few µs for stability, or an implicit one, which would need a Newton iteration on
-  the whole loop at every stage. Here the stiff part never limits the step; only the
-  residual N, which carries the body's nonlinearity (tire saturation, the atan slip
-  angles, a speed away from the linearisation's) and whose time scale is the body's,
-  tens of ms, does.
-- Error control: each piece of size h_j = h / 2^j (h the output step) is taken once and
-  as two halves; the difference over 15 estimates the error of the halves (the method
-  is of order four) and must be within ``RTOL`` · |z| + ``ATOL`` in every component,
-  or the piece is halved (down to h / 2^20, 1e-9 s at 1 ms). The two halves are kept.
-  The level that passed is carried to the next output step (coarsened again when the
-  error is far below tolerance), and is part of the stepping state, so a run advanced
+- The linear part is integrated exactly: e^{M h} and the φ-functions φ₁..φ₃ of M h applied
+  to the residual's columns B come from the matrix exponential of one augmented matrix
+  [[M, B, 0, 0], [0, 0, I, 0], [0, 0, 0, I], 0] (Al-Mohy & Higham), built once per mode on
+  its first visit: one ladder (scaling and squaring, :func:`headingctl.sim.kernels.ladder_into`)
+  gives it at every step level h / 2^j at once, the levels being exact squares of one
+  another. B has four columns (v̇_y, ṙ, Ẋ, Ẏ; with a digital controller also B_q), so
+  the augmented matrix is (m + 12) square. The motor is stiff (its electrical time constant
+  L/R = 0.26 ms for the paper's, the inner loop faster still): this is why an exponential
+  integrator is used rather than an explicit one, which would need steps of a few µs for
+  stability, or an implicit one, which would need a Newton iteration on the whole loop at
+  every stage. Here the stiff part never limits the step; only the residual N, which
+  carries the body's nonlinearity (tire saturation, the atan slip angles, a speed away from
+  the linearisation's) and whose time scale is the body's, tens of ms, does.
+- Error control: each piece of size h_j = h / 2^j (h the output step) is taken once; its
+  error is estimated by the difference from the embedded second-order solution
+  (Cox & Matthews' ETD2 with the fourth-order stage at the end as predictor, from the same
+  stages: no extra evaluation of N) and must be within ``RTOL`` · |z| + ``ATOL`` in every
+  component, or the piece is halved (down to h / 2^20, 1e-9 s at 1 ms). The estimate is of
+  order three, the step's own error of order five, so the step is far more accurate than the
+  tolerance. The level that passed is carried to the next output step (coarsened again when
+  the estimate is far below tolerance), and is part of the stepping state, so a run advanced
   in pieces of whole output steps is the whole run, bit for bit.
-- A limit that engages or releases inside a piece (the mode at its middle or end is not
-  the one it started in) is bisected as in :mod:`headingctl.sim.kernels`: to
+- A limit that engages or releases inside a piece (the mode at its midpoint stage or its end
+  is not the one it started in) is bisected as in :mod:`headingctl.sim.kernels`: to
   h / 2^20, then crossed in the old mode.
 - A digital controller holds its outputs between samples: the forcing B_q q is then a
-  constant, folded into N, and the linear part is A (no modes between samples).
+  constant, one more column of the residual, and the linear part is A (no modes between
+  samples).
 
 The integrator is compiled by numba (cached on disk; the first run after an install
-compiles it, about 20 s); a 5 s run of the paper's vehicle at 1 ms takes about 0.1 s.
+compiles it, about 20 s); a 5 s run of the paper's vehicle at 1 ms takes about 15 ms
+(3 µs per output step: four evaluations of the tire model, about 0.25 µs each, and the
+products of the step; a mode's matrices about 0.1 ms).
 
 Measured (tests/test_nonlinear.py): heading within 1e-6 rad of scipy's Radau at
-rtol 1e-10, atol 1e-12 on the same closed loop (about 1e-9 rad in practice).
+rtol 1e-10, atol 1e-12 on the same closed loop (1e-12 to 5e-8 rad in practice).
 
 Low speed
 ---------
@@ -69,16 +77,17 @@ from .reference import Reference
 
 __all__ = ["ATOL", "MAX_LEVEL", "RTOL", "NonlinearRun", "advance", "start"]
 
-#: Relative and absolute local error tolerance per output step (see the module notes).
-RTOL = 1e-10
-ATOL = 1e-10
+#: Relative and absolute tolerance of the estimated local error per piece (see the module
+#: notes): the heading stays within 1e-6 rad of a tight Radau solution with a margin of 20.
+RTOL = 1e-8
+ATOL = 1e-8
 #: Finest piece: h / 2^MAX_LEVEL (1e-9 s at a 1 ms step), as the piecewise-linear engine.
 MAX_LEVEL = 20
 #: Mode switches bisected inside one output step before the rest is taken without.
 MAX_SWITCHES_PER_STEP = 16
-#: An error below this share of the tolerance lets the next output step try a piece twice
-#: as long (order four: doubling the step multiplies the error by about 2^5 = 32).
-COARSEN_BELOW = 1.0 / 64.0
+#: An estimate below this share of the tolerance lets the next output step try a piece twice
+#: as long (the estimate is of order three: doubling the step multiplies it by about 8).
+COARSEN_BELOW = 1.0 / 16.0
 
 
 @dataclass(slots=True)
@@ -98,17 +107,15 @@ class NonlinearRun:
     lin_b: np.ndarray  # (2,): ... and over δ
     delta_c: np.ndarray  # δ = c z + d q
     delta_d: np.ndarray
-    L: np.ndarray  # (3^K, m, m) continuous: the extended mode matrices; (1, m, m) digital
     Qm: np.ndarray  # (3^K, K, n): q = Qm[code] z in each mode
     Bq: np.ndarray
     W: np.ndarray
     Cq: np.ndarray
     lim: np.ndarray
-    constants: tuple[Any, ...]  # what the compiled forcing reads (see _forcing)
-    mats: np.ndarray  # (modes, MAX_LEVEL + 3, 5, m, m): _build's matrices per mode and level
-    ready: np.ndarray  # (modes, levels) bool: which are built (a run builds what it visits)
-    lad: np.ndarray = field(repr=False)  # work space of the ladder
-    scr: np.ndarray = field(repr=False)
+    constants: tuple[Any, ...]  # what the compiled forcing reads (see _forcing_into)
+    #: the integrator's work space (:func:`workspace`): mode matrices, the residual's columns
+    #: and each visited mode's matrices at every level (a run builds what it visits)
+    ws: tuple[np.ndarray, ...] = field(repr=False)
 
 
 def start(scenario: Any, plant: Any, loop: LoopModel) -> Any:
@@ -123,19 +130,13 @@ def start(scenario: Any, plant: Any, loop: LoopModel) -> Any:
     lp = loop
     lay = lp.layout
     n, K = lp.A.shape[1], lp.W.shape[1]
-    m = n + 2
     digital = s.sample_rate is not None
     params = LoopParams.from_setup(s.setup, s.speed)
     P = plant.linear(params)
     body = (lay.index("lateral_velocity"), lay.index("yaw_rate"), lay.index("heading"))
     if digital:
         refuse_digital_states(lp)
-        L = np.zeros((1, m, m))
-        L[0, :n, :n] = lp.A[0]
-    else:
-        M = lp.mode_matrices()[0]
-        L = np.zeros((M.shape[0], m, m))
-        L[:, :n, :n] = M
+    L, B = _extended(lp, 0, digital)
     Qm = _mode_outputs(lp)
     sig = lp.signals["steering_angle"]
     args = plant.kernel_arguments(params, 0)
@@ -170,7 +171,6 @@ def start(scenario: Any, plant: Any, loop: LoopModel) -> Any:
         pv,
         slopes,
     )
-    nm = L.shape[0]
     run = NonlinearRun(
         plant=plant,
         params=params,
@@ -185,17 +185,13 @@ def start(scenario: Any, plant: Any, loop: LoopModel) -> Any:
         lin_b=lin_b,
         delta_c=delta_c,
         delta_d=delta_d,
-        L=L,
         Qm=Qm,
         Bq=Bq,
         W=np.ascontiguousarray(lp.W[0]),
         Cq=np.ascontiguousarray(lp.Cq[0]),
         lim=np.ascontiguousarray(lp.limits[0]),
         constants=constants,
-        mats=np.zeros((nm, MAX_LEVEL + 3, 5, m, m)),
-        ready=np.zeros((nm, MAX_LEVEL + 3), dtype=np.bool_),
-        lad=np.empty((_SQUARINGS + 1, 4 * m, 4 * m)),
-        scr=kernels.ladder_scratch(4 * m),
+        ws=workspace(L, B, K, MAX_LEVEL + 1),
     )
     z = np.zeros(n)
     z[lay.index("one")] = 1.0
@@ -357,8 +353,13 @@ def _speed(t, v0, pkind, acc, ptimes, pspeeds, pslopes):  # pragma: no cover - c
 
 
 @nb.njit(cache=True, nogil=True)
-def _forcing(t, u, code, qh, digital, c):  # pragma: no cover - compiled
-    """N(t, u) (+ B_q q with a digital controller's held q) on the extended state u."""
+def _forcing_into(t, u, code, qh, digital, c, nu, q):  # pragma: no cover - compiled
+    """nu = the residual's components on the columns of B at (t, u); q = the channels.
+
+    nu = (N_vy, N_r, Ẋ, Ẏ) and, with a digital controller, its held outputs q (whose
+    forcing B_q q is constant between samples): so that N(t, u) = B nu (see :func:`_extended`).
+    Writes into nu and q (no allocation: this runs four times per step).
+    """
     (
         n,
         Qm,
@@ -377,9 +378,7 @@ def _forcing(t, u, code, qh, digital, c):  # pragma: no cover - compiled
         pspeeds,
         pslopes,
     ) = c
-    m = n + 2
     K = Bq.shape[1]
-    q = np.empty(K)
     if digital:
         for k in range(K):
             q[k] = qh[k]
@@ -397,90 +396,137 @@ def _forcing(t, u, code, qh, digital, c):  # pragma: no cover - compiled
     vy, r, psi = u[body[0]], u[body[1]], u[body[2]]
     v, ax = _speed(t, v0, pkind, acc, ptimes, pspeeds, pslopes)
     out = _body(vy, r, psi, v, delta, ax, par, targs)
-    g = np.zeros(m)
-    g[body[0]] = out[0] - (
-        lin_a[0, 0] * vy + lin_a[0, 1] * r + lin_a[0, 2] * psi + lin_b[0] * delta
-    )
-    g[body[1]] = out[1] - (
-        lin_a[1, 0] * vy + lin_a[1, 1] * r + lin_a[1, 2] * psi + lin_b[1] * delta
-    )
-    g[n] = out[2]
-    g[n + 1] = out[3]
+    nu[0] = out[0] - (lin_a[0, 0] * vy + lin_a[0, 1] * r + lin_a[0, 2] * psi + lin_b[0] * delta)
+    nu[1] = out[1] - (lin_a[1, 0] * vy + lin_a[1, 1] * r + lin_a[1, 2] * psi + lin_b[1] * delta)
+    nu[2] = out[2]
+    nu[3] = out[3]
+    if digital:
+        for k in range(K):
+            nu[4 + k] = q[k]
+
+
+@nb.njit(cache=True, nogil=True)
+def _forcing(t, u, code, qh, digital, c):  # pragma: no cover - compiled
+    """N(t, u) (+ B_q q with a digital controller's held q) on the extended state u."""
+    n, Bq, body = c[0], c[2], c[3]
+    K = Bq.shape[1]
+    nu = np.zeros(4 + K)
+    q = np.empty(K)
+    _forcing_into(t, u, code, qh, digital, c, nu, q)
+    g = np.zeros(n + 2)
+    g[body[0]] = nu[0]
+    g[body[1]] = nu[1]
+    g[n] = nu[2]
+    g[n + 1] = nu[3]
     if digital:
         for i in range(n):
             s = 0.0
             for k in range(K):
-                s += Bq[i, k] * q[k]
+                s += Bq[i, k] * nu[4 + k]
             g[i] += s
     return g
 
 
-#: Depth of the ladder that exponentiates one level's augmented matrix: its scaling and
-#: squaring needs at most this many halvings (the norm of L h_j over 2^40 is far below the
-#: Taylor radius for any loop the ranges allow).
-_SQUARINGS = 40
-
-
 @nb.njit(cache=True, nogil=True)
-def _build(L, hj, mats, lad, scr):  # pragma: no cover - compiled
-    """mats = (e^{L h_j}, h_j φ₁, F₁, F₂, F₃) of one step level h_j.
+def _build_mode(Lc, B, h, E, F, lad, scr, X):  # pragma: no cover - compiled
+    """E[j] = e^{L h_j} and F[j] = (P₁, F₁, F₂, F₃, D₀, D₂) of one mode, every level j.
 
-    From the exponential of the augmented matrix [[L h_j, I, 0, 0], [0, 0, I, 0],
-    [0, 0, 0, I], 0], whose top block row is e^{L h_j}, φ₁, φ₂, φ₃ (of L h_j; Al-Mohy &
-    Higham), by the engine's ladder (:func:`headingctl.sim.kernels.ladder_into`: balanced
-    scaling and squaring); F₁ = h_j (φ₁ − 3 φ₂ + 4 φ₃), F₂ = h_j (2 φ₂ − 4 φ₃),
-    F₃ = h_j (4 φ₃ − φ₂). The φ blocks are of order one at every level (the identity
-    blocks are not scaled by h_j), so that each is accurate to rounding of its own size.
+    From one ladder (:func:`headingctl.sim.kernels.ladder_into`: balanced scaling and
+    squaring; its level j is exp(X h 2^-j)) of the augmented matrix
+    X = [[L, B, 0, 0], [0, 0, I, 0], [0, 0, 0, I], 0] (Al-Mohy & Higham), whose top block row
+    at t is e^{L t}, t φ₁(L t) B, t² φ₂(L t) B, t³ φ₃(L t) B. The blocks are products of
+    blocks of their own size (X is block triangular), so each is accurate to rounding of its
+    own size at every level, and the levels are exact squares of one another. With
+    P_k = h_j φ_k(L h_j) B: F₁ = P₁ − 3 P₂ + 4 P₃, F₂ = 2 P₂ − 4 P₃, F₃ = 4 P₃ − P₂ (Cox &
+    Matthews' ETDRK4), D₀ = F₁ − P₁ + P₂ and D₂ = F₃ − P₂ (the difference from the embedded
+    second-order solution, see :func:`_etd4`). B has p columns (the residual's), so X is
+    (m + 3p) square rather than 4m.
     """
-    m = L.shape[0]
-    big = np.zeros((4 * m, 4 * m))
+    m, p = B.shape
+    s = m + 3 * p
+    J1 = E.shape[0] - 1
+    X[:, :] = 0.0
     for r in range(m):
         for cc in range(m):
-            big[r, cc] = L[r, cc] * hj
-        big[r, m + r] = 1.0
-        big[m + r, 2 * m + r] = 1.0
-        big[2 * m + r, 3 * m + r] = 1.0
-    kernels.ladder_into(big, 1.0, _SQUARINGS, lad, scr, 4 * m)
-    for r in range(m):
-        for cc in range(m):
-            p1 = lad[0, r, m + cc]
-            p2 = lad[0, r, 2 * m + cc]
-            p3 = lad[0, r, 3 * m + cc]
-            mats[0, r, cc] = lad[0, r, cc]
-            mats[1, r, cc] = hj * p1
-            mats[2, r, cc] = hj * (p1 - 3.0 * p2 + 4.0 * p3)
-            mats[3, r, cc] = hj * (2.0 * p2 - 4.0 * p3)
-            mats[4, r, cc] = hj * (4.0 * p3 - p2)
+            X[r, cc] = Lc[r, cc]
+        for cc in range(p):
+            X[r, m + cc] = B[r, cc]
+    for k in range(2 * p):
+        X[m + k, m + p + k] = 1.0
+    kernels.ladder_into(X, h, J1, lad, scr, s)
+    for j in range(J1 + 1):
+        hj = h * 2.0 ** (-j)
+        for r in range(m):
+            for cc in range(m):
+                E[j, r, cc] = lad[j, r, cc]
+            for cc in range(p):
+                p1 = lad[j, r, m + cc]
+                p2 = lad[j, r, m + p + cc] / hj
+                p3 = lad[j, r, m + 2 * p + cc] / (hj * hj)
+                f1 = p1 - 3.0 * p2 + 4.0 * p3
+                f3 = 4.0 * p3 - p2
+                F[j, 0, r, cc] = p1
+                F[j, 1, r, cc] = f1
+                F[j, 2, r, cc] = 2.0 * p2 - 4.0 * p3
+                F[j, 3, r, cc] = f3
+                F[j, 4, r, cc] = f1 - p1 + p2
+                F[j, 5, r, cc] = f3 - p2
 
 
 @nb.njit(cache=True, nogil=True)
-def _etd4(u, t, code, j, h, qh, digital, c, mats, nu):  # pragma: no cover - compiled
-    """One ETDRK4 step of h 2^-j from (t, u) in mode ``code`` (Cox & Matthews 2002)."""
-    E, F1, F2, F3 = mats[code, j, 0], mats[code, j, 2], mats[code, j, 3], mats[code, j, 4]
-    E2, G = mats[code, j + 1, 0], mats[code, j + 1, 1]
+def _mv(A, x, out, add):  # pragma: no cover - compiled
+    """out = A x (add False) or out += A x (add True), A (r, c) and x (c,)."""
+    for i in range(A.shape[0]):
+        s = 0.0
+        for k in range(A.shape[1]):
+            s += A[i, k] * x[k]
+        out[i] = out[i] + s if add else s
+
+
+@nb.njit(cache=True, nogil=True)
+def _etd4(u, t, code, j, h, qh, digital, c, E, F, nu, w, nw, q, y):  # pragma: no cover
+    """One ETDRK4 step of h 2^-j from (t, u) in mode ``code`` (Cox & Matthews 2002) into y.
+
+    ``nu`` is the residual at (t, u). Returns the largest component of the difference from
+    the embedded second-order solution y₂ = e^{Lh} u + P₁ N(u) + P₂ (N(c) − N(u)) (Cox &
+    Matthews' ETD2 with the fourth-order stage c as its predictor), D₀ N(u) + F₂ (N(a) +
+    N(b)) + D₂ N(c), over the tolerance (scaled below), and the mode at the stage b, the
+    midpoint estimate, as (scaled error, b's mode) — the error of y itself is of order
+    five, far below the estimate's three. ``w`` (6, m) and ``nw`` (4, p): work space.
+    """
+    Ej, E2 = E[code, j], E[code, j + 1]
+    G = F[code, j + 1, 0]
+    Fj = F[code, j]
     hj = h * 2.0 ** (-j)
-    a = E2 @ u + G @ nu
-    na = _forcing(t + 0.5 * hj, a, code, qh, digital, c)
-    b = E2 @ u + G @ na
-    nb_ = _forcing(t + 0.5 * hj, b, code, qh, digital, c)
-    cc = E2 @ a + G @ (2.0 * nb_ - nu)
-    nc = _forcing(t + hj, cc, code, qh, digital, c)
-    return E @ u + F1 @ nu + F2 @ (na + nb_) + F3 @ nc
+    e2u, a, b, cs, e = w[0], w[1], w[2], w[3], w[4]
+    na, nb_, nc, tmp = nw[0], nw[1], nw[2], nw[3]
+    _mv(E2, u, e2u, False)
+    for i in range(e2u.shape[0]):
+        a[i] = e2u[i]
+        b[i] = e2u[i]
+    _mv(G, nu, a, True)
+    _forcing_into(t + 0.5 * hj, a, code, qh, digital, c, na, q)
+    _mv(G, na, b, True)
+    _forcing_into(t + 0.5 * hj, b, code, qh, digital, c, nb_, q)
+    for k in range(nu.shape[0]):
+        tmp[k] = 2.0 * nb_[k] - nu[k]
+    _mv(E2, a, cs, False)
+    _mv(G, tmp, cs, True)
+    _forcing_into(t + hj, cs, code, qh, digital, c, nc, q)
+    for k in range(nu.shape[0]):
+        tmp[k] = na[k] + nb_[k]
+    _mv(Ej, u, y, False)
+    _mv(Fj[1], nu, y, True)
+    _mv(Fj[2], tmp, y, True)
+    _mv(Fj[3], nc, y, True)
+    _mv(Fj[4], nu, e, False)
+    _mv(Fj[2], tmp, e, True)
+    _mv(Fj[5], nc, e, True)
 
 
 @nb.njit(cache=True, nogil=True)
 def _mode(u, n, W, Cq, lim, qbuf):  # pragma: no cover - compiled
-    z = np.ascontiguousarray(u[:n])
-    return kernels.mode_code(z, W, Cq, lim, qbuf, n, W.shape[0])
-
-
-@nb.njit(cache=True, nogil=True)
-def _ensure(code, j, L, h, mats, ready, lad, scr):  # pragma: no cover - compiled
-    """Build the matrices of mode ``code`` at levels j and j + 1 (a step and its halves)."""
-    for jj in range(j, j + 2):
-        if not ready[code, jj]:
-            _build(L[code], h * 2.0 ** (-jj), mats[code, jj], lad, scr)
-            ready[code, jj] = True
+    return kernels.mode_code(u[:n], W, Cq, lim, qbuf, n, W.shape[0])
 
 
 @nb.njit(cache=True, nogil=True)
@@ -496,20 +542,22 @@ def _step(
     W,
     Cq,
     lim,
-    L,
-    mats,
-    ready,
-    lad,
-    scr,
+    ws,
     J,
     rtol,
     atol,
     max_switches,
     coarsen_below,
 ):  # pragma: no cover - compiled
-    """Carry u across one output step; return (u, mode, switches, next level)."""
+    """Carry u across one output step in place; return (mode, switches, next level).
+
+    ``ws``: the run's work space (see :func:`workspace`); a mode's matrices are built on
+    its first visit.
+    """
+    L, B, E, F, ready, lad, scr, X, w, nw, q, y = ws
     n = c[0]
     qbuf = np.empty(W.shape[0])
+    nu = nw[4]
     rem = np.int64(1) << J
     t = t0
     events = 0
@@ -521,29 +569,27 @@ def _step(
         while (np.int64(1) << (b + 1)) <= rem:
             b += 1
         j = max(J - b, jmin)
-        _ensure(code, j, L, h, mats, ready, lad, scr)
-        _ensure(code, j + 1, L, h, mats, ready, lad, scr)
+        if not ready[code]:
+            _build_mode(L[code], B, h, E[code], F[code], lad, scr, X)
+            ready[code] = True
         hj = h * 2.0 ** (-j)
-        nu = _forcing(t, u, code, qh, digital, c)
-        full = _etd4(u, t, code, j, h, qh, digital, c, mats, nu)
-        y1 = _etd4(u, t, code, j + 1, h, qh, digital, c, mats, nu)
-        nu1 = _forcing(t + 0.5 * hj, y1, code, qh, digital, c)
-        y2 = _etd4(y1, t + 0.5 * hj, code, j + 1, h, qh, digital, c, mats, nu1)
+        _forcing_into(t, u, code, qh, digital, c, nu, q)
+        _etd4(u, t, code, j, h, qh, digital, c, E, F, nu, w, nw, q, y)
         switched = False
         if not digital:
             switched = (
-                _mode(y1, n, W, Cq, lim, qbuf) != code or _mode(y2, n, W, Cq, lim, qbuf) != code
+                _mode(w[2], n, W, Cq, lim, qbuf) != code or _mode(y, n, W, Cq, lim, qbuf) != code
             )
         if switched and events < max_switches and j < J:
             jmin = j + 1  # bisect toward the switching instant
             continue
         err = 0.0
+        e = w[4]
         for i in range(u.shape[0]):
-            sc = atol + rtol * max(abs(u[i]), abs(y2[i]))
-            e = abs(y2[i] - full[i]) / sc
-            if not e <= err:  # a NaN counts as too large
-                err = e if e == e else np.inf
-        err /= 15.0
+            sc = atol + rtol * max(abs(u[i]), abs(y[i]))
+            ei = abs(e[i]) / sc
+            if not ei <= err:  # a NaN counts as too large
+                err = ei if ei == ei else np.inf
         if err > 1.0 and j < J:
             jmin = j + 1
             next_level = max(next_level, j + 1)
@@ -551,7 +597,8 @@ def _step(
             continue
         if err > coarsen_below:
             coarsen = False
-        u = y2
+        for i in range(u.shape[0]):
+            u[i] = y[i]
         t += hj
         rem -= np.int64(1) << (J - j)
         if switched:
@@ -560,7 +607,7 @@ def _step(
             jmin = next_level  # past the switch: pieces as long as the error allows
     if coarsen and next_level == level:
         next_level = level - 1
-    return u, code, events, next_level
+    return code, events, next_level
 
 
 @nb.njit(cache=True, nogil=True)
@@ -580,11 +627,7 @@ def _run(
     W,
     Cq,
     lim,
-    L,
-    mats,
-    ready,
-    lad,
-    scr,
+    ws,
     J,
     rtol,
     atol,
@@ -595,7 +638,8 @@ def _run(
     XY,
     codes,
 ):  # pragma: no cover - compiled
-    """Advance over len(r_grid) - 1 output steps (see :func:`advance`); returns the state."""
+    """Advance u (in place) over len(r_grid) - 1 output steps (see :func:`advance`);
+    returns (mode, level, switches)."""
     n = c[0]
     steps = r_grid.shape[0] - 1
     switches = 0
@@ -616,7 +660,7 @@ def _run(
             break
         t = (k0 + k) * h
         if digital:
-            u, _c, ev, level = _step(
+            _c, ev, level = _step(
                 u,
                 t,
                 0,
@@ -628,11 +672,7 @@ def _run(
                 W,
                 Cq,
                 lim,
-                L,
-                mats,
-                ready,
-                lad,
-                scr,
+                ws,
                 J,
                 rtol,
                 atol,
@@ -640,7 +680,7 @@ def _run(
                 coarsen_below,
             )
         else:
-            u, code, ev, level = _step(
+            code, ev, level = _step(
                 u,
                 t,
                 code,
@@ -652,11 +692,7 @@ def _run(
                 W,
                 Cq,
                 lim,
-                L,
-                mats,
-                ready,
-                lad,
-                scr,
+                ws,
                 J,
                 rtol,
                 atol,
@@ -664,7 +700,58 @@ def _run(
                 coarsen_below,
             )
         switches += ev
-    return u, code, level, switches
+    return code, level, switches
+
+
+def _extended(loop: LoopModel, index: int, digital: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(L, B) of scenario ``index``: the mode matrices on the extended state u = (z, X, Y)
+    (one, A, with a digital controller) and the residual's columns.
+
+    B's columns are e_{v_y}, e_r, e_X, e_Y and, with a digital controller, B_q's (its held
+    outputs force the loop as a constant between samples).
+    """
+    n, K = loop.A.shape[1], loop.W.shape[1]
+    m = n + 2
+    lay = loop.layout
+    if digital:
+        L = np.zeros((1, m, m))
+        L[0, :n, :n] = loop.A[index]
+    else:
+        M = loop.mode_matrices()[index]
+        L = np.zeros((M.shape[0], m, m))
+        L[:, :n, :n] = M
+    p = 4 + (K if digital else 0)
+    B = np.zeros((m, p))
+    B[lay.index("lateral_velocity"), 0] = 1.0
+    B[lay.index("yaw_rate"), 1] = 1.0
+    B[n, 2] = 1.0
+    B[n + 1, 3] = 1.0
+    if digital:
+        B[:n, 4:] = loop.Bq[index]
+    return L, B
+
+
+def workspace(L: np.ndarray, B: np.ndarray, K: int, levels: int) -> tuple[np.ndarray, ...]:
+    """The integrator's state between calls: (L, B, E, F, ready, ladder, scratch, X, work,
+    residual work, q, y) for mode matrices L (modes, m, m), residual columns B (m, p), K
+    channels and levels 0..``levels``. E and F fill as the run visits modes."""
+    nm, m, _ = L.shape
+    p = B.shape[1]
+    s = m + 3 * p
+    return (
+        np.ascontiguousarray(L),
+        np.ascontiguousarray(B),
+        np.zeros((nm, levels + 1, m, m)),
+        np.zeros((nm, levels + 1, 6, m, p)),
+        np.zeros(nm, dtype=np.bool_),
+        np.empty((levels + 1, s, s)),
+        kernels.ladder_scratch(s),
+        np.zeros((s, s)),
+        np.zeros((6, m)),
+        np.zeros((5, p)),
+        np.zeros(K),
+        np.zeros(m),
+    )
 
 
 def advance(state: Any, *, reference: float | Reference, duration: float) -> tuple[Any, Any]:
@@ -685,7 +772,7 @@ def advance(state: Any, *, reference: float | Reference, duration: float) -> tup
     XY = np.empty((steps + 1, 2))
     codes = np.empty(steps + 1, dtype=np.int64)
     q = np.array(state.q)
-    u, code, level, switches = _run(
+    code, level, switches = _run(
         u,
         q,
         int(state.code),
@@ -701,11 +788,7 @@ def advance(state: Any, *, reference: float | Reference, duration: float) -> tup
         run.W,
         run.Cq,
         run.lim,
-        run.L,
-        run.mats,
-        run.ready,
-        run.lad,
-        run.scr,
+        run.ws,
         MAX_LEVEL,
         RTOL,
         ATOL,

@@ -3,7 +3,7 @@
 The exact piecewise-linear stepping of the other backends does not apply to a plant
 whose tires saturate. Each scenario here is integrated by the single-scenario nonlinear
 engine's compiled integrator, :func:`headingctl.sim.nonlinear._run` (ETDRK4 over the
-exact mode matrices, with the body's residual, step doubling and bisection of the
+exact mode matrices, with the body's residual, an embedded error estimate and bisection of the
 switching instants; see :mod:`headingctl.sim.nonlinear`), with its tolerances: so each
 scenario of a batch is :func:`~headingctl.sim.simulate`'s run of it, and its metrics are
 :func:`~headingctl.analysis.step_metrics`' to rounding.
@@ -21,7 +21,8 @@ friction use per axle, share of samples at the grip limit) are filled here only.
 The scenarios go in calls of up to ``chunk_size``, on numba's number of threads (the
 kernel releases the GIL), while this thread assembles the next call, as the general
 backend does. The integrator's matrices are built per scenario and mode as it visits
-them (a few ms each, the larger part of a run's cost at constant speed).
+them (about 0.1 ms each); a scenario's cost is the integrator's steps (about 3 µs per
+output step) and the metrics' evaluation of the tire model at each sample.
 """
 
 from __future__ import annotations
@@ -94,18 +95,13 @@ def _prepare(job: Job, idx: slice) -> tuple[Any, tuple[np.ndarray, np.ndarray | 
     plant = job.plant
     params = job.params.take(np.arange(idx.start, idx.stop))
     loop = job.loops(idx)
-    s_n, n, _ = loop.A.shape
-    m = n + 2
+    s_n = loop.A.shape[0]
     lay = loop.layout
     digital = job.family.digital
     lin = plant.linear(params)
-    if digital:
-        L = np.zeros((s_n, 1, m, m))
-        L[:, 0, :n, :n] = loop.A
-    else:
-        M = loop.mode_matrices()
-        L = np.zeros((s_n, M.shape[1], m, m))
-        L[:, :, :n, :n] = M
+    ext = [nl._extended(loop, i, digital) for i in range(s_n)]
+    L = np.stack([e[0] for e in ext])
+    B = np.stack([e[1] for e in ext])
     Qm = np.ascontiguousarray(np.stack([nl._mode_outputs(loop, i) for i in range(s_n)]))
     args = plant.kernel_arguments(params)
     par = np.ascontiguousarray(
@@ -132,6 +128,7 @@ def _prepare(job: Job, idx: slice) -> tuple[Any, tuple[np.ndarray, np.ndarray | 
     )
     arrays = (
         np.ascontiguousarray(L),
+        np.ascontiguousarray(B),
         Qm,
         np.ascontiguousarray(loop.Bq),
         np.ascontiguousarray(loop.A),
@@ -170,6 +167,7 @@ def _make(digest: int) -> Any:
     @nb.njit(cache=True, nogil=True)
     def run_chunk(
         L,
+        Bres,
         Qm,
         Bq,
         A,
@@ -205,10 +203,18 @@ def _make(digest: int) -> Any:
         digital = cfg.digital
         tiny = np.finfo(np.float64).tiny
         # the integrator's work space, shared by the call's scenarios (built afresh for each)
-        mats = np.zeros((nm, J + 3, 5, m, m))
-        ready = np.zeros((nm, J + 3), dtype=np.bool_)
-        lad = np.empty((nl._SQUARINGS + 1, 4 * m, 4 * m))
-        scr = bk.ladder_scratch(4 * m)
+        p = Bres.shape[2]
+        sq = m + 3 * p
+        E = np.zeros((nm, J + 2, m, m))
+        F = np.zeros((nm, J + 2, 6, m, p))
+        ready = np.zeros(nm, dtype=np.bool_)
+        lad = np.empty((J + 2, sq, sq))
+        scr = bk.ladder_scratch(sq)
+        X = np.zeros((sq, sq))
+        w = np.zeros((6, m))
+        nw = np.zeros((5, p))
+        qw = np.zeros(K)
+        yw = np.zeros(m)
         Z = np.empty((P + 1, n))
         Q = np.empty((P + 1, K))
         XY = np.empty((P + 1, 2))
@@ -223,7 +229,7 @@ def _make(digest: int) -> Any:
         vdiv = cfg.volt_div
         sdiv = cfg.steer_div
         for s in range(S):
-            ready[:, :] = False
+            ready[:] = False
             c = (
                 n,
                 Qm[s],
@@ -242,7 +248,8 @@ def _make(digest: int) -> Any:
                 pv,
                 slopes,
             )
-            Ws, Cqs, lims, Ls = W[s], Cq[s], lim[s], L[s]
+            Ws, Cqs, lims = W[s], Cq[s], lim[s]
+            ws = (L[s], Bres[s], E, F, ready, lad, scr, X, w, nw, qw, yw)
             mu = par[s, 6]
             u = np.zeros(m)
             u[cfg.i_one] = 1.0
@@ -259,7 +266,7 @@ def _make(digest: int) -> Any:
             while k0 < nsteps:
                 steps = min(P, nsteps - k0)
                 rg = r_grid[k0 : k0 + steps + 1].copy()
-                u, code, level, sw = nl._run(
+                code, level, sw = nl._run(
                     u,
                     q,
                     code,
@@ -275,11 +282,7 @@ def _make(digest: int) -> Any:
                     Ws,
                     Cqs,
                     lims,
-                    Ls,
-                    mats,
-                    ready,
-                    lad,
-                    scr,
+                    ws,
                     J,
                     rtol,
                     atol,
