@@ -439,7 +439,7 @@ def _build(L, hj, mats, lad, scr):  # pragma: no cover - compiled
         big[r, m + r] = 1.0
         big[m + r, 2 * m + r] = 1.0
         big[2 * m + r, 3 * m + r] = 1.0
-    kernels.ladder_into(big, 1.0, _SQUARINGS, lad, scr)
+    kernels.ladder_into(big, 1.0, _SQUARINGS, lad, scr, 4 * m)
     for r in range(m):
         for cc in range(m):
             p1 = lad[0, r, m + cc]
@@ -470,7 +470,7 @@ def _etd4(u, t, code, j, h, qh, digital, c, mats, nu):  # pragma: no cover - com
 @nb.njit(cache=True, nogil=True)
 def _mode(u, n, W, Cq, lim, qbuf):  # pragma: no cover - compiled
     z = np.ascontiguousarray(u[:n])
-    return kernels.mode_code(z, W, Cq, lim, qbuf)
+    return kernels.mode_code(z, W, Cq, lim, qbuf, n, W.shape[0])
 
 
 @nb.njit(cache=True, nogil=True)
