@@ -36,7 +36,7 @@ except ImportError:  # pragma: no cover - older typer on the system click
     from click import get_current_context  # type: ignore[no-redef]
     from click.core import ParameterSource  # type: ignore[no-redef]
 
-from . import __version__
+from . import __version__, ranges
 from .analysis.metrics import StepMetrics, step_metrics
 from .control import CascadedP, inner_gain_critical, warn_inner_loop
 from .errors import HeadingctlError, ParameterError
@@ -1175,11 +1175,76 @@ SamplesOpt = Annotated[
     ),
 ]
 SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the Monte Carlo samples.")]
+DesignFrictionOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--friction",
+        metavar="MU|none",
+        help="Peak friction coefficient of tire and road the designs must stay within, mu "
+        "(default: the vehicle file's [tires] friction, else 0.9): every design is verified "
+        "on the nonlinear plant; 'none': the linear plant only, as before.",
+        show_default=False,
+    ),
+]
+FrictionRangeOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--friction-range",
+        metavar="LO:HI",
+        help="With --robust: mu from LO to HI in the robustness box (e.g. 0.6:1.0).",
+        show_default=False,
+    ),
+]
+_FRICTION_RULES = (
+    _Needs(
+        "friction_range",
+        ("robust",),
+        "the friction range is part of the uncertainty --robust designs for",
+    ),
+)
+
+
+def _design_friction(text: str | None, setup: Setup) -> float | None:
+    """--friction: μ (default the set-up's), or None for 'none'."""
+    if text is None:
+        return float(setup.tires.friction)
+    if text.strip().lower() == "none":
+        return None
+    try:
+        mu = float(text)
+    except ValueError:
+        raise HeadingctlError(
+            f"--friction = {text!r}: must be a friction coefficient "
+            f"{ranges.FRICTION.interval()} or none"
+        ) from None
+    ranges.FRICTION.check("--friction", mu)
+    return mu
+
+
+def _friction_range(text: str | None, mu: float | None) -> tuple[float, float] | None:
+    """--friction-range LO:HI, LO <= HI, both in the friction coefficient's range."""
+    if text is None:
+        return None
+    if mu is None:
+        raise HeadingctlError(
+            f"--friction-range {text!r} and --friction none cannot be used together: a "
+            "friction range needs the nonlinear plant, which --friction none leaves out"
+        )
+    allowed = f"LO:HI with {ranges.FRICTION.interval()} for each and LO <= HI, e.g. 0.6:1.0"
+    try:
+        lo, hi = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise HeadingctlError(f"--friction-range = {text!r}: must be {allowed}") from None
+    if not all(ranges.FRICTION.contains(x) for x in (lo, hi)) or lo > hi:
+        raise HeadingctlError(f"--friction-range = {text!r}: must be {allowed}")
+    return lo, hi
 
 
 def _design_inputs(
     setup: Setup, spec: Any, cases: Any, ka: float, structure: str, robust: bool, rule: str
 ) -> dict[str, Any]:
+    from .design.spec import GRIP_SATURATED_SHARE, SATURATED_AT
+
     return {
         "vehicle": setup.source,
         "structure": structure,
@@ -1189,6 +1254,11 @@ def _design_inputs(
         "step_deg": spec.step / DEG,
         "duration": spec.duration,
         "plant": spec.plant,
+        "friction": spec.friction,
+        "tire_model": setup.tires.model.name,
+        "verified_plant": spec.plant if spec.friction is None else "nonlinear",
+        "grip_saturated_share": GRIP_SATURATED_SHARE,
+        "saturated_at": SATURATED_AT,
         "inner_gain": ka,
         "inner_gain_rule": rule,
         "uncertainty": {
@@ -1198,6 +1268,7 @@ def _design_inputs(
             "yaw_inertia": cases.yaw_inertia,
             "samples": cases.samples,
             "seed": cases.seed,
+            "friction_range": None if cases.friction_range is None else list(cases.friction_range),
         },
         "version": __version__,
     }
@@ -1225,6 +1296,7 @@ _DESIGN_OPTIONS = {
     "speed": "--speeds",
     "plant": "--plant",
     "inner gain": "--inner-gain / --inner-damping / --inner-bandwidth",
+    "DesignSpec.friction": "--friction",
 }
 
 DurationOpt = Annotated[
@@ -1239,7 +1311,9 @@ DurationOpt = Annotated[
 
 @app.command("design")
 @_option_rules(
-    _INNER_GAIN_RULE, _Needs("overwrite", ("out",), "it lets --out replace a page's files")
+    _INNER_GAIN_RULE,
+    _Needs("overwrite", ("out",), "it lets --out replace a page's files"),
+    *_FRICTION_RULES,
 )
 def design_cmd(
     speeds: Annotated[
@@ -1257,8 +1331,13 @@ def design_cmd(
     duration: DurationOpt = 5.0,
     plant: Annotated[
         PlantChoice,
-        typer.Option(help="Vehicle model the design is verified on (always with the motor)."),
+        typer.Option(
+            help="Linear vehicle model the design is searched on (always with the motor; "
+            "verified on the nonlinear plant unless --friction none)."
+        ),
     ] = _DYNAMIC,
+    friction: DesignFrictionOpt = None,
+    friction_range: FrictionRangeOpt = None,
     vehicle: VehicleOpt = None,
     json_out: JsonOpt = False,
     out: Annotated[
@@ -1278,8 +1357,13 @@ def design_cmd(
 
     with _user_errors(_DESIGN_OPTIONS):
         setup = _load(vehicle)
-        spec = DesignSpec(overshoot_percent=overshoot, duration=duration, plant=plant.value)
-        cases = Cases(samples=samples, seed=seed)
+        mu = _design_friction(friction, setup)
+        spec = DesignSpec(
+            overshoot_percent=overshoot, duration=duration, plant=plant.value, friction=mu
+        )
+        cases = Cases(
+            samples=samples, seed=seed, friction_range=_friction_range(friction_range, mu)
+        )
         speeds = list(dict.fromkeys(speeds))  # each speed once, in the order given
         ka = resolve_inner_gain(
             setup,
@@ -1338,6 +1422,7 @@ def design_cmd(
         f"{overshoot:g} %, 2 % band, {spec.step / DEG:g} deg step, {spec.plant} plant "
         "with the motor" + ("; robust (worst case)" if robust else "")
     )
+    typer.echo(_grip_line(spec, setup, cases))
     typer.echo(
         f"inner loop: Ka = {ka:.4g} V/rad ({inputs['inner_gain_rule']}); stable for "
         f"0 < Ka < {inner.stable_range[1]:.4g} V/rad; gain margin "
@@ -1347,7 +1432,8 @@ def design_cmd(
     )
     head = (
         f"{'V m/s':>6} {'Kp':>8} {'Kr s':>7} {'Ts s':>7} {'OS %':>6} {'peak deg':>8} "
-        f"{'rate deg/s':>10} {'bound s':>8} {'ratio':>6}"
+        f"{'rate deg/s':>10} {'bound s':>8} {'ratio':>6} {'a_y g':>6} {'use f/r':>9} "
+        f"{'binds':>14}"
     )
     if designs and designs[0].robust is not None:
         head += f" {'worst Ts':>8} {'worst OS':>8} {'meet':>5} {'stable':>6}"
@@ -1360,7 +1446,7 @@ def design_cmd(
             f" {_g(d.settling_time, '7.3f')} {_g(d.overshoot_percent, '6.2f')}"
             f" {_g(_deg(d.peak_steering_angle), '8.2f')}"
             f" {_g(_deg(d.peak_steering_rate), '10.2f')} {d.time_optimal_bound:8.3f}"
-            f" {_g(d.bound_ratio, '6.3f')}"
+            f" {_g(d.bound_ratio, '6.3f')} {_grip_cells(d)} {d.binding_limit:>14}"
             + (
                 f" {_g(rd['worst_settling_time'], '8.3f')}"
                 f" {_g(rd['worst_overshoot_percent'], '8.2f')}"
@@ -1389,6 +1475,32 @@ def design_cmd(
         typer.echo(f"note: {rnote}")
     for pth in written[:1]:
         typer.echo(f"\nwrote {len(written)} files to {out}/; open {pth}")
+
+
+def _grip_line(spec: Any, setup: Setup, cases: Any) -> str:
+    """The design's grip: μ, what it is verified on and the grip criterion."""
+    from .design.spec import GRIP_SATURATED_SHARE
+
+    if spec.friction is None:
+        return (
+            "grip: not verified (--friction none): linear plant only; a_y g and use f/r are "
+            f"the linear model's estimates at the vehicle's mu {setup.tires.friction:g}"
+        )
+    fr = cases.friction_range
+    return (
+        f"grip: mu {spec.friction:g} ({setup.tires.model.name} tires); searched on the "
+        f"{spec.plant} plant, refined and verified on the nonlinear plant: peak a_y <= mu g "
+        f"and no axle saturated for more than {GRIP_SATURATED_SHARE:.0%} of the run; the bound "
+        "is the grip-aware one" + ("" if fr is None else f"; robustness box mu {fr[0]:g}-{fr[1]:g}")
+    )
+
+
+def _grip_cells(d: Any) -> str:
+    """Peak lateral acceleration [g] and the axles' peak friction use, as the table shows them."""
+    ay = None if d.peak_lateral_acceleration is None else d.peak_lateral_acceleration / GRAVITY
+    f, r = d.peak_friction_use_front_axle, d.peak_friction_use_rear_axle
+    use = "n/a" if f is None or r is None else f"{f:.2f}/{r:.2f}"
+    return f"{_g(ay, '6.3f')} {use:>9}"
 
 
 def _progress(total: int, desc: str, unit: str, *, json_out: bool = False) -> Any:
@@ -1426,7 +1538,7 @@ def _speed_range(text: str) -> tuple[float, float]:
 
 
 @app.command("schedule")
-@_option_rules(_INNER_GAIN_RULE)
+@_option_rules(_INNER_GAIN_RULE, *_FRICTION_RULES)
 def schedule_cmd(
     speed_range: Annotated[str, typer.Option("--speed-range", help="LOW:HIGH, m/s.")] = "2:25",
     points: Annotated[int, typer.Option("--points", help="Design speeds in the range.")] = 24,
@@ -1439,6 +1551,8 @@ def schedule_cmd(
     inner_gain: InnerGainOpt = None,
     inner_damping: InnerDampingOpt = None,
     inner_bandwidth: InnerBandwidthOpt = None,
+    friction: DesignFrictionOpt = None,
+    friction_range: FrictionRangeOpt = None,
     vehicle: VehicleOpt = None,
     plot: Annotated[
         Path | None,
@@ -1454,7 +1568,7 @@ def schedule_cmd(
     ] = False,
 ) -> None:
     """Design at speeds over a range and save the gain schedule (TOML) for simulate --schedule."""
-    from .design import DesignSpec, build_schedule, resolve_inner_gain
+    from .design import Cases, DesignSpec, build_schedule, resolve_inner_gain
 
     with _user_errors(_DESIGN_OPTIONS):
         lo, hi = _speed_range(speed_range)
@@ -1469,7 +1583,9 @@ def schedule_cmd(
             inner_damping=inner_damping,
             inner_bandwidth=inner_bandwidth,
         )
-        spec = DesignSpec(overshoot_percent=overshoot)
+        mu = _design_friction(friction, setup)
+        spec = DesignSpec(overshoot_percent=overshoot, friction=mu)
+        fr = _friction_range(friction_range, mu)
         speeds = np.linspace(lo, hi, points)
         with _progress(points, "schedule", "design") as bar:
 
@@ -1486,6 +1602,7 @@ def schedule_cmd(
                 inner_gain=ka,
                 robust=robust,
                 progress=progress,
+                **({} if fr is None else {"robust_cases": Cases(friction_range=fr)}),
             )
         sched.save(out, overwrite=True)
         if plot is not None:
@@ -1499,8 +1616,9 @@ def schedule_cmd(
         + (f", {added} added where the interpolated gains missed the spec" if added else "")
         + f"), {lo:g}-{hi:g} m/s, structure {structure.value}; "
         f"Kp {gain(sched.kp.min())}-{gain(sched.kp.max())}, Kr "
-        f"{gain(sched.yaw_rate_gain.min())}-{gain(sched.yaw_rate_gain.max())} s\n"
+        f"{gain(sched.yaw_rate_gain.min())}-{gain(sched.yaw_rate_gain.max())} s"
     )
+    typer.echo(_grip_line(spec, setup, Cases(friction_range=fr)) + "\n")
     asked = {round(float(v), 9) for v in speeds}
     typer.echo(
         f"{'V m/s':>7} {'Kp':>7} {'Kr s':>7} {'Ts s':>6} {'OS %':>5} {'bound s':>7} {'spec':>4}"

@@ -7,23 +7,32 @@ stiffnesses, the mass and the yaw inertia independently, by factors drawn from
 uniform samples inside it.
 Corners matter because the worst case of a saturated loop is usually at one; the
 samples give percentiles and the share of cases that meet the spec.
+
+With a friction range [μ_lo, μ_hi] (``friction_range``, the CLI's ``--friction-range``)
+the road's grip is a fifth uncertain field: the corners take both ends (2^5 of them),
+the samples a uniform μ in the range, and the nominal case keeps the design's μ. It
+matters only on the nonlinear plant, where the tires saturate at μ F_z.
 """
 
 from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from .. import ranges
+from ..errors import ParameterError
 from ..models.plants import PLANTS
 from ..params import LoopParams, Setup
 from ..ranges import Range
-from ..sim.batch import simulate_batch
 from ..sim.reference import Reference
-from .spec import DesignSpec, RobustSummary
+from ..units import GRAVITY
+from ._nonlinear_batch import simulate_batch  # TEMPORARY: ..sim.batch's at merge
+from .spec import GRIP_SATURATED_SHARE, GRIP_TOLERANCE, DesignSpec, RobustSummary
 
-__all__ = ["FIELDS", "Cases", "default_cases", "evaluate", "outcomes"]
+__all__ = ["FIELDS", "Cases", "default_cases", "evaluate", "grip_ok", "outcomes"]
 
 #: A relative uncertainty r (factors 1 ± r), and a count of samples or a seed.
 _HALF_WIDTH = Range("-", ge=0.0, lt=1.0, label="a relative uncertainty")
@@ -46,6 +55,10 @@ class Cases:
     design_samples : int
         Samples (besides the corners) each candidate of a robust design runs (32).
     seed : int
+    friction_range : (float, float) or None [-]
+        (μ_lo, μ_hi), μ_lo ≤ μ_hi, both in :data:`headingctl.ranges.FRICTION`: the road's
+        grip as an uncertain field (see the module notes); ``None``: μ is the design's
+        in every case.
     """
 
     front_stiffness: float = 0.30
@@ -55,12 +68,21 @@ class Cases:
     samples: int = 200
     design_samples: int = 32
     seed: int = 0
+    friction_range: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         for name in ("front_stiffness", "rear_stiffness", "mass", "yaw_inertia"):
             _HALF_WIDTH.check(f"Cases.{name}", getattr(self, name))
         for name in ("samples", "design_samples", "seed"):
             _COUNT.check(f"Cases.{name}", getattr(self, name))
+        fr = self.friction_range
+        if fr is not None:
+            if not isinstance(fr, tuple) or len(fr) != 2:
+                raise ParameterError("Cases.friction_range", fr, "a pair (lo, hi) or None")
+            lo = ranges.FRICTION.check("Cases.friction_range[0]", fr[0])
+            ranges.FRICTION.with_bounds(ge=lo).check(
+                "Cases.friction_range[1]", fr[1], note="lo <= hi"
+            )
 
     @property
     def half_widths(self) -> np.ndarray:
@@ -75,14 +97,35 @@ class Cases:
         u = np.random.default_rng(self.seed).uniform(-1.0, 1.0, size=(n, 4))
         return np.vstack([np.ones((1, 4)), corners, 1.0 + u * r])
 
+    def frictions(self, nominal: float, *, design: bool = False) -> np.ndarray | None:
+        """μ per case (C,) with a friction range, in :meth:`params`' order; else ``None``.
+
+        The nominal case has ``nominal``; each corner of the other fields meets both ends
+        of the range; the samples draw μ uniformly in it (a stream of its own, so the
+        other fields' draws are those without a friction range).
+        """
+        if self.friction_range is None:
+            return None
+        lo, hi = self.friction_range
+        n = self.design_samples if design else self.samples
+        u = np.random.default_rng([self.seed, 1]).uniform(0.0, 1.0, size=n)
+        return np.concatenate(
+            [[nominal], np.repeat([[lo, hi]], 16, axis=0).ravel(), lo + u * (hi - lo)]
+        )
+
     def params(self, setup: Setup, speed: float, *, design: bool = False) -> LoopParams:
         """The cases at one speed as :class:`~headingctl.params.LoopParams`."""
         f = self.factors(design=design)
+        mu = self.frictions(setup.tires.friction, design=design)
+        if mu is not None:  # each corner twice, once at either end of the friction range
+            f = np.vstack([f[:1], np.repeat(f[1:17], 2, axis=0), f[17:]])
         b = setup.bicycle
+        extra = {} if mu is None else {"friction": mu}
         return LoopParams.from_setup(
             setup,
             np.full(len(f), float(speed)),
             **{k: getattr(b, k) * f[:, i] for i, k in enumerate(FIELDS)},
+            **extra,
         )
 
 
@@ -103,6 +146,24 @@ def outcomes(metrics: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return ts, os_
 
 
+def grip_ok(res: Any, spec: DesignSpec) -> np.ndarray:
+    """Bool (S,): each run of a batch stays within the road's grip (all true without
+    ``spec.friction``).
+
+    Within the grip: peak |a_y| ≤ μ g (to :data:`~.spec.GRIP_TOLERANCE`, μ each
+    scenario's) and no axle saturated for more than :data:`~.spec.GRIP_SATURATED_SHARE`
+    of the run. A batch on a linear plant has no grip figures (NaN): it fails.
+    """
+    m = res.metrics
+    if spec.friction is None:
+        return np.ones(len(res.params), dtype=bool)
+    mu_g = res.params.friction * GRAVITY
+    ay = np.asarray(m["peak_lateral_acceleration"], float)
+    sat = np.asarray(m["grip_saturated_fraction"], float)
+    with np.errstate(invalid="ignore"):
+        return (ay <= mu_g * (1.0 + GRIP_TOLERANCE)) & (sat <= GRIP_SATURATED_SHARE)
+
+
 def evaluate(
     setup: Setup,
     speed: float,
@@ -112,6 +173,7 @@ def evaluate(
     inner_gain: float,
     spec: DesignSpec,
     cases: Cases,
+    plant: Any = None,
 ) -> RobustSummary:
     """Run one set of gains over all cases at one speed and summarise.
 
@@ -120,7 +182,11 @@ def evaluate(
     RobustSummary
         Worst case, percentiles (50, 90, 99) of settling time and overshoot, and the
         share of cases that are stable, settle within the horizon and meet the
-        overshoot spec.
+        overshoot spec (with ``spec.friction``: and stay within the grip, see
+        :func:`grip_ok`).
+
+    ``plant``: the plant to run (default ``spec.plant``; a design with a friction
+    coefficient passes the nonlinear plant configured for its set-up).
     """
 
     params = cases.params(setup, speed)
@@ -130,7 +196,7 @@ def evaluate(
         kp=np.full(C, kp),
         inner_gain=inner_gain,
         yaw_rate_gain=np.full(C, yaw_rate_gain),
-        plant=spec.plant,
+        plant=spec.plant if plant is None else plant,
         reference=Reference.step(spec.step),
         duration=spec.duration,
         step=spec.sim_step,
@@ -138,7 +204,7 @@ def evaluate(
     )
     stable = res.metrics["stable"].astype(bool)
     ts, os_ = outcomes(res.metrics)
-    meets = np.isfinite(ts) & (os_ <= spec.overshoot_percent + 1e-9)
+    meets = np.isfinite(ts) & (os_ <= spec.overshoot_percent + 1e-9) & grip_ok(res, spec)
 
     def pct(x: np.ndarray) -> dict[str, float]:
         # "higher": an order statistic of the cases, so an inf (unsettled) case shows
@@ -153,7 +219,9 @@ def evaluate(
         share_meeting_spec=float(meets.mean()),
         share_stable=float(stable.mean()),
         above_critical_speed=int(
-            np.count_nonzero(params.speed >= PLANTS[spec.plant].critical_speed(params))
+            np.count_nonzero(
+                params.speed >= PLANTS.resolve(plant or spec.plant).critical_speed(params)
+            )
         ),
         seed=cases.seed,
     )

@@ -36,8 +36,8 @@ from ..models.bicycle import critical_speed
 from ..numfmt import gain, number, quantity, summary
 from ..params import LoopParams, Setup
 from ..ranges import Range
-from ..sim.batch import simulate_batch
 from ..sim.reference import Reference
+from ._nonlinear_batch import simulate_batch  # TEMPORARY: ..sim.batch's at merge
 from .robust import outcomes
 from .search import Design, DesignSpec, design_at
 
@@ -281,6 +281,7 @@ def build_schedule(
         "band": spec.band,
         "step_deg": math.degrees(spec.step),
         "plant": spec.plant,
+        **({} if spec.friction is None else {"friction": spec.friction}),
         "robust": bool(designs[0].robust_design),
         "headingctl_version": __version__,
     }
@@ -392,7 +393,17 @@ class ScheduleWarning(UserWarning):
 
 
 def _check_midpoints(setup: Setup, sched: GainSchedule, spec: DesignSpec) -> dict[str, list[Any]]:
-    """Simulate the interpolated gains halfway between design speeds (nominal vehicle)."""
+    """Simulate the interpolated gains halfway between design speeds (nominal vehicle; with
+    ``spec.friction``, on the nonlinear plant at that μ, within the grip)."""
+    from .robust import grip_ok
+
+    plant: Any = spec.plant
+    if spec.friction is not None:
+        from ..models.plants import PLANTS
+        from .search import _with_friction
+
+        setup = _with_friction(setup, spec.friction)
+        plant = PLANTS["nonlinear"].for_setup(setup)
     v = sched.speeds
     mid = 0.5 * (v[1:] + v[:-1])
     g = np.array([sched.gains_at(float(x)) for x in mid])
@@ -403,14 +414,14 @@ def _check_midpoints(setup: Setup, sched: GainSchedule, spec: DesignSpec) -> dic
             kp=g[:, 0],
             yaw_rate_gain=g[:, 1],
             inner_gain=sched.inner_gain,
-            plant=spec.plant,
+            plant=plant,
             reference=Reference.step(spec.step),
             duration=spec.duration,
             step=spec.sim_step,
             band=spec.band,
         )
     ts, os_ = outcomes(res.metrics)
-    ok = np.isfinite(ts) & (os_ <= spec.overshoot_percent + 1e-9)
+    ok = np.isfinite(ts) & (os_ <= spec.overshoot_percent + 1e-9) & grip_ok(res, spec)
     return {
         "speed_m_s": [round(float(x), 9) for x in mid],
         "overshoot_percent": [float(x) for x in os_],
@@ -430,6 +441,7 @@ HEAD_KEYS = (
     "band",
     "step_deg",
     "plant",
+    "friction",
     "robust",
     "headingctl_version",
     "added_design_speeds",

@@ -24,6 +24,7 @@ continuity.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -32,18 +33,28 @@ from typing import Any
 import numpy as np
 
 from .. import ranges
+from ..analysis.grip import grip_use, warn_grip
 from ..analysis.metrics import StepMetrics, step_metrics
 from ..control import CONTROLLERS
 from ..control.inner import inner_gain_critical, inner_gain_for, inner_gain_stability_limit
 from ..errors import ParameterError
 from ..numfmt import gain, number, quantity, summary
 from ..params import LoopParams, Setup
-from ..sim.batch import BatchResult, simulate_batch
+from ..sim.batch import BatchResult
 from ..sim.engine import Scenario, SimulationResult, simulate
 from ..sim.reference import Reference
+from ..units import GRAVITY
+from ._nonlinear_batch import simulate_batch  # TEMPORARY: ..sim.batch's at merge
 from .bound import TimeOptimalBound, setup_time_optimal_bound
-from .robust import default_cases, evaluate, outcomes
-from .spec import DesignSpec, RobustSummary, finite_or_none
+from .robust import default_cases, evaluate, grip_ok, outcomes
+from .spec import (
+    GRIP_SATURATED_SHARE,
+    GRIP_TOLERANCE,
+    SATURATED_AT,
+    DesignSpec,
+    RobustSummary,
+    finite_or_none,
+)
 
 __all__ = [
     "CONTINUITY_RESOLUTION",
@@ -137,7 +148,8 @@ class Design:
     peak_steering_angle : float [rad]
     peak_steering_rate : float or None [rad/s]
     time_optimal_bound : float [s]
-        Shortest settling time any controller could reach (:mod:`.bound`).
+        Shortest settling time any controller could reach (:mod:`.bound`; with a
+        friction coefficient the grip-aware bound of :mod:`.grip_bound`).
     bound_ratio : float or None
         settling_time / time_optimal_bound.
     meets_spec : bool
@@ -154,11 +166,30 @@ class Design:
         The gains were chosen for the worst case rather than the nominal one.
     candidates : int
         Closed-loop runs simulated by the search.
+    friction : float or None [-]
+        μ the design was verified within (:attr:`DesignSpec.friction`); ``None``: on the
+        linear plant only.
+    binding_limit : str
+        The limit that holds the time-optimal bound back: ``"steering rate"``,
+        ``"steering angle"`` or ``"grip"`` (the grip-aware bound's
+        :attr:`~.grip_bound.GripBound.binding`; the linear bound's is rate or angle).
+    verified_plant : str
+        The plant of the verified run: ``"nonlinear"`` with a friction coefficient,
+        else the spec's linear plant.
+    peak_lateral_acceleration : float or None [m/s^2]
+        Of the verified run.
+    peak_friction_use_front_axle, peak_friction_use_rear_axle : float or None [-]
+        Largest |F_y| / (μ F_z) of each axle in the verified run (the linear model's
+        estimate at the set-up's μ where ``friction_use_estimated``).
+    friction_use_estimated : bool
+    grip_saturated_fraction : float or None [-]
+        Share of the verified run with an axle at :data:`~.spec.SATURATED_AT` of its
+        grip or above (``None`` on a linear plant).
     metrics : StepMetrics
         All step metrics of the verified nominal run.
     result : SimulationResult
         The verified nominal run (for plots).
-    bound : TimeOptimalBound
+    bound : TimeOptimalBound or GripBound
     spec : DesignSpec
     """
 
@@ -179,9 +210,17 @@ class Design:
     robustness_note: str = ""
     robust_design: bool
     candidates: int
+    friction: float | None = None
+    binding_limit: str = ""
+    verified_plant: str = "dynamic"
+    peak_lateral_acceleration: float | None = None
+    peak_friction_use_front_axle: float | None = None
+    peak_friction_use_rear_axle: float | None = None
+    friction_use_estimated: bool = True
+    grip_saturated_fraction: float | None = None
     metrics: StepMetrics = field(repr=False, compare=False)
     result: SimulationResult = field(repr=False, compare=False)
-    bound: TimeOptimalBound = field(repr=False, compare=False)
+    bound: Any = field(repr=False, compare=False)
     spec: DesignSpec = field(repr=False, compare=False)
 
     def __repr__(self) -> str:
@@ -193,6 +232,8 @@ class Design:
             f"settling {quantity(self.settling_time, 's')}{ratio} "
             f"({quantity(self.time_optimal_bound, 's')}), overshoot "
             f"{quantity(self.overshoot_percent, '%', 3)}",
+            f"{self.binding_limit} binds"
+            + ("" if self.friction is None else f", within μ {self.friction:g}"),
             "meets the spec" if self.meets_spec else f"misses the spec: {self.note}",
         )
 
@@ -216,6 +257,14 @@ class Design:
             "robustness_note": self.robustness_note,
             "robust_design": self.robust_design,
             "robust": rb,
+            "friction": self.friction,
+            "binding_limit": self.binding_limit,
+            "verified_plant": self.verified_plant,
+            "peak_lateral_acceleration": self.peak_lateral_acceleration,
+            "peak_friction_use_front_axle": self.peak_friction_use_front_axle,
+            "peak_friction_use_rear_axle": self.peak_friction_use_rear_axle,
+            "friction_use_estimated": self.friction_use_estimated,
+            "grip_saturated_fraction": self.grip_saturated_fraction,
         }
 
 
@@ -285,7 +334,9 @@ def _score(res: BatchResult, spec: DesignSpec, cases: int) -> tuple[np.ndarray, 
     horizon and meets the overshoot spec; its score is then its worst settling time.
     """
     ts, os_ = (x.reshape(-1, cases) for x in outcomes(res.metrics))
-    ok = os_.max(axis=1) <= spec.overshoot_percent
+    # with a friction coefficient, a run that leaves the grip fails as one that overshoots
+    within = grip_ok(res, spec).reshape(-1, cases).all(axis=1)
+    ok = (os_.max(axis=1) <= spec.overshoot_percent) & within
     # the ranking when nothing meets the spec: fewest failed (unstable or unsettled) runs,
     # then the worst overshoot of the stable ones
     failed = (~np.isfinite(ts)).sum(axis=1)
@@ -314,6 +365,123 @@ CONTINUITY_RESOLUTION = 0.002
 RETUNE_LEVELS = 5
 
 
+#: The search with a friction coefficient (:func:`_grip_search`), on the nonlinear plant
+#: after the linear search: K_p over NONLINEAR_KP_RANGE times the linear design's
+#: (NONLINEAR_KP_POINTS values, log-spaced), and for each K_p the shortest lead time that
+#: meets the spec within the grip, bisected over [0, the linear design's + NONLINEAR_LEAD_EXTRA]
+#: to NONLINEAR_LEAD_RESOLUTION; then once more on NONLINEAR_KP_POINTS values between the
+#: best K_p's neighbours. For a fixed K_p, overshoot and saturation fall as the lead grows
+#: and the settling time is shortest where the spec is just met (measured on the paper's
+#: vehicle at μ 0.8, 20 m/s: lead 0.43, 0.44, 0.45, 0.46 s at K_p 0.4 give overshoot 4.3,
+#: 2.1, 0.6, 0 % and settle in 1.80, 1.45, 1.11, 1.23 s), so bisection follows the ridge
+#: of best designs, 1-2 ms wide in lead, which a grid as coarse as the linear search's
+#: misses. The saturating tires move the best design to lower K_p and longer lead (at 20
+#: m/s from K_p 0.70, τ 0.24 s to about 0.5 and 0.48 s), inside that box.
+NONLINEAR_KP_POINTS = 7
+NONLINEAR_KP_RANGE = (1.0 / 6.0, 2.0)
+NONLINEAR_LEAD_EXTRA = 0.6
+NONLINEAR_LEAD_RESOLUTION = 1e-3
+
+
+def _grip_search(
+    struct: Structure, spec: DesignSpec, ka: float, params: LoopParams, x: np.ndarray, plant: Any
+) -> tuple[np.ndarray, bool, int, float]:
+    """The search on the nonlinear ``plant`` around the linear design ``x`` (see
+    :data:`NONLINEAR_KP_POINTS`); its score counts the grip criterion (:func:`grip_ok`).
+
+    Returns as :func:`_search`: (coordinates, whether any candidate met the spec, runs,
+    the best score).
+    """
+    C = len(params)
+    ref = Reference.step(spec.step)
+    runs = 0
+    seen_x: list[np.ndarray] = []
+    seen_s: list[np.ndarray] = []
+    seen_f: list[np.ndarray] = []
+
+    def run(X: np.ndarray) -> np.ndarray:
+        """Scores of the candidates X (M, d) over every case (the nominal first, as
+        :func:`_search` does: only its survivors run the other cases)."""
+        nonlocal runs
+        g = struct.to_gains(X)
+
+        def batch(P: LoopParams, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            c = len(P)
+            res = simulate_batch(
+                P.take(np.tile(np.arange(c), len(idx))),
+                kp=np.repeat(g["kp"][idx], c),
+                inner_gain=ka,
+                yaw_rate_gain=np.repeat(g["yaw_rate_gain"][idx], c),
+                controller=struct.controller,
+                plant=plant,
+                reference=ref,
+                duration=spec.duration,
+                step=spec.sim_step,
+                band=spec.band,
+            )
+            return _score(res, spec, c)
+
+        everyone = np.arange(len(X))
+        score, fallback = batch(params.take(slice(0, 1)), everyone)
+        runs += len(X)
+        if C > 1:
+            keep = np.flatnonzero(np.isfinite(score))
+            if keep.size:
+                score[keep], fallback[keep] = batch(params, keep)
+                runs += C * keep.size
+        seen_x.append(X)
+        seen_s.append(score)
+        seen_f.append(fallback)
+        return score
+
+    lo_kp, hi_kp = struct.axes[0][1], struct.axes[0][2]
+    kp_lo = max(lo_kp, float(x[0]) * NONLINEAR_KP_RANGE[0])
+    kp_hi = min(hi_kp, float(x[0]) * NONLINEAR_KP_RANGE[1])
+    kps = np.geomspace(kp_lo, kp_hi, NONLINEAR_KP_POINTS)
+    if len(struct.axes) == 1:
+        # K_p alone: a log grid, then grids between the best one's neighbours
+        for _ in range(4):
+            sc = run(kps[:, None])
+            j = int(np.argmin(np.where(np.isfinite(sc), sc, np.inf)))
+            a, b = kps[max(j - 1, 0)], kps[min(j + 1, len(kps) - 1)]
+            kps = np.geomspace(a, b, NONLINEAR_KP_POINTS)
+    else:
+        lead_hi = min(struct.axes[1][2], float(x[1]) + NONLINEAR_LEAD_EXTRA)
+        lead_lo = struct.axes[1][1]
+        for round_ in range(2):
+            lo = np.full(len(kps), lead_lo)
+            hi = np.full(len(kps), lead_hi)
+            ok = np.isfinite(run(np.column_stack([kps, hi])))
+            kps, lo, hi = kps[ok], lo[ok], hi[ok]
+            while kps.size and float(np.max(hi - lo)) > NONLINEAR_LEAD_RESOLUTION:
+                mid = 0.5 * (lo + hi)
+                met = np.isfinite(run(np.column_stack([kps, mid])))
+                hi = np.where(met, mid, hi)
+                lo = np.where(met, lo, mid)
+            if round_ == 1:
+                break
+            X = np.concatenate(seen_x)
+            S = np.concatenate(seen_s)
+            if not np.isfinite(S).any():
+                break
+            k0 = float(X[int(np.argmin(S)), 0])
+            grid = np.geomspace(kp_lo, kp_hi, NONLINEAR_KP_POINTS)
+            j = int(np.argmin(np.abs(np.log(grid / k0))))
+            a, b = grid[max(j - 1, 0)], grid[min(j + 1, len(grid) - 1)]
+            kps = np.geomspace(a, b, NONLINEAR_KP_POINTS + 2)[1:-1]
+    X = np.concatenate(seen_x)
+    S = np.concatenate(seen_s)
+    F = np.concatenate(seen_f)
+    if np.isfinite(S).any():
+        top = float(S.min())
+        tie = top + 2.0 * spec.sim_step  # within two output steps: a tie, as in _search
+        pool = np.flatnonzero(np.less_equal(S, tie))
+        gp = struct.to_gains(X[pool])
+        k = int(pool[np.lexsort((gp["yaw_rate_gain"], gp["kp"]))[0]])
+        return X[k], True, runs, top
+    return X[int(np.argmin(F))], False, runs, math.inf
+
+
 def _distances(struct: Structure, X: np.ndarray, prefer: np.ndarray) -> np.ndarray:
     """Distance of each row of X from ``prefer`` in search space, each axis scaled to [0, 1].
 
@@ -333,12 +501,18 @@ def _search(
     params: LoopParams,
     levels: int = 4,
     prefer: np.ndarray | None = None,
+    *,
+    plant: Any = None,
+    refine: int = 17,
+    cells: float = 2.0,
 ) -> tuple[np.ndarray, bool, int, float]:
     """Best search coordinates over the cases in ``params`` (C runs per candidate).
 
     A coarse grid over the structure's box, then ``levels - 1`` grids of shrinking
-    span around the best point so far. Among candidates whose settling times tie
-    (within two output steps), the one with the smallest gains wins.
+    span (``cells`` cells of the last grid either way of the best point so far, at most
+    ``refine`` points per axis). Among candidates whose settling times tie (within two
+    output steps), the one with the smallest gains wins. The runs are on ``plant``
+    (default ``spec.plant``).
 
     With ``prefer`` (search coordinates: a schedule passes the previous speed's
     gains) a continuity stage follows (:func:`_continue`): among the *near-equal*
@@ -373,7 +547,7 @@ def _search(
             inner_gain=ka,
             yaw_rate_gain=np.repeat(g["yaw_rate_gain"], c),
             controller=struct.controller,
-            plant=spec.plant,
+            plant=spec.plant if plant is None else plant,
             reference=ref,
             duration=spec.duration,
             step=spec.sim_step,
@@ -420,11 +594,11 @@ def _search(
                 best_x, best_fb = X[j], float(fallback[j])
         if best_x is None:
             break  # nothing stable anywhere in the box
-        # the next grid: a box around the best so far, two cells of the last grid each way
+        # the next grid: a box around the best so far, `cells` cells of the last grid each way
         extent = (_box(struct) @ np.array([-1.0, 1.0])) if span is None else 2.0 * span
-        span = 2.0 * extent / np.maximum(np.array(points) - 1, 1)
+        span = cells * extent / np.maximum(np.array(points) - 1, 1)
         center = best_x
-        points = tuple(min(p, 17) for p in struct.points)
+        points = tuple(min(p, refine) for p in struct.points)
     if best_x is None:
         return np.full(len(struct.axes), np.nan), False, runs, math.inf
     if prefer is not None and math.isfinite(best_s):
@@ -589,7 +763,19 @@ def design_at(
     ka = resolve_inner_gain(setup, inner_gain=inner_gain)
     if robust and robust_cases is None:
         robust_cases = default_cases()
-    if bound is None:
+    mu = spec.friction
+    nl_plant = None
+    if mu is not None:
+        from ..models.plants import PLANTS
+        from .grip_bound import grip_bound
+
+        setup = _with_friction(setup, mu)
+        nl_plant = PLANTS["nonlinear"].for_setup(setup)
+        if bound is None:
+            bound = grip_bound(
+                setup, speed, spec.step, friction=mu, band=spec.band, horizon=spec.duration
+            )
+    elif bound is None:
         bound = setup_time_optimal_bound(
             setup, speed, step=spec.step, plant=spec.plant, band=spec.band, horizon=spec.duration
         )
@@ -608,30 +794,48 @@ def design_at(
         else LoopParams.from_setup(setup, np.array([float(speed)]))
     )
     px = None if prefer is None else struct.from_gains(float(prefer[0]), float(prefer[1]))
-    x, found, runs, _ = _search(struct, spec, ka, params, prefer=px)
+    # the search on the linear plant (the whole design without a friction coefficient)
+    linear_spec = dataclasses.replace(spec, friction=None)
+    x, found, runs, _ = _search(struct, linear_spec, ka, params, prefer=px)
     if np.any(np.isnan(x)):
         raise ParameterError(
             "structure",
             structure,
             f"a structure with a stable gain at {speed:g} m/s (none found in its search box)",
         )
+    if nl_plant is not None:
+        # ... refined on the nonlinear plant around the linear design, within the grip
+        xn, found, nl_runs, _ = _grip_search(struct, spec, ka, params, x, nl_plant)
+        runs += nl_runs
+        if not np.any(np.isnan(xn)):
+            x = xn
+        else:
+            found = False
     g = {k: float(v[0]) for k, v in struct.to_gains(x[None, :]).items()}
     note = ""
     ctrl = CONTROLLERS.resolve(struct.controller)(
         kp=g["kp"], inner_gain=ka, yaw_rate_gain=g["yaw_rate_gain"]
     )
+    verified_plant = spec.plant if nl_plant is None else nl_plant.name
     result = simulate(
         Scenario(
             setup=setup,
             speed=float(speed),
             controller=ctrl,
-            plant=spec.plant,
+            plant=verified_plant,
             reference=Reference.step(spec.step),
             duration=spec.duration,
             step=spec.sim_step,
         )
     )
     m = step_metrics(result, band=spec.band)
+    if mu is None:
+        # the linear plant's tires have no limit: say so where the run needs more grip
+        grip = warn_grip(result, stacklevel=3)
+        saturated = None
+    else:
+        grip = grip_use(result)
+        saturated = _saturated_fraction(result) if m.stable else None
     summary = None
     if robust_cases is not None:
         summary = evaluate(
@@ -642,6 +846,7 @@ def design_at(
             inner_gain=ka,
             spec=spec,
             cases=robust_cases,
+            plant=nl_plant,
         )
     nominal_ok = bool(
         m.stable
@@ -649,27 +854,47 @@ def design_at(
         and m.overshoot_percent is not None
         and m.overshoot_percent <= spec.overshoot_percent + 1e-9
     )
+    within = True
+    if mu is not None:
+        within = bool(
+            m.stable
+            and grip.peak_lateral_acceleration <= mu * GRAVITY * (1.0 + GRIP_TOLERANCE)
+            and saturated is not None
+            and saturated <= GRIP_SATURATED_SHARE
+        )
+    grip_words = (
+        ""
+        if mu is None
+        else f" within the grip (μ {mu:g}: peak lateral acceleration ≤ μ g, no axle "
+        f"saturated for more than {GRIP_SATURATED_SHARE:.0%} of the run)"
+    )
     if robust:
         ok = found and summary is not None and summary.share_meeting_spec == 1.0
         if not ok:
             note = (
-                f"no {structure} gains meet the {spec.overshoot_percent:g} % overshoot spec "
-                f"over all {summary.cases if summary else 0} cases at {speed:g} m/s (met in "
+                f"no {structure} gains meet the {spec.overshoot_percent:g} % overshoot spec"
+                f"{grip_words} over all {summary.cases if summary else 0} cases at "
+                f"{speed:g} m/s (met in "
                 f"{summary.share_meeting_spec if summary else 0:.0%}); these gains fail "
                 "the fewest cases, with the smallest worst-case overshoot among the rest"
             )
     else:
-        ok = found and nominal_ok
+        ok = found and nominal_ok and within
         if not ok:
             note = (
-                f"no {structure} gains meet the {spec.overshoot_percent:g} % overshoot spec "
-                f"at {speed:g} m/s; these gains have the smallest overshoot found"
+                f"no {structure} gains meet the {spec.overshoot_percent:g} % overshoot spec"
+                f"{grip_words} at {speed:g} m/s; these gains have the smallest overshoot "
+                "found"
             )
     rnote = ""
     if not robust and summary is not None and summary.share_meeting_spec < ROBUST_NOTE_SHARE:
         rnote = robustness_note([(float(speed), summary.share_meeting_spec)], summary.cases)
     ts = m.settling_time if m.settled else None
     ratio = ts / bound.time if ts is not None and bound.time > 0 else None
+
+    def finite(x: float) -> float | None:
+        return float(x) if math.isfinite(x) else None
+
     return Design(
         speed=float(speed),
         structure=structure,
@@ -688,11 +913,47 @@ def design_at(
         robust=summary,
         robust_design=robust,
         candidates=runs,
+        friction=mu,
+        binding_limit=_binding(bound),
+        verified_plant=verified_plant,
+        peak_lateral_acceleration=finite(grip.peak_lateral_acceleration),
+        peak_friction_use_front_axle=finite(grip.peak_friction_use_front_axle),
+        peak_friction_use_rear_axle=finite(grip.peak_friction_use_rear_axle),
+        friction_use_estimated=grip.estimated,
+        grip_saturated_fraction=saturated,
         metrics=m,
         result=result,
         bound=bound,
         spec=spec,
     )
+
+
+def _with_friction(setup: Setup, mu: float) -> Setup:
+    """``setup`` with the road's μ replaced."""
+    return dataclasses.replace(setup, tires=dataclasses.replace(setup.tires, friction=mu))
+
+
+def _saturated_fraction(result: SimulationResult) -> float:
+    """Share of the run's output samples at which an axle is at :data:`~.spec.SATURATED_AT`
+    of its grip or above (as the batch engine's ``grip_saturated_fraction``)."""
+    uf, ur = result.friction_use_front_axle, result.friction_use_rear_axle
+    return float(np.mean((uf >= SATURATED_AT) | (ur >= SATURATED_AT)))
+
+
+def _binding(bound: Any) -> str:
+    """The limit that holds the time-optimal bound back: steering rate, steering angle or
+    grip.
+
+    The grip-aware bound says so itself (:attr:`GripBound.binding`, the largest
+    elasticity). The linear bound has two limits only: the angle binds where its
+    trajectory reaches :data:`~.grip_bound.AT_LIMIT` of δ_max, else the rate does.
+    """
+    from .grip_bound import AT_LIMIT, GripBound
+
+    if isinstance(bound, GripBound):
+        return bound.binding
+    peak = float(np.max(np.abs(bound.steering_angle))) if bound.feasible else 0.0
+    return "steering angle" if peak >= AT_LIMIT * bound.steering_limit else "steering rate"
 
 
 def robustness_note(shares: Sequence[tuple[float, float]], cases: int) -> str:

@@ -14,7 +14,28 @@ from ..models.plants import PLANTS
 from ..ranges import Range
 from ..units import DEG
 
-__all__ = ["DesignSpec", "RobustSummary", "finite_or_none"]
+__all__ = [
+    "GRIP_SATURATED_SHARE",
+    "GRIP_TOLERANCE",
+    "SATURATED_AT",
+    "DesignSpec",
+    "RobustSummary",
+    "finite_or_none",
+]
+
+#: Largest share of a verification run during which an axle may be saturated (its
+#: |F_y| at :data:`SATURATED_AT` of μ F_z or above) for a design to meet the spec with a
+#: friction coefficient: a controller may use the grip to its limit briefly, as the
+#: time-optimal manoeuvre does, but not ride the limit, where a little less grip than
+#: assumed spins the vehicle.
+GRIP_SATURATED_SHARE = 0.05
+#: An axle counts as saturated at this share of its grip μ F_z (the batch engine's
+#: ``grip_saturated_fraction`` counts the output samples where an axle is at it).
+SATURATED_AT = 0.99
+#: Relative tolerance of the check peak |a_y| ≤ μ g: rounding only. With saturating tires
+#: at constant speed |a_y| = |F_yf cos δ + F_yr| / m ≤ μ (F_zf + F_zr) / m = μ g holds
+#: exactly, so the check bites only for a tire model without a peak (``linear``).
+GRIP_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -34,6 +55,16 @@ class DesignSpec:
     sim_step : float [s]
         Output resolution of the runs (1 ms), and so of the settling time.
     plant : {"dynamic", "kinematic"}
+        The linear plant the search runs on (and, without ``friction``, the plant the
+        design is verified on).
+    friction : float or None [-]
+        μ, the road's grip the design must stay within: every candidate kept is
+        verified on the nonlinear single-track plant with the set-up's tire model at this
+        μ, and meets the spec only if its peak lateral acceleration stays within μ g
+        (:data:`GRIP_TOLERANCE`) and no axle is saturated for more than
+        :data:`GRIP_SATURATED_SHARE` of the run; its bound is the grip-aware one
+        (:func:`~headingctl.design.grip_bound.grip_bound`). ``None``: the linear plant
+        only, no grip verification (the design as before the nonlinear plant).
 
     Each number is checked against its range (``_SPEC_RANGES``); ``sim_step`` is at
     most ``duration / 100``.
@@ -45,10 +76,13 @@ class DesignSpec:
     duration: float = 5.0
     sim_step: float = 1e-3
     plant: str = "dynamic"
+    friction: float | None = None
 
     def __post_init__(self) -> None:
         for name, rng in _SPEC_RANGES.items():
             rng.check(f"DesignSpec.{name}", getattr(self, name))
+        if self.friction is not None:
+            ranges.FRICTION.check("DesignSpec.friction", self.friction)
         PLANTS[self.plant]  # a registered plant (the error names the choices)
         # the batch engine the search runs on steps piecewise-linear plants only (for now)
         require_piecewise_linear(self.plant, "design")
