@@ -18,10 +18,11 @@ from typing import Any
 import numpy as np
 
 from ..design.search import combined_robustness_note
+from ..design.spec import GRIP_SATURATED_SHARE, SATURATED_AT
 from ..errors import HeadingctlError
 from ..jsonio import jsonable
 from ..numfmt import gain
-from ..units import DEG
+from ..units import DEG, GRAVITY
 from .html import _e, _Raw, _table
 
 __all__ = ["DESIGN_FILES", "check_design_out", "inner_doc", "write_design_page"]
@@ -110,6 +111,16 @@ def write_design_page(
             figure_png(design_response_figure(designs)),
         )
     )
+    figs.append(
+        (
+            "grip.png",
+            "Left: each axle's lateral force against slip angle (the set-up's tire model; "
+            "dotted: the linear tire), with the grip μ F_z marked. Right: each design's "
+            "peak friction use |F_y| / (μ F_z) per axle, with the limit that binds its "
+            "time-optimal bound",
+            figure_png(grip_figure(designs, setup)),
+        )
+    )
     speeds = np.array([d.speed for d in designs])
     order = np.argsort(speeds)
     ka = designs[0].inner_gain
@@ -195,6 +206,111 @@ def write_design_page(
     return [write_text(out / "design.html", text), *written]
 
 
+def grip_figure(designs: Sequence[Any], setup: Any) -> Any:
+    """The tire curves per axle and the designs' friction use.
+
+    Parameters
+    ----------
+    designs : sequence of :class:`~headingctl.design.Design`
+    setup : Setup
+        The vehicle and tire model; μ is the designs' (``Design.friction``), else the
+        set-up's.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Left: F_y [kN] against slip angle α [deg] for the front and rear axle, the
+        tire model's curve (solid) and the linear tire's C_α α (dotted), μ F_z dashed,
+        static normal loads. Right: peak |F_y| / (μ F_z) of each design per axle (bars;
+        hatched where estimated by the linear model), the limit 1 and the binding limit
+        of each speed above its bars.
+    """
+    from ..plots import pyplot
+
+    plt = pyplot()
+    b = setup.bicycle
+    mu = next((d.friction for d in designs if d.friction is not None), setup.tires.friction)
+    tire = setup.tires.model
+    l = b.lf + b.lr
+    axles = (
+        ("front", b.cornering_stiffness_front_axle, b.mass * GRAVITY * b.lr / l, "C0"),
+        ("rear", b.cornering_stiffness_rear_axle, b.mass * GRAVITY * b.lf / l, "C1"),
+    )
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
+    peak = max(
+        float(np.nan_to_num(tire.peak_slip_angle(c, mu, fz), nan=0.0, posinf=0.0))
+        for _, c, fz, _ in axles
+    )
+    amax = max(1.6 * peak, 4.0 * DEG) if peak > 0 else 10.0 * DEG
+    alpha = np.linspace(0.0, amax, 400)
+    for name, c, fz, col in axles:
+        f = np.asarray(tire.force(alpha, c, mu, fz), float)
+        ax1.plot(alpha / DEG, f / 1e3, color=col, label=f"{name} axle ({tire.name})")
+        lin = c * alpha
+        keep = lin <= 1.3 * mu * fz
+        ax1.plot(
+            alpha[keep] / DEG,
+            lin[keep] / 1e3,
+            color=col,
+            ls=":",
+            lw=1,
+            label=f"{name} axle, linear tire C_α α",
+        )
+        ax1.axhline(mu * fz / 1e3, color=col, ls="--", lw=0.9)
+        ax1.annotate(
+            f"μ F_z = {mu * fz / 1e3:.2f} kN",
+            (amax / DEG, mu * fz / 1e3),
+            ha="right",
+            va="bottom",
+            fontsize=8,
+            color=col,
+        )
+    ax1.set_xlabel("slip angle α [deg]")
+    ax1.set_ylabel("lateral force F_y [kN]")
+    ax1.set_title(f"tire curves per axle, μ {mu:g}, static normal loads", fontsize=9)
+    ax1.legend(fontsize=8, loc="lower right")
+    ax1.set_xlim(0, amax / DEG)
+    ax1.set_ylim(0, None)
+    x = np.arange(len(designs))
+    w = 0.38
+    top = 1.1
+    for k, (name, _, _, col) in enumerate(axles):
+        use = [getattr(d, f"peak_friction_use_{name}_axle") for d in designs]
+        vals = np.array([np.nan if u is None else u for u in use], float)
+        top = max(top, float(np.nanmax(vals, initial=0.0)) * 1.15)
+        hatch = ["//" if d.friction_use_estimated else "" for d in designs]
+        for i, v in enumerate(vals):
+            ax2.bar(
+                x[i] + (k - 0.5) * w,
+                v,
+                w,
+                color=col,
+                hatch=hatch[i],
+                label=f"{name} axle" if i == 0 else None,
+            )
+    ax2.axhline(1.0, color="k", lw=0.9, ls="--", label="grip limit μ F_z")
+    for i, d in enumerate(designs):
+        ax2.annotate(
+            f"{d.binding_limit} binds", (x[i], top * 0.96), ha="center", va="top", fontsize=8
+        )
+    ax2.set_ylim(0, top)
+    ax2.set_xticks(x, [f"{d.speed:g} m/s" for d in designs])
+    ax2.set_xlabel("design speed")
+    ax2.set_ylabel("peak friction use |F_y| / (μ F_z) [-]")
+    verified = designs[0].friction is not None if designs else False
+    ax2.set_title(
+        "friction use of each design on the nonlinear plant"
+        if verified
+        else "friction use of each design (hatched: the linear model's estimate)",
+        fontsize=9,
+    )
+    ax2.legend(fontsize=8, loc="upper left", bbox_to_anchor=(0.0, 0.9))
+    for ax in (ax1, ax2):
+        ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
 _INPUT_LABELS = {
     "vehicle": ("vehicle", ""),
     "structure": ("structure", ""),
@@ -203,7 +319,12 @@ _INPUT_LABELS = {
     "band": ("settling band", "of the step"),
     "step_deg": ("heading step", "deg"),
     "duration": ("run length", "s"),
-    "plant": ("plant", ""),
+    "plant": ("plant searched on", ""),
+    "friction": ("friction coefficient μ", ""),
+    "tire_model": ("tire model", ""),
+    "verified_plant": ("plant verified on", ""),
+    "grip_saturated_share": ("largest share of the run with an axle saturated", ""),
+    "saturated_at": ("an axle counts as saturated at", "of μ F_z"),
     "inner_gain": ("inner gain Ka", "V/rad"),
     "inner_gain_rule": ("inner gain rule", ""),
     "version": ("headingctl version", ""),
@@ -216,7 +337,9 @@ def _input_rows(inputs: dict[str, Any]) -> list[list[str]]:
         if k == "uncertainty":
             continue
         label, unit = _INPUT_LABELS.get(k, (k, ""))
-        if isinstance(v, bool):
+        if v is None:
+            text = "none"
+        elif isinstance(v, bool):
             text = "yes" if v else "no"
         elif k == "band":
             text = f"{100 * v:g} %"
@@ -247,6 +370,9 @@ def _page(
         "peak rate [deg/s]",
         "time-optimal bound [s]",
         "ratio",
+        "peak |a_y| [g]",
+        "friction use front / rear",
+        "binding limit",
         "meets spec",
     ]
     if robust:
@@ -263,6 +389,17 @@ def _page(
             _n(None if d.peak_steering_rate is None else d.peak_steering_rate / DEG, ".2f"),
             _n(d.time_optimal_bound, ".3f"),
             _n(d.bound_ratio, ".3f"),
+            _n(
+                None
+                if d.peak_lateral_acceleration is None
+                else d.peak_lateral_acceleration / GRAVITY,
+                ".3f",
+            ),
+            "—"
+            if d.peak_friction_use_front_axle is None or d.peak_friction_use_rear_axle is None
+            else f"{d.peak_friction_use_front_axle:.2f} / {d.peak_friction_use_rear_axle:.2f}"
+            + (" (linear estimate)" if d.friction_use_estimated else ""),
+            d.binding_limit or "—",
             "yes" if d.meets_spec else "no",
         ]
         if robust:
@@ -303,6 +440,23 @@ def _page(
         "<p>Settling: 2 % band around the target, on the nominal vehicle; “—”: not "
         "settled (or, in the worst-case columns, some case unstable or unsettled)."
     )
+    mu = designs[0].friction
+    if mu is None:
+        legend += (
+            " Grip: not verified (<code>--friction none</code>): the designs run on the "
+            "linear plant, whose tires have no limit; peak |a_y| and the friction use are "
+            "that plant's, the friction use the linear model's estimate at the vehicle's μ "
+            "(above 1: more grip than the road gives)."
+        )
+    else:
+        legend += (
+            f" Grip: μ {mu:g}. Each design is verified on the nonlinear single-track plant "
+            f"(saturating tires): it meets the spec only if its peak lateral acceleration "
+            f"stays within μ g and no axle is at {SATURATED_AT:g} μ F_z or above for more "
+            f"than {100 * GRIP_SATURATED_SHARE:g} % of the run; the bound is the grip-aware "
+            "time-optimal bound, and the binding limit the one whose relaxation would "
+            "shorten it most."
+        )
     if robust:
         u = inputs.get("uncertainty", {})
         legend += (

@@ -100,6 +100,7 @@ def results_document(rep: Reproduction) -> dict[str, Any]:
                 for r in rep.runs
             ],
             "gain_scan": list(rep.gain_scan),
+            "grip": list(rep.grip),
             "claims": [
                 {
                     "id": c.id,
@@ -581,6 +582,58 @@ def _sim_section(rep: Reproduction, pngs: dict[str, bytes]) -> str:
     return "".join(out)
 
 
+def _grip_section(rep: Reproduction) -> str:
+    """The paper's three cases on the nonlinear plant: do they stay within the road's grip?"""
+    from ..design.spec import GRIP_SATURATED_SHARE, SATURATED_AT
+
+    if not rep.grip:
+        return ""
+    g0 = rep.grip[0]
+
+    def use(f: float | None, r: float | None) -> str | None:
+        return None if f is None or r is None else f"{f:.2f} / {r:.2f}"
+
+    rows = [
+        (
+            f"{r.speed:g}",
+            f"{r.kp:g}",
+            _fmt(r.peak_lateral_acceleration, 3),
+            f"{r.grip_limit:.3g}",
+            use(r.peak_friction_use_front_axle, r.peak_friction_use_rear_axle),
+            None if r.saturated_fraction is None else f"{100 * r.saturated_fraction:.1f}",
+            "yes" if r.within_grip else ("no (spins)" if not r.stable else "no"),
+            _fmt(r.settling_time, 3),
+            f"{r.linear_peak_lateral_acceleration:.3g}",
+            use(r.linear_peak_friction_use_front_axle, r.linear_peak_friction_use_rear_axle),
+        )
+        for r in rep.grip
+    ]
+    head = (
+        "speed [m/s]",
+        "K_p",
+        "peak |a_y| [m/s²]",
+        "μ g [m/s²]",
+        "peak |F_y|/(μ F_z) front / rear",
+        "axle saturated [% of run]",
+        "within grip",
+        "settling [s]",
+        "linear model: peak |a_y| [m/s²]",
+        "linear model: |F_y|/(μ F_z) front / rear",
+    )
+    return (
+        "<h2>7a. The paper's cases on a road with grip (nonlinear plant)</h2>"
+        f"<p>The three cases of section VII (the paper's K_p, the motor, a 20° step) on the "
+        f"nonlinear single-track plant: full slip kinematics and {_e(g0.tire)} tires "
+        f"saturating at μ F_z, μ = {g0.friction:g} (the vehicle's <code>[tires] "
+        "friction</code>). A case stays <b>within grip</b> when its peak lateral "
+        f"acceleration is at most μ g and no axle is at {SATURATED_AT:g} μ F_z or above "
+        f"for more than {100 * GRIP_SATURATED_SHARE:g} % of the run (the criterion "
+        "<code>headingctl design --friction</code> holds designs to). The last two "
+        "columns are the linear dynamic plant's run of the same case, whose tires have "
+        "no limit: above 1 it needs more grip than the road gives.</p>" + _table(head, rows)
+    )
+
+
 def _claims_section(rep: Reproduction) -> str:
     s = summary(rep)
     rows = []
@@ -661,6 +714,7 @@ def render_html(rep: Reproduction, pngs: dict[str, bytes]) -> str:
         _design_section(rep),
         _kinematic_section(rep),
         _sim_section(rep, pngs),
+        _grip_section(rep),
         _claims_section(rep),
         f"<h2>Inputs and versions</h2><p class='small'>{_e(versions)}. All numbers are in "
         "<code>results.json</code>; the simulated signals in <code>traces/</code>.</p>",

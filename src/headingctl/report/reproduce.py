@@ -172,6 +172,118 @@ class GainScanRow:
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class GripRow:
+    """One of the paper's cases (its speed and K_p, the motor) on the nonlinear plant at the
+    set-up's μ and tire model, against the linear model's estimate of the same case.
+
+    Attributes
+    ----------
+    speed : float [m/s]
+    kp : float
+    friction : float [-]
+        μ of the set-up.
+    tire : str
+        The tire model's name.
+    grip_limit : float [m/s^2]
+        μ g.
+    peak_lateral_acceleration : float or None [m/s^2]
+        Of the nonlinear run (``None`` if it diverged).
+    peak_friction_use_front_axle, peak_friction_use_rear_axle : float or None [-]
+        Largest |F_y| / (μ F_z) of each axle in the nonlinear run.
+    saturated_fraction : float or None [-]
+        Share of the run with an axle at :data:`~headingctl.design.spec.SATURATED_AT` of
+        its grip or above.
+    stable : bool
+    within_grip : bool
+        Stable, peak |a_y| ≤ μ g and no axle saturated for more than
+        :data:`~headingctl.design.spec.GRIP_SATURATED_SHARE` of the run: the criterion a
+        design with a friction coefficient must meet.
+    settling_time : float or None [s]
+        Of the nonlinear run.
+    linear_peak_lateral_acceleration : float [m/s^2]
+        The linear dynamic plant's run (with the motor) of the same case.
+    linear_peak_friction_use_front_axle, linear_peak_friction_use_rear_axle : float [-]
+        The linear model's estimate of the friction use of that run.
+    """
+
+    speed: float
+    kp: float
+    friction: float
+    tire: str
+    grip_limit: float
+    peak_lateral_acceleration: float | None
+    peak_friction_use_front_axle: float | None
+    peak_friction_use_rear_axle: float | None
+    saturated_fraction: float | None
+    stable: bool
+    within_grip: bool
+    settling_time: float | None
+    linear_peak_lateral_acceleration: float
+    linear_peak_friction_use_front_axle: float
+    linear_peak_friction_use_rear_axle: float
+
+
+def grip_rows(setup: Setup, runs: Sequence[PaperRun], ka: float) -> tuple[GripRow, ...]:
+    """The paper's three cases on the nonlinear plant (three single runs; see :class:`GripRow`)."""
+    from ..analysis.grip import grip_use
+    from ..design.spec import GRIP_SATURATED_SHARE, GRIP_TOLERANCE, SATURATED_AT
+
+    mu = float(setup.tires.friction)
+    out = []
+    for speed, kp in PAPER_SPEEDS:
+        res = simulate(
+            Scenario(
+                setup=setup,
+                speed=speed,
+                plant="nonlinear",
+                controller=CascadedP(kp=kp, inner_gain=ka),
+                duration=HORIZON[speed],
+            )
+        )
+        m = step_metrics(res)
+        g = grip_use(res)
+        lin = grip_use(
+            next(
+                r for r in runs if (r.speed, r.plant, r.actuator) == (speed, "dynamic", "motor")
+            ).result
+        )
+        uf, ur = res.friction_use_front_axle, res.friction_use_rear_axle
+        sat = float(np.mean((uf >= SATURATED_AT) | (ur >= SATURATED_AT))) if m.stable else None
+
+        def fin(x: float, stable: bool = bool(m.stable)) -> float | None:
+            return float(x) if stable and np.isfinite(x) else None
+
+        ay = fin(g.peak_lateral_acceleration)
+        within = bool(
+            m.stable
+            and ay is not None
+            and ay <= mu * GRAVITY * (1.0 + GRIP_TOLERANCE)
+            and sat is not None
+            and sat <= GRIP_SATURATED_SHARE
+        )
+        out.append(
+            GripRow(
+                speed=speed,
+                kp=kp,
+                friction=mu,
+                tire=setup.tires.model.name,
+                grip_limit=mu * GRAVITY,
+                peak_lateral_acceleration=ay,
+                peak_friction_use_front_axle=fin(g.peak_friction_use_front_axle),
+                peak_friction_use_rear_axle=fin(g.peak_friction_use_rear_axle),
+                saturated_fraction=sat,
+                stable=bool(m.stable),
+                within_grip=within,
+                settling_time=m.settling_time if m.settled else None,
+                linear_peak_lateral_acceleration=lin.peak_lateral_acceleration,
+                linear_peak_friction_use_front_axle=lin.peak_friction_use_front_axle,
+                linear_peak_friction_use_rear_axle=lin.peak_friction_use_rear_axle,
+            )
+        )
+    return tuple(out)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Reproduction:
     """Everything the report shows, computed from one set-up."""
 
@@ -191,6 +303,7 @@ class Reproduction:
     claims: tuple[Claim, ...]
     versions: dict[str, str]
     differs_from_paper: tuple[str, ...] = ()
+    grip: tuple[GripRow, ...] = ()
 
     def run(self, speed: float, plant: str, actuator: str) -> PaperRun:
         for r in self.runs:
@@ -296,6 +409,8 @@ def reproduce(setup: Setup, *, progress: Callable[[str], None] | None = None) ->
                     metrics_5pct=step_metrics(res, band=0.05),
                 )
             )
+    say("grip")
+    grip = grip_rows(setup, runs, ka)
     say("gain scan")
     scan = tuple(gain_scan_row(setup, speed, kp, ka) for speed, kp in PAPER_SPEEDS)
     g4 = heading_tf(setup.bicycle, 4.0)
@@ -319,6 +434,7 @@ def reproduce(setup: Setup, *, progress: Callable[[str], None] | None = None) ->
         claims=(),
         versions=_versions(),
         differs_from_paper=other,
+        grip=grip,
     )
     say("claims")
     return replace(rep, claims=tuple(_claims(rep)))
