@@ -123,7 +123,9 @@ def test_friction_none_is_the_linear_design_exactly():
     assert d["friction_use_estimated"] is True and d["peak_friction_use_front_axle"] > 1
     # ... with the linear plant's grip warning, one line
     warn = [ln for ln in res.stderr.splitlines() if "grip" in ln or "μ F_z" in ln]
-    assert len(warn) == 1 and warn[0].startswith("warning: the linear dynamic plant needs")
+    assert len(warn) == 1
+    assert warn[0].startswith("warning: the 20 m/s design: the linear dynamic plant needs")
+    assert warn[0].endswith("design with --friction MU to stay within the grip")
 
 
 # -- the friction range of the robustness box ------------------------------------------------
@@ -149,7 +151,7 @@ def test_a_friction_range_adds_mu_to_the_corners_and_samples_only():
     "bad", [(0.9, 0.6), (0.01, 0.9), (0.6, 3.0), (0.6,), "0.6:1.0", (float("nan"), 1.0)]
 )
 def test_a_bad_friction_range_names_the_field(bad):
-    with pytest.raises(ParameterError, match="Cases.friction_range"):
+    with pytest.raises(ParameterError, match=r"Cases\.friction_range"):
         Cases(friction_range=bad)
 
 

@@ -39,7 +39,7 @@ except ImportError:  # pragma: no cover - older typer on the system click
 from . import __version__, ranges
 from .analysis.metrics import StepMetrics, step_metrics
 from .control import CascadedP, inner_gain_critical, warn_inner_loop
-from .errors import HeadingctlError, ParameterError
+from .errors import GripWarning, HeadingctlError, ParameterError
 from .identify import identify as identify_setup
 from .jsonio import jsonable
 from .models import (
@@ -1401,6 +1401,15 @@ def design_cmd(
             robust,
             _inner_rule(inner_gain, inner_damping, inner_bandwidth),
         )
+        if mu is None:  # the linear plant only: say where a design needs more grip
+            from .analysis.grip import warn_grip
+
+            for d in designs:
+                warn_grip(
+                    d.result,
+                    hint="design with --friction MU to stay within the grip",
+                    what=f"the {d.speed:g} m/s design: ",
+                )
         written: list[Path] = []
         if out is not None:
             from .report.design_page import write_design_page
@@ -1604,6 +1613,25 @@ def schedule_cmd(
                 progress=progress,
                 **({} if fr is None else {"robust_cases": Cases(friction_range=fr)}),
             )
+        if mu is None:
+            over = [
+                d
+                for d in designs
+                if max(d.peak_friction_use_front_axle or 0, d.peak_friction_use_rear_axle or 0) > 1
+            ]
+            if over:
+                worst = max(
+                    max(d.peak_friction_use_front_axle, d.peak_friction_use_rear_axle) for d in over
+                )
+                warnings.warn(
+                    "the designs at "
+                    + ", ".join(f"{d.speed:.3g}" for d in over)
+                    + f" m/s need more grip than the tires have on the linear plant (peak "
+                    f"|F_y|/(mu F_z) up to {worst:.2f} at mu {setup.tires.friction:g}); design "
+                    "with --friction MU to stay within the grip",
+                    GripWarning,
+                    stacklevel=2,
+                )
         sched.save(out, overwrite=True)
         if plot is not None:
             from .plots import save_figure, schedule_figure

@@ -151,12 +151,20 @@ def _kn(x: float) -> str:
     return f"{x / 1e3:.3g} kN"
 
 
-def warn_grip(result: Any, setup: Any = None, *, stacklevel: int = 2) -> GripUse:
+def warn_grip(
+    result: Any,
+    setup: Any = None,
+    *,
+    stacklevel: int = 2,
+    hint: str = "try --plant nonlinear",
+    what: str = "",
+) -> GripUse:
     """:func:`grip_use`, with one :class:`GripWarning` if a linear plant's run exceeds the grip.
 
     The warning names the axles over the limit, their peak force and μ F_z, e.g. "the
     linear dynamic plant needs 13.9 m/s² of lateral acceleration; the front axle's peak
-    lateral force 6.67 kN exceeds μ F_z = 2.8 kN (μ 0.9); …".
+    lateral force 6.67 kN exceeds μ F_z = 2.8 kN (μ 0.9); …". ``hint`` ends it (what to do
+    instead) and ``what`` names the run (e.g. "the 20 m/s design: ").
     """
     g = grip_use(result, setup)
     over = g.exceeded
@@ -171,11 +179,11 @@ def warn_grip(result: Any, setup: Any = None, *, stacklevel: int = 2) -> GripUse
                 else f"the {a} axle's {force} exceeds {limit}"
             )
         warnings.warn(
-            f"the linear {result.scenario.plant} plant needs "
+            f"{what}the linear {result.scenario.plant} plant needs "
             f"{g.peak_lateral_acceleration:.3g} m/s² of lateral acceleration; "
             + " and ".join(parts)
             + f" (μ {g.friction:.2f}); the run is not physically "
-            "possible on this road — try --plant nonlinear",
+            f"possible on this road — {hint}",
             GripWarning,
             stacklevel=stacklevel + 1,
         )

@@ -18,6 +18,7 @@ to the batch engine unchanged (the grip metrics NaN, as the batch engine will gi
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -25,6 +26,7 @@ import numpy as np
 
 from ..analysis.metrics import step_metrics
 from ..control import CONTROLLERS
+from ..errors import CriticalSpeedWarning
 from ..models.plants import PLANTS
 from ..params import Actuator, LoopParams, Setup, Tires, Vehicle
 from ..sim.batch import METRIC_NAMES
@@ -142,18 +144,21 @@ def simulate_batch(
     ref = reference if reference is not None else Reference.step(np.deg2rad(20.0))
     cols: dict[str, list[Any]] = {k: [] for k in (*METRIC_NAMES, *GRIP_METRICS)}
     for i in range(S):
-        r = simulate(
-            Scenario(
-                setup=_row_setup(params, i, pl.tire),
-                speed=float(params.speed[i]),
-                controller=kind(**{k: float(v[i]) for k, v in g.items()}),
-                plant=pl.name,
-                reference=ref,
-                duration=duration,
-                step=step,
-                **kw,
+        with warnings.catch_warnings():
+            # as the batch engine: a case above its critical speed is flagged by its metrics
+            warnings.simplefilter("ignore", CriticalSpeedWarning)
+            r = simulate(
+                Scenario(
+                    setup=_row_setup(params, i, pl.tire),
+                    speed=float(params.speed[i]),
+                    controller=kind(**{k: float(v[i]) for k, v in g.items()}),
+                    plant=pl.name,
+                    reference=ref,
+                    duration=duration,
+                    step=step,
+                    **kw,
+                )
             )
-        )
         m = step_metrics(r, band=band)
         for k in METRIC_NAMES:
             v = r.switches if k == "switches" else getattr(m, k)

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from .. import ranges
-from ..analysis.grip import grip_use, warn_grip
+from ..analysis.grip import grip_use
 from ..analysis.metrics import StepMetrics, step_metrics
 from ..control import CONTROLLERS
 from ..control.inner import inner_gain_critical, inner_gain_for, inner_gain_stability_limit
@@ -830,8 +830,9 @@ def design_at(
     )
     m = step_metrics(result, band=spec.band)
     if mu is None:
-        # the linear plant's tires have no limit: say so where the run needs more grip
-        grip = warn_grip(result, stacklevel=3)
+        # the linear plant's tires have no limit: its estimate of the grip the run needs
+        # (the command line warns where that is more than the tires have)
+        grip = grip_use(result)
         saturated = None
     else:
         grip = grip_use(result)
