@@ -322,7 +322,7 @@ JSON_KEYS = {
 
 
 def test_cli_design_json_has_the_documented_keys(capsys):
-    assert main(["design", "--speeds", "4", "10", "--json"]) == 0
+    assert main(["design", "--friction", "none", "--speeds", "4", "10", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert [d["speed"] for d in doc["designs"]] == [4.0, 10.0]
     for d in doc["designs"]:
@@ -336,7 +336,22 @@ def test_cli_design_json_has_the_documented_keys(capsys):
 
 def test_cli_design_out_writes_the_page_and_refuses_to_overwrite(tmp_path, capsys):
     out = tmp_path / "d"
-    assert main(["design", "--speeds", "10", "--structure", "p", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "design",
+                "--friction",
+                "none",
+                "--speeds",
+                "10",
+                "--structure",
+                "p",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     names = {p.name for p in out.iterdir()}
     assert {
         "design.html",
@@ -355,7 +370,22 @@ def test_cli_design_out_writes_the_page_and_refuses_to_overwrite(tmp_path, capsy
 
 def test_cli_schedule_then_simulate_with_it(tmp_path, capsys):
     out = tmp_path / "s.toml"
-    assert main(["schedule", "--speed-range", "4:12", "--points", "3", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "schedule",
+                "--friction",
+                "none",
+                "--speed-range",
+                "4:12",
+                "--points",
+                "3",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     sched = load_schedule(out)
     capsys.readouterr()
     assert main(["simulate", "--speed", "8", "--schedule", str(out), "--json"]) == 0
@@ -411,6 +441,8 @@ def test_cli_design_on_the_kinematic_plant(tmp_path, capsys):
         main(
             [
                 "design",
+                "--friction",
+                "none",
                 "--speeds",
                 "10",
                 "--plant",
@@ -506,6 +538,8 @@ def test_cli_schedule_prints_the_gains_and_writes_the_figure(tmp_path, capsys):
         main(
             [
                 "schedule",
+                "--friction",
+                "none",
                 "--speed-range",
                 "8:12",
                 "--points",
@@ -542,7 +576,23 @@ def test_nominal_design_that_few_cases_meet_says_so():
 
 def test_cli_design_notes_low_robustness_once_in_text_json_and_page(tmp_path, capsys):
     out = tmp_path / "d"
-    assert main(["design", "--speeds", "4", "10", "--samples", "8", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "design",
+                "--friction",
+                "none",
+                "--speeds",
+                "4",
+                "10",
+                "--samples",
+                "8",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     notes = [ln for ln in text.splitlines() if "--robust chooses" in ln]
     assert len(notes) == 1 and "at 4 and 10 m/s" in notes[0]
@@ -560,8 +610,34 @@ class _TTY(io.StringIO):
 @pytest.mark.parametrize(
     "argv, bar",
     [
-        (["design", "--speeds", "10", "--structure", "p", "--samples", "0"], "design"),
-        (["schedule", "--speed-range", "8:10", "--points", "2", "--structure", "p"], "schedule"),
+        (
+            [
+                "design",
+                "--friction",
+                "none",
+                "--speeds",
+                "10",
+                "--structure",
+                "p",
+                "--samples",
+                "0",
+            ],
+            "design",
+        ),
+        (
+            [
+                "schedule",
+                "--friction",
+                "none",
+                "--speed-range",
+                "8:10",
+                "--points",
+                "2",
+                "--structure",
+                "p",
+            ],
+            "schedule",
+        ),
     ],
 )
 def test_progress_bar_on_a_terminal_only_and_never_with_json(
@@ -646,7 +722,21 @@ def test_bode_margin_labels_sit_clear_of_the_curves(speed, kp, kr):
 def test_design_page_tables_scroll_instead_of_being_cut_off(tmp_path):
     out = tmp_path / "d"
     assert (
-        main(["design", "--speeds", "10", "--structure", "p", "--samples", "4", "--out", str(out)])
+        main(
+            [
+                "design",
+                "--friction",
+                "none",
+                "--speeds",
+                "10",
+                "--structure",
+                "p",
+                "--samples",
+                "4",
+                "--out",
+                str(out),
+            ]
+        )
         == 0
     )
     page = (out / "design.html").read_text()

@@ -189,7 +189,19 @@ def test_report_gain_design_is_what_design_finds(rep, built):
     assert f"K_p = {gain(rep.gain_scan[0].best_kp)}" in note
     # and the command-line design prints the same figures as results.json
     res = CliRunner().invoke(
-        app, ["design", "--speeds", "4", "--structure", "p", "--samples", "0", "--json"]
+        app,
+        [
+            "design",
+            "--speeds",
+            "4",
+            "--structure",
+            "p",
+            "--samples",
+            "0",
+            "--friction",
+            "none",
+            "--json",
+        ],
     )
     assert res.exit_code == 0, res.output
     d = json.loads(res.stdout)["designs"][0]

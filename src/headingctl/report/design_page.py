@@ -323,7 +323,7 @@ _INPUT_LABELS = {
     "friction": ("friction coefficient μ", ""),
     "tire_model": ("tire model", ""),
     "verified_plant": ("plant verified on", ""),
-    "grip_saturated_share": ("largest share of the run with an axle saturated", ""),
+    "grip_saturated_share": ("largest share of the run with an axle saturated", "(fraction)"),
     "saturated_at": ("an axle counts as saturated at", "of μ F_z"),
     "inner_gain": ("inner gain Ka", "V/rad"),
     "inner_gain_rule": ("inner gain rule", ""),
@@ -480,10 +480,16 @@ def _page(
         f"<p>Each design is the shortest-settling set of gains of its structure whose "
         f"overshoot meets the spec, verified on the saturated loop with the motor. The "
         f"time-optimal bound is the shortest settling time any controller could reach "
-        f"with this plant and the actuator's steering-rate and angle limits (exact for "
-        f"steering rates held over 5 ms samples; a continuous controller could come up "
-        f"to about 10 ms below it).</p>"
-        f"<h2>Designs</h2>{_Raw(table)}{legend}{notes}"
+        + (
+            "with this plant and the actuator's steering-rate and angle limits (exact for "
+            "steering rates held over 5 ms samples; a continuous controller could come up "
+            "to about 10 ms below it).</p>"
+            if designs[0].friction is None
+            else "on the nonlinear single-track plant within the road's grip and the "
+            "actuator's steering-rate and angle limits (direct collocation; the grip-aware "
+            "bound).</p>"
+        )
+        + f"<h2>Designs</h2>{_Raw(table)}{legend}{notes}"
         f"<h2>Inner loop</h2>{_table(['figure', 'value'], inner_rows)}"
         f"<h2>Inputs</h2><div class='wide'>{ins}</div><h2>Figures</h2>{pics}</body></html>"
     )
