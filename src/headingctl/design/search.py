@@ -17,6 +17,18 @@ within 0.3 % of its best for K_p over a decade or more, each with its own lead t
 (``prefer``): among the designs within :data:`CONTINUITY_TOLERANCE` of the best
 settling time, the one that keeps the previous speed's K_p, or else the nearest K_p.
 
+With a friction coefficient (:attr:`DesignSpec.friction`, the CLI's ``--friction``) the
+linear plant's design is only the start: the linear tires have no limit, and at 20 m/s
+the linear design spins on a road of μ 0.8. The search then continues on the nonlinear
+single-track plant with the set-up's tire model at μ (:func:`_grip_search`: per K_p
+around the linear design's, the shortest lead time that meets the spec within the grip,
+bisected), the design is verified there, and the bound it is measured against is the
+grip-aware one (:func:`~headingctl.design.grip_bound.grip_bound`). Searching on the
+nonlinear plant from the start would cost the linear search's ~1600 runs at 0.1-0.2 s
+each; this costs about 150 nonlinear runs per speed. Within the grip means peak
+|a_y| ≤ μ g and no axle saturated for more than
+:data:`~headingctl.design.spec.GRIP_SATURATED_SHARE` of the run.
+
 Structures are pluggable: a :class:`Structure` maps search coordinates to the
 gains of :class:`~headingctl.control.CascadedP`; its first axis is the one held for
 continuity.
@@ -45,7 +57,7 @@ from ..sim.engine import Scenario, SimulationResult, simulate
 from ..sim.reference import Reference
 from ..units import GRAVITY
 from ._nonlinear_batch import simulate_batch  # TEMPORARY: ..sim.batch's at merge
-from .bound import TimeOptimalBound, setup_time_optimal_bound
+from .bound import MAX_SAMPLES, TimeOptimalBound, setup_time_optimal_bound
 from .robust import default_cases, evaluate, grip_ok, outcomes
 from .spec import (
     GRIP_SATURATED_SHARE,
@@ -378,6 +390,10 @@ RETUNE_LEVELS = 5
 #: misses. The saturating tires move the best design to lower K_p and longer lead (at 20
 #: m/s from K_p 0.70, τ 0.24 s to about 0.5 and 0.48 s), inside that box.
 NONLINEAR_KP_POINTS = 7
+#: Horizon margin [s] of the linear bound that screens out speeds where no controller can
+#: settle the step within the run before the grip-aware bound is asked: the grip-aware
+#: bound lies at most the LP's two 5 ms samples below it (1.644 against 1.650 s at 4 m/s).
+SCREEN_MARGIN = 0.05
 NONLINEAR_KP_RANGE = (1.0 / 6.0, 2.0)
 NONLINEAR_LEAD_EXTRA = 0.6
 NONLINEAR_LEAD_RESOLUTION = 1e-3
@@ -772,8 +788,24 @@ def design_at(
         setup = _with_friction(setup, mu)
         nl_plant = PLANTS["nonlinear"].for_setup(setup)
         if bound is None:
-            bound = grip_bound(
-                setup, speed, spec.step, friction=mu, band=spec.band, horizon=spec.duration
+            # a step the linear tires cannot settle within the run (with a margin of
+            # SCREEN_MARGIN for the two bounds' discretisations) the saturating ones cannot
+            # either: the LP says so in 0.1 s, where IPOPT may take a minute to prove it
+            horizon = spec.duration + SCREEN_MARGIN
+            screen = setup_time_optimal_bound(
+                setup,
+                speed,
+                step=spec.step,
+                band=spec.band,
+                horizon=horizon,
+                dt=max(5e-3, horizon / MAX_SAMPLES),
+            )
+            bound = (
+                grip_bound(
+                    setup, speed, spec.step, friction=mu, band=spec.band, horizon=spec.duration
+                )
+                if screen.feasible
+                else screen
             )
     elif bound is None:
         bound = setup_time_optimal_bound(
