@@ -52,7 +52,7 @@ def _run(
 
 
 def test_registry_holds_both_controllers():
-    assert CONTROLLERS.names() == ("cascaded-p", "cascaded-pi")
+    assert CONTROLLERS.names() == ("cascaded-p", "cascaded-pi", "held-input")
     assert CONTROLLERS["cascaded-pi"] is CascadedPI
 
 

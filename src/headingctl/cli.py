@@ -9,6 +9,8 @@ traceback).
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import functools
 import json
 import math
@@ -58,6 +60,7 @@ from .paramfile import load_setup, template
 from .params import Setup
 from .sim import Reference, Scenario, simulate
 from .sim.engine import check_memory
+from .trackers import TRACKERS
 from .units import DEG, GRAVITY
 
 #: ``ctx.meta`` keys: the command line as given, and whether --debug was given.
@@ -158,6 +161,30 @@ VehicleOpt = Annotated[
     ),
 ]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print machine-readable JSON (SI units).")]
+# the gains and μ, as every command that runs a given controller takes them
+KpOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--kp", help="Outer (heading) gain Kp, rad/rad (or give --schedule).", show_default=False
+    ),
+]
+YawRateGainOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--yaw-rate-gain",
+        help="Yaw-rate feedback Kr, rad per rad/s (default 0: the paper's P).",
+        show_default=False,
+    ),
+]
+FrictionOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--friction",
+        help="Peak friction coefficient of tire and road, mu (default: the vehicle file's, "
+        "else 0.9, dry asphalt).",
+        show_default=False,
+    ),
+]
 
 
 def _fail(message: str) -> None:
@@ -265,7 +292,21 @@ class _Needs:
         return f"{_flag(ctx, self.option)} applies only with {need}: {self.why}"
 
 
-def _option_rules(*rules: _Excludes | _OneOf | _Needs) -> Callable[[Any], Any]:
+@dataclass(frozen=True, slots=True)
+class _Unavailable:
+    """``options`` are understood but not available in this command, for the reason ``why``."""
+
+    options: tuple[str, ...]
+    why: str
+
+    def violation(self, ctx: Any) -> str | None:
+        given = [_flag(ctx, o) for o in self.options if _given(ctx, o)]
+        if given:
+            return f"{' and '.join(given)}: {self.why}"
+        return None
+
+
+def _option_rules(*rules: _Excludes | _OneOf | _Needs | _Unavailable) -> Callable[[Any], Any]:
     """Refuse, before the command runs, options that contradict each other or mean nothing.
 
     Each command declares its rules here, so that no option the user gave is silently
@@ -343,6 +384,30 @@ def _roots(r: np.ndarray) -> str:
     return ", ".join(out)
 
 
+def _first_run_in_background(command: Callable[..., Any]) -> Callable[..., Any]:
+    """The interactive design commands do not wait for the fast batch kernel's compilation.
+
+    A fast kernel not in numba's cache yet is compiled by a low-priority process of its own
+    while the command runs its batches on the general kernel (the same results to rounding;
+    see :func:`headingctl.sim.backends.fast.set_compile_policy`); on a terminal a note says
+    so. ``sweep`` and ``reproduce`` compile it at once instead: a sweep's in-process and
+    worker batches, and a report's figures, then come from one kernel bit for bit.
+    """
+
+    @functools.wraps(command)
+    def run(*args: Any, **kwargs: Any) -> Any:
+        from .sim.backends.fast import compile_policy
+
+        def announce(line: str) -> None:  # on a terminal only, as the progress bars
+            if sys.stderr.isatty():
+                typer.echo(f"note: {line}", err=True)
+
+        with compile_policy("background", announce):
+            return command(*args, **kwargs)
+
+    return run
+
+
 @app.callback(invoke_without_command=True)
 def _main(
     ctx: typer.Context,
@@ -401,7 +466,7 @@ def identify(
     ]
     rows += [
         (label, f"{x:.4f}", "m")
-        for label, x in (("CG height", i.cg_height), ("track width", i.width))
+        for label, x in (("CG height", i.cg_height), ("vehicle width", i.width))
         if x is not None
     ]
     typer.echo(_table(f"Body ({how})", rows) + "\n")
@@ -608,6 +673,87 @@ def _check_output(
             check_output_file(path, overwrite=overwrite, option=option, suffixes=suffixes)
 
 
+#: The digital controller as deployed (headingctl.control.deployment): its options.
+DelaySamplesOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--delay-samples",
+        help="Computation delay of the digital controller, whole samples: "
+        "the command of a sample acts N samples later (needs --sample-rate).",
+        show_default=False,
+    ),
+]
+QuantizeMotorAngleOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--quantize-motor-angle",
+        help="Motor encoder step at the motor shaft, rad (2π/4096 = "
+        "0.001534 for 12 bits) (needs --sample-rate).",
+        show_default=False,
+    ),
+]
+QuantizeHeadingOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--quantize-heading",
+        help="Heading sensor step, rad (needs --sample-rate).",
+        show_default=False,
+    ),
+]
+NoiseHeadingOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--noise-heading",
+        help="Heading sensor noise, rad rms, white Gaussian (needs --sample-rate).",
+        show_default=False,
+    ),
+]
+NoiseYawRateOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--noise-yaw-rate",
+        help="Gyro noise, rad/s rms, white Gaussian (needs --sample-rate).",
+        show_default=False,
+    ),
+]
+NoiseSeedOpt = Annotated[
+    int | None,
+    typer.Option("--seed", help="Seed of the sensor noise (default 0).", show_default=False),
+]
+#: The same options where a command refuses them (hidden from its help).
+_ELSEWHERE = "Not available here: see headingctl simulate."
+RefusedDelayOpt = Annotated[
+    int | None, typer.Option("--delay-samples", help=_ELSEWHERE, hidden=True, show_default=False)
+]
+RefusedQuantizeMotorAngleOpt = Annotated[
+    float | None,
+    typer.Option("--quantize-motor-angle", help=_ELSEWHERE, hidden=True, show_default=False),
+]
+RefusedQuantizeHeadingOpt = Annotated[
+    float | None,
+    typer.Option("--quantize-heading", help=_ELSEWHERE, hidden=True, show_default=False),
+]
+RefusedNoiseHeadingOpt = Annotated[
+    float | None, typer.Option("--noise-heading", help=_ELSEWHERE, hidden=True, show_default=False)
+]
+RefusedNoiseYawRateOpt = Annotated[
+    float | None, typer.Option("--noise-yaw-rate", help=_ELSEWHERE, hidden=True, show_default=False)
+]
+#: The deployment's effects, as parameter names (each is also a Deployment field).
+_DEPLOYMENT = (
+    "delay_samples",
+    "quantize_motor_angle",
+    "quantize_heading",
+    "noise_heading",
+    "noise_yaw_rate",
+)
+_DEPLOYMENT_FLAGS = {name: "--" + name.replace("_", "-") for name in _DEPLOYMENT}
+#: What sweep and design answer to them.
+_DEPLOYMENT_ELSEWHERE = (
+    "simulate a deployed controller (delay, quantisation, noise) one scenario at a time, "
+    "with headingctl simulate --sample-rate HZ and these options"
+)
+
 #: Library field names → the simulate command's options, for error messages.
 _SIMULATE_OPTIONS = {
     "speed": "--speed",
@@ -620,6 +766,8 @@ _SIMULATE_OPTIONS = {
     "kp": "--kp",
     "inner_gain": "--inner-gain",
     "yaw_rate_gain": "--yaw-rate-gain",
+    **_DEPLOYMENT_FLAGS,
+    "seed": "--seed",
     "Tires.friction": "--friction",
     "acceleration": "--acceleration",
     "speed_csv": "--speed-csv",
@@ -646,18 +794,34 @@ def _csv_paths(path: Path, combos: list[tuple[str, str]]) -> list[Path]:
     _Excludes("compare", ("plant", "actuator"), "--compare runs every plant with every actuator"),
     _Needs("inner_gain", ("actuator",), "the ideal actuator has no inner loop", value="motor"),
     _Needs("overwrite", ("csv_out", "plot"), "it lets them replace a file"),
+    *(
+        _Needs(
+            o,
+            ("sample_rate",),
+            "a computation delay and quantised or noisy samples belong to a digital controller",
+        )
+        for o in (*_DEPLOYMENT, "seed")
+    ),
+    _Needs("seed", ("noise_heading", "noise_yaw_rate"), "the seed draws the sensor noise"),
+    _Excludes(
+        "compare",
+        _DEPLOYMENT,
+        "the deployed controller drives the motor, and --compare runs the ideal actuator too",
+    ),
+    *(
+        _Needs(
+            o,
+            ("actuator",),
+            "the deployed controller drives the motor's voltage and reads its angle",
+            value="motor",
+        )
+        for o in _DEPLOYMENT
+    ),
     _Excludes("acceleration", ("speed_csv",), "each gives the speed over the whole run"),
 )
 def simulate_cmd(
     speed: Annotated[float, typer.Option("--speed", help="Longitudinal speed, m/s.")],
-    kp: Annotated[
-        float | None,
-        typer.Option(
-            "--kp",
-            help="Outer (heading) gain Kp, rad/rad (or give --schedule).",
-            show_default=False,
-        ),
-    ] = None,
+    kp: KpOpt = None,
     schedule: Annotated[
         Path | None,
         typer.Option(
@@ -684,14 +848,7 @@ def simulate_cmd(
             show_default=False,
         ),
     ] = None,
-    yaw_rate_gain: Annotated[
-        float | None,
-        typer.Option(
-            "--yaw-rate-gain",
-            help="Yaw-rate feedback Kr, rad per rad/s (default 0: the paper's P).",
-            show_default=False,
-        ),
-    ] = None,
+    yaw_rate_gain: YawRateGainOpt = None,
     target_deg: Annotated[float, typer.Option("--target-deg", help="Heading step, deg.")] = 20.0,
     reference: Annotated[
         ReferenceChoice, typer.Option(help="step, or ramp to the target over --ramp-time.")
@@ -742,15 +899,13 @@ def simulate_cmd(
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="Allow --csv/--plot to replace existing files.")
     ] = False,
-    friction: Annotated[
-        float | None,
-        typer.Option(
-            "--friction",
-            help="Peak friction coefficient of tire and road, mu (default: the "
-            "vehicle file's, else 0.9, dry asphalt).",
-            show_default=False,
-        ),
-    ] = None,
+    delay_samples: DelaySamplesOpt = None,
+    quantize_motor_angle: QuantizeMotorAngleOpt = None,
+    quantize_heading: QuantizeHeadingOpt = None,
+    noise_heading: NoiseHeadingOpt = None,
+    noise_yaw_rate: NoiseYawRateOpt = None,
+    seed: NoiseSeedOpt = None,
+    friction: FrictionOpt = None,
     acceleration: Annotated[
         float | None,
         typer.Option(
@@ -771,7 +926,15 @@ def simulate_cmd(
     ] = None,
 ) -> None:
     """Simulate the double-loop heading controller and report step metrics."""
-    from .analysis.grip import warn_grip
+    given = {
+        "delay_samples": delay_samples,
+        "quantize_motor_angle": quantize_motor_angle,
+        "quantize_heading": quantize_heading,
+        "noise_heading": noise_heading,
+        "noise_yaw_rate": noise_yaw_rate,
+        "seed": seed,
+    }
+    from .analysis.grip import run_record, warn_grip
     from .sim.profile import SpeedProfile
 
     combos = list(PAPER_RUNS) if compare else [(plant.value, actuator.value)]
@@ -808,6 +971,11 @@ def simulate_cmd(
         yaw_rate_gain = 0.0 if yaw_rate_gain is None else yaw_rate_gain
         ka = inner_gain_critical(setup.actuator) if inner_gain is None else inner_gain
         ctrl = CascadedP(kp=kp, inner_gain=ka, yaw_rate_gain=yaw_rate_gain)
+        deployment = None
+        if any(v is not None for v in given.values()):
+            from .control.deployment import Deployment
+
+            deployment = Deployment(**{k: v for k, v in given.items() if v is not None})
         scenarios = [
             Scenario(
                 setup=setup,
@@ -827,7 +995,12 @@ def simulate_cmd(
         if any(ACTUATORS[a].position is not None for _, a in combos):  # an inner loop
             warn_inner_loop(setup.actuator, ka, step=step, sample_rate=sample_rate)
         check_memory(scenarios)  # the results are kept together: refuse before the first
-        results = [simulate(sc) for sc in scenarios]
+        if deployment is None:
+            results = [simulate(sc) for sc in scenarios]
+        else:
+            from .sim.deployed import simulate_deployed
+
+            results = [simulate_deployed(sc, deployment) for sc in scenarios]
         metrics = [step_metrics(r, convention=settling.value) for r in results]
         grips = [warn_grip(r) for r in results]  # a linear run beyond the grip warns
         for r, p in zip(results, csv_paths, strict=False):
@@ -839,6 +1012,11 @@ def simulate_cmd(
                 f"{target_deg:g}° heading step, {speed:g} m/s, Kp = {gain(kp)}"
                 + (f", Kr = {gain(yaw_rate_gain)} s" if yaw_rate_gain else "")
                 + (", continuous" if sample_rate is None else f", digital, {sample_rate:g} Hz")
+                + (
+                    ""
+                    if deployment is None or deployment.ideal
+                    else "\n" + "; ".join(deployment.effects())
+                )
             )
             save_figure(plot_responses(results, title=title), plot, overwrite=True)
     inputs = {
@@ -853,6 +1031,7 @@ def simulate_cmd(
         "duration": duration,
         "step": results[0].step,
         "sample_rate": sample_rate,
+        "deployment": None if deployment is None else deployment.describe(),
         "settling_convention": settling.value,
         "friction": setup.tires.friction,
         "tire_model": setup.tires.model.name,
@@ -860,17 +1039,7 @@ def simulate_cmd(
         "version": __version__,
     }
     if json_out:
-        runs = [
-            {
-                "plant": r.scenario.plant,
-                "actuator": r.scenario.actuator,
-                **m.as_dict(),
-                "peak_friction_use_front_axle": g.peak_friction_use_front_axle,
-                "peak_friction_use_rear_axle": g.peak_friction_use_rear_axle,
-                "friction_use_estimated": g.estimated,
-            }
-            for r, m, g in zip(results, metrics, grips, strict=True)
-        ]
+        runs = [run_record(r, m, g) for r, m, g in zip(results, metrics, grips, strict=True)]
         _print_json({"inputs": inputs, "runs": runs} if compare else {**runs[0], "inputs": inputs})
         return
     ctl = (
@@ -885,6 +1054,8 @@ def simulate_cmd(
         if sample_rate is None
         else f"digital controller at {sample_rate:g} Hz (zero-order hold)"
     )
+    if deployment is not None:
+        sem += "; deployed: " + ("; ".join(deployment.effects()) or "ideal (no effect on)")
     typer.echo(
         f"vehicle: {setup.source}; {speed:g} m/s; {sem}\ncontroller: {ctl}\n"
         f"reference: {ref.kind} to {ref.final_value / DEG:g} deg; {duration:g} s at "
@@ -968,6 +1139,13 @@ def reproduce(
 
 
 @app.command()
+@_option_rules(
+    _Unavailable(
+        _DEPLOYMENT,
+        "sweep runs the batch engine, which simulates the "
+        "ideal sampled controller only; " + _DEPLOYMENT_ELSEWHERE,
+    )
+)
 def sweep(
     config: Annotated[
         Path,
@@ -1027,6 +1205,11 @@ def sweep(
             show_default=False,
         ),
     ] = None,
+    delay_samples: RefusedDelayOpt = None,
+    quantize_motor_angle: RefusedQuantizeMotorAngleOpt = None,
+    quantize_heading: RefusedQuantizeHeadingOpt = None,
+    noise_heading: RefusedNoiseHeadingOpt = None,
+    noise_yaw_rate: RefusedNoiseYawRateOpt = None,
 ) -> None:
     """Sweep the loop over a grid and/or Monte Carlo draws; one row of metrics per scenario."""
     import shlex
@@ -1119,6 +1302,115 @@ def sweep(
             assert names is not None
             write_sweep_maps(path, *names, plot)
     typer.echo(f"wrote {path}" + (f" and {plot}" if plot is not None else ""))
+
+
+class PrecisionChoice(StrEnum):
+    double = "double"
+    float = "float"
+
+
+#: Library field names → the export command's options, for error messages.
+_EXPORT_OPTIONS = {
+    "kp": "--kp",
+    "yaw_rate_gain": "--yaw-rate-gain",
+    "inner_gain": "--inner-gain",
+    "sample_rate": "--sample-rate",
+    "prefix": "--prefix",
+}
+
+
+@app.command("export")
+@_option_rules(_Excludes("schedule", ("kp", "yaw_rate_gain"), "the schedule gives the gains"))
+def export_cmd(
+    out: Annotated[
+        Path,
+        typer.Option(
+            "--out", help="Folder for the C header and source, README.md and the test vectors."
+        ),
+    ],
+    sample_rate: Annotated[
+        float, typer.Option("--sample-rate", help="The rate the controller is called at, Hz.")
+    ],
+    kp: KpOpt = None,
+    yaw_rate_gain: YawRateGainOpt = None,
+    schedule: Annotated[
+        Path | None,
+        typer.Option(
+            "--schedule",
+            help="Gain schedule (TOML, from headingctl schedule): the code "
+            "interpolates it as simulate --schedule does.",
+            readable=False,
+            show_default=False,
+        ),
+    ] = None,
+    inner_gain: Annotated[
+        float | None,
+        typer.Option(
+            "--inner-gain",
+            help="Inner gain Ka, V per rad of motor angle (default: critical "
+            "damping, or the schedule's).",
+            show_default=False,
+        ),
+    ] = None,
+    vehicle: VehicleOpt = None,
+    precision: Annotated[
+        PrecisionChoice, typer.Option("--precision", help="The C code's arithmetic.")
+    ] = PrecisionChoice.double,
+    prefix: Annotated[
+        str, typer.Option("--prefix", help="Prefix of the C names and the files.")
+    ] = "headingctl",
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Replace files of the same names in --out.")
+    ] = False,
+) -> None:
+    """Write the controller as C99 (header, source), with its wiring README and test vectors."""
+    from .control.streaming import StreamingController
+    from .export import export_controller
+    from .export.files import check_export_out, footprint_lines
+
+    argv = get_current_context().meta.get(_ARGV) or []
+    with _user_errors(_EXPORT_OPTIONS):
+        check_export_out(out, prefix=prefix, overwrite=overwrite)  # before any work
+        setup = _load(vehicle)
+        if schedule is not None:
+            ctrl = StreamingController.from_schedule(
+                schedule, setup, sample_rate=sample_rate, inner_gain=inner_gain
+            )
+            gains = f"gain schedule {schedule}"
+        elif kp is None:
+            raise HeadingctlError("give the outer gain: --kp VALUE, or --schedule FILE")
+        else:
+            ctrl = StreamingController.from_gains(
+                setup,
+                kp=kp,
+                yaw_rate_gain=0.0 if yaw_rate_gain is None else yaw_rate_gain,
+                inner_gain=inner_gain,
+                sample_rate=sample_rate,
+            )
+            g = ctrl.gains_at(1.0)
+            gains = (
+                f"Kp = {gain(g['kp'])}"
+                + (f", Kr = {gain(g['yaw_rate_gain'])} s" if g["yaw_rate_gain"] else "")
+                + f", Ka = {gain(g['inner_gain'])} V/rad"
+            )
+        result = export_controller(
+            ctrl,
+            out,
+            precision=precision.value,
+            prefix=prefix,
+            overwrite=overwrite,
+            command=shlex.join(["headingctl", *argv]) if argv else None,
+        )
+    typer.echo(f"vehicle: {setup.source}; {gains}; {sample_rate:g} Hz; {precision.value}")
+    typer.echo("\n".join(footprint_lines(result, precision.value)))
+    tol = result.max_tolerance
+    typer.echo(
+        f"- test vectors: {result.vectors} rows, tolerance up to "
+        f"{tol['motor_voltage']:.2g} V and {tol['steering_command']:.2g} rad"
+    )
+    typer.echo(
+        f"wrote {len(result.files)} files to {out}/: " + ", ".join(p.name for p in result.files)
+    )
 
 
 class StructureChoice(StrEnum):
@@ -1240,40 +1532,6 @@ def _friction_range(text: str | None, mu: float | None) -> tuple[float, float] |
     return lo, hi
 
 
-def _design_inputs(
-    setup: Setup, spec: Any, cases: Any, ka: float, structure: str, robust: bool, rule: str
-) -> dict[str, Any]:
-    from .design.spec import GRIP_SATURATED_SHARE, SATURATED_AT
-
-    return {
-        "vehicle": setup.source,
-        "structure": structure,
-        "robust": robust,
-        "overshoot_percent": spec.overshoot_percent,
-        "band": spec.band,
-        "step_deg": spec.step / DEG,
-        "duration": spec.duration,
-        "plant": spec.plant,
-        "friction": spec.friction,
-        "tire_model": setup.tires.model.name,
-        "verified_plant": spec.plant if spec.friction is None else "nonlinear",
-        "grip_saturated_share": GRIP_SATURATED_SHARE,
-        "saturated_at": SATURATED_AT,
-        "inner_gain": ka,
-        "inner_gain_rule": rule,
-        "uncertainty": {
-            "front_stiffness": cases.front_stiffness,
-            "rear_stiffness": cases.rear_stiffness,
-            "mass": cases.mass,
-            "yaw_inertia": cases.yaw_inertia,
-            "samples": cases.samples,
-            "seed": cases.seed,
-            "friction_range": None if cases.friction_range is None else list(cases.friction_range),
-        },
-        "version": __version__,
-    }
-
-
 def _inner_rule(inner_gain: float | None, damping: float | None, bandwidth: float | None) -> str:
     if inner_gain is not None:
         return "given"
@@ -1314,7 +1572,15 @@ DurationOpt = Annotated[
     _INNER_GAIN_RULE,
     _Needs("overwrite", ("out",), "it lets --out replace a page's files"),
     *_FRICTION_RULES,
+    _Unavailable(
+        _DEPLOYMENT,
+        "design (and --robust) searches the gains of the "
+        "continuous controller on the batch engine, which has no computation "
+        "delay or sensors; " + _DEPLOYMENT_ELSEWHERE,
+    ),
+    _Needs("uncertainty", ("robust",), "it is the uncertainty box of --robust"),
 )
+@_first_run_in_background
 def design_cmd(
     speeds: Annotated[
         list[float],
@@ -1339,6 +1605,16 @@ def design_cmd(
     friction: DesignFrictionOpt = None,
     friction_range: FrictionRangeOpt = None,
     vehicle: VehicleOpt = None,
+    uncertainty: Annotated[
+        Path | None,
+        typer.Option(
+            "--uncertainty",
+            help="With --robust: take the axle stiffnesses' uncertainty from a fit "
+            "(fit.json of headingctl fit --out, or its --json) instead of ±30 %.",
+            readable=False,
+            show_default=False,
+        ),
+    ] = None,
     json_out: JsonOpt = False,
     out: Annotated[
         Path | None,
@@ -1349,6 +1625,11 @@ def design_cmd(
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="Replace files of the same names in --out.")
     ] = False,
+    delay_samples: RefusedDelayOpt = None,
+    quantize_motor_angle: RefusedQuantizeMotorAngleOpt = None,
+    quantize_heading: RefusedQuantizeHeadingOpt = None,
+    noise_heading: RefusedNoiseHeadingOpt = None,
+    noise_yaw_rate: RefusedNoiseYawRateOpt = None,
 ) -> None:
     """Design the controller to a spec at each speed; report it against the time-optimal bound."""
     from .control.inner import inner_loop_report
@@ -1361,9 +1642,14 @@ def design_cmd(
         spec = DesignSpec(
             overshoot_percent=overshoot, duration=duration, plant=plant.value, friction=mu
         )
-        cases = Cases(
-            samples=samples, seed=seed, friction_range=_friction_range(friction_range, mu)
-        )
+        fr = _friction_range(friction_range, mu)
+        if uncertainty is not None:
+            from .design.robust import cases_from_fit
+
+            cases = cases_from_fit(uncertainty, setup, samples=samples, seed=seed)
+            cases = dataclasses.replace(cases, friction_range=fr)
+        else:
+            cases = Cases(samples=samples, seed=seed, friction_range=fr)
         speeds = list(dict.fromkeys(speeds))  # each speed once, in the order given
         ka = resolve_inner_gain(
             setup,
@@ -1392,7 +1678,9 @@ def design_cmd(
                     )
                 )
                 bar.update(1)
-        inputs = _design_inputs(
+        from .design.spec import design_inputs
+
+        inputs = design_inputs(
             setup,
             spec,
             cases,
@@ -1467,7 +1755,10 @@ def design_cmd(
     if designs and designs[0].robust is not None:
         typer.echo(
             f"\nworst / meet / stable: over {designs[0].robust.cases} cases (nominal, "
-            f"16 corners of ±30 % axle stiffness and ±10 % mass and yaw inertia, "
+            f"16 corners of ±{cases.front_stiffness:.1%} front and "
+            f"±{cases.rear_stiffness:.1%} rear axle stiffness"
+            + (f" (from {cases.source})" if uncertainty is not None else "")
+            + f" and ±{cases.mass:.0%} mass and ±{cases.yaw_inertia:.0%} yaw inertia, "
             f"{samples} samples of seed {seed}); worst 'n/a': some case is unstable or "
             "does not settle"
         )
@@ -1548,6 +1839,7 @@ def _speed_range(text: str) -> tuple[float, float]:
 
 @app.command("schedule")
 @_option_rules(_INNER_GAIN_RULE, *_FRICTION_RULES)
+@_first_run_in_background
 def schedule_cmd(
     speed_range: Annotated[str, typer.Option("--speed-range", help="LOW:HIGH, m/s.")] = "2:25",
     points: Annotated[int, typer.Option("--points", help="Design speeds in the range.")] = 24,
@@ -1668,6 +1960,573 @@ def schedule_cmd(
     typer.echo(f"wrote {out}" + (f" and {plot}" if plot is not None else ""))
 
 
+class FitChoice(StrEnum):
+    stiffness = "stiffness"
+    grip = "grip"
+    actuator = "actuator"
+    all = "all"
+
+
+class HoldChoice(StrEnum):
+    foh = "foh"
+    zoh = "zoh"
+
+
+@app.command("fit")
+@_option_rules(_Needs("overwrite", ("out",), "it lets --out replace the fit's files"))
+def fit_cmd(
+    log: Annotated[
+        list[Path],
+        typer.Option(
+            "--log",
+            help="A logged drive (CSV with a header, SI units; see the README); give "
+            "--log once per file.",
+            readable=False,
+        ),
+    ],
+    vehicle: VehicleOpt = None,
+    fit: Annotated[
+        FitChoice,
+        typer.Option(
+            "--fit",
+            help="stiffness: C_f, C_r on the dynamic bicycle; grip: μ on the nonlinear "
+            "single-track model; actuator: the motor from voltage to motor angle; all: every "
+            "stage the logs can feed.",
+        ),
+    ] = FitChoice.all,
+    columns: Annotated[
+        str | None,
+        typer.Option(
+            "--columns",
+            help="Map signals to the log's columns, signal=column[:unit],... "
+            "(e.g. yaw_rate=gyro_z:deg/s,steering_angle=delta).",
+            show_default=False,
+        ),
+    ] = None,
+    speed: Annotated[
+        float | None,
+        typer.Option(
+            "--speed",
+            help="Constant speed, m/s, for logs without a speed column (as "
+            "simulate --csv writes them).",
+            show_default=False,
+        ),
+    ] = None,
+    hold: Annotated[
+        HoldChoice | None,
+        typer.Option(
+            "--hold",
+            help="The logged input between samples: foh linear (a sampled continuous "
+            "signal), zoh held (a digital command) [default: foh for the steering angle of "
+            "the stiffness and grip fits, zoh for the motor voltage of the actuator fit].",
+            show_default=False,
+        ),
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            help="Folder for the fitted vehicle (vehicle.toml), fit.json and the plots.",
+            show_default=False,
+        ),
+    ] = None,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Replace the fit's files in --out.")
+    ] = False,
+    json_out: JsonOpt = False,
+) -> None:
+    """Fit the plant and the actuator to logged drives, with 95 % confidence intervals."""
+    from . import ranges
+    from .fit.logs import parse_columns, read_log
+    from .fit.report import output_folder, report_dict, report_text, run_fit, write_outputs
+    from .fit.vehiclefile import vehicle_document
+
+    with _user_errors():
+        paths = [str(p) for p in log]
+        twice = sorted({p for p in paths if paths.count(p) > 1})
+        if twice:
+            raise HeadingctlError(f"--log {twice[0]}: given twice; give each log once")
+        if speed is not None:
+            ranges.SPEED.check("--speed", speed)
+        mapping = parse_columns(columns)
+        setup = _load(vehicle)
+        _, _, sha = vehicle_document(setup, vehicle)
+        folder = (
+            output_folder(out, paths, fit.value, overwrite=overwrite)
+            if out is not None
+            else contextlib.nullcontext()
+        )
+        with folder:
+            logs = [read_log(p, columns=mapping, speed=speed) for p in log]
+            report = run_fit(
+                logs,
+                setup,
+                fit=fit.value,
+                hold=None if hold is None else hold.value,
+                vehicle=vehicle,
+                vehicle_sha256=sha,
+            )
+            written = write_outputs(report, out) if out is not None else []
+    if json_out:
+        _print_json(report_dict(report))
+        return
+    typer.echo(report_text(report))
+    if written:
+        typer.echo(
+            f"\nwrote {len(written)} files to {out}/: the fitted vehicle "
+            f"{out / 'vehicle.toml'} (headingctl design --vehicle {out / 'vehicle.toml'}"
+            f" --robust --uncertainty {out / 'fit.json'} designs for it)"
+        )
+
+
+@app.command("serve")
+def serve_cmd(
+    vehicle: VehicleOpt = None,
+    port: Annotated[int, typer.Option("--port", help="TCP port (0: any free one).")] = 8765,
+    host: Annotated[
+        str,
+        typer.Option(
+            "--host",
+            help="Address to listen on; another than this machine's loopback serves "
+            "the tuner to the network (with a warning).",
+        ),
+    ] = "127.0.0.1",
+) -> None:
+    """Serve the live tuner: a page to move the gains and see the response (needs .[web])."""
+    with _user_errors({"port": "--port"}):
+        setup = _load(vehicle)
+        try:
+            from .web import bind, run
+        except ImportError as e:  # pragma: no cover - the web extra is not installed
+            raise HeadingctlError(
+                f'headingctl serve needs the web extra: pip install "headingctl[web]" ({e})'
+            ) from None
+        sock = bind(host, port)
+    run(setup, sock)
+
+
+TrackerChoice = StrEnum("TrackerChoice", [(n, n) for n in TRACKERS.names()])  # type: ignore[misc]
+_PURE_PURSUIT = TrackerChoice("pure-pursuit")  # the default
+
+#: The tracker options of `follow`: the parameter each sets (parameter names of the trackers).
+_TRACKER_OPTIONS = {
+    "lookahead_base": "--lookahead-base",
+    "lookahead_gain": "--lookahead-gain",
+    "gain": "--gain",
+    "softening": "--softening",
+    "min_speed": "--min-speed",
+}
+#: Library field names → follow's options, for error messages.
+_FOLLOW_OPTIONS = {
+    **_SIMULATE_OPTIONS,
+    "tracker_rate": "--tracker-rate",
+    "laps": "--laps",
+    "speed_tolerance": "--speed-tolerance",
+    "vehicle_width": "--width",
+    "smoothing": "--smoothing",
+    **{
+        f"{cls}.{f}": o
+        for cls in ("PurePursuit", "Stanley", "HeadingXte")
+        for f, o in _TRACKER_OPTIONS.items()
+    },
+}
+
+
+def _parse_range(text: str, option: str) -> tuple[float, float]:
+    lo, sep, hi = text.partition(":")
+    try:
+        if not sep:
+            raise ValueError
+        return float(lo), float(hi)
+    except ValueError:
+        raise HeadingctlError(f"{option} = {text!r}: must be LOW:HIGH in m/s, e.g. 2:25") from None
+
+
+def _follow_row(m: Any) -> list[tuple[str, str, str]]:
+    rate = m.peak_steering_rate
+    rows = [
+        ("max cross-track error", f"{m.max_cross_track_error:.3f}", "m"),
+        ("RMS cross-track error", f"{m.rms_cross_track_error:.3f}", "m"),
+        ("max heading error", f"{m.max_heading_error / DEG:.2f}", "deg"),
+        ("peak lateral acceleration", f"{m.peak_lateral_acceleration:.2f}", "m/s^2"),
+        ("peak steering angle", f"{m.peak_steering_angle / DEG:.2f}", "deg"),
+        ("peak steering rate", "n/a" if rate is None else f"{rate / DEG:.1f}", "deg/s"),
+        (
+            "voltage at its limit",
+            "n/a"
+            if m.voltage_saturated_fraction is None
+            else f"{100 * m.voltage_saturated_fraction:.1f}",
+            "% of the run",
+        ),
+        (
+            "peak friction use",
+            f"{m.peak_friction_use_front_axle:.2f} / {m.peak_friction_use_rear_axle:.2f}",
+            "front / rear" + (" (linear model's forces)" if m.friction_use_estimated else ""),
+        ),
+        (
+            "completion time",
+            "n/a" if m.completion_time is None else f"{m.completion_time:.2f}",
+            "s",
+        ),
+    ]
+    if m.passed is not None:
+        rows.append(("passed", "yes" if m.passed else "no", ""))
+    return rows
+
+
+def _gains_text(r: Any) -> str:
+    c = r.inputs["controller"]
+    return (
+        f"Kp {gain(c['kp'])}, Kr {gain(c.get('yaw_rate_gain', 0.0))} s, "
+        f"Ka {gain(c['inner_gain'])} V/rad"
+    )
+
+
+def _follow_json(r: Any) -> dict[str, Any]:
+    course = r.course
+    out = {**r.metrics.as_dict()}
+    out["course"] = {
+        **course.to_dict(),
+        "standard": course.standard or None,
+        "vehicle_width": course.vehicle_width,
+        "path_length": course.path.length,
+    }
+    return out
+
+
+@app.command("follow")
+@_option_rules(
+    _OneOf(("course", "path"), "each gives what to follow"),
+    _Excludes("schedule", ("kp", "yaw_rate_gain"), "the schedule gives the gains"),
+    _Excludes("find_max_speed", ("speed",), "--find-max-speed searches the speed"),
+    _Needs("speed_range", ("find_max_speed",), "it is the range searched"),
+    _Needs("speed_tolerance", ("find_max_speed",), "it is the bisection's tolerance"),
+    _Needs("smoothing", ("path",), "it smooths the waypoints of a path file"),
+    _Needs("inner_gain", ("actuator",), "the ideal actuator has no inner loop", value="motor"),
+    _Needs("overwrite", ("csv_out", "plot", "animate"), "it lets them replace a file"),
+)
+def follow_cmd(
+    course: Annotated[
+        str | None,
+        typer.Option(
+            "--course",
+            help="iso3888-2, iso3888-1, circle:R, figure-eight:R, sine:A,L or offset:D (m).",
+            show_default=False,
+        ),
+    ] = None,
+    path: Annotated[
+        Path | None,
+        typer.Option(
+            "--path",
+            help="Waypoint CSV (x_m,y_m[,speed_m_per_s]), joined by a cubic spline.",
+            readable=False,
+            show_default=False,
+        ),
+    ] = None,
+    speed: Annotated[
+        float | None, typer.Option("--speed", help="Speed, m/s.", show_default=False)
+    ] = None,
+    tracker: Annotated[TrackerChoice, typer.Option(help="Path tracker.")] = _PURE_PURSUIT,
+    lookahead_base: Annotated[
+        float | None,
+        typer.Option(
+            "--lookahead-base", help="pure-pursuit: L0, m (default 2).", show_default=False
+        ),
+    ] = None,
+    lookahead_gain: Annotated[
+        float | None,
+        typer.Option(
+            "--lookahead-gain",
+            help="pure-pursuit: k of L0 + k V, s (default 0.3).",
+            show_default=False,
+        ),
+    ] = None,
+    gain_opt: Annotated[
+        float | None,
+        typer.Option(
+            "--gain",
+            help="stanley, heading-xte: cross-track gain k, 1/s (default 1, 0.5).",
+            show_default=False,
+        ),
+    ] = None,
+    softening: Annotated[
+        float | None,
+        typer.Option(
+            "--softening", help="stanley: softening speed k_s, m/s (default 1).", show_default=False
+        ),
+    ] = None,
+    min_speed: Annotated[
+        float | None,
+        typer.Option(
+            "--min-speed",
+            help="heading-xte: floor of V in k e / V, m/s (default 1).",
+            show_default=False,
+        ),
+    ] = None,
+    tracker_rate: Annotated[float, typer.Option("--tracker-rate", help="Tracker rate, Hz.")] = 50.0,
+    plant: Annotated[PlantChoice, typer.Option(help="Vehicle model.")] = _DYNAMIC,
+    actuator: Annotated[
+        ActuatorChoice,
+        typer.Option(help="motor, or ideal (the wheel follows the command at once)."),
+    ] = _MOTOR,
+    kp: KpOpt = None,
+    yaw_rate_gain: YawRateGainOpt = None,
+    inner_gain: Annotated[
+        float | None,
+        typer.Option(
+            "--inner-gain",
+            help="Inner gain Ka, V/rad of motor angle (default: critical damping).",
+            show_default=False,
+        ),
+    ] = None,
+    schedule: Annotated[
+        Path | None,
+        typer.Option(
+            "--schedule",
+            help="Gains at each speed from a gain schedule (TOML).",
+            readable=False,
+            show_default=False,
+        ),
+    ] = None,
+    friction: FrictionOpt = None,
+    width: Annotated[
+        float | None,
+        typer.Option(
+            "--width",
+            help="Overall vehicle width W, m (default: [vehicle] width).",
+            show_default=False,
+        ),
+    ] = None,
+    smoothing: Annotated[
+        float | None,
+        typer.Option(
+            "--smoothing",
+            help="--path: RMS distance allowed from the waypoints, m (default 0).",
+            show_default=False,
+        ),
+    ] = None,
+    laps: Annotated[float, typer.Option("--laps", help="Laps of a closed course.")] = 1.0,
+    duration: Annotated[
+        float | None,
+        typer.Option(
+            "--duration",
+            help="Longest run, s (default: 1.5 x the course's time + 5 s).",
+            show_default=False,
+        ),
+    ] = None,
+    step: Annotated[float, typer.Option(help="Output resolution, s.")] = 1e-3,
+    sample_rate: Annotated[
+        float | None,
+        typer.Option(
+            "--sample-rate",
+            help="Digital heading controller rate, Hz (default: continuous).",
+            show_default=False,
+        ),
+    ] = None,
+    find_max_speed: Annotated[
+        bool, typer.Option("--find-max-speed", help="Bisect for the highest speed that passes.")
+    ] = False,
+    speed_range: Annotated[
+        str | None,
+        typer.Option(
+            "--speed-range",
+            help="--find-max-speed: LOW:HIGH, m/s (default: the schedule's, else 2:40).",
+            show_default=False,
+        ),
+    ] = None,
+    speed_tolerance: Annotated[
+        float, typer.Option("--speed-tolerance", help="--find-max-speed: tolerance, m/s.")
+    ] = 0.1,
+    vehicle: VehicleOpt = None,
+    json_out: JsonOpt = False,
+    csv_out: Annotated[
+        Path | None,
+        typer.Option("--csv", help="Write the signals (SI) to this CSV file.", show_default=False),
+    ] = None,
+    plot: Annotated[
+        Path | None,
+        typer.Option("--plot", help="Write the figure (PNG, SVG or PDF).", show_default=False),
+    ] = None,
+    animate: Annotated[
+        Path | None,
+        typer.Option(
+            "--animate", help="Write an animation (GIF; needs pillow).", show_default=False
+        ),
+    ] = None,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Allow --csv/--plot/--animate to replace files.")
+    ] = False,
+) -> None:
+    """Follow a course or a path with a path tracker around the heading loop."""
+    from .follow import failure, follow
+    from .follow import find_max_speed as search
+    from .paths import Path as PathRecord
+
+    ctx = get_current_context()
+    given = {
+        "lookahead_base": lookahead_base,
+        "lookahead_gain": lookahead_gain,
+        "gain": gain_opt,
+        "softening": softening,
+        "min_speed": min_speed,
+    }
+    options = {k: v for k, v in given.items() if v is not None}
+    fields_of = {f.name for f in dataclasses.fields(TRACKERS[tracker.value])}
+    for k in options:
+        if k not in fields_of:
+            users = [t.name for t in TRACKERS if k in {f.name for f in dataclasses.fields(t)}]
+            _fail(
+                f"{_TRACKER_OPTIONS[k]} applies only with --tracker {' or '.join(users)}: "
+                f"the {tracker.value} tracker has no {k}"
+            )
+    if course is None and path is None:
+        _fail("give what to follow: --course SPEC or --path FILE.csv")
+    if speed is None and not find_max_speed:
+        _fail("give the speed: --speed V (m/s), or --find-max-speed")
+    if animate is not None and animate.suffix.lower() != ".gif":
+        _fail(f"--animate {animate}: the animation is a GIF; give a name ending in .gif")
+    _check_output(csv_out, overwrite, (".csv",), option="--csv")
+    _check_output(plot, overwrite, (".png", ".svg", ".pdf"), option="--plot")
+    _check_output(animate, overwrite, (".gif",), option="--animate")
+    if animate is not None:
+        try:
+            import PIL  # noqa: F401
+        except ImportError:
+            _fail("--animate needs pillow (python3 -m pip install pillow); nothing was run")
+    del ctx
+    with _user_errors(_FOLLOW_OPTIONS):
+        setup = _load(vehicle)
+        sched = None
+        ctrl = None
+        if schedule is not None:
+            from .design import load_schedule
+
+            sched = load_schedule(schedule)
+            if inner_gain is not None:
+                raise HeadingctlError("--inner-gain and --schedule: the schedule gives Ka")
+        elif kp is None:
+            raise HeadingctlError("give the outer gain: --kp VALUE, or --schedule FILE")
+        else:
+            ka = inner_gain_critical(setup.actuator) if inner_gain is None else inner_gain
+            ctrl = CascadedP(kp=kp, inner_gain=ka, yaw_rate_gain=yaw_rate_gain or 0.0)
+        target: Any = course
+        if path is not None:
+            target = PathRecord.from_csv(path, smoothing=smoothing or 0.0)
+        run_options = dict(
+            tracker=tracker.value,
+            tracker_options=options,
+            plant=plant.value,
+            actuator=actuator.value,
+            tracker_rate=tracker_rate,
+            step=step,
+            sample_rate=sample_rate,
+            friction=friction,
+            vehicle_width=width,
+            laps=laps,
+            duration=duration,
+        )
+        if find_max_speed:
+            lo, hi = (
+                (None, None) if speed_range is None else _parse_range(speed_range, "--speed-range")
+            )
+            found = search(
+                setup,
+                target,
+                low=lo,
+                high=hi,
+                tolerance=speed_tolerance,
+                schedule=sched,
+                controller=ctrl,
+                **run_options,
+            )
+            shown = [r for r in (found.at_max_speed, found.above) if r is not None]
+            result = shown[0]
+        else:
+            found = None
+            result = follow(
+                setup, target, speed=speed, schedule=sched, controller=ctrl, **run_options
+            )
+            shown = [result]
+        if path is not None:
+            from .paths import check_drivable
+
+            check_drivable(
+                result.course.path,
+                wheelbase=setup.vehicle.wheelbase,
+                steering_limit=setup.actuator.steering_limit,
+                speed=result.inputs["speed"],
+                friction=setup.tires.friction,
+            )
+        if csv_out is not None:
+            from .fileio import write_text
+
+            write_text(csv_out, result.csv_text())
+        if plot is not None:
+            from .plots import follow_figure, save_figure
+
+            trk = result.inputs["tracker"]["name"]
+            title = (
+                f"{result.course.name}: {trk}, {plant.value} plant, {actuator.value} actuator, "
+                f"μ {setup.tires.friction:g}"
+                + (
+                    ""
+                    if found is None
+                    else "; no speed passes"
+                    if found.max_speed is None
+                    else f"; highest speed passed {found.max_speed:.3g} m/s"
+                )
+            )
+            save_figure(follow_figure(shown, title=title), plot, overwrite=True)
+        if animate is not None:
+            from .plots import follow_animation
+
+            follow_animation(result, animate)
+    inputs = {
+        **result.inputs,
+        "gains": "given" if schedule is None else f"schedule {schedule}",
+        "version": __version__,
+    }
+    if json_out:
+        if found is not None:
+            out = {**found.as_dict(), "course": _follow_json(result)["course"]}
+            out["at_max_speed"] = (
+                None if found.at_max_speed is None else found.at_max_speed.metrics.as_dict()
+            )
+            out["inputs"] = {**inputs, "speed": None}
+        else:
+            out = {**_follow_json(result), "inputs": inputs}
+        _print_json(out)
+        return
+    trk = result.inputs["tracker"]
+    params = ", ".join(f"{k} {v['value']:g} {v['unit']}" for k, v in trk["parameters"].items())
+    typer.echo(
+        f"vehicle: {setup.source}; course {result.course.name} ({result.course.length:g} m); "
+        f"{plant.value} plant, {actuator.value} actuator, μ {setup.tires.friction:g}\n"
+        f"tracker: {trk['name']} ({params}) at {tracker_rate:g} Hz; "
+        f"gains: {'schedule ' + str(schedule) if schedule else _gains_text(result)}\n"
+    )
+    if found is not None:
+        if found.max_speed is None:
+            typer.echo(f"no speed passes: at {found.low:g} m/s: {found.fails_above}")
+        else:
+            typer.echo(
+                f"highest speed that passes: {found.max_speed:.3f} m/s "
+                f"(bisection to {found.tolerance:g} m/s, {len(found.runs)} runs, "
+                f"{found.wall_time:.1f} s)"
+            )
+            if found.fails_above:
+                typer.echo(f"at {found.failing_speed:.3f} m/s it fails: {found.fails_above}")
+        typer.echo("")
+    for r in shown:
+        typer.echo(_table(f"{r.inputs['speed']:.4g} m/s", _follow_row(r.metrics)) + "\n")
+        why = failure(r)
+        if why:
+            typer.echo(f"failed: {why}\n")
+    for p in (csv_out, plot, animate):
+        if p is not None:
+            typer.echo(f"wrote {p}")
+
+
 def _plot_axes(cfg: Any, axes: str | None) -> tuple[str, str]:
     """The two grid axes of the maps: ``--axes X,Y`` or the config's first two."""
     from .errors import HeadingctlError
@@ -1721,21 +2580,12 @@ def main(argv: list[str] | None = None) -> int:
     """
     given = list(argv if argv is not None else sys.argv[1:])
     run: Callable[..., Any] = app
-    from .sim.backends.fast import compile_policy
-
-    def announce(line: str) -> None:  # on a terminal only, as the progress bars
-        if sys.stderr.isatty():
-            typer.echo(f"note: {line}", err=True)
-
     try:
-        # a fast kernel not compiled yet is compiled in the background while this command
-        # runs its batches on the general kernel (see headingctl.sim.backends.fast)
-        with compile_policy("background", announce):
-            code = run(
-                args=_expand_multi(given, ("--speeds",)),
-                prog_name="headingctl",
-                standalone_mode=False,
-            )
+        code = run(
+            args=_expand_multi(given, ("--speeds",)),
+            prog_name="headingctl",
+            standalone_mode=False,
+        )
     except cx.NoArgsIsHelpError as e:
         typer.echo(e.ctx.get_help() if e.ctx is not None else "", err=True)
         return 2

@@ -36,8 +36,8 @@ from ..models.bicycle import critical_speed
 from ..numfmt import gain, number, quantity, summary
 from ..params import LoopParams, Setup
 from ..ranges import Range
+from ..sim.batch import simulate_batch
 from ..sim.reference import Reference
-from ._nonlinear_batch import simulate_batch  # TEMPORARY: ..sim.batch's at merge
 from .robust import outcomes
 from .search import Design, DesignSpec, design_at
 

@@ -52,20 +52,17 @@ from ..control.inner import inner_gain_critical, inner_gain_for, inner_gain_stab
 from ..errors import ParameterError
 from ..numfmt import gain, number, quantity, summary
 from ..params import LoopParams, Setup
-from ..sim.batch import BatchResult
+from ..sim.batch import BatchResult, simulate_batch
 from ..sim.engine import Scenario, SimulationResult, simulate
 from ..sim.reference import Reference
-from ..units import GRAVITY
-from ._nonlinear_batch import simulate_batch  # TEMPORARY: ..sim.batch's at merge
 from .bound import MAX_SAMPLES, TimeOptimalBound, setup_time_optimal_bound
 from .robust import default_cases, evaluate, grip_ok, outcomes
 from .spec import (
     GRIP_SATURATED_SHARE,
-    GRIP_TOLERANCE,
-    SATURATED_AT,
     DesignSpec,
     RobustSummary,
     finite_or_none,
+    within_grip,
 )
 
 __all__ = [
@@ -861,14 +858,11 @@ def design_at(
         )
     )
     m = step_metrics(result, band=spec.band)
-    if mu is None:
-        # the linear plant's tires have no limit: its estimate of the grip the run needs
-        # (the command line warns where that is more than the tires have)
-        grip = grip_use(result)
-        saturated = None
-    else:
-        grip = grip_use(result)
-        saturated = _saturated_fraction(result) if m.stable else None
+    # on the linear plant (no friction coefficient) the tires have no limit: grip_use is
+    # then its estimate of the grip the run needs (the command line warns where that is
+    # more than the tires have), and no axle saturates
+    grip = grip_use(result)
+    saturated = m.grip_saturated_fraction
     summary = None
     if robust_cases is not None:
         summary = evaluate(
@@ -887,14 +881,7 @@ def design_at(
         and m.overshoot_percent is not None
         and m.overshoot_percent <= spec.overshoot_percent + 1e-9
     )
-    within = True
-    if mu is not None:
-        within = bool(
-            m.stable
-            and grip.peak_lateral_acceleration <= mu * GRAVITY * (1.0 + GRIP_TOLERANCE)
-            and saturated is not None
-            and saturated <= GRIP_SATURATED_SHARE
-        )
+    within = mu is None or (m.stable and within_grip(m.peak_lateral_acceleration, saturated, mu))
     grip_words = (
         ""
         if mu is None
@@ -964,13 +951,6 @@ def design_at(
 def _with_friction(setup: Setup, mu: float) -> Setup:
     """``setup`` with the road's μ replaced."""
     return dataclasses.replace(setup, tires=dataclasses.replace(setup.tires, friction=mu))
-
-
-def _saturated_fraction(result: SimulationResult) -> float:
-    """Share of the run's output samples at which an axle is at :data:`~.spec.SATURATED_AT`
-    of its grip or above (as the batch engine's ``grip_saturated_fraction``)."""
-    uf, ur = result.friction_use_front_axle, result.friction_use_rear_axle
-    return float(np.mean((uf >= SATURATED_AT) | (ur >= SATURATED_AT)))
 
 
 def _binding(bound: Any) -> str:

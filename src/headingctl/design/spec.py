@@ -12,7 +12,8 @@ from .. import ranges
 from ..control.loop import require_piecewise_linear
 from ..models.plants import PLANTS
 from ..ranges import Range
-from ..units import DEG
+from ..sim.accumulators import GRIP_SATURATED
+from ..units import DEG, GRAVITY
 
 __all__ = [
     "GRIP_SATURATED_SHARE",
@@ -20,7 +21,9 @@ __all__ = [
     "SATURATED_AT",
     "DesignSpec",
     "RobustSummary",
+    "design_inputs",
     "finite_or_none",
+    "within_grip",
 ]
 
 #: Largest share of a verification run during which an axle may be saturated (its
@@ -29,13 +32,45 @@ __all__ = [
 #: time-optimal manoeuvre does, but not ride the limit, where a little less grip than
 #: assumed spins the vehicle.
 GRIP_SATURATED_SHARE = 0.05
-#: An axle counts as saturated at this share of its grip μ F_z (the batch engine's
-#: ``grip_saturated_fraction`` counts the output samples where an axle is at it).
-SATURATED_AT = 0.99
+#: An axle counts as saturated at this share of its grip μ F_z: the batch engine's and
+#: :func:`~headingctl.analysis.step_metrics`' ``grip_saturated_fraction`` counts the output
+#: samples where an axle is at it.
+SATURATED_AT = GRIP_SATURATED
 #: Relative tolerance of the check peak |a_y| ≤ μ g: rounding only. With saturating tires
 #: at constant speed |a_y| = |F_yf cos δ + F_yr| / m ≤ μ (F_zf + F_zr) / m = μ g holds
 #: exactly, so the check bites only for a tire model without a peak (``linear``).
 GRIP_TOLERANCE = 1e-9
+
+
+def within_grip(peak_lateral_acceleration: Any, grip_saturated_fraction: Any, friction: Any) -> Any:
+    """The grip criterion of a design with a friction coefficient, per run.
+
+    Parameters
+    ----------
+    peak_lateral_acceleration : float or ndarray [m/s^2]
+        Peak |a_y| of each run (NaN or ``None``: no figure, the run fails).
+    grip_saturated_fraction : float or ndarray [-]
+        Share of each run with an axle at :data:`SATURATED_AT` of its grip or above.
+    friction : float or ndarray [-]
+        μ of each run.
+
+    Returns
+    -------
+    bool or ndarray of bool
+        Peak |a_y| ≤ μ g (to :data:`GRIP_TOLERANCE`) and the saturated share at most
+        :data:`GRIP_SATURATED_SHARE`; false where a figure is missing (an unstable run,
+        or a linear plant, whose tires have no grip figures).
+    """
+    import numpy as np
+
+    def arr(x: Any) -> np.ndarray:
+        return np.asarray(np.nan if x is None else x, float)
+
+    ay, sat = arr(peak_lateral_acceleration), arr(grip_saturated_fraction)
+    mu_g = np.asarray(friction, float) * GRAVITY
+    with np.errstate(invalid="ignore"):
+        ok = (ay <= mu_g * (1.0 + GRIP_TOLERANCE)) & (sat <= GRIP_SATURATED_SHARE)
+    return bool(ok) if ok.ndim == 0 else ok
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -155,3 +190,43 @@ class RobustSummary:
 
 def finite_or_none(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
+
+
+def design_inputs(
+    setup: Any, spec: Any, cases: Any, ka: float, structure: str, robust: bool, rule: str
+) -> dict[str, Any]:
+    """The ``inputs`` record of ``design --json`` (and of ``POST /design``): the vehicle, the
+    spec (with the friction coefficient the designs stay within, ``None`` for the linear
+    plant only, and the grip criterion), the inner gain and its rule, the uncertainty box
+    and the package version."""
+    from .. import __version__
+    from ..units import DEG
+
+    return {
+        "vehicle": setup.source,
+        "structure": structure,
+        "robust": robust,
+        "overshoot_percent": spec.overshoot_percent,
+        "band": spec.band,
+        "step_deg": spec.step / DEG,
+        "duration": spec.duration,
+        "plant": spec.plant,
+        "friction": spec.friction,
+        "tire_model": setup.tires.model.name,
+        "verified_plant": spec.plant if spec.friction is None else "nonlinear",
+        "grip_saturated_share": GRIP_SATURATED_SHARE,
+        "saturated_at": SATURATED_AT,
+        "inner_gain": ka,
+        "inner_gain_rule": rule,
+        "uncertainty": {
+            "front_stiffness": cases.front_stiffness,
+            "rear_stiffness": cases.rear_stiffness,
+            "mass": cases.mass,
+            "yaw_inertia": cases.yaw_inertia,
+            "samples": cases.samples,
+            "seed": cases.seed,
+            "source": cases.source,
+            "friction_range": None if cases.friction_range is None else list(cases.friction_range),
+        },
+        "version": __version__,
+    }

@@ -226,7 +226,7 @@ class GripRow:
 def grip_rows(setup: Setup, runs: Sequence[PaperRun], ka: float) -> tuple[GripRow, ...]:
     """The paper's three cases on the nonlinear plant (three single runs; see :class:`GripRow`)."""
     from ..analysis.grip import grip_use
-    from ..design.spec import GRIP_SATURATED_SHARE, GRIP_TOLERANCE, SATURATED_AT
+    from ..design.spec import within_grip
 
     mu = float(setup.tires.friction)
     out = []
@@ -247,20 +247,13 @@ def grip_rows(setup: Setup, runs: Sequence[PaperRun], ka: float) -> tuple[GripRo
                 r for r in runs if (r.speed, r.plant, r.actuator) == (speed, "dynamic", "motor")
             ).result
         )
-        uf, ur = res.friction_use_front_axle, res.friction_use_rear_axle
-        sat = float(np.mean((uf >= SATURATED_AT) | (ur >= SATURATED_AT))) if m.stable else None
+        sat = m.grip_saturated_fraction if m.stable else None
 
         def fin(x: float, stable: bool = bool(m.stable)) -> float | None:
             return float(x) if stable and np.isfinite(x) else None
 
         ay = fin(g.peak_lateral_acceleration)
-        within = bool(
-            m.stable
-            and ay is not None
-            and ay <= mu * GRAVITY * (1.0 + GRIP_TOLERANCE)
-            and sat is not None
-            and sat <= GRIP_SATURATED_SHARE
-        )
+        within = bool(m.stable and within_grip(ay, sat, mu))
         out.append(
             GripRow(
                 speed=speed,
@@ -304,6 +297,8 @@ class Reproduction:
     versions: dict[str, str]
     differs_from_paper: tuple[str, ...] = ()
     grip: tuple[GripRow, ...] = ()
+    #: The paper's cases with the digital controller as deployed (report/deployed.py).
+    deployment: tuple[Any, ...] = ()
 
     def run(self, speed: float, plant: str, actuator: str) -> PaperRun:
         for r in self.runs:
@@ -413,6 +408,10 @@ def reproduce(setup: Setup, *, progress: Callable[[str], None] | None = None) ->
     grip = grip_rows(setup, runs, ka)
     say("gain scan")
     scan = tuple(gain_scan_row(setup, speed, kp, ka) for speed, kp in PAPER_SPEEDS)
+    say("deployment")
+    from .deployed import deployment_effects
+
+    deployed = deployment_effects(setup, PAPER_SPEEDS, inner_gain=ka, horizon=HORIZON)
     g4 = heading_tf(setup.bicycle, 4.0)
     kp4 = PAPER_SPEEDS[0][1]
     char4 = np.polyadd(g4.den, kp4 * g4.num)
@@ -435,6 +434,7 @@ def reproduce(setup: Setup, *, progress: Callable[[str], None] | None = None) ->
         versions=_versions(),
         differs_from_paper=other,
         grip=grip,
+        deployment=deployed,
     )
     say("claims")
     return replace(rep, claims=tuple(_claims(rep)))

@@ -59,7 +59,6 @@ from typing import Any
 import numba as nb
 import numpy as np
 
-from .. import ranges
 from ..control.loop import LoopModel
 from ..errors import ParameterError
 from ..models.single_track import single_track_rhs
@@ -220,15 +219,15 @@ def start(scenario: Any, plant: Any, loop: LoopModel) -> Any:
     )
 
 
-def _mode_outputs(lp: LoopModel) -> np.ndarray:
-    """Q (3^K, K, n): the channel outputs over z in each mode.
+def _mode_outputs(lp: LoopModel, index: int = 0) -> np.ndarray:
+    """Q (3^K, K, n): the channel outputs over z in each mode, of scenario ``index``.
 
     As :meth:`~headingctl.control.loop.LoopModel.mode_matrices` forms them.
     """
     n = lp.A.shape[1]
     K = lp.W.shape[1]
     one = lp.layout.index("one")
-    W, Cq, lim = lp.W[0], lp.Cq[0], lp.limits[0]
+    W, Cq, lim = lp.W[index], lp.Cq[index], lp.limits[index]
     out = np.zeros((3**K, K, n))
     for code in range(3**K):
         for k in range(K):
@@ -270,7 +269,9 @@ def _tire(alpha, c_alpha, mu, fz, kind, shape, curvature):  # pragma: no cover -
 @nb.njit(cache=True, nogil=True)
 def _body(vy, r, psi, vx, delta, ax, par, targs):  # pragma: no cover - compiled
     """:func:`headingctl.models.single_track.single_track_rhs` (``small_angle=False``) for
-    floats, with the tire chosen by code (:func:`_tire`); returns (v̇_y, ṙ, Ẋ, Ẏ).
+    floats, with the tire chosen by code (:func:`_tire`); returns (v̇_y, ṙ, Ẋ, Ẏ, a_y,
+    F_yf, F_yr, F_zf, F_zr): the derivatives, then the outputs the batch engine's metrics
+    read.
 
     A transcription, line for line, because numba cannot cache a function that takes the
     tire kernel as an argument (what single_track_rhs does); ``tests/test_nonlinear.py``
@@ -319,7 +320,7 @@ def _body(vy, r, psi, vx, delta, ax, par, targs):  # pragma: no cover - compiled
     dr = (lf * fyf_body - lr * fyr) / iz
     cpsi = np.cos(psi)
     spsi = np.sin(psi)
-    return dvy, dr, vx * cpsi - vy * spsi, vx * spsi + vy * cpsi
+    return dvy, dr, vx * cpsi - vy * spsi, vx * spsi + vy * cpsi, ay, fyf, fyr, fzf, fzr
 
 
 def _tire_code(tire: Any) -> tuple[float, float, float]:
@@ -668,23 +669,11 @@ def _run(
 
 def advance(state: Any, *, reference: float | Reference, duration: float) -> tuple[Any, Any]:
     """Carry a nonlinear run ``duration`` seconds on (see :func:`.stepping.advance`)."""
-    from .stepping import EngineState, Piece, _frozen
+    from .stepping import EngineState, Piece, _frozen, piece_grid
 
     run: NonlinearRun = state._nonlinear
     h = state.step
-    ranges.DURATION.check("duration", duration)
-    steps = round(duration / h)
-    if steps < 1 or abs(steps * h - duration) > 1e-9 * h:
-        raise ParameterError(
-            "duration", duration, f"a positive whole number of output steps of {h:g} s"
-        )
-    k0 = state.steps
-    t = (k0 + np.arange(steps + 1)) * h
-    if isinstance(reference, Reference):
-        r_grid = reference.sample(t)
-    else:
-        ranges.HEADING.check("reference", reference)
-        r_grid = np.full(steps + 1, float(reference))
+    steps, k0, t, r_grid = piece_grid(state, reference, duration)
     lp = run.loop
     lay = lp.layout
     n, K = run.n, run.W.shape[0]
