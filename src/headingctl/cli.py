@@ -1473,7 +1473,7 @@ DesignFrictionOpt = Annotated[
         "--friction",
         metavar="MU|none",
         help="Peak friction coefficient of tire and road the designs must stay within, mu "
-        "(default: the vehicle file's [tires] friction, else 0.9): every design is verified "
+        "(default: the vehicle file's \\[tires] friction, else 0.9): every design is verified "
         "on the nonlinear plant; 'none': the linear plant only, as before.",
         show_default=False,
     ),
@@ -2092,7 +2092,7 @@ def serve_cmd(
         ),
     ] = "127.0.0.1",
 ) -> None:
-    """Serve the live tuner: a page to move the gains and see the response (needs .[web])."""
+    """Serve the live tuner: a page to move the gains and see the response (needs .\\[web])."""
     with _user_errors({"port": "--port"}):
         setup = _load(vehicle)
         try:
@@ -2293,7 +2293,7 @@ def follow_cmd(
         float | None,
         typer.Option(
             "--width",
-            help="Overall vehicle width W, m (default: [vehicle] width).",
+            help="Overall vehicle width W, m (default: \\[vehicle] width).",
             show_default=False,
         ),
     ] = None,
