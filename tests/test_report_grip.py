@@ -73,3 +73,73 @@ def test_the_grip_section_is_in_the_report_and_results(rep):
         for g in rep.grip
     )
     assert page.count("<td>yes</td>") + page.count("<td>no") >= 3
+
+
+# -- the design page's grip figure and tables -------------------------------------------
+
+
+def _designs(mu, uses, binds, estimated):
+    """Stand-ins with the fields grip_figure reads (a design's speed, μ and friction use)."""
+    from types import SimpleNamespace
+
+    return [
+        SimpleNamespace(
+            speed=v,
+            friction=mu,
+            peak_friction_use_front_axle=f,
+            peak_friction_use_rear_axle=r,
+            friction_use_estimated=estimated,
+            binding_limit=b,
+        )
+        for v, (f, r), b in zip((4.0, 10.0, 20.0), uses, binds, strict=True)
+    ]
+
+
+@pytest.mark.parametrize(
+    "designs",
+    [  # as design --friction 0.8 and --friction none give them on the paper's vehicle
+        _designs(
+            0.8,
+            [(0.29, 0.19), (0.86, 0.70), (0.97, 1.00)],
+            ["steering rate", "steering rate", "grip"],
+            False,
+        ),
+        _designs(None, [(0.25, 0.17), (0.84, 0.65), (1.74, 1.67)], ["steering rate"] * 3, True),
+    ],
+)
+def test_the_grip_figures_labels_cover_no_bar_line_or_frame(designs):
+    from headingctl.report.design_page import grip_figure
+
+    fig = grip_figure(designs, paper_setup())
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    curves, bars = fig.axes
+    frame = curves.get_window_extent(r)
+    for t in curves.texts:  # μ F_z of each axle, inside the frame
+        box = t.get_window_extent(r)
+        assert frame.x0 <= box.x0 and box.x1 <= frame.x1 and box.y1 <= frame.y1, t.get_text()
+    legend = bars.get_legend().get_window_extent(r)
+    covered = [p for p in bars.patches if p.get_window_extent(r).overlaps(legend)]
+    assert not covered
+    limit = bars.transData.transform((0.0, 1.0))[1]  # the dashed line of the grip limit
+    assert not legend.y0 <= limit <= legend.y1
+    for t in bars.texts:  # "… binds" above each speed, clear of the legend and the bars
+        box = t.get_window_extent(r)
+        assert not box.overlaps(legend), t.get_text()
+        assert not any(p.get_window_extent(r).overlaps(box) for p in bars.patches)
+
+
+def test_the_design_pages_tables_are_a_dozen_columns_at_most(tmp_path):
+    import re
+
+    from headingctl.cli import main
+
+    out = tmp_path / "d"
+    args = ["design", "--friction", "none", "--speeds", "10", "--samples", "4", "--out", str(out)]
+    assert main(args) == 0
+    page = (out / "design.html").read_text()
+    tables = page.split("<h2>Designs</h2>", 1)[1].split("<h2>", 1)[0]
+    heads = re.findall(r"<thead>(.*?)</thead>", tables)
+    assert len(heads) == 2
+    assert all(h.count("<th") <= 12 for h in heads)
+    assert "axle saturated [% of run]" in heads[1] and "binding limit" in heads[0]

@@ -260,6 +260,8 @@ def grip_figure(designs: Sequence[Any], setup: Any) -> Any:
         ax1.annotate(
             f"μ F_z = {mu * fz / 1e3:.2f} kN",
             (amax / DEG, mu * fz / 1e3),
+            xytext=(-4, 2),  # inside the frame, just above its line
+            textcoords="offset points",
             ha="right",
             va="bottom",
             fontsize=8,
@@ -273,11 +275,13 @@ def grip_figure(designs: Sequence[Any], setup: Any) -> Any:
     ax1.set_ylim(0, None)
     x = np.arange(len(designs))
     w = 0.38
-    top = 1.1
+    # headroom above the limit 1 and the tallest bar for the legend (one row) and the
+    # binding limits, so neither covers a bar or the limit's line
+    top = 1.45
     for k, (name, _, _, col) in enumerate(axles):
         use = [getattr(d, f"peak_friction_use_{name}_axle") for d in designs]
         vals = np.array([np.nan if u is None else u for u in use], float)
-        top = max(top, float(np.nanmax(vals, initial=0.0)) * 1.15)
+        top = max(top, float(np.nanmax(vals, initial=0.0)) * 1.3)
         hatch = ["//" if d.friction_use_estimated else "" for d in designs]
         for i, v in enumerate(vals):
             ax2.bar(
@@ -304,7 +308,7 @@ def grip_figure(designs: Sequence[Any], setup: Any) -> Any:
         else "friction use of each design (hatched: the linear model's estimate)",
         fontsize=9,
     )
-    ax2.legend(fontsize=8, loc="upper left", bbox_to_anchor=(0.0, 0.9))
+    ax2.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, 0.905), ncol=3)
     for ax in (ax1, ax2):
         ax.grid(True, alpha=0.3)
     fig.tight_layout()
@@ -360,6 +364,8 @@ def _page(
     designs: Sequence[Any], inner: Any, inputs: dict[str, Any], figs: list[tuple[str, str, bytes]]
 ) -> str:
     robust = designs[0].robust is not None
+    # two tables of a dozen columns or fewer, each fitting a laptop's window: the design
+    # against its bound, then its grip and (with the robustness figures) its cases
     head = [
         "speed [m/s]",
         "Kp [rad/rad]",
@@ -370,25 +376,38 @@ def _page(
         "peak rate [deg/s]",
         "time-optimal bound [s]",
         "ratio",
-        "peak |a_y| [g]",
-        "friction use front / rear",
         "binding limit",
         "meets spec",
     ]
+    grip_head = [
+        "speed [m/s]",
+        "peak |a_y| [g]",
+        "peak friction use |F_y|/(μ F_z) front / rear",
+        "axle saturated [% of run]",
+    ]
     if robust:
-        head += ["worst settling [s]", "worst overshoot [%]", "share meeting spec"]
+        grip_head += ["worst settling [s]", "worst overshoot [%]", "share meeting spec"]
     rows = []
+    grip_rows = []
     for d in designs:
+        rows.append(
+            [
+                _n(d.speed, "g"),
+                gain(d.kp),
+                gain(d.yaw_rate_gain),
+                _n(d.settling_time, ".3f"),
+                _n(d.overshoot_percent, ".2f"),
+                _n(None if d.peak_steering_angle is None else d.peak_steering_angle / DEG, ".2f"),
+                _n(None if d.peak_steering_rate is None else d.peak_steering_rate / DEG, ".2f"),
+                _n(d.time_optimal_bound, ".3f"),
+                _n(d.bound_ratio, ".3f"),
+                d.binding_limit or "—",
+                "yes" if d.meets_spec else "no",
+            ]
+        )
+        sat = d.grip_saturated_fraction
         row = [
             _n(d.speed, "g"),
-            gain(d.kp),
-            gain(d.yaw_rate_gain),
-            _n(d.settling_time, ".3f"),
-            _n(d.overshoot_percent, ".2f"),
-            _n(None if d.peak_steering_angle is None else d.peak_steering_angle / DEG, ".2f"),
-            _n(None if d.peak_steering_rate is None else d.peak_steering_rate / DEG, ".2f"),
-            _n(d.time_optimal_bound, ".3f"),
-            _n(d.bound_ratio, ".3f"),
             _n(
                 None
                 if d.peak_lateral_acceleration is None
@@ -399,8 +418,7 @@ def _page(
             if d.peak_friction_use_front_axle is None or d.peak_friction_use_rear_axle is None
             else f"{d.peak_friction_use_front_axle:.2f} / {d.peak_friction_use_rear_axle:.2f}"
             + (" (linear estimate)" if d.friction_use_estimated else ""),
-            d.binding_limit or "—",
-            "yes" if d.meets_spec else "no",
+            _n(None if sat is None else 100 * sat, ".1f"),
         ]
         if robust:
             r = d.robust
@@ -409,7 +427,7 @@ def _page(
                 _n(r.worst_overshoot_percent, ".2f"),
                 f"{100 * r.share_meeting_spec:.0f} %",
             ]
-        rows.append(row)
+        grip_rows.append(row)
     notes = "".join(f'<p class="note">{_e(d.note)}</p>' for d in designs if d.note)
     rnote = combined_robustness_note(designs)
     if rnote:
@@ -435,10 +453,15 @@ def _page(
         ["bandwidth [rad/s]", f"{inner.bandwidth:.1f}"],
         ["dominant damping", f"{inner.damping:.3f}"],
     ]
-    table = f"<div class='wide'>{_table(head, rows)}</div>"
+    table = (
+        f"<div class='wide'>{_table(head, rows)}</div>"
+        f"<h3>{'Grip and robustness cases' if robust else 'Grip'}</h3>"
+        f"<div class='wide'>{_table(grip_head, grip_rows)}</div>"
+    )
     legend = (
         "<p>Settling: 2 % band around the target, on the nominal vehicle; “—”: not "
-        "settled (or, in the worst-case columns, some case unstable or unsettled)."
+        "settled (or, in the worst-case columns, some case unstable or unsettled; in the "
+        "saturated column, a plant whose tires have no limit)."
     )
     mu = designs[0].friction
     if mu is None:
