@@ -418,7 +418,7 @@ def _page(
             if d.peak_friction_use_front_axle is None or d.peak_friction_use_rear_axle is None
             else f"{d.peak_friction_use_front_axle:.2f} / {d.peak_friction_use_rear_axle:.2f}"
             + (" (linear estimate)" if d.friction_use_estimated else ""),
-            _n(None if sat is None else 100 * sat, ".1f"),
+            _n(None if sat is None else 100 * sat, ".2f"),  # against the 5 % of the criterion
         ]
         if robust:
             r = d.robust
