@@ -393,6 +393,7 @@ BAD = [
         "give at most one of",
     ),
     ("/design", '{"speeds": [4], "inner_damping": -1}', ["inner_damping"], "inner_damping = -1"),
+    ("/design", '{"speeds": [4], "friction": 5}', ["friction"], "friction = 5: must be"),
     ("/bound", '{"speed": 4, "plant": 1}', ["plant"], "plant = 1: must be one of"),
     ("/bound", '{"speed": -4}', ["speed"], "speed = -4: must be"),
     ("/inner-loop", '{"inner_bandwidth": 1e9}', ["inner_bandwidth"], "inner_bandwidth = "),

@@ -436,9 +436,17 @@ def design_fields(caps: Caps = CAPS) -> tuple[Field, ...]:
         Field(
             "plant",
             "choice",
-            "Vehicle model the design is verified on (always with the motor)",
+            "Linear vehicle model the design is searched on (always with the motor)",
             choices=_plants,
             default=PLANTS.names()[0],
+        ),
+        Field(
+            "friction",
+            "number",
+            "Peak tire-road friction coefficient μ the designs must stay within, - (default: "
+            "the vehicle's): each design is verified on the nonlinear plant, as design "
+            "--friction MU",
+            _FRICTION_RANGE,
         ),
         _VEHICLE,
     )
@@ -456,6 +464,7 @@ _DESIGN_MAP: dict[str, str | tuple[str, ...]] = {
     "bandwidth": "inner_bandwidth",
     "inner_gain": "inner_gain",
     "DesignSpec.duration": "duration",
+    "DesignSpec.friction": "friction",
     "speed": "speeds",
     "inner gain": ("inner_gain", "inner_damping", "inner_bandwidth"),
     "plant": "plant",
@@ -1065,7 +1074,11 @@ def design_job(setup: Setup, given: dict[str, Any]) -> dict[str, Any]:
     g = with_defaults(DESIGN_FIELDS, given)
     with library_errors(_DESIGN_MAP):
         spec = DesignSpec(
-            overshoot_percent=g["overshoot"], duration=g["duration"], plant=g["plant"]
+            overshoot_percent=g["overshoot"],
+            duration=g["duration"],
+            plant=g["plant"],
+            # as design's default: the vehicle's μ (the linear-only design is not offered)
+            friction=given.get("friction", setup.tires.friction),
         )
         cases = Cases(samples=g["samples"], seed=g["seed"])
         ka = resolve_inner_gain(
@@ -1083,6 +1096,7 @@ def design_job(setup: Setup, given: dict[str, Any]) -> dict[str, Any]:
             "overshoot_percent": spec.overshoot_percent,
             "duration": spec.duration,
             "plant": spec.plant,
+            "friction": spec.friction,
         },
         "cases": {"samples": cases.samples, "seed": cases.seed},
         "inner_gain": ka,
