@@ -12,9 +12,65 @@ from .. import ranges
 from ..control.loop import require_piecewise_linear
 from ..models.plants import PLANTS
 from ..ranges import Range
-from ..units import DEG
+from ..sim.accumulators import GRIP_SATURATED
+from ..units import DEG, GRAVITY
 
-__all__ = ["DesignSpec", "RobustSummary", "design_inputs", "finite_or_none"]
+__all__ = [
+    "GRIP_SATURATED_SHARE",
+    "GRIP_TOLERANCE",
+    "SATURATED_AT",
+    "DesignSpec",
+    "RobustSummary",
+    "design_inputs",
+    "finite_or_none",
+    "within_grip",
+]
+
+#: Largest share of a verification run during which an axle may be saturated (its
+#: |F_y| at :data:`SATURATED_AT` of μ F_z or above) for a design to meet the spec with a
+#: friction coefficient: a controller may use the grip to its limit briefly, as the
+#: time-optimal manoeuvre does, but not ride the limit, where a little less grip than
+#: assumed spins the vehicle.
+GRIP_SATURATED_SHARE = 0.05
+#: An axle counts as saturated at this share of its grip μ F_z: the batch engine's and
+#: :func:`~headingctl.analysis.step_metrics`' ``grip_saturated_fraction`` counts the output
+#: samples where an axle is at it.
+SATURATED_AT = GRIP_SATURATED
+#: Relative tolerance of the check peak |a_y| ≤ μ g: rounding only. With saturating tires
+#: at constant speed |a_y| = |F_yf cos δ + F_yr| / m ≤ μ (F_zf + F_zr) / m = μ g holds
+#: exactly, so the check bites only for a tire model without a peak (``linear``).
+GRIP_TOLERANCE = 1e-9
+
+
+def within_grip(peak_lateral_acceleration: Any, grip_saturated_fraction: Any, friction: Any) -> Any:
+    """The grip criterion of a design with a friction coefficient, per run.
+
+    Parameters
+    ----------
+    peak_lateral_acceleration : float or ndarray [m/s^2]
+        Peak |a_y| of each run (NaN or ``None``: no figure, the run fails).
+    grip_saturated_fraction : float or ndarray [-]
+        Share of each run with an axle at :data:`SATURATED_AT` of its grip or above.
+    friction : float or ndarray [-]
+        μ of each run.
+
+    Returns
+    -------
+    bool or ndarray of bool
+        Peak |a_y| ≤ μ g (to :data:`GRIP_TOLERANCE`) and the saturated share at most
+        :data:`GRIP_SATURATED_SHARE`; false where a figure is missing (an unstable run,
+        or a linear plant, whose tires have no grip figures).
+    """
+    import numpy as np
+
+    def arr(x: Any) -> np.ndarray:
+        return np.asarray(np.nan if x is None else x, float)
+
+    ay, sat = arr(peak_lateral_acceleration), arr(grip_saturated_fraction)
+    mu_g = np.asarray(friction, float) * GRAVITY
+    with np.errstate(invalid="ignore"):
+        ok = (ay <= mu_g * (1.0 + GRIP_TOLERANCE)) & (sat <= GRIP_SATURATED_SHARE)
+    return bool(ok) if ok.ndim == 0 else ok
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -34,6 +90,16 @@ class DesignSpec:
     sim_step : float [s]
         Output resolution of the runs (1 ms), and so of the settling time.
     plant : {"dynamic", "kinematic"}
+        The linear plant the search runs on (and, without ``friction``, the plant the
+        design is verified on).
+    friction : float or None [-]
+        μ, the road's grip the design must stay within: every candidate kept is
+        verified on the nonlinear single-track plant with the set-up's tire model at this
+        μ, and meets the spec only if its peak lateral acceleration stays within μ g
+        (:data:`GRIP_TOLERANCE`) and no axle is saturated for more than
+        :data:`GRIP_SATURATED_SHARE` of the run; its bound is the grip-aware one
+        (:func:`~headingctl.design.grip_bound.grip_bound`). ``None``: the linear plant
+        only, no grip verification (the design as before the nonlinear plant).
 
     Each number is checked against its range (``_SPEC_RANGES``); ``sim_step`` is at
     most ``duration / 100``.
@@ -45,10 +111,13 @@ class DesignSpec:
     duration: float = 5.0
     sim_step: float = 1e-3
     plant: str = "dynamic"
+    friction: float | None = None
 
     def __post_init__(self) -> None:
         for name, rng in _SPEC_RANGES.items():
             rng.check(f"DesignSpec.{name}", getattr(self, name))
+        if self.friction is not None:
+            ranges.FRICTION.check("DesignSpec.friction", self.friction)
         PLANTS[self.plant]  # a registered plant (the error names the choices)
         # the batch engine the search runs on steps piecewise-linear plants only (for now)
         require_piecewise_linear(self.plant, "design")
@@ -127,7 +196,9 @@ def design_inputs(
     setup: Any, spec: Any, cases: Any, ka: float, structure: str, robust: bool, rule: str
 ) -> dict[str, Any]:
     """The ``inputs`` record of ``design --json`` (and of ``POST /design``): the vehicle, the
-    spec, the inner gain and its rule, the uncertainty box and the package version."""
+    spec (with the friction coefficient the designs stay within, ``None`` for the linear
+    plant only, and the grip criterion), the inner gain and its rule, the uncertainty box
+    and the package version."""
     from .. import __version__
     from ..units import DEG
 
@@ -140,6 +211,11 @@ def design_inputs(
         "step_deg": spec.step / DEG,
         "duration": spec.duration,
         "plant": spec.plant,
+        "friction": spec.friction,
+        "tire_model": setup.tires.model.name,
+        "verified_plant": spec.plant if spec.friction is None else "nonlinear",
+        "grip_saturated_share": GRIP_SATURATED_SHARE,
+        "saturated_at": SATURATED_AT,
         "inner_gain": ka,
         "inner_gain_rule": rule,
         "uncertainty": {
@@ -150,6 +226,7 @@ def design_inputs(
             "samples": cases.samples,
             "seed": cases.seed,
             "source": cases.source,
+            "friction_range": None if cases.friction_range is None else list(cases.friction_range),
         },
         "version": __version__,
     }
