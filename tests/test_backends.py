@@ -195,7 +195,7 @@ def test_a_fast_path_that_cannot_compile_falls_back_with_one_warning(monkeypatch
 def test_a_backend_is_chosen_by_capability_in_order_of_preference():
     # the registry's first backend that supports the family runs it; the general kernel
     # runs every piecewise-linear family, traces included (the nonlinear backend the others)
-    assert backends.BACKENDS.names() == ("fast", "nonlinear", "general")
+    assert backends.BACKENDS.names() == ("deployed", "fast", "nonlinear", "general")
     general = backends.BACKENDS["general"]
     for digital in (False, True):
         for actuator in ("motor", "ideal"):

@@ -1075,6 +1075,60 @@ class LoopParams:
         grip = {"friction": setup.tires.friction, "cg_height": 0.0 if h is None else h}
         return cls.build(setup.bicycle, setup.actuator, speed, **{**grip, **overrides})
 
+    def setup_at(self, index: int, *, tire_model: Any = None, source: str = "") -> Setup:
+        """Scenario ``index`` as a :class:`Setup`: the records whose :meth:`from_setup` at
+        its speed gives back exactly its parameters.
+
+        The axle stiffnesses are ``given``; the gear ratio N is one stage, or two
+        (N / 2^k, 2^k) where one stage would exceed :data:`~headingctl.ranges.GEAR_STAGE`
+        (a product by a power of two is exact); a CG height of 0 is none.
+
+        Parameters
+        ----------
+        index : int
+        tire_model : TireModel, optional
+            The tires' force against slip (default ``Tires``' default, Fiala); the linear
+            plants use only its slope, the stiffness.
+        source : str
+            Where the set-up comes from, for messages.
+        """
+        i = int(index)
+        v = {f.name: float(getattr(self, f.name)[i]) for f in fields(self)}
+        g = v["gear_ratio"]
+        top = ranges.GEAR_STAGE.high
+        assert top is not None
+        k = max(0, math.ceil(math.log2(g / top)))
+        stages = (g,) if k == 0 else (g / 2.0**k, 2.0**k)
+        tires = {} if tire_model is None else {"model": tire_model}
+        return Setup(
+            vehicle=Vehicle(
+                mass=v["mass"],
+                yaw_inertia=v["yaw_inertia"],
+                lf=v["lf"],
+                lr=v["lr"],
+                cg_height=v["cg_height"] or None,
+            ),
+            tires=Tires(
+                method="given",
+                front_axle=v["cornering_stiffness_front_axle"],
+                rear_axle=v["cornering_stiffness_rear_axle"],
+                friction=v["friction"],
+                **tires,
+            ),
+            actuator=Actuator(
+                resistance=v["resistance"],
+                inductance=v["inductance"],
+                torque_constant=v["torque_constant"],
+                back_emf_constant=v["back_emf_constant"],
+                rotor_inertia=v["rotor_inertia"],
+                viscous_friction=v["viscous_friction"],
+                gear_ratios=stages,
+                voltage_limit=v["voltage_limit"],
+                steering_limit=v["steering_limit"],
+            ),
+            source=source or f"batch scenario {i}",
+        )
+
     @property
     def wheelbase(self) -> np.ndarray:
         """l = lf + lr, m."""

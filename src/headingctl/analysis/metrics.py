@@ -44,7 +44,13 @@ from ..sim.accumulators import (
 from ..sim.engine import SimulationResult
 from ..units import DEG
 
-__all__ = ["StepCharacteristics", "StepMetrics", "step_characteristics", "step_metrics"]
+__all__ = [
+    "StepCharacteristics",
+    "StepMetrics",
+    "run_accumulators",
+    "step_characteristics",
+    "step_metrics",
+]
 
 Convention = Literal["target", "matlab"]
 
@@ -251,6 +257,61 @@ class StepMetrics:
         return asdict(self)
 
 
+def _signals(result: SimulationResult) -> dict[str, np.ndarray]:
+    """The signals of a run that the accumulators read (but the fraction and the band's)."""
+    y, ref = result.heading, result.reference
+    signals = {
+        "error": ref - y,
+        "heading": y,
+        "steering_angle": result.steering_angle,
+        "steering_rate": result.steering_rate,
+        "lateral_acceleration": result.lateral_acceleration,
+        "steering_limited": result.steering_limited,
+    }
+    if result.motor_voltage is not None:
+        signals.update(
+            motor_voltage=result.motor_voltage,
+            motor_current=result.motor_current,
+            voltage_limited=result.voltage_limited,
+        )
+    if result.friction_use_front_axle is not None:
+        uf, ur = result.friction_use_front_axle, result.friction_use_rear_axle
+        signals.update(
+            friction_use_front_axle=uf,
+            friction_use_rear_axle=ur,
+            grip_saturated=np.maximum(uf, ur) >= GRIP_SATURATED,
+        )
+    return signals
+
+
+def _accumulators(
+    result: SimulationResult, *, band: float, final_value: float, size: float | None
+) -> tuple[dict[str, float], float, float, bool]:
+    """(the accumulators, x_f, |x − x_f| at the last sample, is_step) of a run, around
+    ``final_value`` with the step's ``size`` (None: |final_value − y₀|)."""
+    y = result.heading
+    x, xf, is_step = _normalised(y, final_value=final_value, initial_value=float(y[0]), scale=size)
+    # a diverging run's signals overflow; its figures are not reported
+    with np.errstate(invalid="ignore", over="ignore"):
+        acc = evaluate(
+            {**_signals(result), "fraction": x, "outside_band": np.abs(x - xf) > band},
+            time=result.time,
+            xf=xf,
+            is_step=is_step,
+            switches=result.switches,
+        )
+    return acc, xf, abs(float(x[-1]) - xf), is_step
+
+
+def run_accumulators(result: SimulationResult, *, band: float = 0.02) -> dict[str, float]:
+    """The accumulators of one run (:data:`~headingctl.sim.accumulators.ACCUMULATORS`), in
+    the ``target`` convention: what :func:`step_metrics` finalises, and what a batch
+    backend that runs each scenario as a recorded run folds into its rows."""
+    ref = result.reference
+    scale = float(np.max(np.abs(ref - float(result.heading[0]))))
+    return _accumulators(result, band=band, final_value=float(ref[-1]), size=scale)[0]
+
+
 def step_metrics(
     result: SimulationResult, *, band: float = 0.02, convention: Convention = "target"
 ) -> StepMetrics:
@@ -277,43 +338,10 @@ def step_metrics(
     y0 = float(y[0])
     scale = float(np.max(np.abs(ref - y0)))  # > 0: a reference is never all zero
     motor = result.motor_voltage is not None
-    signals = {
-        "error": ref - y,
-        "heading": y,
-        "steering_angle": result.steering_angle,
-        "steering_rate": result.steering_rate,
-        "lateral_acceleration": result.lateral_acceleration,
-        "steering_limited": result.steering_limited,
-    }
-    if motor:
-        signals.update(
-            motor_voltage=result.motor_voltage,
-            motor_current=result.motor_current,
-            voltage_limited=result.voltage_limited,
-        )
     grip = result.friction_use_front_axle is not None
-    if grip:
-        uf, ur = result.friction_use_front_axle, result.friction_use_rear_axle
-        signals.update(
-            friction_use_front_axle=uf,
-            friction_use_rear_axle=ur,
-            grip_saturated=np.maximum(uf, ur) >= GRIP_SATURATED,
-        )
-
-    def accumulators(final_value: float, size: float | None) -> tuple[dict, float, float, bool]:
-        x, xf, is_step = _normalised(y, final_value=final_value, initial_value=y0, scale=size)
-        # a diverging run's signals overflow; its figures are not reported
-        with np.errstate(invalid="ignore", over="ignore"):
-            acc = evaluate(
-                {**signals, "fraction": x, "outside_band": np.abs(x - xf) > band},
-                time=t,
-                xf=xf,
-                is_step=is_step,
-                switches=result.switches,
-            )
-        return acc, xf, abs(float(x[-1]) - xf), is_step
-
-    acc, xf, final, is_step = accumulators(float(ref[-1]), scale)
+    acc, xf, final, is_step = _accumulators(
+        result, band=band, final_value=float(ref[-1]), size=scale
+    )
 
     def figures() -> dict[str, np.ndarray]:
         n = t.size
@@ -336,7 +364,9 @@ def step_metrics(
     m = figures()
     if convention == "matlab" and m["stable"][0]:
         # the step's figures around the last sample (the rest is the same in both)
-        acc, xf, final, is_step = accumulators(float(y[-1]), None)
+        acc, xf, final, is_step = _accumulators(
+            result, band=band, final_value=float(y[-1]), size=None
+        )
         m = figures()
     return StepMetrics(
         **{k: _number(m[k][0]) for k in FIGURE_NAMES},

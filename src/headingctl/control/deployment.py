@@ -17,6 +17,15 @@ those departures, and :class:`DeployedChannel` applies them, in one place each:
    N commands; before the first command arrives the drive is at 0 V.
 
 The speed and the reference are the controller's own numbers and are not touched.
+
+**Noise in a batch.** Each scenario of a batch (:func:`~headingctl.sim.simulate_batch`,
+``sweep``, ``design --robust``) draws its own noise: scenario i of a batch whose
+deployment has seed s runs the deployment :meth:`Deployment.for_scenario` (i) gives, whose
+seed is :func:`scenario_seed` (s, i) — the first 62 bits of the state of numpy's
+``SeedSequence(s, spawn_key=(i,))`` (the i-th child ``SeedSequence(s).spawn`` gives). It
+is a whole number, so ``simulate --seed`` with it re-runs the scenario alone, and a
+sweep writes it in its ``noise_seed`` column.
+
 A deployment whose every effect is off (:attr:`Deployment.ideal`) is the ideal sampled
 controller, and :func:`headingctl.sim.deployed.simulate_deployed` runs exactly
 ``simulate`` for it.
@@ -42,7 +51,7 @@ import numpy as np
 from .. import ranges
 from .streaming import Command, ControllerStatus, Measurements
 
-__all__ = ["DeployedChannel", "Deployment"]
+__all__ = ["DeployedChannel", "Deployment", "scenario_seed"]
 
 #: Each field's range (0: the effect is off).
 _RANGES = {
@@ -61,6 +70,26 @@ IDLE = Command(motor_voltage=0.0, steering_command=0.0, status=ControllerStatus.
 def quantize(x: float, step: float) -> float:
     """``x`` rounded to the nearest multiple of ``step`` (ties to even); ``x`` if step is 0."""
     return x if step == 0.0 else step * round(x / step)
+
+
+def scenario_seed(seed: int, index: int) -> int:
+    """The noise seed of scenario ``index`` of a batch deployed with ``seed``.
+
+    The first 62 bits of the state of ``numpy.random.SeedSequence(seed,
+    spawn_key=(index,))`` (its first 64-bit word shifted right by 2): numpy's
+    ``index``-th child of ``SeedSequence(seed)``, so the scenarios' streams are
+    independent, and each is a whole number below 2^62 that :class:`Deployment` takes
+    as its seed (:data:`~headingctl.ranges.SEED`).
+
+    Examples
+    --------
+    >>> scenario_seed(0, 0) == scenario_seed(0, 0) != scenario_seed(0, 1)
+    True
+    """
+    ranges.SEED.check("seed", seed)
+    ranges.SEED.check("index", index)
+    child = np.random.SeedSequence(int(seed), spawn_key=(int(index),))
+    return int(child.generate_state(1, np.uint64)[0] >> np.uint64(2))
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -139,6 +168,13 @@ class Deployment:
     def describe(self) -> dict[str, Any]:
         """The fields as JSON (SI units)."""
         return {name: getattr(self, name) for name in _RANGES}
+
+    def for_scenario(self, index: int) -> Deployment:
+        """This deployment for scenario ``index`` of a batch: its noise seeded by
+        :func:`scenario_seed` (seed, index); itself if no sensor is noisy."""
+        if not self.noisy:
+            return self
+        return replace(self, seed=scenario_seed(self.seed, index))
 
     def channel(self) -> DeployedChannel:
         """A fresh measuring and applying stage for one run (its noise from ``seed``)."""

@@ -68,6 +68,13 @@ class InLoopRun:
         hold the commanded voltage (the held-input loop's reference).
     loop : LoopModel
         The held-input loop the states belong to.
+    x_position, y_position : ndarray [m]
+        Where the vehicle is at each grid point (the engine's positions, as
+        ``simulate`` records them).
+    plant_outputs : dict of str to ndarray, or None
+        A plant with nonlinear derivatives: its outputs at each grid point (lateral
+        acceleration, slip angles, axle forces and loads, friction use, speed), as the
+        engine gives them; ``None`` for a linear plant.
     """
 
     time: np.ndarray
@@ -82,6 +89,9 @@ class InLoopRun:
     commands: tuple[Command, ...] = field(repr=False)
     states: np.ndarray = field(repr=False)
     loop: object = field(repr=False)
+    x_position: np.ndarray | None = field(default=None, repr=False)
+    y_position: np.ndarray | None = field(default=None, repr=False)
+    plant_outputs: dict[str, np.ndarray] | None = field(default=None, repr=False)
 
     @property
     def statuses(self) -> np.ndarray:
@@ -163,6 +173,7 @@ def run_in_loop(
         return channel.apply(cmd)
 
     Z, meas, cmds, ts, volts, steers = [], [], [], [], [], []
+    pieces = []  # the engine's pieces, for the signals it computes besides the state
 
     def sample(t: float) -> Command:
         m = _measure(np.asarray(state.z), t)
@@ -179,6 +190,7 @@ def run_in_loop(
         v = float(c.motor_voltage)
         state, piece = advance(state, reference=v / scale, duration=steps * h)
         Z.append(piece.Z[:-1])  # the last point is the next piece's first
+        pieces.append(piece)
         volts.append(np.full(steps, v))
         steers.append(np.full(steps, float(c.steering_command)))
         done += steps
@@ -190,6 +202,15 @@ def run_in_loop(
     volts.append(np.array([float(c.motor_voltage)]))
     steers.append(np.array([float(c.steering_command)]))
     Zs = np.concatenate(Z)
+
+    def joined(values: list[np.ndarray]) -> np.ndarray:
+        # each piece's points but its last, which is the next piece's first; the run's last
+        return np.concatenate([*(v[:-1] for v in values), values[-1][-1:]])
+
+    extra = pieces[-1].plant_outputs
+    plant_outputs = (
+        None if extra is None else {k: joined([p.plant_outputs[k] for p in pieces]) for k in extra}
+    )
     return InLoopRun(
         time=np.arange(nsteps + 1) * h,
         heading=Zs @ rows["heading"],
@@ -203,4 +224,7 @@ def run_in_loop(
         commands=tuple(cmds),
         states=Zs,
         loop=loop,
+        x_position=joined([p.x_position for p in pieces]),
+        y_position=joined([p.y_position for p in pieces]),
+        plant_outputs=plant_outputs,
     )

@@ -18,7 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from ..control import CONTROLLERS
+from ..control import CONTROLLERS, CascadedP
+from ..control.deployment import Deployment
 from ..control.loop import LoopModel, assemble
 from ..errors import CriticalSpeedWarning, ParameterError
 from ..models.actuators import ACTUATORS
@@ -27,9 +28,10 @@ from ..params import LoopParams
 from . import backends
 from . import kernels as bk
 from .accumulators import INDEX, METRIC_NAMES, finalise
+from .backends.deployed import DeployedBackend
 from .backends.general import GeneralBackend
 from .backends.nonlinear import NonlinearBackend
-from .engine import check_grid
+from .engine import Scenario, check_grid
 from .reference import Reference
 from .stepping import refuse_digital_states
 
@@ -39,7 +41,7 @@ OUTPUT_ROWS = ("steering_angle", "steering_rate", "lateral_acceleration", "motor
 __all__ = ["METRIC_NAMES", "BatchMetrics", "BatchResult", "plan", "simulate_batch"]
 
 #: The reference backends, without the fast one's accelerator (``use_fast_path=False``).
-_REFERENCE = (NonlinearBackend(), GeneralBackend())
+_REFERENCE = (DeployedBackend(), NonlinearBackend(), GeneralBackend())
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -153,6 +155,8 @@ def plan(
     band: float = 0.02,
     chunk_size: int = 2048,
     trace_every: int = 0,
+    deployment: Deployment | None = None,
+    scenario_index: Any = None,
 ) -> tuple[backends.Job, dict[str, Any]]:
     """The batch :func:`simulate_batch` runs, as a backend receives it, and the constants
     of its finalisation (see :func:`~headingctl.sim.accumulators.finalise`).
@@ -206,12 +210,26 @@ def plan(
     ideal = not motor
     jumps = ideal and (digital or r_grid[0] != 0.0)
     ntr = (nsteps // trace_every + 1) if trace_every > 0 else 0
+    scenario = _deployed_scenarios(
+        params,
+        deployment,
+        scenario_index,
+        kind=kind,
+        gains=per,
+        plant=block,
+        actuator=actuator,
+        reference=ref,
+        duration=duration,
+        step=step,
+        sample_rate=sample_rate,
+    )
     family = backends.Family.of(
         block,
         actuator,
         digital=digital,
         constant_reference=bool(np.all(r_grid == r_grid[0])),
         traces=ntr > 0,
+        deployed=scenario is not None,
     )
     fin = dict(
         h=h,
@@ -248,8 +266,92 @@ def plan(
         chunk_size=chunk_size,
         trace_every=trace_every,
         plant=block,
+        scenario=scenario,
     )
     return job, fin
+
+
+def _deployed_scenarios(
+    params: LoopParams,
+    deployment: Deployment | None,
+    scenario_index: Any,
+    *,
+    kind: Any,
+    gains: Mapping[str, np.ndarray],
+    plant: Any,
+    actuator: Any,
+    reference: Reference,
+    duration: float,
+    step: float,
+    sample_rate: float | None,
+) -> Callable[[int], tuple[Scenario, Deployment]] | None:
+    """``scenario(i) -> (Scenario, Deployment)`` for a batch deployed with an effect on
+    (None without a deployment or with an ideal one: the batch runs as it always has).
+
+    A deployment of any kind is checked as :func:`~headingctl.sim.simulate_deployed`
+    checks a scenario's: a digital controller, the motor, the cascaded P.
+    """
+    if deployment is None:
+        if scenario_index is not None:
+            raise ParameterError(
+                "scenario_index", "given", "omitted without a deployment (it numbers the noise)"
+            )
+        return None
+    if not isinstance(deployment, Deployment):
+        raise ParameterError("deployment", deployment, "a Deployment or None")
+    if sample_rate is None:
+        raise ParameterError(
+            "sample_rate",
+            None,
+            "a digital controller's rate (Hz) with a deployment: a computation delay and "
+            "quantised or noisy samples belong to a digital controller",
+        )
+    act = ACTUATORS.resolve(actuator)
+    if act.name != "motor":
+        raise ParameterError(
+            "actuator",
+            act.name,
+            '"motor" with a deployment (the deployed controller drives '
+            "its voltage and reads its angle)",
+        )
+    if kind is not CascadedP:
+        raise ParameterError(
+            "controller", kind.__name__, "the cascaded P (cascaded-p) with a deployment"
+        )
+    S = len(params)
+    if scenario_index is None:
+        numbers = np.arange(S)
+    else:
+        numbers = np.asarray(scenario_index)
+        if (
+            numbers.shape != (S,)
+            or not np.issubdtype(numbers.dtype, np.integer)
+            or (S and numbers.min() < 0)
+        ):
+            raise ParameterError(
+                "scenario_index",
+                f"shape {numbers.shape}, {numbers.dtype}",
+                f"whole numbers >= 0, one per scenario ({S})",
+            )
+    if deployment.ideal:
+        return None  # the ideal sampled controller: today's batch, bit for bit
+    tire = getattr(plant, "tire", None)
+
+    def scenario(i: int) -> tuple[Scenario, Deployment]:
+        sc = Scenario(
+            setup=params.setup_at(i, tire_model=tire),
+            speed=float(params.speed[i]),
+            controller=kind(**{k: float(v[i]) for k, v in gains.items()}),
+            plant=plant,
+            actuator=act.name,
+            reference=reference,
+            duration=duration,
+            step=step,
+            sample_rate=sample_rate,
+        )
+        return sc, deployment.for_scenario(int(numbers[i]))
+
+    return scenario
 
 
 def simulate_batch(
@@ -271,6 +373,8 @@ def simulate_batch(
     trace_every: int = 0,
     progress: Callable[[int], None] | None = None,
     use_fast_path: bool = True,
+    deployment: Deployment | None = None,
+    scenario_index: Any = None,
 ) -> BatchResult:
     """Simulate S scenarios of the double-loop controller and return their step metrics.
 
@@ -311,6 +415,21 @@ def simulate_batch(
         :mod:`headingctl.sim.backends`); the results are the same to rounding. False: the
         reference kernels run every family (the general one the piecewise-linear plants,
         the nonlinear one the others).
+    deployment : Deployment, optional
+        The digital controller as deployed: a computation delay, quantised and noisy
+        measurements (:class:`~headingctl.control.deployment.Deployment`), for every
+        scenario; it needs ``sample_rate``, the motor and the cascaded P. None or an ideal
+        one: the ideal sampled controller (the same numbers as without it, bit for bit).
+        With an effect on, each scenario runs as
+        :func:`~headingctl.sim.simulate_deployed` runs it (the ``deployed`` backend, one
+        sample at a time: about 30 ms per scenario of 5 s at 100 Hz), and its metrics are
+        that run's :func:`~headingctl.analysis.step_metrics` (to rounding of the settling
+        time's last interpolation).
+    scenario_index : array of int (S,), optional
+        The number of each scenario in the noise rule: scenario i's noise is seeded by
+        :func:`~headingctl.control.deployment.scenario_seed` (deployment.seed,
+        scenario_index[i]) (default i). A sweep passes its rows' numbers, so that each
+        row's noise is the same whichever chunk it runs in.
 
     Returns
     -------
@@ -332,6 +451,8 @@ def simulate_batch(
         band=band,
         chunk_size=chunk_size,
         trace_every=trace_every,
+        deployment=deployment,
+        scenario_index=scenario_index,
     )
     S = len(job)
     ntr = job.traces_per_run

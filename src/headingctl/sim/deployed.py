@@ -127,5 +127,15 @@ def sample_by_sample(scenario: Scenario, deployment: Deployment) -> SimulationRe
     # each channel's mode digit as the engine codes it: 0 at -limit, 1 linear, 2 at +limit
     digits = np.where(held >= lim, 2, np.where(held <= -lim, 0, 1))
     codes = digits @ (3 ** np.arange(len(lay.channels)))
-    piece = Piece(time=run.time, Z=Z, Q=held, codes=codes.astype(np.int64), switches=0, loop=own)
+    piece = Piece(
+        time=run.time,
+        Z=Z,
+        Q=held,
+        codes=codes.astype(np.int64),
+        switches=0,
+        loop=own,
+        x_position=run.x_position,
+        y_position=run.y_position,
+        plant_outputs=run.plant_outputs,  # a plant with derivatives: its tires' signals
+    )
     return _result(sc, piece, h, nsub)

@@ -16,6 +16,11 @@ while the backend runs the next.
   its accumulators folded per output sample as the general kernel folds them, the tires'
   (friction use, grip saturation) too; every actuator, continuous and digital controllers,
   traces.
+- :class:`~headingctl.sim.backends.deployed.DeployedBackend` runs the batches whose digital
+  controller is deployed with a computation delay, quantised or noisy measurements
+  (:class:`~headingctl.control.deployment.Deployment`): each scenario as
+  :func:`~headingctl.sim.deployed.simulate_deployed` runs it, one sample at a time. It is
+  first in the registry and takes no other family; the others never see a deployed one.
 - :class:`~headingctl.sim.backends.fast.FastBackend` is an optional accelerator for the
   families it supports (continuous controller, motor actuator, constant reference, no
   traces): a kernel compiled for the family's sizes that advances groups of scenarios
@@ -74,11 +79,14 @@ class Family:
     digital: bool  #: digital controller (zero-order hold)
     constant_reference: bool  #: the reference is the same at every grid point
     traces: bool  #: decimated traces are asked for
+    #: the digital controller is deployed with a delay, quantised or noisy measurements
+    #: (the job's ``deployment``): only a backend that simulates those may run it
+    deployed: bool = False
 
     @classmethod
     def of(cls, plant: str, actuator: str, **flags: bool) -> Family:
         """The family of a plant and an actuator by registry name, with the run's ``flags``
-        (``digital``, ``constant_reference``, ``traces``)."""
+        (``digital``, ``constant_reference``, ``traces``, ``deployed``)."""
         from ...models.actuators import ACTUATORS
         from ...models.plants import PLANTS
 
@@ -107,8 +115,6 @@ class Job:
         The controller's gains per scenario (taken along with ``params``).
     assemble : callable
         ``assemble(params, gains) -> LoopModel``: the loops of some of the scenarios.
-    plant : Plant
-        The plant block (configured, e.g. with its tire model); the loops are its own.
     outputs : callable
         ``outputs(loop) -> (c (S, 4, n), d (S, 4, K))``: the output rows (steering angle,
         steering rate, lateral acceleration, motor current) = c·z + d·q of a loop.
@@ -122,6 +128,12 @@ class Job:
         Most scenarios assembled at once (bounds memory).
     trace_every : int
         Keep heading, steering angle and voltage every this many steps (0: none).
+    plant : Plant
+        The plant block (configured, e.g. with its tire model); the loops are its own.
+    scenario : callable, optional
+        ``scenario(i) -> (Scenario, Deployment)``: scenario i (caller's order) as the
+        single-scenario engine runs it, and its deployment (noise seeded for it); for a
+        deployed family (see :class:`Family`), None otherwise.
     """
 
     family: Family
@@ -135,6 +147,7 @@ class Job:
     chunk_size: int
     trace_every: int
     plant: Any = None
+    scenario: Callable[[int], tuple[Any, Any]] | None = None
 
     def __len__(self) -> int:
         return len(self.params)
@@ -251,16 +264,19 @@ def _done(pending: deque[tuple[Any, Any, Any]]) -> tuple[Any, Any]:
     return call, out
 
 
-#: The backends, in order of preference (the first that supports a family runs it); the
-#: general kernel, which runs every piecewise-linear family, is last.
+#: The backends, in order of preference (the first that supports a family runs it): the
+#: deployed one first (it takes the deployed families only); the general kernel, which runs
+#: every piecewise-linear family, last.
 BACKENDS: Registry[Backend] = Registry("batch backend")
 
 
 def _register() -> None:
+    from .deployed import DeployedBackend
     from .fast import FastBackend
     from .general import GeneralBackend
     from .nonlinear import NonlinearBackend
 
+    BACKENDS.add(DeployedBackend())
     BACKENDS.add(FastBackend())
     BACKENDS.add(NonlinearBackend())
     BACKENDS.add(GeneralBackend())

@@ -31,9 +31,12 @@ class GeneralBackend:
 
     def supports(self, family: Family) -> str | None:
         """Every family of a piecewise-linear plant (it steps the loop as assembled: for a
-        plant with ``derivatives`` that would be its linearisation)."""
+        plant with ``derivatives`` that would be its linearisation), but a deployed
+        controller (its kernel samples the exact signals and applies the command at once)."""
         if not family.piecewise_linear:
             return f"the {family.plant} plant (not piecewise linear)"
+        if family.deployed:
+            return "a deployed controller (delay, quantised or noisy measurements)"
         return None
 
     def run(self, job: Job) -> Iterator[Piece]:
