@@ -720,25 +720,6 @@ NoiseSeedOpt = Annotated[
     int | None,
     typer.Option("--seed", help="Seed of the sensor noise (default 0).", show_default=False),
 ]
-#: The same options where a command refuses them (hidden from its help).
-_ELSEWHERE = "Not available here: see headingctl simulate."
-RefusedDelayOpt = Annotated[
-    int | None, typer.Option("--delay-samples", help=_ELSEWHERE, hidden=True, show_default=False)
-]
-RefusedQuantizeMotorAngleOpt = Annotated[
-    float | None,
-    typer.Option("--quantize-motor-angle", help=_ELSEWHERE, hidden=True, show_default=False),
-]
-RefusedQuantizeHeadingOpt = Annotated[
-    float | None,
-    typer.Option("--quantize-heading", help=_ELSEWHERE, hidden=True, show_default=False),
-]
-RefusedNoiseHeadingOpt = Annotated[
-    float | None, typer.Option("--noise-heading", help=_ELSEWHERE, hidden=True, show_default=False)
-]
-RefusedNoiseYawRateOpt = Annotated[
-    float | None, typer.Option("--noise-yaw-rate", help=_ELSEWHERE, hidden=True, show_default=False)
-]
 #: The deployment's effects, as parameter names (each is also a Deployment field).
 _DEPLOYMENT = (
     "delay_samples",
@@ -748,11 +729,43 @@ _DEPLOYMENT = (
     "noise_yaw_rate",
 )
 _DEPLOYMENT_FLAGS = {name: "--" + name.replace("_", "-") for name in _DEPLOYMENT}
-#: What sweep and design answer to them.
-_DEPLOYMENT_ELSEWHERE = (
-    "simulate a deployed controller (delay, quantisation, noise) one scenario at a time, "
-    "with headingctl simulate --sample-rate HZ and these options"
-)
+#: A deployment's fields → their options (the seed of the noise among them).
+_DEPLOYMENT_OPTIONS = {**_DEPLOYMENT_FLAGS, "seed": "--seed"}
+
+
+def _given_values(**options: Any) -> dict[str, Any]:
+    """The options the user gave (not None), by parameter name."""
+    return {k: v for k, v in options.items() if v is not None}
+
+
+def _deployment(given: dict[str, Any]) -> Any:
+    """The Deployment of the deployment options given, or None if none is."""
+    if not given:
+        return None
+    from .control.deployment import Deployment
+
+    return Deployment(**given)
+
+
+def _refuse_undeployable(
+    given: dict[str, Any], sample_rate: float | None, actuator: str, config: Path
+) -> None:
+    """Refuse deployment options a sweep's loop cannot take, naming them (as simulate's
+    rules do): they need a digital controller driving the motor."""
+    flags = " and ".join(_DEPLOYMENT_OPTIONS[k] for k in given)
+    verb = "applies" if len(given) == 1 else "apply"
+    if sample_rate is None:
+        _fail(
+            f"{flags} {verb} only with a digital controller: give [loop] sample_rate in "
+            f"{config} (a computation delay and quantised or noisy samples belong to a "
+            "digital controller)"
+        )
+    if actuator != "motor":
+        _fail(
+            f'{flags} {verb} only with [loop] actuator = "motor" in {config}: the deployed '
+            "controller drives the motor's voltage and reads its angle"
+        )
+
 
 #: Library field names → the simulate command's options, for error messages.
 _SIMULATE_OPTIONS = {
@@ -971,11 +984,7 @@ def simulate_cmd(
         yaw_rate_gain = 0.0 if yaw_rate_gain is None else yaw_rate_gain
         ka = inner_gain_critical(setup.actuator) if inner_gain is None else inner_gain
         ctrl = CascadedP(kp=kp, inner_gain=ka, yaw_rate_gain=yaw_rate_gain)
-        deployment = None
-        if any(v is not None for v in given.values()):
-            from .control.deployment import Deployment
-
-            deployment = Deployment(**{k: v for k, v in given.items() if v is not None})
+        deployment = _deployment(_given_values(**given))
         scenarios = [
             Scenario(
                 setup=setup,
@@ -1140,11 +1149,7 @@ def reproduce(
 
 @app.command()
 @_option_rules(
-    _Unavailable(
-        _DEPLOYMENT,
-        "sweep runs the batch engine, which simulates the "
-        "ideal sampled controller only; " + _DEPLOYMENT_ELSEWHERE,
-    )
+    _Needs("seed", ("noise_heading", "noise_yaw_rate"), "the seed draws the sensor noise"),
 )
 def sweep(
     config: Annotated[
@@ -1205,11 +1210,12 @@ def sweep(
             show_default=False,
         ),
     ] = None,
-    delay_samples: RefusedDelayOpt = None,
-    quantize_motor_angle: RefusedQuantizeMotorAngleOpt = None,
-    quantize_heading: RefusedQuantizeHeadingOpt = None,
-    noise_heading: RefusedNoiseHeadingOpt = None,
-    noise_yaw_rate: RefusedNoiseYawRateOpt = None,
+    delay_samples: DelaySamplesOpt = None,
+    quantize_motor_angle: QuantizeMotorAngleOpt = None,
+    quantize_heading: QuantizeHeadingOpt = None,
+    noise_heading: NoiseHeadingOpt = None,
+    noise_yaw_rate: NoiseYawRateOpt = None,
+    seed: NoiseSeedOpt = None,
 ) -> None:
     """Sweep the loop over a grid and/or Monte Carlo draws; one row of metrics per scenario."""
     import shlex
@@ -1217,7 +1223,7 @@ def sweep(
     from tqdm import tqdm
 
     from .fileio import check_output_file
-    from .sweep import SweepInterrupted, check_output, load_config, plan, run_sweep
+    from .sweep import SweepInterrupted, check_output, deploy, load_config, plan, run_sweep
 
     if workers is not None and workers < 1:
         _fail(f"--workers = {workers}: must be a whole number >= 1")
@@ -1237,8 +1243,20 @@ def sweep(
         cmd += ["--force"] if force else []
         cmd += ["--overwrite"] if overwrite else []
         cmd += ["--resume"] if with_resume else []
+        for name, value in deployed.items():
+            cmd += [_DEPLOYMENT_OPTIONS[name], str(value)]
         return shlex.join(cmd)
 
+    deployed = _given_values(
+        delay_samples=delay_samples,
+        quantize_motor_angle=quantize_motor_angle,
+        quantize_heading=quantize_heading,
+        noise_heading=noise_heading,
+        noise_yaw_rate=noise_yaw_rate,
+        seed=seed,
+    )
+    with _user_errors(_DEPLOYMENT_OPTIONS):
+        deployment = _deployment(deployed)
     with _user_errors():
         try:
             check_output(out, overwrite=overwrite)
@@ -1247,6 +1265,9 @@ def sweep(
                     plot, overwrite=overwrite, option="--plot", suffixes=(".png", ".svg", ".pdf")
                 )
             cfg = load_config(config, force=force)
+            if deployment is not None:
+                _refuse_undeployable(deployed, cfg.sample_rate, cfg.actuator, config)
+                cfg = deploy(cfg, deployment)
             names = _plot_axes(cfg, axes) if plot is not None else None
             scenarios = plan(cfg)
             bars: list[Any] = []  # the bar starts with the work, after every check
@@ -1301,7 +1322,11 @@ def sweep(
 
             assert names is not None
             write_sweep_maps(path, *names, plot)
-    typer.echo(f"wrote {path}" + (f" and {plot}" if plot is not None else ""))
+    typer.echo(
+        f"wrote {path}"
+        + (f" and {plot}" if plot is not None else "")
+        + (f"; deployed: {'; '.join(deployment.effects()) or 'ideal'}" if deployment else "")
+    )
 
 
 class PrecisionChoice(StrEnum):
@@ -1491,7 +1516,27 @@ _DESIGN_OPTIONS = {
     "speed": "--speeds",
     "plant": "--plant",
     "inner gain": "--inner-gain / --inner-damping / --inner-bandwidth",
+    "sample_rate": "--sample-rate",
+    **_DEPLOYMENT_FLAGS,
 }
+
+#: Why design takes the deployment's options only with --robust.
+_DESIGN_DEPLOYED = (
+    "the deployed controller is checked over the robustness cases of --robust (the "
+    "search runs the continuous controller)"
+)
+
+
+def _design_deployed(sample_rate: float | None, seed: int, **effects: Any) -> Any:
+    """The robust verification's digital controller as deployed (None: continuous); the
+    noise is seeded by --seed, as the Monte Carlo cases are."""
+    if sample_rate is None:
+        return None
+    from .design.robust import DeployedCheck
+
+    given = _given_values(**effects)
+    return DeployedCheck(sample_rate=sample_rate, deployment=_deployment({**given, "seed": seed}))
+
 
 DurationOpt = Annotated[
     float,
@@ -1507,11 +1552,14 @@ DurationOpt = Annotated[
 @_option_rules(
     _INNER_GAIN_RULE,
     _Needs("overwrite", ("out",), "it lets --out replace a page's files"),
-    _Unavailable(
-        _DEPLOYMENT,
-        "design (and --robust) searches the gains of the "
-        "continuous controller on the batch engine, which has no computation "
-        "delay or sensors; " + _DEPLOYMENT_ELSEWHERE,
+    *(_Needs(o, ("robust",), _DESIGN_DEPLOYED) for o in (*_DEPLOYMENT, "sample_rate")),
+    *(
+        _Needs(
+            o,
+            ("sample_rate",),
+            "a computation delay and quantised or noisy samples belong to a digital controller",
+        )
+        for o in _DEPLOYMENT
     ),
     _Needs("uncertainty", ("robust",), "it is the uncertainty box of --robust"),
 )
@@ -1555,11 +1603,21 @@ def design_cmd(
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="Replace files of the same names in --out.")
     ] = False,
-    delay_samples: RefusedDelayOpt = None,
-    quantize_motor_angle: RefusedQuantizeMotorAngleOpt = None,
-    quantize_heading: RefusedQuantizeHeadingOpt = None,
-    noise_heading: RefusedNoiseHeadingOpt = None,
-    noise_yaw_rate: RefusedNoiseYawRateOpt = None,
+    sample_rate: Annotated[
+        float | None,
+        typer.Option(
+            "--sample-rate",
+            help="With --robust: verify the design over the robustness cases with the "
+            "digital controller at this rate, Hz, as deployed with the options below "
+            "(the search runs the continuous controller).",
+            show_default=False,
+        ),
+    ] = None,
+    delay_samples: DelaySamplesOpt = None,
+    quantize_motor_angle: QuantizeMotorAngleOpt = None,
+    quantize_heading: QuantizeHeadingOpt = None,
+    noise_heading: NoiseHeadingOpt = None,
+    noise_yaw_rate: NoiseYawRateOpt = None,
 ) -> None:
     """Design the controller to a spec at each speed; report it against the time-optimal bound."""
     from .control.inner import inner_loop_report
@@ -1582,6 +1640,15 @@ def design_cmd(
             inner_damping=inner_damping,
             inner_bandwidth=inner_bandwidth,
         )
+        deployed = _design_deployed(
+            sample_rate,
+            seed,
+            delay_samples=delay_samples,
+            quantize_motor_angle=quantize_motor_angle,
+            quantize_heading=quantize_heading,
+            noise_heading=noise_heading,
+            noise_yaw_rate=noise_yaw_rate,
+        )
         if out is not None:
             from .report.design_page import check_design_out
 
@@ -1600,6 +1667,7 @@ def design_cmd(
                         inner_gain=ka,
                         robust=robust,
                         robust_cases=cases,
+                        deployed=deployed,
                     )
                 )
                 bar.update(1)
@@ -1614,6 +1682,8 @@ def design_cmd(
             robust,
             _inner_rule(inner_gain, inner_damping, inner_bandwidth),
         )
+        # what the robustness cases ran on: None, the continuous controller
+        inputs["robust_verification"] = None if deployed is None else deployed.describe()
         written: list[Path] = []
         if out is not None:
             from .report.design_page import write_design_page
@@ -1675,6 +1745,11 @@ def design_cmd(
             + f" and ±{cases.mass:.0%} mass and ±{cases.yaw_inertia:.0%} yaw inertia, "
             f"{samples} samples of seed {seed}); worst 'n/a': some case is unstable or "
             "does not settle"
+            + (
+                f"; each case run with {deployed} (the search ran the continuous controller)"
+                if deployed is not None
+                else ""
+            )
         )
     for d in designs:
         if d.note:

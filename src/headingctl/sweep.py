@@ -19,6 +19,14 @@ instead of adding rows. The parts folder carries a manifest with the digest of e
 input (the config's text, the vehicle file's contents and the package version); a
 folder without it is not ours and is never touched, and chunks of other inputs are
 never mixed in. The final table is written atomically, its rows in plan order.
+
+A sweep may deploy its digital controller (:class:`~headingctl.control.deployment.Deployment`:
+a computation delay, quantised and noisy measurements; ``sweep --delay-samples`` …): every
+scenario then runs as :func:`~headingctl.sim.simulate_deployed` runs it (the batch
+engine's deployed backend), row i's noise seeded by
+:func:`~headingctl.control.deployment.scenario_seed` (seed, i) — the table's
+``noise_seed`` column —, and the deployment is one of the inputs (the digest, the
+manifest, the table's metadata).
 """
 
 from __future__ import annotations
@@ -37,7 +45,7 @@ import socket
 import threading
 import tomllib
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
@@ -46,6 +54,7 @@ import numpy as np
 
 from . import __version__
 from .control import CascadedP, inner_gain_critical
+from .control.deployment import Deployment, scenario_seed
 from .errors import HeadingctlError, ParameterError, ParameterFileError
 from .fileio import FileAccessError, check_output_file, read_text, replacing, write_text
 from .models.actuators import ACTUATORS
@@ -69,6 +78,7 @@ __all__ = [
     "SweepInterrupted",
     "SweepPlan",
     "check_output",
+    "deploy",
     "estimate_memory",
     "load_config",
     "lock_path",
@@ -158,6 +168,7 @@ UNITS = {
     "peak_friction_use_rear_axle": "-",
     "grip_saturated_fraction": "-",
     "iae": "rad s",
+    "noise_seed": "-",
 }
 UNITS.update({f"{f}_scale": "-" for f in PARAM_FIELDS})
 
@@ -195,6 +206,9 @@ class SweepConfig:
         The vehicle file's text (None: the built-in paper vehicle).
     shown : dict of str to str
         Each swept key's ``[section] key = value`` as written, for messages.
+    deployment : Deployment or None
+        The digital controller as deployed, for every scenario (None: the ideal
+        sampled or the continuous controller); from the command line, not the file.
     """
 
     source: str
@@ -215,21 +229,26 @@ class SweepConfig:
     text: str
     vehicle_text: str | None
     shown: dict[str, str]
+    deployment: Deployment | None = None
 
     @property
     def inputs(self) -> dict[str, str]:
-        """Digests of every input a table depends on: config text, vehicle file, version."""
+        """Digests of every input a table depends on: config text, vehicle file, version,
+        and the deployment where there is one."""
 
         def h(s: str) -> str:
             return hashlib.blake2b(s.encode(), digest_size=8).hexdigest()
 
-        return {
+        out = {
             "config": h(self.text),
             "vehicle": "built-in paper vehicle"
             if self.vehicle_text is None
             else h(self.vehicle_text),
             "version": __version__,
         }
+        if self.deployment is not None:
+            out["deployment"] = json.dumps(self.deployment.describe(), sort_keys=True)
+        return out
 
     @property
     def digest(self) -> str:
@@ -558,7 +577,9 @@ def _load_vehicle(r: _Reader, config: Path, vehicle: Any) -> tuple[Setup, str | 
     return setup, text
 
 
-def load_config(path: str | Path, *, force: bool = False) -> SweepConfig:
+def load_config(
+    path: str | Path, *, force: bool = False, deployment: Deployment | None = None
+) -> SweepConfig:
     """Read and validate a sweep config (errors name the file and key).
 
     Parameters
@@ -567,6 +588,9 @@ def load_config(path: str | Path, *, force: bool = False) -> SweepConfig:
     force : bool
         Accept a sweep above :data:`MAX_SCENARIOS` or :data:`MAX_MEMORY` (never one
         whose estimated memory exceeds the memory available).
+    deployment : Deployment, optional
+        Deploy every scenario's digital controller so (the config must give
+        ``[loop] sample_rate`` and the motor actuator).
 
     Raises
     ------
@@ -778,7 +802,35 @@ def load_config(path: str | Path, *, force: bool = False) -> SweepConfig:
         shown=shown,
     )
     _check_supports(r, cfg)
-    return cfg
+    return cfg if deployment is None else deploy(cfg, deployment)
+
+
+def deploy(cfg: SweepConfig, deployment: Deployment | None) -> SweepConfig:
+    """``cfg`` with every scenario's digital controller deployed as ``deployment`` says.
+
+    Raises
+    ------
+    ParameterFileError
+        The config's loop cannot be deployed: no ``[loop] sample_rate`` (a continuous
+        controller) or an actuator other than the motor.
+    """
+    if deployment is not None:
+        if not isinstance(deployment, Deployment):
+            raise ParameterError("deployment", deployment, "a Deployment or None")
+        r = _Reader(cfg.source)
+        what = f"the deployment ({'; '.join(deployment.effects()) or 'every effect 0'})"
+        if cfg.sample_rate is None:
+            raise r.fail(
+                "[loop] sample_rate",
+                f"missing: {what} is of a digital controller: give its rate (Hz)",
+            )
+        if cfg.actuator != "motor":
+            raise r.fail(
+                f"[loop] actuator = {_toml(cfg.actuator)}",
+                f'must be "motor" with {what}: the deployed controller drives the '
+                "motor's voltage and reads its angle",
+            )
+    return replace(cfg, deployment=deployment)
 
 
 def _default_gains(setup: Setup, fixed: dict[str, float]) -> dict[str, float]:
@@ -922,6 +974,8 @@ def plan(cfg: SweepConfig) -> SweepPlan:
         f"{cfg.plant}|{cfg.actuator}|{cfg.sample_rate}|{cfg.duration}|{cfg.step}|{cfg.target!r}|"
         # a plant configured by the vehicle (the nonlinear plant's tire model) keys it too
         + (f"{block!r}|" if block is not PLANTS[cfg.plant] else "")
+        # and so does a deployment (its noise is that of the row's number, as written)
+        + (f"{cfg.inputs['deployment']}|" if cfg.deployment is not None else "")
     )
     ids = np.array(
         [
@@ -982,6 +1036,7 @@ def _family(cfg: SweepConfig) -> dict[str, Any]:
         "duration": cfg.duration,
         "step": cfg.step,
         "target": cfg.target,
+        "deployment": cfg.deployment,
     }
 
 
@@ -990,7 +1045,9 @@ def compute_chunk(
 ) -> dict[str, np.ndarray]:
     """Metrics of one chunk of scenarios (run here or on a Dask worker).
 
-    Takes only numbers, so a remote worker needs none of the client's files.
+    Takes only numbers, so a remote worker needs none of the client's files. With a
+    deployment, ``cols["scenario"]`` are the rows' numbers (their noise's, see
+    :func:`~headingctl.control.deployment.scenario_seed`).
     """
     if threads is not None:
         import numba
@@ -1009,6 +1066,8 @@ def compute_chunk(
         step=family["step"],
         sample_rate=family["sample_rate"],
         chunk_size=len(params),
+        deployment=family.get("deployment"),
+        scenario_index=None if family.get("deployment") is None else cols["scenario"],
     )
     return res.metrics
 
@@ -1126,6 +1185,7 @@ def _manifest(pl: SweepPlan, out: Path) -> dict[str, Any]:
         "out": out.name,
         "scenarios": len(pl),
         "chunk_size": cfg.chunk_size,
+        "deployment": None if cfg.deployment is None else cfg.deployment.describe(),
     }
 
 
@@ -1155,8 +1215,9 @@ def _what_differs(old: dict[str, Any], new: dict[str, str]) -> str:
         "config": "the config's text",
         "vehicle": "the vehicle file",
         "version": "the headingctl version",
+        "deployment": "the deployment (--delay-samples …)",
     }
-    diff = [names[k] for k in names if was.get(k) != new[k]]
+    diff = [names[k] for k in names if was.get(k) != new.get(k)]
     return " and ".join(diff) if diff else "the inputs"
 
 
@@ -1242,6 +1303,9 @@ def _metadata(pl: SweepPlan, columns: list[str]) -> dict[bytes, bytes]:
         ),
         "samples": str(cfg.samples),
         "duration": repr(cfg.duration),
+        "sample_rate": json.dumps(cfg.sample_rate),
+        # the digital controller as deployed (SI), for every row; null: not deployed
+        "deployment": json.dumps(None if cfg.deployment is None else cfg.deployment.describe()),
         "order": "plan",
         "units": json.dumps({c: UNITS[c] for c in columns if c in UNITS}),
     }
@@ -1261,6 +1325,12 @@ def _table(pl: SweepPlan, k: int, sl: slice, metrics: dict[str, np.ndarray]) -> 
     }
     cols.update({key: v[sl] for key, v in pl.keys.items() if key not in pl.columns})
     cols.update({name: pl.columns[name][sl] for name in (*GAINS, *PARAM_FIELDS)})
+    d = pl.config.deployment
+    if d is not None and d.noisy:
+        # the seed of the row's noise: simulate --seed with it re-runs the row alone
+        cols["noise_seed"] = np.array(
+            [scenario_seed(d.seed, i) for i in range(sl.start, sl.stop)], dtype=np.int64
+        )
     cols.update({name: metrics[name] for name in METRIC_NAMES})
     arrays = {}
     for name, v in cols.items():
@@ -1383,7 +1453,9 @@ def run_sweep(
         done = sum(slices[k].stop - slices[k].start for k in done_chunks)
 
         def inputs(k: int) -> dict[str, np.ndarray]:
-            return {name: v[slices[k]] for name, v in pl.columns.items()}
+            sl = slices[k]
+            cols = {name: v[sl] for name, v in pl.columns.items()}
+            return {**cols, "scenario": np.arange(sl.start, sl.stop, dtype=np.int64)}
 
         def finish(k: int, metrics: dict[str, np.ndarray]) -> None:
             nonlocal done

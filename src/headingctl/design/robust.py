@@ -7,10 +7,18 @@ stiffnesses, the mass and the yaw inertia independently, by factors drawn from
 uniform samples inside it.
 Corners matter because the worst case of a saturated loop is usually at one; the
 samples give percentiles and the share of cases that meet the spec.
+
+The cases are run on the continuous controller, or — with a :class:`DeployedCheck`
+(``design --robust --sample-rate HZ --delay-samples N`` …) — on the digital controller as
+deployed: at its sample rate, with a computation delay, quantised and noisy measurements
+(:class:`~headingctl.control.deployment.Deployment`; case i's noise seeded by
+:func:`~headingctl.control.deployment.scenario_seed` (seed, i)), each case as
+:func:`~headingctl.sim.simulate_deployed` runs it.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import math
@@ -20,6 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from .. import ranges
+from ..control.deployment import Deployment
 from ..errors import HeadingctlError
 from ..models.plants import PLANTS
 from ..params import AGREEMENT_RTOL, LoopParams, Setup
@@ -28,7 +38,15 @@ from ..sim.batch import simulate_batch
 from ..sim.reference import Reference
 from .spec import DesignSpec, RobustSummary
 
-__all__ = ["FIELDS", "Cases", "cases_from_fit", "default_cases", "evaluate", "outcomes"]
+__all__ = [
+    "FIELDS",
+    "Cases",
+    "DeployedCheck",
+    "cases_from_fit",
+    "default_cases",
+    "evaluate",
+    "outcomes",
+]
 
 #: A relative uncertainty r (factors 1 ± r), and a count of samples or a seed.
 _HALF_WIDTH = Range("-", ge=0.0, lt=1.0, label="a relative uncertainty")
@@ -93,6 +111,38 @@ class Cases:
             np.full(len(f), float(speed)),
             **{k: getattr(b, k) * f[:, i] for i, k in enumerate(FIELDS)},
         )
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class DeployedCheck:
+    """Run the robustness cases on the digital controller as deployed.
+
+    Attributes
+    ----------
+    sample_rate : float [Hz]
+        The controller's rate (zero-order hold), in :data:`~headingctl.ranges.SAMPLE_RATE`.
+    deployment : Deployment
+        Its computation delay, quantised and noisy measurements (default: none, the
+        ideal sampled controller); case i's noise is seeded by
+        :func:`~headingctl.control.deployment.scenario_seed` (``deployment.seed``, i).
+    """
+
+    sample_rate: float
+    deployment: Deployment = dataclasses.field(default_factory=Deployment)
+
+    def __post_init__(self) -> None:
+        ranges.SAMPLE_RATE.check("sample_rate", self.sample_rate)
+        if not isinstance(self.deployment, Deployment):
+            raise HeadingctlError(f"deployment = {self.deployment!r}: must be a Deployment")
+
+    def describe(self) -> dict[str, Any]:
+        """The ``inputs`` record (SI units)."""
+        return {"sample_rate": self.sample_rate, "deployment": self.deployment.describe()}
+
+    def __str__(self) -> str:
+        effects = ", ".join(self.deployment.effects())
+        how = f"deployed with {effects}" if effects else "ideal (no delay, quantisation or noise)"
+        return f"the digital controller at {self.sample_rate:g} Hz, {how}"
 
 
 def default_cases() -> Cases:
@@ -214,8 +264,12 @@ def evaluate(
     inner_gain: float,
     spec: DesignSpec,
     cases: Cases,
+    deployed: DeployedCheck | None = None,
 ) -> RobustSummary:
     """Run one set of gains over all cases at one speed and summarise.
+
+    ``deployed``: run the cases on the digital controller as deployed (default: the
+    continuous controller).
 
     Returns
     -------
@@ -237,6 +291,8 @@ def evaluate(
         duration=spec.duration,
         step=spec.sim_step,
         band=spec.band,
+        sample_rate=None if deployed is None else deployed.sample_rate,
+        deployment=None if deployed is None else deployed.deployment,
     )
     stable = res.metrics["stable"].astype(bool)
     ts, os_ = outcomes(res.metrics)

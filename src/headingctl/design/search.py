@@ -549,6 +549,7 @@ def design_at(
     robust_cases: Any = None,
     bound: TimeOptimalBound | None = None,
     prefer: tuple[float, float] | None = None,
+    deployed: Any = None,
 ) -> Design:
     """Design the outer loop for one speed (see the module docstring).
 
@@ -576,6 +577,10 @@ def design_at(
         settling time found — the one with this K_p (the lead time re-tuned), else the
         one with the K_p nearest it (to :data:`CONTINUITY_RESOLUTION`). By default,
         among designs within two output steps of the best, the smallest gains.
+    deployed : robust.DeployedCheck, optional
+        With ``robust``: verify the design over ``robust_cases`` with the digital
+        controller as deployed (its rate, delay, quantised and noisy measurements); the
+        search itself runs the continuous controller.
 
     Returns
     -------
@@ -589,6 +594,10 @@ def design_at(
     ka = resolve_inner_gain(setup, inner_gain=inner_gain)
     if robust and robust_cases is None:
         robust_cases = default_cases()
+    if deployed is not None and not robust:
+        raise ParameterError(
+            "deployed", str(deployed), "None unless robust: it verifies a robust design"
+        )
     if bound is None:
         bound = setup_time_optimal_bound(
             setup, speed, step=spec.step, plant=spec.plant, band=spec.band, horizon=spec.duration
@@ -642,6 +651,7 @@ def design_at(
             inner_gain=ka,
             spec=spec,
             cases=robust_cases,
+            deployed=deployed,
         )
     nominal_ok = bool(
         m.stable
@@ -658,6 +668,13 @@ def design_at(
                 f"{summary.share_meeting_spec if summary else 0:.0%}); these gains fail "
                 "the fewest cases, with the smallest worst-case overshoot among the rest"
             )
+            if deployed is not None and found:
+                note = (
+                    f"the {structure} gains found for the worst case on the continuous "
+                    f"controller meet the {spec.overshoot_percent:g} % overshoot spec in "
+                    f"{summary.share_meeting_spec if summary else 0:.0%} of the "
+                    f"{summary.cases if summary else 0} cases at {speed:g} m/s with {deployed}"
+                )
     else:
         ok = found and nominal_ok
         if not ok:
