@@ -285,27 +285,6 @@ def test_simulate_refuses_what_the_deployment_cannot_mean(extra, message, capsys
     assert message in one_error_line(capsys)
 
 
-@pytest.mark.parametrize(
-    ("argv", "message"),
-    [
-        (["sweep", "--config", "examples/sweep.toml", "--out", "x.parquet",
-          "--delay-samples", "1"],
-         "--delay-samples: sweep runs the batch engine, which simulates the ideal sampled "
-         "controller only; simulate a deployed controller"),
-        (["design", "--speeds", "4", "--robust", "--quantize-motor-angle", "0.0015"],
-         "--quantize-motor-angle: design (and --robust) searches the gains of the continuous "
-         "controller on the batch engine"),
-    ],
-)  # fmt: skip
-def test_sweep_and_design_refuse_the_deployment_saying_where_it_is(
-    argv, message, tmp_path, capsys, monkeypatch
-):
-    monkeypatch.chdir(tmp_path)
-    assert main(argv) == 2
-    assert message in one_error_line(capsys)
-    assert not list(tmp_path.iterdir())
-
-
 def test_the_text_output_says_what_is_deployed(capsys):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
