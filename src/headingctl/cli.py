@@ -1681,9 +1681,8 @@ def design_cmd(
             structure.value,
             robust,
             _inner_rule(inner_gain, inner_damping, inner_bandwidth),
+            deployed,
         )
-        # what the robustness cases ran on: None, the continuous controller
-        inputs["robust_verification"] = None if deployed is None else deployed.describe()
         written: list[Path] = []
         if out is not None:
             from .report.design_page import write_design_page

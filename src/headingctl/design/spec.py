@@ -124,10 +124,19 @@ def finite_or_none(x: float | None) -> float | None:
 
 
 def design_inputs(
-    setup: Any, spec: Any, cases: Any, ka: float, structure: str, robust: bool, rule: str
+    setup: Any,
+    spec: Any,
+    cases: Any,
+    ka: float,
+    structure: str,
+    robust: bool,
+    rule: str,
+    deployed: Any = None,
 ) -> dict[str, Any]:
     """The ``inputs`` record of ``design --json`` (and of ``POST /design``): the vehicle, the
-    spec, the inner gain and its rule, the uncertainty box and the package version."""
+    spec, the inner gain and its rule, the uncertainty box, what the robustness cases ran on
+    (``deployed``: a :class:`~headingctl.design.robust.DeployedCheck`, None for the
+    continuous controller) and the package version."""
     from .. import __version__
     from ..units import DEG
 
@@ -151,5 +160,6 @@ def design_inputs(
             "seed": cases.seed,
             "source": cases.source,
         },
+        "robust_verification": None if deployed is None else deployed.describe(),
         "version": __version__,
     }
