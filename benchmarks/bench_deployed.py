@@ -38,8 +38,8 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args()
     warnings.simplefilter("ignore")  # 100 Hz is below 20 x the inner loop's bandwidth
-    for rate, samples in ((100.0, 16), (1000.0, 2)):
-        params = Cases(samples=samples).params(SETUP, 10.0)
+    for rate, count in ((100.0, 33), (1000.0, 4)):
+        params = Cases(samples=16).params(SETUP, 10.0).take(slice(0, count))
         S = len(params)
         kw = dict(kp=1.2, yaw_rate_gain=0.2, inner_gain=KA, sample_rate=rate)
 

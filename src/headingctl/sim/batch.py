@@ -3,7 +3,9 @@
 :func:`simulate_batch` runs S scenarios that share the loop structure (plant
 kind, actuator kind, controller structure, time semantics, reference and
 horizon) and differ in any parameter — speed, gains, vehicle, tires, actuator.
-Each scenario is stepped exactly as :func:`~headingctl.sim.simulate` steps it,
+Each scenario is stepped exactly as :func:`~headingctl.sim.simulate` steps it (a
+digital controller deployed with a delay, quantised or noisy measurements: as
+:func:`~headingctl.sim.simulate_deployed` runs it, on the ``deployed`` backend),
 and its step metrics are accumulated on the fly, so memory stays bounded:
 scenarios go through in chunks, and traces are kept only when asked for,
 decimated.
@@ -422,7 +424,8 @@ def simulate_batch(
         one: the ideal sampled controller (the same numbers as without it, bit for bit).
         With an effect on, each scenario runs as
         :func:`~headingctl.sim.simulate_deployed` runs it (the ``deployed`` backend, one
-        sample at a time: about 30 ms per scenario of 5 s at 100 Hz), and its metrics are
+        engine call per controller sample, some 15-20 times the kernels' time at 100 Hz),
+        and its metrics are
         that run's :func:`~headingctl.analysis.step_metrics` (to rounding of the settling
         time's last interpolation).
     scenario_index : array of int (S,), optional

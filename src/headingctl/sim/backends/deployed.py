@@ -17,10 +17,10 @@ Each scenario's noise is its own: scenario i draws from the deployment's seed an
 (:meth:`~headingctl.control.deployment.Deployment.for_scenario`; the job's ``scenario``
 builds both).
 
-The cost is the single deployed run's, one engine call per controller sample: about
-30 ms for a 5 s run at 100 Hz, 0.5 s at 1 kHz, in this thread (the calls hold the GIL
-for most of their time, so threads would not help; ``sweep --workers`` runs chunks in
-processes).
+The cost is the single deployed run's, one engine call per controller sample (500 for
+a 5 s run at 100 Hz; ``benchmarks/bench_deployed.py`` measures it), in this thread (the
+calls hold the GIL for most of their time, so threads would not help; ``sweep
+--workers`` runs chunks in processes).
 """
 
 from __future__ import annotations
