@@ -674,12 +674,13 @@ def _check_output(
 
 
 #: The digital controller as deployed (headingctl.control.deployment): its options.
+_DIGITAL_ONLY = " (needs --sample-rate; in sweep, [loop] sample_rate)."
 DelaySamplesOpt = Annotated[
     int | None,
     typer.Option(
         "--delay-samples",
         help="Computation delay of the digital controller, whole samples: "
-        "the command of a sample acts N samples later (needs --sample-rate).",
+        "the command of a sample acts N samples later" + _DIGITAL_ONLY,
         show_default=False,
     ),
 ]
@@ -688,7 +689,7 @@ QuantizeMotorAngleOpt = Annotated[
     typer.Option(
         "--quantize-motor-angle",
         help="Motor encoder step at the motor shaft, rad (2π/4096 = "
-        "0.001534 for 12 bits) (needs --sample-rate).",
+        "0.001534 for 12 bits)" + _DIGITAL_ONLY,
         show_default=False,
     ),
 ]
@@ -696,7 +697,7 @@ QuantizeHeadingOpt = Annotated[
     float | None,
     typer.Option(
         "--quantize-heading",
-        help="Heading sensor step, rad (needs --sample-rate).",
+        help="Heading sensor step, rad" + _DIGITAL_ONLY,
         show_default=False,
     ),
 ]
@@ -704,7 +705,7 @@ NoiseHeadingOpt = Annotated[
     float | None,
     typer.Option(
         "--noise-heading",
-        help="Heading sensor noise, rad rms, white Gaussian (needs --sample-rate).",
+        help="Heading sensor noise, rad rms, white Gaussian" + _DIGITAL_ONLY,
         show_default=False,
     ),
 ]
@@ -712,7 +713,7 @@ NoiseYawRateOpt = Annotated[
     float | None,
     typer.Option(
         "--noise-yaw-rate",
-        help="Gyro noise, rad/s rms, white Gaussian (needs --sample-rate).",
+        help="Gyro noise, rad/s rms, white Gaussian" + _DIGITAL_ONLY,
         show_default=False,
     ),
 ]
