@@ -12,10 +12,18 @@ With a friction range [μ_lo, μ_hi] (``friction_range``, the CLI's ``--friction
 the road's grip is a fifth uncertain field: the corners take both ends (2^5 of them),
 the samples a uniform μ in the range, and the nominal case keeps the design's μ. It
 matters only on the nonlinear plant, where the tires saturate at μ F_z.
+
+The cases are run on the continuous controller, or — with a :class:`DeployedCheck`
+(``design --robust --sample-rate HZ --delay-samples N`` …) — on the digital controller as
+deployed: at its sample rate, with a computation delay, quantised and noisy measurements
+(:class:`~headingctl.control.deployment.Deployment`; case i's noise seeded by
+:func:`~headingctl.control.deployment.scenario_seed` (seed, i)), each case as
+:func:`~headingctl.sim.simulate_deployed` runs it.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import math
@@ -26,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from .. import ranges
+from ..control.deployment import Deployment
 from ..errors import HeadingctlError, ParameterError
 from ..models.plants import PLANTS
 from ..params import AGREEMENT_RTOL, LoopParams, Setup
@@ -37,6 +46,7 @@ from .spec import DesignSpec, RobustSummary, within_grip
 __all__ = [
     "FIELDS",
     "Cases",
+    "DeployedCheck",
     "cases_from_fit",
     "default_cases",
     "evaluate",
@@ -141,6 +151,38 @@ class Cases:
             **{k: getattr(b, k) * f[:, i] for i, k in enumerate(FIELDS)},
             **extra,
         )
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class DeployedCheck:
+    """Run the robustness cases on the digital controller as deployed.
+
+    Attributes
+    ----------
+    sample_rate : float [Hz]
+        The controller's rate (zero-order hold), in :data:`~headingctl.ranges.SAMPLE_RATE`.
+    deployment : Deployment
+        Its computation delay, quantised and noisy measurements (default: none, the
+        ideal sampled controller); case i's noise is seeded by
+        :func:`~headingctl.control.deployment.scenario_seed` (``deployment.seed``, i).
+    """
+
+    sample_rate: float
+    deployment: Deployment = dataclasses.field(default_factory=Deployment)
+
+    def __post_init__(self) -> None:
+        ranges.SAMPLE_RATE.check("sample_rate", self.sample_rate)
+        if not isinstance(self.deployment, Deployment):
+            raise HeadingctlError(f"deployment = {self.deployment!r}: must be a Deployment")
+
+    def describe(self) -> dict[str, Any]:
+        """The ``inputs`` record (SI units)."""
+        return {"sample_rate": self.sample_rate, "deployment": self.deployment.describe()}
+
+    def __str__(self) -> str:
+        effects = ", ".join(self.deployment.effects())
+        how = f"deployed with {effects}" if effects else "ideal (no delay, quantisation or noise)"
+        return f"the digital controller at {self.sample_rate:g} Hz, {how}"
 
 
 def default_cases() -> Cases:
@@ -279,8 +321,12 @@ def evaluate(
     spec: DesignSpec,
     cases: Cases,
     plant: Any = None,
+    deployed: DeployedCheck | None = None,
 ) -> RobustSummary:
     """Run one set of gains over all cases at one speed and summarise.
+
+    ``deployed``: run the cases on the digital controller as deployed (default: the
+    continuous controller).
 
     Returns
     -------
@@ -306,6 +352,8 @@ def evaluate(
         duration=spec.duration,
         step=spec.sim_step,
         band=spec.band,
+        sample_rate=None if deployed is None else deployed.sample_rate,
+        deployment=None if deployed is None else deployed.deployment,
     )
     stable = res.metrics["stable"].astype(bool)
     ts, os_ = outcomes(res.metrics)

@@ -193,12 +193,21 @@ def finite_or_none(x: float | None) -> float | None:
 
 
 def design_inputs(
-    setup: Any, spec: Any, cases: Any, ka: float, structure: str, robust: bool, rule: str
+    setup: Any,
+    spec: Any,
+    cases: Any,
+    ka: float,
+    structure: str,
+    robust: bool,
+    rule: str,
+    deployed: Any = None,
 ) -> dict[str, Any]:
     """The ``inputs`` record of ``design --json`` (and of ``POST /design``): the vehicle, the
     spec (with the friction coefficient the designs stay within, ``None`` for the linear
-    plant only, and the grip criterion), the inner gain and its rule, the uncertainty box
-    and the package version."""
+    plant only, and the grip criterion), the inner gain and its rule, the uncertainty box,
+    what the robustness cases ran on (``deployed``: a
+    :class:`~headingctl.design.robust.DeployedCheck`, None for the continuous controller) and
+    the package version."""
     from .. import __version__
     from ..units import DEG
 
@@ -228,5 +237,6 @@ def design_inputs(
             "source": cases.source,
             "friction_range": None if cases.friction_range is None else list(cases.friction_range),
         },
+        "robust_verification": None if deployed is None else deployed.describe(),
         "version": __version__,
     }

@@ -53,9 +53,11 @@ class NonlinearBackend:
 
     def supports(self, family: Family) -> str | None:
         """None for a plant with nonlinear derivatives (every actuator, controller, reference,
-        with or without traces)."""
+        with or without traces), but a deployed controller (the deployed backend's)."""
         if family.piecewise_linear:
             return f"the {family.plant} plant (piecewise linear: the exact engines run it)"
+        if family.deployed:
+            return "a deployed controller (delay, quantised or noisy measurements)"
         return None
 
     def run(self, job: Job) -> Iterator[Piece]:
