@@ -345,9 +345,24 @@ def test_the_sweep_library_refuses_a_deployment_without_a_sample_rate(tmp_path):
 
 
 def test_design_robust_verifies_the_cases_with_the_deployed_controller(capsys):
-    argv = ["design", "--speeds", "10", "--robust", "--samples", "0", "--duration", "3",
-            "--sample-rate", "100", "--delay-samples", "1", "--structure", "p",
-            "--friction", "none"]  # fmt: skip  (the linear plant: the check alone)
+    argv = [
+        "design",
+        "--speeds",
+        "10",
+        "--robust",
+        "--samples",
+        "0",
+        "--duration",
+        "3",
+        "--sample-rate",
+        "100",
+        "--delay-samples",
+        "1",
+        "--structure",
+        "p",
+        "--friction",
+        "none",
+    ]  # fmt: skip  (the linear plant: the check alone)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         assert main([*argv, "--json"]) == 0
