@@ -1247,6 +1247,11 @@ def sweep(
                     plot, overwrite=overwrite, option="--plot", suffixes=(".png", ".svg", ".pdf")
                 )
             cfg = load_config(config, force=force)
+            if plot is not None and cfg.follow is not None:
+                _fail(
+                    f"--plot draws a step sweep's settling-time and overshoot maps; {config} is "
+                    "a follow sweep ([follow]), which has neither: read its table instead"
+                )
             names = _plot_axes(cfg, axes) if plot is not None else None
             scenarios = plan(cfg)
             bars: list[Any] = []  # the bar starts with the work, after every check
@@ -2045,6 +2050,72 @@ def _gains_text(r: Any) -> str:
     )
 
 
+def _tuning_text(t: Any, friction_source: str) -> str:
+    """``follow --tune``'s summary: the search, the grip limit, defaults against tuned."""
+    g = t.grip
+    spans = ", ".join(f"{k} over {lo:g}-{hi:g} {t.units[k]}" for k, (lo, hi) in t.ranges.items())
+    use = (
+        "the linear model's forces, no tire limits them"
+        if g.friction_use_estimated
+        else "at 0.98 an axle slides"
+    )
+    lines = [
+        f"tuned the {t.tracker} tracker's {spans}: {len(t.evaluations)} runs in "
+        f"{t.wall_time:.1f} s ({t.method})",
+        f"grip limit: peak lateral acceleration <= μ g = {g.max_lateral_acceleration:.3g} m/s^2 "
+        f"(μ {g.friction:g} from {friction_source}) and each axle's friction use "
+        f"{'<=' if g.friction_use_estimated else '<'} {g.friction_use_limit:g} ({use})",
+    ]
+    if t.held:
+        lines.append("held: " + ", ".join(f"{k} {v:g} {t.units[k]}" for k, v in t.held.items()))
+    d, r = t.default_result.metrics, t.result.metrics
+
+    def yes(x: Any) -> str:
+        return "n/a" if x is None else ("yes" if x else "no")
+
+    rows = [(f"{k} [{t.units[k]}]", f"{t.default[k]:.4g}", f"{t.tuned[k]:.4g}") for k in t.tuned]
+    rows += [
+        (
+            "max cross-track error [m]",
+            f"{d.max_cross_track_error:.3f}",
+            f"{r.max_cross_track_error:.3f}",
+        ),
+        (
+            "RMS cross-track error [m]",
+            f"{d.rms_cross_track_error:.3f}",
+            f"{r.rms_cross_track_error:.3f}",
+        ),
+        (
+            "peak lateral acceleration [m/s^2]",
+            f"{d.peak_lateral_acceleration:.2f}",
+            f"{r.peak_lateral_acceleration:.2f}",
+        ),
+        (
+            "peak friction use",
+            f"{t.grip_default.peak_friction_use:.2f}",
+            f"{g.peak_friction_use:.2f}",
+        ),
+        ("within the grip", yes(t.grip_default.within), yes(g.within)),
+        ("passed", yes(d.passed), yes(r.passed)),
+    ]
+    w0 = max(len(a) for a, _, _ in rows)
+    w1 = max(len(b) for _, b, _ in [*rows, ("", "default", "")])
+    lines.append("")
+    lines.append(f"  {'':<{w0}}  {'default':>{w1}}  tuned")
+    lines += [f"  {a:<{w0}}  {b:>{w1}}  {c}" for a, b, c in rows]
+    lines.append("")
+    if t.binding_constraint is None:
+        lines.append("binding constraint: none (an interior minimum within the grip)")
+    else:
+        lines.append(f"binding constraint: {t.binding_constraint} ({t.binding})")
+    if not g.within:
+        lines.append(
+            "no run of the search stays within the grip: the tuned values are the ones "
+            "that exceed it least"
+        )
+    return "\n".join(lines)
+
+
 def _follow_json(r: Any) -> dict[str, Any]:
     course = r.course
     out = {**r.metrics.as_dict()}
@@ -2062,6 +2133,7 @@ def _follow_json(r: Any) -> dict[str, Any]:
     _OneOf(("course", "path"), "each gives what to follow"),
     _Excludes("schedule", ("kp", "yaw_rate_gain"), "the schedule gives the gains"),
     _Excludes("find_max_speed", ("speed",), "--find-max-speed searches the speed"),
+    _Excludes("tune", ("find_max_speed",), "--tune tunes the tracker at one speed (--speed)"),
     _Needs("speed_range", ("find_max_speed",), "it is the range searched"),
     _Needs("speed_tolerance", ("find_max_speed",), "it is the bisection's tolerance"),
     _Needs("smoothing", ("path",), "it smooths the waypoints of a path file"),
@@ -2200,6 +2272,13 @@ def follow_cmd(
     speed_tolerance: Annotated[
         float, typer.Option("--speed-tolerance", help="--find-max-speed: tolerance, m/s.")
     ] = 0.1,
+    tune: Annotated[
+        bool,
+        typer.Option(
+            "--tune",
+            help="Tune the tracker's gain for the least max cross-track error within the grip.",
+        ),
+    ] = False,
     vehicle: VehicleOpt = None,
     json_out: JsonOpt = False,
     csv_out: Annotated[
@@ -2242,6 +2321,11 @@ def follow_cmd(
                 f"{_TRACKER_OPTIONS[k]} applies only with --tracker {' or '.join(users)}: "
                 f"the {tracker.value} tracker has no {k}"
             )
+        if tune and k in TRACKERS[tracker.value].tunable():
+            _fail(
+                f"--tune and {_TRACKER_OPTIONS[k]} cannot be used together: --tune searches "
+                f"the {tracker.value} tracker's {k} (its other options are held as given)"
+            )
     if course is None and path is None:
         _fail("give what to follow: --course SPEC or --path FILE.csv")
     if speed is None and not find_max_speed:
@@ -2259,6 +2343,13 @@ def follow_cmd(
     del ctx
     with _user_errors(_FOLLOW_OPTIONS):
         setup = _load(vehicle)
+        friction_source = (
+            "--friction"
+            if friction is not None
+            else f"[tires] friction of {setup.source}"
+            if vehicle is not None
+            else "the built-in paper vehicle (the default 0.9: the paper gives none)"
+        )
         sched = None
         ctrl = None
         if schedule is not None:
@@ -2288,7 +2379,22 @@ def follow_cmd(
             laps=laps,
             duration=duration,
         )
-        if find_max_speed:
+        tuning = None
+        if tune:
+            from .tuning import tune_tracker
+
+            tuning = tune_tracker(
+                setup,
+                target,
+                speed=speed,
+                schedule=sched,
+                controller=ctrl,
+                **run_options,
+            )
+            found = None
+            result = tuning.result
+            shown = [tuning.default_result, result]
+        elif find_max_speed:
             lo, hi = (
                 (None, None) if speed_range is None else _parse_range(speed_range, "--speed-range")
             )
@@ -2339,7 +2445,16 @@ def follow_cmd(
                     else f"; highest speed passed {found.max_speed:.3g} m/s"
                 )
             )
-            save_figure(follow_figure(shown, title=title), plot, overwrite=True)
+            labels = None
+            if tuning is not None:
+                labels = [
+                    f"{key}, "
+                    + ", ".join(f"{k} {v:.3g} {tuning.units[k]}" for k, v in values.items())
+                    + ","
+                    for key, values in (("default", tuning.default), ("tuned", tuning.tuned))
+                ]
+                title += f"; tuned {', '.join(tuning.tuned)} at {speed:g} m/s"
+            save_figure(follow_figure(shown, title=title, labels=labels), plot, overwrite=True)
         if animate is not None:
             from .plots import follow_animation
 
@@ -2350,7 +2465,14 @@ def follow_cmd(
         "version": __version__,
     }
     if json_out:
-        if found is not None:
+        if tuning is not None:
+            out = {
+                **_follow_json(result),
+                **tuning.as_dict(),
+                "friction_source": friction_source,
+                "inputs": inputs,
+            }
+        elif found is not None:
             out = {**found.as_dict(), "course": _follow_json(result)["course"]}
             out["at_max_speed"] = (
                 None if found.at_max_speed is None else found.at_max_speed.metrics.as_dict()
@@ -2368,6 +2490,8 @@ def follow_cmd(
         f"tracker: {trk['name']} ({params}) at {tracker_rate:g} Hz; "
         f"gains: {'schedule ' + str(schedule) if schedule else _gains_text(result)}\n"
     )
+    if tuning is not None:
+        typer.echo(_tuning_text(tuning, friction_source) + "\n")
     if found is not None:
         if found.max_speed is None:
             typer.echo(f"no speed passes: at {found.low:g} m/s: {found.fails_above}")
@@ -2380,8 +2504,9 @@ def follow_cmd(
             if found.fails_above:
                 typer.echo(f"at {found.failing_speed:.3f} m/s it fails: {found.fails_above}")
         typer.echo("")
-    for r in shown:
-        typer.echo(_table(f"{r.inputs['speed']:.4g} m/s", _follow_row(r.metrics)) + "\n")
+    for r in [result] if tuning is not None else shown:
+        head = f"{r.inputs['speed']:.4g} m/s" + (", tuned" if tuning is not None else "")
+        typer.echo(_table(head, _follow_row(r.metrics)) + "\n")
         why = failure(r)
         if why:
             typer.echo(f"failed: {why}\n")

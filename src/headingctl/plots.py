@@ -908,7 +908,13 @@ def _course_axes(ax: Any, course: Any) -> None:
     ax.set_ylabel("y [m]")
 
 
-def follow_figure(results: Sequence[Any], *, title: str = "", snapshots: float = 0.5) -> Any:
+def follow_figure(
+    results: Sequence[Any],
+    *,
+    title: str = "",
+    snapshots: float = 0.5,
+    labels: Sequence[str] | None = None,
+) -> Any:
     """The course with the paths driven and footprint snapshots, and the signals under it.
 
     Parameters
@@ -917,6 +923,8 @@ def follow_figure(results: Sequence[Any], *, title: str = "", snapshots: float =
         Runs over the same course (the first sets the course drawn).
     snapshots : float [s]
         Time between the footprint outlines drawn.
+    labels : sequence of str, optional
+        What tells the runs apart (default: their speeds); the verdict is added.
     """
     plt = pyplot()
     fig = plt.figure(figsize=(11, 10))
@@ -926,10 +934,11 @@ def follow_figure(results: Sequence[Any], *, title: str = "", snapshots: float =
     _course_axes(ax0, course)
     colors = ["tab:blue", "tab:red", "tab:green", "tab:purple"]
     axes = [fig.add_subplot(grid[1 + i // 2, i % 2]) for i in range(6)]
-    for r, col in zip(results, colors, strict=False):
+    names = labels if labels is not None else [f"{r.inputs['speed']:.3g} m/s" for r in results]
+    for r, col, name in zip(results, colors, names, strict=False):
         m = r.metrics
         verdict = "" if m.passed is None else (" passed" if m.passed else " failed")
-        label = f"{r.inputs['speed']:.3g} m/s{verdict}"
+        label = f"{name}{verdict}"
         ax0.plot(r.x, r.y, color=col, lw=1.4, label=f"driven, {label}")
         if r.footprint is not None:
             k = max(1, round(snapshots / (r.time[1] - r.time[0])))

@@ -48,6 +48,15 @@ from . import __version__
 from .control import CascadedP, inner_gain_critical
 from .errors import HeadingctlError, ParameterError, ParameterFileError
 from .fileio import FileAccessError, check_output_file, read_text, replacing, write_text
+from .follow_sweep import (
+    DEFAULT_CHUNK_SIZE,
+    FOLLOW_METRICS,
+    FollowSpec,
+    check_tracker_values,
+    compute_follow_chunk,
+    parse_follow,
+    setup_for,
+)
 from .models.actuators import ACTUATORS
 from .models.plants import PLANTS
 from .paper import paper_setup
@@ -195,6 +204,9 @@ class SweepConfig:
         The vehicle file's text (None: the built-in paper vehicle).
     shown : dict of str to str
         Each swept key's ``[section] key = value`` as written, for messages.
+    follow : FollowSpec or None
+        The ``[follow]`` section: each scenario is a path-following run
+        (:mod:`headingctl.follow_sweep`); None: a step response on the batch engine.
     """
 
     source: str
@@ -215,21 +227,36 @@ class SweepConfig:
     text: str
     vehicle_text: str | None
     shown: dict[str, str]
+    follow: FollowSpec | None = None
 
     @property
     def inputs(self) -> dict[str, str]:
-        """Digests of every input a table depends on: config text, vehicle file, version."""
+        """Digests of every input a table depends on: config text, vehicle file, version
+        (and a follow sweep's waypoint file)."""
 
         def h(s: str) -> str:
             return hashlib.blake2b(s.encode(), digest_size=8).hexdigest()
 
-        return {
+        out = {
             "config": h(self.text),
             "vehicle": "built-in paper vehicle"
             if self.vehicle_text is None
             else h(self.vehicle_text),
             "version": __version__,
         }
+        if self.follow is not None and self.follow.path_text is not None:
+            out["path"] = h(self.follow.path_text)
+        return out
+
+    @property
+    def inputs_columns(self) -> tuple[str, ...]:
+        """The input columns every scenario has: gains, loop parameters, tracker parameters."""
+        return (*GAINS, *PARAM_FIELDS, *(self.follow.params if self.follow else ()))
+
+    @property
+    def metric_names(self) -> tuple[str, ...]:
+        """The metric columns of the table."""
+        return tuple(FOLLOW_METRICS) if self.follow is not None else METRIC_NAMES
 
     @property
     def digest(self) -> str:
@@ -418,17 +445,18 @@ class _Reader:
         return str(v)
 
 
-def _check_name(r: _Reader, section: str, key: str) -> None:
-    if key not in SWEEPABLE:
+def _check_name(r: _Reader, section: str, key: str, extra: tuple[str, ...] = ()) -> None:
+    if key not in SWEEPABLE and key not in extra:
         import difflib
 
-        close = difflib.get_close_matches(key, SWEEPABLE, n=1, cutoff=0.6)
+        close = difflib.get_close_matches(key, (*SWEEPABLE, *extra), n=1, cutoff=0.6)
         hint = f"; did you mean '{close[0]}'?" if close else ""
+        tracker = f", the tracker's {', '.join(extra)}" if extra else ""
         raise r.fail(
             f"[{section}] {key}",
             f"unknown parameter{hint} (sweepable: gains "
             f"{', '.join(GAINS)}, any of {', '.join(PARAM_FIELDS)}, <field>_scale "
-            "or steering_limit_deg)",
+            f"or steering_limit_deg{tracker})",
         )
 
 
@@ -582,7 +610,7 @@ def load_config(path: str | Path, *, force: bool = False) -> SweepConfig:
     text = read_text(p, what="a sweep config (TOML)")
     doc = _parse_toml(src, text)
     for key in doc:
-        if key not in ("loop", "grid", "monte_carlo"):
+        if key not in ("loop", "grid", "monte_carlo", "follow"):
             home = (
                 "; it belongs in [loop]"
                 if key in _LOOP_KEYS
@@ -593,9 +621,20 @@ def load_config(path: str | Path, *, force: bool = False) -> SweepConfig:
             raise r.fail(
                 f"[{key}]" if isinstance(doc[key], dict) else key,
                 f"unknown {'section' if isinstance(doc[key], dict) else 'key'}"
-                f"{home} (valid sections: [loop], [grid], [monte_carlo])",
+                f"{home} (valid sections: [loop], [grid], [monte_carlo], [follow])",
             )
     loop = r.table(doc, "loop")
+    following = "follow" in doc
+    follow_doc = r.table(doc, "follow") if following else {}
+    if following:
+        for key in ("duration", "target_deg"):
+            if key in loop:
+                raise r.fail(
+                    f"[loop] {key}",
+                    "does not apply to a follow sweep ([follow]): a run lasts until the "
+                    "course is driven"
+                    + (" (the longest run is [follow] duration)" if key == "duration" else ""),
+                )
     for key in loop:
         if key in SWEEPABLE and key not in _LOOP_KEYS:
             raise r.fail(
@@ -609,15 +648,18 @@ def load_config(path: str | Path, *, force: bool = False) -> SweepConfig:
     plant = r.choice("loop", loop, "plant", "dynamic", PLANTS.names())
     actuator = r.choice("loop", loop, "actuator", "motor", ACTUATORS.names())
     duration = r.number("loop", loop, "duration", 5.0, lambda x: x > 0, "a finite number > 0 s")
-    step = r.number(
-        "loop",
-        loop,
-        "step",
-        1e-3,
-        lambda x: 0 < x <= duration / MIN_STEPS,
-        f"a finite number > 0 s and <= duration / {MIN_STEPS} = "
-        f"{_g(duration / MIN_STEPS)} s (at least {MIN_STEPS} steps per run)",
-    )
+    if following:  # the tracker's period must be whole steps: checked with [follow]
+        step = r.number("loop", loop, "step", 1e-3, lambda x: x > 0, "a finite number > 0 s")
+    else:
+        step = r.number(
+            "loop",
+            loop,
+            "step",
+            1e-3,
+            lambda x: 0 < x <= duration / MIN_STEPS,
+            f"a finite number > 0 s and <= duration / {MIN_STEPS} = "
+            f"{_g(duration / MIN_STEPS)} s (at least {MIN_STEPS} steps per run)",
+        )
     target_deg = r.number(
         "loop",
         loop,
@@ -627,7 +669,16 @@ def load_config(path: str | Path, *, force: bool = False) -> SweepConfig:
         "a finite number in [-180, 180] deg other than 0",
     )
     sr = None
-    if "sample_rate" in loop:
+    if "sample_rate" in loop and following:
+        sr = r.number(
+            "loop",
+            loop,
+            "sample_rate",
+            None,
+            lambda x: x > 0,
+            "a finite number > 0 Hz, or omitted for a continuous controller",
+        )
+    elif "sample_rate" in loop:
         sr = r.number(
             "loop",
             loop,
@@ -641,15 +692,21 @@ def load_config(path: str | Path, *, force: bool = False) -> SweepConfig:
     # the step count in floats first: output_grid rounds it to an int, which inf is not
     ratio = duration / step if sr is None else max(duration / step, duration * sr)
     nsteps = output_grid(duration, step, sr)[1] if ratio <= MAX_STEPS else ratio
-    if nsteps > MAX_STEPS:
+    if nsteps > MAX_STEPS and not following:
         raise r.fail(
             f"[loop] duration = {_g(duration)}, step = {_g(step)}",
             f"give {nsteps:.3g} steps per run; at most {MAX_STEPS} are allowed",
         )
-    chunk = loop.get("chunk_size", 1024)
+    chunk = loop.get("chunk_size", DEFAULT_CHUNK_SIZE if following else 1024)
     if _whole(chunk, 1) is None:
         raise r.fail(f"[loop] chunk_size = {_toml(chunk)}", "must be a whole number >= 1")
     setup, vehicle_text = _load_vehicle(r, p, loop.get("vehicle", "paper"))
+    follow = None
+    if following:
+        follow = parse_follow(
+            r, follow_doc, p, setup, step=step, sample_rate=sr, toml=_toml, number=_number
+        )
+    extra = follow.params if follow is not None else ()
     fixed: dict[str, float] = {}
     for g in GAINS:
         if g in loop:
@@ -667,7 +724,7 @@ def load_config(path: str | Path, *, force: bool = False) -> SweepConfig:
     axes: dict[str, tuple[int, Callable[[], np.ndarray]]] = {}
     shown: dict[str, str] = {}
     for key, spec in grid_doc.items():
-        _check_name(r, "grid", key)
+        _check_name(r, "grid", key, extra)
         axes[key] = _axis(r, key, spec)
         shown[key] = f"[grid] {key} = {_toml(spec)}"
     if mode == "zip" and len({n for n, _ in axes.values()}) > 1:
@@ -688,7 +745,7 @@ def load_config(path: str | Path, *, force: bool = False) -> SweepConfig:
         raise r.fail(f"[monte_carlo] seed = {_toml(seed)}", "must be a whole number >= 0")
     dists: dict[str, tuple[str, tuple[float, ...]]] = {}
     for key, spec in dists_doc.items():
-        _check_name(r, "monte_carlo.distributions", key)
+        _check_name(r, "monte_carlo.distributions", key, extra)
         dists[key] = _distribution(r, key, spec)
         shown[key] = f"[monte_carlo.distributions] {key} = {_toml(spec)}"
     if samples and not dists:
@@ -712,6 +769,12 @@ def load_config(path: str | Path, *, force: bool = False) -> SweepConfig:
                 shown[key],
                 f"{key} is also fixed in [loop] ({key} = {_g(fixed[key])}); give it in one place",
             )
+        held = {} if follow is None else {**follow.fixed, "speed": follow.speed}
+        if held.get(key) is not None:
+            raise r.fail(
+                shown[key],
+                f"{key} is also fixed in [follow] ({key} = {_g(held[key])}); give it in one place",
+            )
     setters: dict[str, str] = {}
     for key in (*axes, *dists):
         field, how = _target(key)
@@ -721,6 +784,10 @@ def load_config(path: str | Path, *, force: bool = False) -> SweepConfig:
             setters[field] = key
     if "kp" not in fixed and "kp" not in axes and "kp" not in dists:
         raise r.fail("[loop] kp", "missing: give kp in [loop], [grid] or the distributions")
+    if follow is not None and follow.speed is None and "speed" not in setters:
+        raise r.fail(
+            "[follow] speed", "missing: give speed in [follow], [grid] or the distributions"
+        )
     # --- the size, before anything is built
     n = _count(mode, [k for k, _ in axes.values()], samples)
     mem = estimate_memory(n, chunk)
@@ -776,6 +843,7 @@ def load_config(path: str | Path, *, force: bool = False) -> SweepConfig:
         text=text,
         vehicle_text=vehicle_text,
         shown=shown,
+        follow=follow,
     )
     _check_supports(r, cfg)
     return cfg
@@ -792,6 +860,7 @@ def _check_supports(r: _Reader, cfg: SweepConfig) -> None:
     """Every grid value and the support of every distribution, against its field's range."""
     base = LoopParams.from_setup(cfg.setup, 1.0)
     swept = {*cfg.grid, *cfg.distributions}
+    tracker = cfg.follow.params if cfg.follow is not None else ()
     for key in swept:
         field, how = _target(key)
         if how == "scale" and field in swept:
@@ -803,7 +872,11 @@ def _check_supports(r: _Reader, cfg: SweepConfig) -> None:
         x = np.array([v for _, v in named])
         to_field = {"value": 1.0, "deg": DEG}.get(how)
         si = x * (to_field if to_field is not None else float(getattr(base, field)[0]))
-        bad = _check_values(cfg.setup, field, si)
+        if key in tracker:
+            assert cfg.follow is not None
+            bad = check_tracker_values(cfg.follow, key, si)
+        else:
+            bad = _check_values(cfg.setup, field, si)
         if bad is None:
             continue
         k, allowed = bad
@@ -901,10 +974,19 @@ def plan(cfg: SweepConfig) -> SweepPlan:
     keys: dict[str, np.ndarray] = {k: np.repeat(v, n_mc) for k, v in grid_cols.items()}
     keys.update({k: np.tile(v, n_grid) for k, v in mc_cols.items()})
     S = n_grid * n_mc
-    base = LoopParams.from_setup(cfg.setup, 1.0)
+    fol = cfg.follow
+    speed = fol.speed if fol is not None and fol.speed is not None else 1.0
+    base = LoopParams.from_setup(cfg.setup, speed)
     out: dict[str, np.ndarray] = {}
     for g in GAINS:
         out[g] = keys[g].astype(float) if g in keys else np.full(S, cfg.fixed[g])
+    if fol is not None:  # the tracker's parameters: swept, given in [follow], or its defaults
+        from .trackers import TRACKERS
+
+        defaults = TRACKERS[fol.tracker]
+        for t in fol.params:
+            held = fol.fixed.get(t, getattr(defaults, t))
+            out[t] = keys[t].astype(float) if t in keys else np.full(S, float(held))
     for f in PARAM_FIELDS:
         v = np.full(S, float(getattr(base, f)[0]))
         if f in keys:
@@ -915,14 +997,23 @@ def plan(cfg: SweepConfig) -> SweepPlan:
             v = v * keys[f"{f}_scale"]
         out[f] = v
     _check_scenarios(cfg, out, grid_cols, mc_cols, n_mc)
+    if fol is not None:
+        _check_follow_scenarios(cfg, out, grid_cols, mc_cols, n_mc)
     out["mc_sample"] = np.tile(np.arange(n_mc), n_grid) if cfg.samples else np.zeros(S, int)
-    keyed = np.ascontiguousarray(np.column_stack([out[k] for k in (*GAINS, *PARAM_FIELDS)]))
+    keyed = np.ascontiguousarray(np.column_stack([out[k] for k in cfg.inputs_columns]))
     block = _plant_block(cfg)
     family = (
         f"{cfg.plant}|{cfg.actuator}|{cfg.sample_rate}|{cfg.duration}|{cfg.step}|{cfg.target!r}|"
         # a plant configured by the vehicle (the nonlinear plant's tire model) keys it too
         + (f"{block!r}|" if block is not PLANTS[cfg.plant] else "")
     )
+    if fol is not None:  # what is followed, how, and the waypoint file's contents
+        family = (
+            "follow|"
+            + json.dumps({**fol.describe(), "inputs": cfg.inputs.get("path")}, sort_keys=True)
+            + f"|{cfg.plant}|{cfg.actuator}|{cfg.sample_rate}|{cfg.step}|"
+            + (f"{block!r}|" if block is not PLANTS[cfg.plant] else "")
+        )
     ids = np.array(
         [
             hashlib.blake2b((family + row.tobytes().hex()).encode(), digest_size=8).hexdigest()
@@ -947,16 +1038,7 @@ def _check_scenarios(
         field, s = _index(e.field)
         if field not in out:  # pragma: no cover - a shape error: not the user's
             raise
-        setters = [k for k in (*mc_cols, *grid_cols) if _target(k)[0] == field]
-        where = cfg.shown[setters[0]] if setters else f"[loop] vehicle = {cfg.setup.source!r}"
-        g, m = divmod(s, n_mc)
-        point = ", ".join(f"{a} = {_g(v[g])}" for a, v in grid_cols.items())
-        draw = ", ".join(f"{a} = {_g(v[m])}" for a, v in mc_cols.items())
-        at = "; ".join(
-            x
-            for x in (f"grid point {point}" if point else "", f"draw {m}: {draw}" if draw else "")
-            if x
-        )
+        where, at = _scenario_where(cfg, s, [field], grid_cols, mc_cols, n_mc)
         raise _fail(
             cfg.source,
             where,
@@ -964,6 +1046,59 @@ def _check_scenarios(
             f"{_with_unit(field, float(out[field][s]))}; {field} must be "
             f"{_allowed(field, e.allowed)}",
         ) from None
+
+
+def _scenario_where(
+    cfg: SweepConfig,
+    s: int,
+    fields_set: list[str],
+    grid_cols: dict[str, np.ndarray],
+    mc_cols: dict[str, np.ndarray],
+    n_mc: int,
+) -> tuple[str, str]:
+    """The config key that set one of ``fields_set`` in scenario ``s``, and the scenario."""
+    setters = [k for k in (*mc_cols, *grid_cols) if _target(k)[0] in fields_set]
+    where = cfg.shown[setters[0]] if setters else f"[loop] vehicle = {cfg.setup.source!r}"
+    g, m = divmod(s, n_mc)
+    point = ", ".join(f"{a} = {_g(v[g])}" for a, v in grid_cols.items())
+    draw = ", ".join(f"{a} = {_g(v[m])}" for a, v in mc_cols.items())
+    at = "; ".join(
+        x
+        for x in (f"grid point {point}" if point else "", f"draw {m}: {draw}" if draw else "")
+        if x
+    )
+    return where, at
+
+
+def _check_follow_scenarios(
+    cfg: SweepConfig,
+    out: dict[str, np.ndarray],
+    grid_cols: dict[str, np.ndarray],
+    mc_cols: dict[str, np.ndarray],
+    n_mc: int,
+) -> None:
+    """Every follow scenario's tracker parameters and set-up (the records' own checks: a
+    CG height the vehicle's width cannot carry, …), before anything runs."""
+    assert cfg.follow is not None
+    for t in cfg.follow.params:
+        bad = check_tracker_values(cfg.follow, t, out[t])
+        if bad is not None:
+            s, allowed = bad
+            where, at = _scenario_where(cfg, s, [t], grid_cols, mc_cols, n_mc)
+            raise _fail(
+                cfg.source,
+                where,
+                f"scenario {s} ({at}) gives {t} = {_g(float(out[t][s]))}; {t} must be {allowed}",
+            )
+    swept = sorted({_target(k)[0] for k in (*grid_cols, *mc_cols)} & set(PARAM_FIELDS) - {"speed"})
+    if not swept:
+        return  # one set-up for every scenario: the vehicle file's, checked already
+    for s in range(len(out["kp"])):
+        try:
+            setup_for(cfg.setup, {f: float(out[f][s]) for f in PARAM_FIELDS})
+        except ParameterError as e:
+            where, at = _scenario_where(cfg, s, swept, grid_cols, mc_cols, n_mc)
+            raise _fail(cfg.source, where, f"scenario {s} ({at}) gives {e}") from None
 
 
 def _plant_block(cfg: SweepConfig) -> Any:
@@ -975,6 +1110,15 @@ def _plant_block(cfg: SweepConfig) -> Any:
 
 
 def _family(cfg: SweepConfig) -> dict[str, Any]:
+    if cfg.follow is not None:
+        return {
+            "follow": cfg.follow,
+            "setup": cfg.setup,
+            "plant_name": cfg.plant,
+            "actuator": cfg.actuator,
+            "sample_rate": cfg.sample_rate,
+            "step": cfg.step,
+        }
     return {
         "plant": _plant_block(cfg),  # a block: its tire model goes to the workers with it
         "actuator": cfg.actuator,
@@ -990,8 +1134,11 @@ def compute_chunk(
 ) -> dict[str, np.ndarray]:
     """Metrics of one chunk of scenarios (run here or on a Dask worker).
 
-    Takes only numbers, so a remote worker needs none of the client's files.
+    Takes only numbers (and, for a follow sweep, the set-up and the course as records), so
+    a remote worker needs none of the client's files.
     """
+    if "follow" in family:
+        return compute_follow_chunk(family, cols)
     if threads is not None:
         import numba
 
@@ -1126,6 +1273,8 @@ def _manifest(pl: SweepPlan, out: Path) -> dict[str, Any]:
         "out": out.name,
         "scenarios": len(pl),
         "chunk_size": cfg.chunk_size,
+        "kind": "follow" if cfg.follow is not None else "step",
+        **({"follow": cfg.follow.describe()} if cfg.follow is not None else {}),
     }
 
 
@@ -1155,8 +1304,9 @@ def _what_differs(old: dict[str, Any], new: dict[str, str]) -> str:
         "config": "the config's text",
         "vehicle": "the vehicle file",
         "version": "the headingctl version",
+        "path": "the waypoint file",
     }
-    diff = [names[k] for k in names if was.get(k) != new[k]]
+    diff = [names[k] for k in names if was.get(k) != new.get(k)]
     return " and ".join(diff) if diff else "the inputs"
 
 
@@ -1243,9 +1393,19 @@ def _metadata(pl: SweepPlan, columns: list[str]) -> dict[bytes, bytes]:
         "samples": str(cfg.samples),
         "duration": repr(cfg.duration),
         "order": "plan",
-        "units": json.dumps({c: UNITS[c] for c in columns if c in UNITS}),
+        "units": json.dumps({c: _units(cfg)[c] for c in columns if c in _units(cfg)}),
+        "kind": "follow" if cfg.follow is not None else "step",
     }
+    if cfg.follow is not None:
+        meta["follow"] = json.dumps(cfg.follow.describe())
     return {f"headingctl.{k}".encode(): v.encode() for k, v in meta.items()}
+
+
+def _units(cfg: SweepConfig) -> dict[str, str]:
+    """The unit of every column (a follow sweep's metrics and tracker parameters too)."""
+    if cfg.follow is None:
+        return UNITS
+    return {**UNITS, **FOLLOW_METRICS, **cfg.follow.units}
 
 
 def _table(pl: SweepPlan, k: int, sl: slice, metrics: dict[str, np.ndarray]) -> Any:
@@ -1260,12 +1420,15 @@ def _table(pl: SweepPlan, k: int, sl: slice, metrics: dict[str, np.ndarray]) -> 
         "mc_sample": pl.columns["mc_sample"][sl].astype(np.int64),
     }
     cols.update({key: v[sl] for key, v in pl.keys.items() if key not in pl.columns})
-    cols.update({name: pl.columns[name][sl] for name in (*GAINS, *PARAM_FIELDS)})
-    cols.update({name: metrics[name] for name in METRIC_NAMES})
+    cols.update({name: pl.columns[name][sl] for name in pl.config.inputs_columns})
+    cols.update({name: metrics[name] for name in pl.config.metric_names})
     arrays = {}
     for name, v in cols.items():
         a = np.asarray(v)
-        arrays[name] = pa.array(a.astype(str) if a.dtype == object else a)
+        if a.dtype == object and all(x is None or isinstance(x, bool) for x in a):
+            arrays[name] = pa.array(list(a), type=pa.bool_())  # null: does not apply
+        else:
+            arrays[name] = pa.array(a.astype(str) if a.dtype == object else a)
     return pa.table(arrays).replace_schema_metadata(_metadata(pl, list(arrays)))
 
 

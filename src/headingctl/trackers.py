@@ -40,7 +40,10 @@ heading plus cross-track ("heading-xte")
 Adding a tracker is one frozen record class (deriving :class:`Described`, parameters
 declared with :func:`param`, a ``name`` and a ``command`` method) and one line that adds
 its default instance to :data:`TRACKERS` (a :class:`headingctl.registry.Registry`, like
-the plants and controllers); nothing else tests for a tracker's name.
+the plants and controllers); nothing else tests for a tracker's name. A parameter
+declared with ``tune = (lo, hi)`` is one that :func:`headingctl.tuning.tune_tracker`
+(``headingctl follow --tune``) searches; each built-in tracker declares one, the gain that
+sets how hard it steers back at a given speed.
 """
 
 from __future__ import annotations
@@ -87,9 +90,23 @@ def param(
     ge: float | None = None,
     lt: float | None = None,
     le: float | None = None,
+    tune: tuple[float, float] | None = None,
 ) -> Any:
-    """Declare a tracker parameter: its default (``MISSING``: required), unit, range, meaning."""
-    meta = {"range": Range(unit, gt=gt, ge=ge, lt=lt, le=le), "unit": unit, "doc": doc}
+    """Declare a tracker parameter: its default (``MISSING``: required), unit, range, meaning.
+
+    ``tune = (lo, hi)`` declares it tunable (:func:`headingctl.tuning.tune_tracker`) over
+    [lo, hi] (SI), a part of its valid range that holds its default; a parameter without
+    ``tune`` is held at its value while the tunable ones are searched.
+    """
+    valid = Range(unit, gt=gt, ge=ge, lt=lt, le=le)
+    if tune is not None:
+        lo, hi = (float(x) for x in tune)
+        if not (lo < hi and valid.contains(lo) and valid.contains(hi)):
+            raise ValueError(f"tune = {tune!r}: must be (lo, hi), lo < hi, within {valid}")
+        if default is not MISSING and not lo <= default <= hi:
+            raise ValueError(f"tune = {tune!r}: must hold the default {default!r}")
+        tune = (lo, hi)
+    meta = {"range": valid, "unit": unit, "doc": doc, "tune": tune}
     return field(default=default, metadata=meta)
 
 
@@ -180,6 +197,8 @@ class Tracker(Protocol):
 
     def describe(self) -> dict[str, Any]: ...
 
+    def tunable(self) -> dict[str, tuple[float, float]]: ...
+
 
 class Described:
     """``describe()`` for a parameter record: name, and each parameter's value and range."""
@@ -196,9 +215,18 @@ class Described:
                 "default": f.default,
                 "unit": meta["unit"],
                 "range": meta["range"].describe(),
+                "tune": None if meta.get("tune") is None else list(meta["tune"]),
                 "doc": meta["doc"],
             }
         return {"name": type(self).name, "parameters": out}  # type: ignore[attr-defined]
+
+    def tunable(self) -> dict[str, tuple[float, float]]:
+        """The tunable parameters, in declaration order: ``{name: (lo, hi)}`` (SI)."""
+        return {
+            f.name: f.metadata["tune"]
+            for f in fields(self)  # type: ignore[arg-type]
+            if f.metadata.get("tune") is not None
+        }
 
 
 def _near_heading(target: float, psi: float) -> float:
@@ -382,14 +410,17 @@ class PurePursuit(Described):
 
     Attributes
     ----------
-    lookahead_base : float [m], default 2.0, in (0, 100]
+    lookahead_base : float [m], default 2.0, in (0, 100]; tuned over [0.5, 20]
         L0, the lookahead at standstill.
     lookahead_gain : float [s], default 0.3, in [0, 10]
-        k, the lookahead added per m/s (a preview time).
+        k, the lookahead added per m/s (a preview time). Not tuned: at one speed the law
+        depends on L0 and k only through L_d = L0 + k V, so L0 alone spans it.
     """
 
     name: ClassVar[str] = "pure-pursuit"
-    lookahead_base: float = param(2.0, "m", "L0, lookahead at standstill", gt=0, le=100)
+    lookahead_base: float = param(
+        2.0, "m", "L0, lookahead at standstill", gt=0, le=100, tune=(0.5, 20.0)
+    )
     lookahead_gain: float = param(0.3, "s", "k, lookahead per m/s of speed", ge=0, le=10)
 
     def __post_init__(self) -> None:
@@ -426,14 +457,15 @@ class Stanley(Described):
 
     Attributes
     ----------
-    gain : float [1/s], default 1.0, in (0, 50]
+    gain : float [1/s], default 1.0, in (0, 50]; tuned over [0.1, 20]
         k. On a straight path the front axle's error decays as exp(−k V t / (k_s + V)).
     softening : float [m/s], default 1.0, in [0, 50]
-        k_s, keeps the correction finite at low speed.
+        k_s, keeps the correction finite at low speed. Not tuned: at one speed the law
+        depends on k and k_s only through k / (k_s + V), so k alone spans it.
     """
 
     name: ClassVar[str] = "stanley"
-    gain: float = param(1.0, "1/s", "k, cross-track gain", gt=0, le=50)
+    gain: float = param(1.0, "1/s", "k, cross-track gain", gt=0, le=50, tune=(0.1, 20.0))
     softening: float = param(1.0, "m/s", "k_s, softening speed", ge=0, le=50)
 
     def __post_init__(self) -> None:
@@ -470,14 +502,15 @@ class HeadingXte(Described):
 
     Attributes
     ----------
-    gain : float [1/s], default 0.5, in (0, 50]
+    gain : float [1/s], default 0.5, in (0, 50]; tuned over [0.05, 10]
         k: with the heading held at ψ_ref, e decays as exp(−k t) while k |e| ≪ V.
     min_speed : float [m/s], default 1.0, in (0, 100]
-        V_min, the speed the law assumes below it (finite correction at V → 0).
+        V_min, the speed the law assumes below it (finite correction at V → 0). Not
+        tuned: above V_min the law does not depend on it.
     """
 
     name: ClassVar[str] = "heading-xte"
-    gain: float = param(0.5, "1/s", "k, cross-track gain", gt=0, le=50)
+    gain: float = param(0.5, "1/s", "k, cross-track gain", gt=0, le=50, tune=(0.05, 10.0))
     min_speed: float = param(1.0, "m/s", "V_min, floor of the speed in k e / V", gt=0, le=100)
 
     def __post_init__(self) -> None:
