@@ -61,6 +61,13 @@ def test_json_keys_and_outputs(capsys, tmp_path):
          "GIF"),
         (["--course", "circle:20", "--speed", "4", "--kp", "1", "--tracker", "stanley",
           "--gain", "-1"], "--gain = -1.0: must be"),
+        (["--course", "circle:20", "--kp", "1", "--tune", "--find-max-speed"],
+         "--tune and --find-max-speed cannot be used together"),
+        (["--course", "circle:20", "--speed", "4", "--kp", "1", "--tracker", "stanley",
+          "--gain", "2", "--tune"], "--tune and --gain cannot be used together"),
+        (["--course", "circle:20", "--speed", "4", "--kp", "1", "--tune",
+          "--lookahead-base", "3"], "--tune and --lookahead-base cannot be used together"),
+        (["--course", "circle:20", "--kp", "1", "--tune"], "give the speed"),
     ],
 )  # fmt: skip
 def test_bad_input_is_one_line_and_exit_2(capsys, tmp_path, monkeypatch, args, says):
@@ -90,3 +97,34 @@ def test_find_max_speed_json(capsys):
     assert set(d) >= {"max_speed", "fails_above", "runs", "course", "at_max_speed"}
     if d["max_speed"] is not None and d["fails_above"] is not None:
         assert d["failing_speed"] - d["max_speed"] <= 1.0
+
+
+def test_tune_json_keys_the_held_option_and_the_grip_limit(capsys):
+    code, out, err = run(
+        capsys, "follow", "--course", "sine:1,20", "--speed", "5", "--kp", "1.2",
+        "--yaw-rate-gain", "0.2", "--lookahead-gain", "0.4", "--friction", "0.6", "--tune",
+        "--step", "0.002",
+        "--json",
+    )  # fmt: skip
+    assert code == 0, err
+    d = json.loads(out)
+    assert set(d) >= {
+        "tuned", "default", "held", "tune_ranges", "max_cross_track_error",
+        "max_cross_track_error_default", "rms_cross_track_error_default", "default_metrics",
+        "within_grip", "within_grip_default", "grip", "binding_constraint", "binding",
+        "friction_source", "runs", "evaluations", "course", "inputs",
+    }  # fmt: skip
+    assert list(d["tuned"]) == ["lookahead_base"] and d["held"] == {"lookahead_gain": 0.4}
+    lo, hi = d["tune_ranges"]["lookahead_base"]
+    assert lo <= d["tuned"]["lookahead_base"] <= hi
+    assert d["default"] == {"lookahead_base": 2.0}
+    assert d["inputs"]["tracker"]["parameters"]["lookahead_gain"]["value"] == 0.4
+    assert d["grip"]["friction"] == 0.6 and d["friction_source"] == "--friction"
+    assert d["grip"]["max_lateral_acceleration"] == pytest.approx(0.6 * 9.80665, rel=1e-12)
+    assert d["within_grip"] and d["peak_lateral_acceleration"] <= 0.6 * 9.80665
+    if d["within_grip_default"]:
+        assert d["max_cross_track_error"] <= d["max_cross_track_error_default"]
+    assert d["max_cross_track_error"] == min(
+        e["max_cross_track_error"] for e in d["evaluations"] if e["within_grip"]
+    )
+    assert d["runs"] == len(d["evaluations"]) and d["binding_constraint"] in (None, "grip", "range")

@@ -1,7 +1,9 @@
 """Sweeps: a TOML config → a deterministic list of scenarios → a Parquet table of metrics.
 
 The config states the loop family, a grid (cartesian or zipped) and/or seeded
-Monte Carlo distributions over any parameter (see ``examples/sweep.toml``).
+Monte Carlo distributions over any parameter (see ``examples/sweep.toml``). With a
+``[follow]`` section each scenario is a path-following run instead of a step response
+(:mod:`headingctl.follow_sweep`): the same plan, files and digest, other rows.
 
 Everything is checked before any file is created: :func:`load_config` checks every
 key, the vehicle file it names, the size of the sweep (scenarios and memory, against
