@@ -26,7 +26,7 @@ from headingctl.follow_sweep import FOLLOW_METRICS
 from headingctl.paper import paper_setup
 from headingctl.paramfile import template
 from headingctl.paths import Path as PathRecord
-from headingctl.sweep import load_config, run_sweep
+from headingctl.sweep import load_config, plan, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -270,3 +270,11 @@ def test_a_changed_waypoint_file_is_not_mixed_into_a_resumed_run(tmp_path, monke
         tracker_options={"lookahead_base": 2.0},
     )
     assert t["max_cross_track_error"][0] == r.metrics.max_cross_track_error < 1.0
+
+
+def test_a_speed_scale_scales_the_speed_of_follow(tmp_path):
+    (tmp_path / "c.toml").write_text(BASE.replace("[grid]", "[grid]\nspeed_scale = [0.05, 2.0]"))
+    pl = plan(load_config(tmp_path / "c.toml"))
+    assert list(pl.columns["speed"]) == [0.25, 0.25, 10.0, 10.0]
+    assert list(pl.columns["lookahead_base"]) == [2.0, 3.0, 2.0, 3.0]
+    assert list(pl.columns["lookahead_gain"]) == [0.3] * 4

@@ -860,7 +860,8 @@ def _default_gains(setup: Setup, fixed: dict[str, float]) -> dict[str, float]:
 
 def _check_supports(r: _Reader, cfg: SweepConfig) -> None:
     """Every grid value and the support of every distribution, against its field's range."""
-    base = LoopParams.from_setup(cfg.setup, 1.0)
+    speed = cfg.follow.speed if cfg.follow is not None else None
+    base = LoopParams.from_setup(cfg.setup, 1.0 if speed is None else speed)
     swept = {*cfg.grid, *cfg.distributions}
     tracker = cfg.follow.params if cfg.follow is not None else ()
     for key in swept:
