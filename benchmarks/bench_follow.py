@@ -9,17 +9,18 @@ speeds (5-12 m/s) x 25 lookaheads L0 (1-10 m, log-spaced): 1000 scenarios, writt
 Against it, in the same run:
 
 * the library loop: ``headingctl.follow.follow`` called once per scenario in one process,
-  on an evenly spaced subset of the same scenarios (every ``--every``-th), scaled to 10^3;
-  each run's figures are checked against the sweep's row for that scenario (equal, bit
-  for bit);
+  on an evenly spaced subset of the same scenarios (every ``--every``-th), half of it run
+  before the sweeps and half after, scaled to 10^3; each run's figures are checked against
+  the sweep's row for that scenario (equal, bit for bit);
 * the command-line loop: ``headingctl follow --json`` as a new process per scenario (what
   a shell loop over the scenarios does), on a smaller subset (``--cli``), scaled.
 
 The sweep runs in this process (a loop over each chunk's rows: the tracker closes the
 loop around the vehicle's position at every tracker sample, which the batch engine cannot
-do) or, with ``--workers N``, on a local Dask cluster of N worker processes. Usage::
+do) and, with ``--workers N``, also on a local Dask cluster of N worker processes (its
+table checked equal to the in-process one). Usage::
 
-    python benchmarks/bench_follow.py [--workers N] [--every 20] [--cli 5]
+    python benchmarks/bench_follow.py [--workers N] [--every 21] [--cli 5]
 """
 
 from __future__ import annotations
@@ -73,8 +74,12 @@ def same(a: object, b: object) -> bool:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--workers", type=int, default=None, help="Dask worker processes")
-    ap.add_argument("--every", type=int, default=20, help="library loop: every k-th scenario")
+    ap.add_argument(
+        "--workers", type=int, default=None, help="also the sweep on N Dask worker processes"
+    )
+    ap.add_argument(
+        "--every", type=int, default=21, help="library loop: every k-th scenario"
+    )  # 21: prime to the 25 lookaheads, so the subset meets all of them
     ap.add_argument("--cli", type=int, default=5, help="command-line loop: this many scenarios")
     ap.add_argument("--speeds", type=int, default=40, help="speeds of the grid")
     ap.add_argument("--lookaheads", type=int, default=25, help="lookaheads of the grid")
@@ -110,24 +115,33 @@ def main() -> None:
             return follow_row(r)
 
         single(0)
-        t0 = time.perf_counter()
-        run_sweep(pl, folder / "follow.parquet", workers=args.workers)
-        t_sweep = time.perf_counter() - t0
-        table = pq.read_table(folder / "follow.parquet").to_pydict()
-
         subset = list(range(0, n, args.every))
+        # the loop takes turns with the sweeps: half its runs before, half after
+        first, second = subset[0::2], subset[1::2]
+        rows: dict[int, dict] = {}
         t0 = time.perf_counter()
-        rows = [single(i) for i in subset]
+        rows.update({i: single(i) for i in first})
         t_loop = time.perf_counter() - t0
-        equal = all(
-            same(rows[j][k], table[k][i]) for j, i in enumerate(subset) for k in FOLLOW_METRICS
-        )
+        sweeps = []
+        for workers in (None, args.workers) if args.workers else (None,):
+            out = folder / f"follow-{workers}.parquet"
+            t0 = time.perf_counter()
+            run_sweep(pl, out, workers=workers)
+            sweeps.append((workers, time.perf_counter() - t0))
+        table = pq.read_table(folder / "follow-None.parquet").to_pydict()
+        if args.workers:
+            other = pq.read_table(folder / f"follow-{args.workers}.parquet").to_pydict()
+            assert all(same(a, b) for k in table for a, b in zip(table[k], other[k], strict=True))
+        t0 = time.perf_counter()
+        rows.update({i: single(i) for i in second})
+        t_loop += time.perf_counter() - t0
+        equal = all(same(rows[i][k], table[k][i]) for i in subset for k in FOLLOW_METRICS)
 
         cli = list(np.linspace(0, n - 1, args.cli).round().astype(int))
         env = {**os.environ}
         t0 = time.perf_counter()
         for i in cli:
-            out = subprocess.run(
+            res = subprocess.run(
                 [
                     sys.executable, "-c", ENTRY, "follow", "--course", "iso3888-2",
                     "--width", "1.5", "--speed", repr(float(cols["speed"][i])),
@@ -136,30 +150,30 @@ def main() -> None:
                 ],
                 capture_output=True, text=True, env=env, check=True,
             )  # fmt: skip
-            d = json.loads(out.stdout)
+            d = json.loads(res.stdout)
             assert d["max_cross_track_error"] == table["max_cross_track_error"][i], i
         t_cli = time.perf_counter() - t0
 
-    per_sweep = t_sweep / n
-    per_loop = t_loop / len(subset)
-    per_cli = t_cli / len(cli)
-    where = f"{args.workers} Dask workers" if args.workers else "in process"
+    per_sweep = sweeps[0][1] / n
     passed = sum(bool(x) for x in table["passed"])
     print(
         f"{n} scenarios: ISO 3888-2, {args.speeds} speeds 5-12 m/s x {args.lookaheads} "
         f"lookaheads 1-10 m; {passed} pass"
     )
-    head = ("method", "scenarios", "time [s]", "per scenario [s]", "x 1000 [s]")
-    print(f"{head[0]:<44} {head[1]:>9} {head[2]:>9} {head[3]:>17} {head[4]:>11}")
-    for name, k, t, per in (
-        (f"sweep ({where})", n, t_sweep, per_sweep),
-        ("library loop: follow() per scenario", len(subset), t_loop, per_loop),
-        ("command-line loop: headingctl follow", len(cli), t_cli, per_cli),
-    ):
-        print(f"{name:<44} {k:>9} {t:>9.1f} {per:>17.3f} {per * 1000:>11.0f}")
-    print(f"library loop / sweep: {per_loop / per_sweep:.2f}")
-    print(f"command-line loop / sweep: {per_cli / per_sweep:.2f}")
+    head = ("method", "scenarios", "time [s]", "per scenario [s]", "x 1000 [s]", "/ sweep")
+    print(f"{head[0]:<44} {head[1]:>9} {head[2]:>9} {head[3]:>17} {head[4]:>11} {head[5]:>8}")
+    lines = [(f"sweep ({f'{w} Dask workers' if w else 'in process'})", n, t) for w, t in sweeps]
+    lines += [
+        ("library loop: follow() per scenario", len(subset), t_loop),
+        ("command-line loop: headingctl follow", len(cli), t_cli),
+    ]
+    for name, k, t in lines:
+        per = t / k
+        print(
+            f"{name:<44} {k:>9} {t:>9.1f} {per:>17.3f} {per * 1000:>11.0f} {per / per_sweep:>8.2f}"
+        )
     print(f"the library loop's {len(subset)} runs equal their sweep rows: {equal}")
+    print(f"load average before the end: {os.getloadavg()[0]:.2f} ({os.cpu_count()} cores)")
 
 
 if __name__ == "__main__":
