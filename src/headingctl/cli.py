@@ -2057,7 +2057,7 @@ def _tuning_text(t: Any, friction_source: str) -> str:
     use = (
         "the linear model's forces, no tire limits them"
         if g.friction_use_estimated
-        else "at 0.98 an axle slides"
+        else f"at {g.friction_use_limit:g} an axle slides"
     )
     lines = [
         f"tuned the {t.tracker} tracker's {spans}: {len(t.evaluations)} runs in "
