@@ -128,3 +128,12 @@ def test_tune_json_keys_the_held_option_and_the_grip_limit(capsys):
         e["max_cross_track_error"] for e in d["evaluations"] if e["within_grip"]
     )
     assert d["runs"] == len(d["evaluations"]) and d["binding_constraint"] in (None, "grip", "range")
+
+
+def test_the_friction_given_is_the_one_reported(capsys):
+    code, out, err = run(
+        capsys, "follow", "--course", "circle:15", "--laps", "0.2", "--speed", "4", "--kp", "1",
+        "--friction", "0.4",
+    )  # fmt: skip
+    assert code == 0, err
+    assert "μ 0.4" in out.splitlines()[0] and "μ 0.9" not in out

@@ -2436,7 +2436,7 @@ def follow_cmd(
             trk = result.inputs["tracker"]["name"]
             title = (
                 f"{result.course.name}: {trk}, {plant.value} plant, {actuator.value} actuator, "
-                f"μ {setup.tires.friction:g}"
+                f"μ {result.inputs['friction']:g}"
                 + (
                     ""
                     if found is None
@@ -2486,7 +2486,7 @@ def follow_cmd(
     params = ", ".join(f"{k} {v['value']:g} {v['unit']}" for k, v in trk["parameters"].items())
     typer.echo(
         f"vehicle: {setup.source}; course {result.course.name} ({result.course.length:g} m); "
-        f"{plant.value} plant, {actuator.value} actuator, μ {setup.tires.friction:g}\n"
+        f"{plant.value} plant, {actuator.value} actuator, μ {result.inputs['friction']:g}\n"
         f"tracker: {trk['name']} ({params}) at {tracker_rate:g} Hz; "
         f"gains: {'schedule ' + str(schedule) if schedule else _gains_text(result)}\n"
     )
