@@ -246,6 +246,8 @@ def test_design_takes_the_fitted_box(good, tmp_path, capsys):
             "--robust",
             "--samples",
             "2",
+            "--friction",  # the box is the subject: the linear plant's design
+            "none",
             "--uncertainty",
             str(out / "fit.json"),
             "--vehicle",

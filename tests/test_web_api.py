@@ -669,8 +669,17 @@ def test_design_answers_what_design_json_prints(client):
     assert r.status_code == 200, r.text
     api = r.json()
     api.pop("warnings")
-    cli = cli_json("design", "--speeds", "10", "--samples", "20", "--json")
+    # without a friction coefficient the API designs on the linear plant, as --friction none
+    cli = cli_json("design", "--speeds", "10", "--samples", "20", "--friction", "none", "--json")
     assert api == cli
+
+
+def test_a_designs_friction_is_its_spec_and_none_without_it():
+    from headingctl.paper import paper_setup
+
+    setup = paper_setup()
+    assert service.design_job(setup, {"speeds": [4], "friction": 0.8})["spec"]["friction"] == 0.8
+    assert service.design_job(setup, {"speeds": [4]})["spec"]["friction"] is None
 
 
 def test_design_refusal_from_the_worker_names_the_field(client):

@@ -443,9 +443,9 @@ def design_fields(caps: Caps = CAPS) -> tuple[Field, ...]:
         Field(
             "friction",
             "number",
-            "Peak tire-road friction coefficient μ the designs must stay within, - (default: "
-            "the vehicle's): each design is verified on the nonlinear plant, as design "
-            "--friction MU",
+            "Peak tire-road friction coefficient μ the designs must stay within, -: each "
+            "design is verified on the nonlinear plant, as design --friction MU (default: "
+            "none, the linear plant only, as design --friction none)",
             _FRICTION_RANGE,
         ),
         _VEHICLE,
@@ -1077,8 +1077,9 @@ def design_job(setup: Setup, given: dict[str, Any]) -> dict[str, Any]:
             overshoot_percent=g["overshoot"],
             duration=g["duration"],
             plant=g["plant"],
-            # as design's default: the vehicle's μ (the linear-only design is not offered)
-            friction=given.get("friction", setup.tires.friction),
+            # given: verified within that grip on the nonlinear plant (design --friction MU);
+            # else the linear plant only (design --friction none), the plant the tuner runs
+            friction=given.get("friction"),
         )
         cases = Cases(samples=g["samples"], seed=g["seed"])
         ka = resolve_inner_gain(
