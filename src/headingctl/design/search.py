@@ -25,7 +25,7 @@ around the linear design's, the shortest lead time that meets the spec within th
 bisected), the design is verified there, and the bound it is measured against is the
 grip-aware one (:func:`~headingctl.design.grip_bound.grip_bound`). Searching on the
 nonlinear plant from the start would cost the linear search's ~1600 runs at about 33 ms of
-CPU each (the batch engine's nonlinear backend) against its ~1 ms each on the linear plant;
+CPU each (the batch engine's nonlinear backend) against about 0.25 ms on the linear plant;
 this costs about 130 nonlinear runs per speed. Within the grip means peak
 |a_y| ≤ μ g and no axle saturated for more than
 :data:`~headingctl.design.spec.GRIP_SATURATED_SHARE` of the run.
