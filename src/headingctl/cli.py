@@ -674,7 +674,7 @@ def _check_output(
 
 
 #: The digital controller as deployed (headingctl.control.deployment): its options.
-_DIGITAL_ONLY = " (needs --sample-rate; in sweep, [loop] sample_rate)."
+_DIGITAL_ONLY = " (needs --sample-rate; in sweep, \\[loop] sample_rate)."
 DelaySamplesOpt = Annotated[
     int | None,
     typer.Option(
