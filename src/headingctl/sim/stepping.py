@@ -27,6 +27,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import numba as nb
 import numpy as np
 
 from .. import ranges
@@ -352,10 +353,6 @@ def advance(
     )
 
 
-#: Rows of the grid the position rule works on at a time (bounds its temporaries).
-POSITION_BLOCK = 65_536
-
-
 def positions(
     Z: np.ndarray,
     Q: np.ndarray,
@@ -381,30 +378,58 @@ def positions(
     T = Z.shape[0]
     X = np.empty(T)
     Y = np.empty(T)
-    X[0], Y[0] = x0, y0
     sig = loop.signals
-    rows = [
-        sig[name] for name in ("heading", "lateral_velocity", "yaw_rate", "lateral_acceleration")
-    ]
-    for a in range(0, T - 1, POSITION_BLOCK):
-        b = min(a + POSITION_BLOCK, T - 1)  # intervals a .. b-1, points a .. b
-        Zb = Z[a : b + 1]
-        Qb = Q[a : b + 1]
-        # the end of each interval: with a digital controller, the output held over it
-        Qe = Q[a:b] if digital else Qb[1:]
-        start_vals = [Zb[:-1] @ r.c[0] + Qb[:-1] @ r.d[0] for r in rows]
-        end_vals = [Zb[1:] @ r.c[0] + Qe @ r.d[0] for r in rows]
-        inc_x = np.zeros(b - a)
-        inc_y = np.zeros(b - a)
-        for vals, sign in ((start_vals, 1.0), (end_vals, -1.0)):
-            psi, vy, r, ay = vals
-            c, s = np.cos(psi), np.sin(psi)
+    names = ("heading", "lateral_velocity", "yaw_rate", "lateral_acceleration")
+    C = np.ascontiguousarray([sig[name].c[0] for name in names], dtype=float)
+    D = np.ascontiguousarray([sig[name].d[0] for name in names], dtype=float)
+    _positions_into(
+        np.ascontiguousarray(Z, dtype=float),
+        np.ascontiguousarray(Q, dtype=float),
+        C,
+        D,
+        bool(digital),
+        float(speed),
+        float(h),
+        float(x0),
+        float(y0),
+        X,
+        Y,
+    )
+    return X, Y
+
+
+@nb.njit(cache=True, nogil=True)
+def _positions_into(Z, Q, C, D, digital, speed, h, x0, y0, X, Y):  # pragma: no cover - compiled
+    """:func:`positions`' rule, one step after another (compiled: a piece of a few points
+    costs about a microsecond instead of the tens that numpy's calls on small arrays do).
+
+    Each step reads only its own two points (and, with a digital controller, the output
+    held over it), so a run advanced in pieces adds the same increments in the same order.
+    """
+    T, n = Z.shape
+    K = Q.shape[1]
+    X[0] = x0
+    Y[0] = y0
+    v = np.empty((2, 4))
+    for k in range(T - 1):
+        for side in range(2):
+            p = k + side
+            qk = k if (digital or side == 0) else k + 1
+            for j in range(4):
+                s = 0.0
+                for i in range(n):
+                    s += Z[p, i] * C[j, i]
+                for i in range(K):
+                    s += Q[qk, i] * D[j, i]
+                v[side, j] = s
+        inc_x = 0.0
+        inc_y = 0.0
+        for side in range(2):
+            psi, vy, r, ay = v[side, 0], v[side, 1], v[side, 2], v[side, 3]
+            sign = 1.0 if side == 0 else -1.0
+            c = np.cos(psi)
+            s = np.sin(psi)
             inc_x += 0.5 * h * (speed * c - vy * s) + sign * h * h / 12.0 * (-ay * s - vy * r * c)
             inc_y += 0.5 * h * (speed * s + vy * c) + sign * h * h / 12.0 * (ay * c - vy * r * s)
-        # a running sum from the block's first point, one addition per step in order, as a
-        # run advanced in pieces adds them
-        inc_x[0] += X[a]
-        inc_y[0] += Y[a]
-        X[a + 1 : b + 1] = np.cumsum(inc_x)
-        Y[a + 1 : b + 1] = np.cumsum(inc_y)
-    return X, Y
+        X[k + 1] = X[k] + inc_x
+        Y[k + 1] = Y[k] + inc_y
