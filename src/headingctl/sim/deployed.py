@@ -10,8 +10,8 @@ How: the scenario's controller is taken out of the loop as the streaming control
 (:class:`~headingctl.control.streaming.StreamingController`, the same law), and
 :func:`~headingctl.export.inloop.run_in_loop` closes the loop with it one sample at a
 time through the held-input loop, with the deployment's sensors before it and its
-delay after it. This costs one engine call per sample: about 30 ms for a 5 s run at
-100 Hz (500 samples), against 25 ms for the whole run in the engine.
+delay after it. This costs one engine call per sample: about 50 ms for a 5 s run at
+100 Hz (500 samples), against a few ms for the whole run in the engine.
 
 An ideal deployment (no delay, no quantisation, no noise) is the ideal sampled
 controller: it runs :func:`~headingctl.sim.simulate` itself, so the result is that
