@@ -94,7 +94,6 @@ COARSEN_BELOW = 1.0 / 16.0
 class NonlinearRun:
     """What a nonlinear run keeps from start to end (the caches grow as it goes)."""
 
-    plant: Any
     params: LoopParams
     loop: LoopModel
     args: tuple[Any, ...]
@@ -107,8 +106,6 @@ class NonlinearRun:
     lin_b: np.ndarray  # (2,): ... and over δ
     delta_c: np.ndarray  # δ = c z + d q
     delta_d: np.ndarray
-    Qm: np.ndarray  # (3^K, K, n): q = Qm[code] z in each mode
-    Bq: np.ndarray
     W: np.ndarray
     Cq: np.ndarray
     lim: np.ndarray
@@ -172,7 +169,6 @@ def start(scenario: Any, plant: Any, loop: LoopModel) -> Any:
         slopes,
     )
     run = NonlinearRun(
-        plant=plant,
         params=params,
         loop=lp,
         args=args,
@@ -185,8 +181,6 @@ def start(scenario: Any, plant: Any, loop: LoopModel) -> Any:
         lin_b=lin_b,
         delta_c=delta_c,
         delta_d=delta_d,
-        Qm=Qm,
-        Bq=Bq,
         W=np.ascontiguousarray(lp.W[0]),
         Cq=np.ascontiguousarray(lp.Cq[0]),
         lim=np.ascontiguousarray(lp.limits[0]),

@@ -41,6 +41,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+import numba
 import numpy as np
 
 from ...control.loop import LoopModel
@@ -236,6 +237,27 @@ def tapered(S: int, size: int, workers: int, small: int = 256) -> list[slice]:
     return [slice(lo, min(S, lo + size)) for lo in range(0, head, size)] + [
         slice(lo, min(S, lo + small)) for lo in range(head, S, small)
     ]
+
+
+#: Why a backend that samples the exact signals declines a deployed controller's family.
+DEPLOYED = "a deployed controller (delay, quantised or noisy measurements)"
+
+
+def run_in_calls(
+    job: Job, prepare: Callable[[Job, slice], tuple[Callable[[], Any], Any]], small: int
+) -> Iterator[Piece]:
+    """A job's scenarios in calls of ``prepare`` on numba's threads, rows in order.
+
+    Calls of ``job.chunk_size`` at most, and enough of them to keep every thread busy to the
+    end (:func:`tapered`, its last calls no smaller than ``small``), prepared on this thread
+    while the others run (:func:`pipelined`).
+    """
+    S = len(job)
+    workers = numba.get_num_threads()
+    size = min(job.chunk_size, max(1, -(-S // (4 * workers))))
+    calls = tapered(S, size, workers, small=small)
+    for idx, (acc, tr) in pipelined(calls, lambda idx: prepare(job, idx), workers):
+        yield np.arange(idx.start, idx.stop), acc, tr
 
 
 def pipelined(

@@ -12,13 +12,12 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Any
 
-import numba
 import numpy as np
 from scipy.linalg import expm
 
 from .. import kernels as bk
 from ..stepping import LADDER_DEPTH, MAX_SWITCHES_PER_STEP
-from . import Family, Job, Piece, pipelined, tapered
+from . import DEPLOYED, Family, Job, Piece, run_in_calls
 
 __all__ = ["GeneralBackend"]
 
@@ -36,18 +35,12 @@ class GeneralBackend:
         if not family.piecewise_linear:
             return f"the {family.plant} plant (not piecewise linear)"
         if family.deployed:
-            return "a deployed controller (delay, quantised or noisy measurements)"
+            return DEPLOYED
         return None
 
     def run(self, job: Job) -> Iterator[Piece]:
         """Run the job's scenarios in calls; yield each call's rows as it finishes."""
-        S = len(job)
-        workers = numba.get_num_threads()
-        # calls of a chunk at most, and enough of them to keep every thread busy to the end
-        size = min(job.chunk_size, max(1, -(-S // (4 * workers))))
-        calls = tapered(S, size, workers, small=1)
-        for idx, (acc, tr) in pipelined(calls, lambda idx: _prepare(job, idx), workers):
-            yield np.arange(idx.start, idx.stop), acc, tr
+        return run_in_calls(job, _prepare, small=1)
 
 
 def _prepare(job: Job, idx: slice) -> tuple[Any, tuple[np.ndarray, np.ndarray | None]]:

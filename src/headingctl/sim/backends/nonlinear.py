@@ -30,14 +30,13 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Any, NamedTuple
 
-import numba
 import numba as nb
 import numpy as np
 
 from .. import kernels as bk
 from .. import nonlinear as nl
 from ..accumulators import GRIP_SATURATED
-from . import Family, Job, Piece, pipelined, tapered
+from . import DEPLOYED, Family, Job, Piece, run_in_calls
 
 __all__ = ["PIECE_STEPS", "NonlinearBackend", "NonlinearConfig"]
 
@@ -57,18 +56,12 @@ class NonlinearBackend:
         if family.piecewise_linear:
             return f"the {family.plant} plant (piecewise linear: the exact engines run it)"
         if family.deployed:
-            return "a deployed controller (delay, quantised or noisy measurements)"
+            return DEPLOYED
         return None
 
     def run(self, job: Job) -> Iterator[Piece]:
         """Run the job's scenarios in calls; yield each call's rows as it finishes."""
-        S = len(job)
-        workers = numba.get_num_threads()
-        # calls of a chunk at most, and enough of them to keep every thread busy to the end
-        size = min(job.chunk_size, max(1, -(-S // (4 * workers))))
-        calls = tapered(S, size, workers, small=1)
-        for idx, (acc, tr) in pipelined(calls, lambda idx: _prepare(job, idx), workers):
-            yield np.arange(idx.start, idx.stop), acc, tr
+        return run_in_calls(job, _prepare, small=1)
 
 
 class NonlinearConfig(NamedTuple):
