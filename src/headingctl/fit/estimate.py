@@ -447,6 +447,19 @@ def _bicycle_inputs(setup: Setup, speeds: np.ndarray, cf: float, cr: float) -> P
     )
 
 
+def _stiffness_params(setup: Setup, start: tuple[float, float] | None) -> list[Param]:
+    """The two axle stiffnesses [N/rad] as fitted parameters, from ``start`` (default: the
+    set-up's), each bounded within a factor of 100 of its start."""
+    cf, cr = start if start is not None else setup.axle_stiffness
+    return [
+        Param(name=name, unit="N/rad", start=c, lower=c / 100, upper=c * 100)
+        for name, c in (
+            ("cornering_stiffness_front_axle", cf),
+            ("cornering_stiffness_rear_axle", cr),
+        )
+    ]
+
+
 class _Stiffness(_Stage):
     name = "stiffness"
     outputs = ("yaw_rate", "lateral_acceleration")
@@ -462,23 +475,7 @@ class _Stiffness(_Stage):
         keep = [i for i, s in enumerate(self.plant.states) if s != "heading"]
         self.keep = np.array(keep)
         self.n_free = len(keep)
-        cf, cr = start if start is not None else setup.axle_stiffness
-        self.params = [
-            Param(
-                name="cornering_stiffness_front_axle",
-                unit="N/rad",
-                start=cf,
-                lower=cf / 100,
-                upper=cf * 100,
-            ),
-            Param(
-                name="cornering_stiffness_rear_axle",
-                unit="N/rad",
-                start=cr,
-                lower=cr / 100,
-                upper=cr * 100,
-            ),
-        ]
+        self.params = _stiffness_params(setup, start)
 
     def simulate(self, z: np.ndarray, seg: _Seg) -> tuple[np.ndarray, np.ndarray]:
         K = z.shape[0]
@@ -565,20 +562,7 @@ class _Grip(_Stage):
                 lower=max(0.02, peak_ay / GRAVITY * 0.9),
                 upper=3.0,
             ),
-            Param(
-                name="cornering_stiffness_front_axle",
-                unit="N/rad",
-                start=cf,
-                lower=cf / 100,
-                upper=cf * 100,
-            ),
-            Param(
-                name="cornering_stiffness_rear_axle",
-                unit="N/rad",
-                start=cr,
-                lower=cr / 100,
-                upper=cr * 100,
-            ),
+            *_stiffness_params(setup, start),
         ]
         if isinstance(self.tire, MagicFormula):
             self.params.append(
