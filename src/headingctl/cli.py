@@ -292,21 +292,7 @@ class _Needs:
         return f"{_flag(ctx, self.option)} applies only with {need}: {self.why}"
 
 
-@dataclass(frozen=True, slots=True)
-class _Unavailable:
-    """``options`` are understood but not available in this command, for the reason ``why``."""
-
-    options: tuple[str, ...]
-    why: str
-
-    def violation(self, ctx: Any) -> str | None:
-        given = [_flag(ctx, o) for o in self.options if _given(ctx, o)]
-        if given:
-            return f"{' and '.join(given)}: {self.why}"
-        return None
-
-
-def _option_rules(*rules: _Excludes | _OneOf | _Needs | _Unavailable) -> Callable[[Any], Any]:
+def _option_rules(*rules: _Excludes | _OneOf | _Needs) -> Callable[[Any], Any]:
     """Refuse, before the command runs, options that contradict each other or mean nothing.
 
     Each command declares its rules here, so that no option the user gave is silently
