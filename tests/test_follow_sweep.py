@@ -233,17 +233,15 @@ def test_a_follow_sweep_refuses_the_deployment_options(tmp_path):
     """The deployed controller (delay, quantisation, noise) is a step sweep's: refused with
     [follow] named, also where the loop is digital (without a sample rate the options are
     refused for that first)."""
-    cfg = BASE.replace("kp = 1.2", "kp = 1.2\nsample_rate = 100.0")
-    for text in (cfg,):
-        (tmp_path / "c.toml").write_text(text)
-        res = _cli(
-            "sweep", "--config", str(tmp_path / "c.toml"), "--out", str(tmp_path / "o.parquet"),
-            "--delay-samples", "1",
-        )  # fmt: skip
-        assert "[follow]: a follow sweep runs its tracker around the ideal loop" in (
-            _one_error_line(res)
-        )
-        assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml"]
+    (tmp_path / "c.toml").write_text(BASE.replace("kp = 1.2", "kp = 1.2\nsample_rate = 100.0"))
+    res = _cli(
+        "sweep", "--config", str(tmp_path / "c.toml"), "--out", str(tmp_path / "o.parquet"),
+        "--delay-samples", "1",
+    )  # fmt: skip
+    assert "[follow]: a follow sweep runs its tracker around the ideal loop" in (
+        _one_error_line(res)
+    )
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml"]
 
 
 def test_a_changed_waypoint_file_is_not_mixed_into_a_resumed_run(tmp_path, monkeypatch):
