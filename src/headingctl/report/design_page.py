@@ -32,13 +32,15 @@ DESIGN_FILES = ("design.html", "designs.json", "responses.png", "poles_vs_speed.
 
 # .wide scrolls a table sideways inside its own box when the window is narrower than the
 # table (the design table has 13 columns with the robustness figures), instead of the
-# page being cut off at the right edge
+# page being cut off at the right edge; on a narrow window (800 px) the tables set smaller
+# so that the designs table fits whole
 _CSS = """body{font-family:system-ui,sans-serif;max-width:76rem;margin:2rem auto;padding:0 1rem;
 color:#222}table{border-collapse:collapse;margin:.5rem 0 1rem}td,th{border:1px solid #ccc;
 padding:.2rem .45rem;text-align:right}th{background:#f3f3f3;font-size:.92em}img{max-width:100%}
 figure{max-width:60rem}p{max-width:60rem}
 .wide{overflow-x:auto;max-width:100%}.wide table{margin:0 0 .2rem}td{white-space:nowrap}
-.note{color:#a40}"""
+.note{color:#a40}
+@media (max-width:900px){table{font-size:.82em}td,th{padding:.15rem .3rem}}"""
 
 
 def check_design_out(out: Path, *, overwrite: bool, speeds: Sequence[float] = ()) -> None:
